@@ -1,0 +1,3 @@
+"""hgcli: sensorless hand guidance for industrial robots from AR-headset recordings."""
+
+__version__ = "0.1.0"

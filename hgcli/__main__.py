@@ -1,0 +1,3 @@
+from hgcli.cli import main
+
+main()

@@ -1,0 +1,221 @@
+"""The hgcli command line: one thin function per command over the library.
+
+This is the only module that imports typer. Library errors (HgcliError) become one line on
+stderr and exit code 1; usage errors exit 2; tracebacks only with --debug. Heavy libraries
+are imported inside the commands, so ``hgcli --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, NoReturn, TypeVar
+
+import typer
+
+from hgcli import __version__
+from hgcli.errors import HgcliError, NotBuiltError
+
+app = typer.Typer(
+    name="hgcli",
+    help="Sensorless hand guidance for industrial robots from AR-headset recordings.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode="rich",
+)
+robot_app = typer.Typer(help="Inspect a robot description: joints, limits, meshes, kinematics.",
+                        no_args_is_help=True)
+app.add_typer(robot_app, name="robot")
+
+_state = {"debug": False}
+R = TypeVar("R")
+
+# ---- shared options -----------------------------------------------------------------------
+RobotArg = Annotated[str, typer.Argument(metavar="ROBOT",
+                                         help="Built-in robot name (kr5_arc) or a URDF path.",
+                                         show_default=False)]
+PackagePathOpt = Annotated[
+    list[Path] | None,
+    typer.Option("--package-path", "-p",
+                 help="Folder to search for package:// meshes (repeatable; ROS_PACKAGE_PATH "
+                      "is searched after these)."),
+]
+TipOpt = Annotated[str | None, typer.Option("--tip", help="Tip link of the chain "
+                                                           "(default: tool0, else the end "
+                                                           "of the longest chain).")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print a JSON report for scripts.")]
+ConfigOpt = Annotated[Path | None, typer.Option("--config", "-c",
+                                                 help="TOML config file with stage sections.")]
+
+
+def fail(err: BaseException) -> NoReturn:
+    """Print one line for the user and exit; the traceback only with --debug."""
+    if _state["debug"]:
+        raise err
+    from hgcli.console import stderr_console
+
+    console = stderr_console()
+    if isinstance(err, HgcliError):
+        console.print(f"[bold red]error:[/] {err}", highlight=False, soft_wrap=True)
+        raise typer.Exit(code=err.exit_code) from None
+    console.print(f"[bold red]internal error:[/] {type(err).__name__}: {err} "
+                  "(run with --debug for the traceback, and please report it)",
+                  highlight=False, soft_wrap=True)
+    raise typer.Exit(code=1) from None
+
+
+def guarded(fn: Callable[[], R]) -> R:
+    """Run a command body, turning errors into one clear line."""
+    try:
+        return fn()
+    except (typer.Exit, typer.Abort, KeyboardInterrupt):
+        raise
+    except Exception as err:  # the CLI edge: every error becomes one line
+        fail(err)
+
+
+def parse_floats(text: str, what: str) -> list[float]:
+    """Comma-separated numbers, or a usage error naming the option."""
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise typer.BadParameter(f"{what} takes comma-separated numbers, got {text!r}") from None
+
+
+def not_built(command: str, issue: int) -> NoReturn:
+    fail(NotBuiltError(f"'hgcli {command}' is not built yet (issue #{issue})"))
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"hgcli {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main_callback(
+    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks on errors.")] = False,
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    """Sensorless hand guidance for industrial robots from AR-headset recordings."""
+    _state["debug"] = debug
+
+
+# ---- robot ----------------------------------------------------------------------------------
+def _load(robot: str, package_path: list[Path] | None, tip: str | None) -> Any:
+    from hgcli.robot import load_robot
+
+    return load_robot(robot, package_paths=package_path or (), tip_link=tip)
+
+
+@robot_app.command("show")
+def robot_show(robot: RobotArg, package_path: PackagePathOpt = None, tip: TipOpt = None,
+               json_out: JsonOpt = False) -> None:
+    """Show a robot's joints, limits, speeds, links and mesh sizes."""
+
+    def body() -> None:
+        from hgcli.console import print_json, stdout_console
+        from hgcli.robot.report import describe, show_table
+
+        info = describe(_load(robot, package_path, tip))
+        if json_out:
+            print_json(info)
+            return
+        console = stdout_console()
+        for table in show_table(info):
+            console.print(table)
+
+    guarded(body)
+
+
+@robot_app.command("fk")
+def robot_fk(
+    robot: RobotArg,
+    joints: Annotated[str, typer.Option("--joints", "-j", help="Joint values, comma-separated "
+                                        "(rad, or degrees with --deg; m for prismatic).")],
+    deg: Annotated[bool, typer.Option("--deg", help="Joint values are in degrees.")] = False,
+    package_path: PackagePathOpt = None,
+    tip: TipOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Forward kinematics: the pose of every link and of the tip, in the base frame."""
+    values = parse_floats(joints, "--joints")
+
+    def body() -> None:
+        import numpy as np
+
+        from hgcli.console import print_json, stdout_console
+        from hgcli.robot.report import fk_table, forward_kinematics
+
+        model = _load(robot, package_path, tip)
+        q = np.asarray(values, float)
+        if deg:
+            q = np.where(model.is_prismatic, q, np.radians(q)) if len(q) == model.dof else q
+        info = forward_kinematics(model, q)
+        if json_out:
+            print_json(info)
+        else:
+            stdout_console().print(fk_table(info))
+
+    guarded(body)
+
+
+# ---- pipeline stages (each issue replaces its stub) -----------------------------------------
+@app.command()
+def ingest() -> None:
+    """Turn headset recordings (spatial mesh, hands, head) into a canonical session."""
+    not_built("ingest", 3)
+
+
+@app.command()
+def simulate() -> None:
+    """Write a synthetic session of a robot cell, with ground truth."""
+    not_built("simulate", 4)
+
+
+@app.command()
+def register() -> None:
+    """Find the robot in the session's spatial mesh (robot_base2world)."""
+    not_built("register", 5)
+
+
+@app.command()
+def guide() -> None:
+    """Turn the recorded hands into joint commands for the registered robot."""
+    not_built("guide", 6)
+
+
+@app.command()
+def replay() -> None:
+    """Replay a session and its results into rerun (.rrd or a live viewer)."""
+    not_built("replay", 8)
+
+
+@app.command()
+def export() -> None:
+    """Export the trajectory and the scene as MCAP, ROS 2 or ROS 1 bags."""
+    not_built("export", 8)
+
+
+@app.command()
+def run() -> None:
+    """Run the whole pipeline on sessions or raw recordings (batch-friendly)."""
+    not_built("run", 8)
+
+
+@app.command()
+def demo() -> None:
+    """Run the whole pipeline on the shipped example session."""
+    not_built("demo", 8)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    try:
+        app()
+    except KeyboardInterrupt:
+        sys.stderr.write("interrupted\n")
+        sys.exit(130)
