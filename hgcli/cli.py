@@ -38,7 +38,7 @@ RobotArg = Annotated[str, typer.Argument(metavar="ROBOT",
                                          show_default=False)]
 PackagePathOpt = Annotated[
     list[Path] | None,
-    typer.Option("--package-path", "-p",
+    typer.Option("--package-path", "-p", metavar="DIR",
                  help="Folder to search for package:// meshes (repeatable; ROS_PACKAGE_PATH "
                       "is searched after these)."),
 ]
@@ -46,7 +46,7 @@ TipOpt = Annotated[str | None, typer.Option("--tip", help="Tip link of the chain
                                                            "(default: tool0, else the end "
                                                            "of the longest chain).")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print a JSON report for scripts.")]
-ConfigOpt = Annotated[Path | None, typer.Option("--config", "-c",
+ConfigOpt = Annotated[Path | None, typer.Option("--config", "-c", metavar="FILE",
                                                  help="TOML config file with stage sections.")]
 
 
@@ -134,7 +134,8 @@ def robot_show(robot: RobotArg, package_path: PackagePathOpt = None, tip: TipOpt
 @robot_app.command("fk")
 def robot_fk(
     robot: RobotArg,
-    joints: Annotated[str, typer.Option("--joints", "-j", help="Joint values, comma-separated "
+    joints: Annotated[str, typer.Option("--joints", "-j", metavar="Q1,Q2,…",
+                                        help="Joint values, comma-separated "
                                         "(rad, or degrees with --deg; m for prismatic).")],
     deg: Annotated[bool, typer.Option("--deg", help="Joint values are in degrees.")] = False,
     package_path: PackagePathOpt = None,
