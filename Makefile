@@ -28,7 +28,7 @@ demo: setup
 	$(BIN)/hgcli demo
 
 lint: setup
-	$(BIN)/ruff check hgcli tests bench robots docs
+	$(BIN)/ruff check $(wildcard hgcli tests bench robots docs)
 	$(BIN)/mypy
 
 test: lint
