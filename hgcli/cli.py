@@ -165,10 +165,110 @@ def robot_fk(
 
 
 # ---- pipeline stages (each issue replaces its stub) -----------------------------------------
+def _format_options(values: list[str] | None, files: list[Path]) -> tuple[str | None,
+                                                                         dict[Path, str]]:
+    """``--format NAME`` (every file) and ``--format FILE=NAME`` (one file)."""
+    global_format: str | None = None
+    per_file: dict[Path, str] = {}
+    for value in values or []:
+        target, sep, name = value.rpartition("=")
+        if not sep:
+            global_format = value
+            continue
+        matches = [f for f in files if str(f) == target or f.name == target]
+        if not matches:
+            raise typer.BadParameter(f"--format {value}: {target!r} is not one of the FILES")
+        for f in matches:
+            per_file[f] = name
+    return global_format, per_file
+
+
 @app.command()
-def ingest() -> None:
+def ingest(
+    files: Annotated[list[Path] | None, typer.Argument(
+        metavar="FILES...", help="Recordings: spatial mesh (Device Portal OBJ, OBJ, PLY, GLB, "
+        "STL), hands and head (hl2ss .bin, IWER capture, hgcli CSV).", show_default=False)
+    ] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Session folder to write.")
+                   ] = None,
+    format_: Annotated[list[str] | None, typer.Option(
+        "--format", "-f", help="Force a format: NAME for every file or FILE=NAME for one "
+        "(repeatable; see --list-formats).")] = None,
+    seed: Annotated[str | None, typer.Option(
+        "--seed", help="Seed hologram pose in the world (REP-103): x,y,z in m and yaw in "
+        "degrees about z, e.g. 1.2,0.4,0,90.")] = None,
+    seed_file: Annotated[Path | None, typer.Option(
+        "--seed-file", help="Seed pose file (TOML or JSON, see docs/ingest.md).")] = None,
+    robot: Annotated[str | None, typer.Option(
+        "--robot", help="Robot at the seed: built-in name (kr5_arc) or a URDF path.")] = None,
+    joints: Annotated[str | None, typer.Option(
+        "--joints", "-j", help="Robot joint values at seed time, comma-separated (rad, or "
+        "degrees with --deg).")] = None,
+    deg: Annotated[bool, typer.Option("--deg", help="--joints are in degrees.")] = False,
+    units: Annotated[str | None, typer.Option(
+        "--units", help="Override the files' length unit: m, cm or mm.")] = None,
+    up_axis: Annotated[str | None, typer.Option(
+        "--up-axis", help="Override the up axis of the files: y (headset, right-handed) or "
+        "z (REP-103).")] = None,
+    source_frame: Annotated[str | None, typer.Option(
+        "--source-frame", help="Override the frame convention: rep103, yup_rh (HoloLens, "
+        "OpenXR, WebXR) or unity (left-handed).")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing --out folder."
+                                        )] = False,
+    list_formats: Annotated[bool, typer.Option("--list-formats",
+                                               help="List the input formats and exit.")
+                            ] = False,
+    package_path: PackagePathOpt = None,
+    config: ConfigOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
     """Turn headset recordings (spatial mesh, hands, head) into a canonical session."""
-    not_built("ingest", 3)
+    if not list_formats:
+        if not files:
+            raise typer.BadParameter("give the recordings to ingest (FILES...)")
+        if out is None:
+            raise typer.BadParameter("--out DIR is required")
+    seed_values = parse_floats(seed, "--seed") if seed is not None else None
+    if seed_values is not None and len(seed_values) != 4:
+        raise typer.BadParameter(f"--seed takes x,y,z,yaw (4 numbers), got {len(seed_values)}")
+    if seed_values is not None and seed_file is not None:
+        raise typer.BadParameter("give --seed or --seed-file, not both")
+    joint_values = parse_floats(joints, "--joints") if joints is not None else None
+    global_format, per_file = _format_options(format_, files or [])
+
+    def body() -> None:
+        from hgcli.config import load_section, replace_checked
+        from hgcli.console import print_json, stdout_console
+        from hgcli.session.formats import IMPORTERS
+        from hgcli.session.ingest import InputFile
+        from hgcli.session.ingest import ingest as run_ingest
+        from hgcli.session.ingest_config import IngestConfig
+        from hgcli.session.ingest_report import formats_list, formats_table, summary_tables
+
+        if list_formats:
+            if json_out:
+                print_json(formats_list(IMPORTERS))
+            else:
+                stdout_console().print(formats_table(IMPORTERS))
+            return
+        cfg = replace_checked(
+            load_section(IngestConfig, config, "ingest"), "ingest",
+            robot=robot, joints_at_seed=joint_values, joints_in_degrees=deg or None,
+            seed=seed_values, seed_file=str(seed_file) if seed_file else None,
+            format=global_format, units=units, up_axis=up_axis, source_frame=source_frame,
+            package_paths=[str(p) for p in package_path] if package_path else None,
+        )
+        inputs = [InputFile(f, per_file.get(f)) for f in files or []]
+        assert out is not None
+        result = run_ingest(inputs, cfg, out, overwrite=force, created_by="hgcli ingest")
+        if json_out:
+            print_json(result.summary)
+            return
+        console = stdout_console()
+        for table in summary_tables(result.summary):
+            console.print(table)
+
+    guarded(body)
 
 
 @app.command()

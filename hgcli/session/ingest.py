@@ -1,0 +1,484 @@
+"""Ingest: headset recordings into one canonical session directory.
+
+The steps, in order: detect each file's format (or take the one given), read it with its
+importer, normalise (units to metres, frame to REP-103, mirrored winding fixed, clocks to
+int64 ns from the first sample), validate (finite, within ``max_coordinate_m``, time
+increasing, duplicates within tolerance), merge the files into one session, attach seed,
+robot and joint state, and save it atomically (nothing is left behind on any error).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hgcli import __version__
+from hgcli.config import config_to_dict
+from hgcli.errors import IngestError
+from hgcli.frames import (
+    SourceFrame,
+    axes_to_rep103,
+    convert_positions,
+    convert_quaternions,
+    is_mirror,
+    matrix_to_quat_xyzw,
+    pose_to_transform,
+    xyz_yaw_to_transform,
+)
+from hgcli.session.formats import detect, get_importer
+from hgcli.session.formats.base import Importer, Locator, RawHands, RawHead, RawMesh, ReadOptions
+from hgcli.session.ingest_config import METRES_PER_UNIT, IngestConfig
+from hgcli.session.model import (
+    HANDS,
+    ORIENTATION_VALID,
+    POSITION_VALID,
+    HandTrack,
+    HeadTrack,
+    Manifest,
+    Session,
+    SourceFile,
+    SpatialMesh,
+)
+from hgcli.session.store import dumps_toml, save_session, sha256_file
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+CONFIG_FILE = "ingest.toml"
+
+
+@dataclass(frozen=True)
+class InputFile:
+    """A recording to ingest, optionally with its format forced (an importer name)."""
+
+    path: Path
+    format: str | None = None
+
+
+@dataclass(frozen=True)
+class IngestResult:
+    """The written session: its folder, manifest and a JSON-ready summary (docs/ingest.md)."""
+
+    session_dir: Path
+    manifest: Manifest
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class _Read:
+    """One file after reading and normalisation, in world metres, on its own clock."""
+
+    source: SourceFile
+    importer: Importer
+    frame: SourceFrame
+    units_m: float
+    mesh: RawMesh | None
+    hands: RawHands | None
+    head: RawHead | None
+    details: dict[str, object]
+
+
+# ---- the pipeline ---------------------------------------------------------------------
+def ingest(inputs: Sequence[InputFile | Path | str], cfg: IngestConfig, out: Path | str, *,
+           overwrite: bool = False, created_by: str = "hgcli ingest") -> IngestResult:
+    """Read, normalise, validate and merge recordings, and write the session to ``out``."""
+    files = [i if isinstance(i, InputFile) else InputFile(Path(i)) for i in inputs]
+    if not files:
+        raise IngestError("no input files given", hint="pass a spatial mesh and a hand recording")
+    out_dir = Path(out)
+    if out_dir.exists() and not overwrite:
+        raise IngestError(f"{out_dir} already exists", hint="choose another --out or pass --force")
+    warnings: list[str] = []
+    reads = [_read_one(f, cfg, warnings) for f in files]
+    mesh, mesh_info = _merge_meshes(reads, cfg)
+    hands, head, track_info = _tracks(reads, cfg, warnings)
+    seed = seed_pose(cfg)
+    if not cfg.seed and not cfg.seed_file:
+        warnings.append("no seed pose given (--seed or --seed-file): the seed is the world "
+                        "origin, which registration uses as its first guess")
+    robot_spec, joint_names, joints = _robot(cfg, warnings)
+    manifest = Manifest(
+        name=cfg.name or out_dir.name,
+        robot=robot_spec,
+        joint_names=joint_names,
+        joints_at_seed=joints,
+        seed_base2world=seed,
+        hand_rate_hz=_rate(hands.t_ns),
+        head_rate_hz=_rate(head.t_ns),
+        created_by=created_by,
+        hgcli_version=__version__,
+        sources=tuple(r.source for r in reads),
+        warnings=tuple(warnings),
+    )
+    session = Session(manifest=manifest, mesh=mesh, hands=hands, head=head)
+    config_doc = dumps_toml({"ingest": config_to_dict(cfg)}).encode()
+    save_session(session, out_dir, overwrite=overwrite, extra_files={CONFIG_FILE: config_doc})
+    summary = _summary(out_dir, reads, manifest, mesh_info, track_info, hands, head)
+    return IngestResult(session_dir=out_dir, manifest=manifest, summary=summary)
+
+
+def _frame_for(default: SourceFrame, cfg: IngestConfig) -> SourceFrame:
+    if cfg.source_frame:
+        return cfg.source_frame
+    if cfg.up_axis == "z":
+        return "rep103"
+    if cfg.up_axis == "y" and default == "rep103":
+        return "yup_rh"
+    return default
+
+
+def _read_one(item: InputFile, cfg: IngestConfig, warnings: list[str]) -> _Read:
+    path = item.path
+    if not path.is_file():
+        raise IngestError(f"{path}: no such file" if not path.exists() else
+                          f"{path}: is not a regular file")
+    name = item.format or cfg.format
+    importer = get_importer(name) if name else detect(path)
+    options = ReadOptions(units_m=METRES_PER_UNIT[cfg.units] if cfg.units else None,
+                          source_frame=cfg.source_frame or None)
+    rec = importer.read(path, options)
+    warnings.extend(rec.warnings)
+    frame = _frame_for(rec.source_frame, cfg)
+    units_m = options.units_m if options.units_m is not None else rec.units_m
+    source = SourceFile(path=str(path), sha256=sha256_file(path), format=importer.name)
+    limit = cfg.max_coordinate_m
+    mesh = _normalise_mesh(path, rec.mesh, frame, units_m, limit) if rec.mesh else None
+    hands = _normalise_hands(path, rec.hands, frame, units_m, limit) if rec.hands else None
+    head = _normalise_head(path, rec.head, frame, units_m, limit) if rec.head else None
+    return _Read(source, importer, frame, units_m, mesh, hands, head, dict(rec.details))
+
+
+# ---- normalisation and checks ---------------------------------------------------------
+def _check_points(path: Path, points: F64, valid: NDArray[np.bool_], where: Locator,
+                  what: str, limit: float) -> None:
+    """Raise naming the first valid point that is not finite or beyond ``limit`` metres.
+
+    points (N, ..., 3), valid (N, ...); the first axis is the sample ``where`` locates.
+    """
+    with np.errstate(invalid="ignore"):
+        finite = np.all(np.isfinite(points), axis=-1)
+        absurd = finite & (np.max(np.abs(np.where(finite[..., None], points, 0.0)), axis=-1)
+                           > limit)
+    bad_nan = valid & ~finite
+    if bad_nan.any():
+        i = int(np.argwhere(bad_nan)[0][0])
+        raise IngestError(f"{path}: {what} is NaN or infinite at {where.where(i)}")
+    bad_big = valid & absurd
+    if bad_big.any():
+        idx = tuple(np.argwhere(bad_big)[0])
+        value = float(np.max(np.abs(points[idx])))
+        raise IngestError(f"{path}: {what} is {value:.4g} m from the origin, beyond "
+                          f"{limit:g} m, at {where.where(int(idx[0]))}",
+                          hint="wrong units? pass --units mm or cm")
+
+
+def _unit_quaternions(path: Path, q: F64, valid: NDArray[np.bool_], where: Locator,
+                      what: str) -> F64:
+    """Unit quaternions where valid (NaN elsewhere); raise on a zero or non-finite one."""
+    with np.errstate(invalid="ignore"):
+        norm = np.linalg.norm(q, axis=-1)
+    bad = valid & ~(np.isfinite(norm) & (norm > 0.5) & (norm < 2.0))
+    if bad.any():
+        i = int(np.argwhere(bad)[0][0])
+        raise IngestError(f"{path}: {what} is not a unit quaternion at {where.where(i)}")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out: F64 = q / norm[..., None]
+    out[~valid] = np.nan
+    return out
+
+
+def _normalise_mesh(path: Path, mesh: RawMesh, frame: SourceFrame, units_m: float,
+                    limit: float) -> RawMesh:
+    if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
+        raise IngestError(f"{path}: the mesh is empty (no triangles)")
+    faces = np.asarray(mesh.faces, np.int64)
+    outside = (faces < 0).any(axis=1) | (faces >= len(mesh.vertices)).any(axis=1)
+    if outside.any():
+        raise IngestError(f"{path}: a face refers to a vertex that does not exist "
+                          f"(face {int(np.argmax(outside))})")
+    verts = convert_positions(mesh.vertices, frame, units_m)
+    _check_points(path, verts, np.ones(len(verts), bool), mesh.where, "a mesh vertex", limit)
+    if is_mirror(frame):
+        # A mirror flips handedness: reverse the winding so the faces keep facing outwards.
+        faces = faces[:, ::-1].copy()
+    tri = verts[faces]
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    extent = verts.max(axis=0) - verts.min(axis=0)
+    if not np.any(area2 > 1e-12) or np.count_nonzero(extent > 1e-6) < 2:
+        raise IngestError(f"{path}: the mesh is degenerate ({len(faces)} triangles, all of "
+                          "zero area or on a line)")
+    return RawMesh(vertices=verts, faces=faces, parts=mesh.parts, where=mesh.where)
+
+
+def _normalise_hands(path: Path, hands: RawHands, frame: SourceFrame, units_m: float,
+                     limit: float) -> RawHands:
+    pos_valid = (hands.flags & POSITION_VALID) != 0
+    rot_valid = (hands.flags & ORIENTATION_VALID) != 0
+    position = convert_positions(hands.position, frame, units_m)
+    _check_points(path, position, pos_valid, hands.where, "a hand joint position", limit)
+    q = convert_quaternions(hands.orientation, frame)
+    q = _unit_quaternions(path, q, rot_valid, hands.where, "a hand joint orientation")
+    position[~pos_valid] = np.nan
+    radius = np.where(pos_valid, hands.radius * units_m, 0.0)
+    bad_r = pos_valid & ~(np.isfinite(radius) & (radius >= 0) & (radius < 1.0))
+    if bad_r.any():
+        i = int(np.argwhere(bad_r)[0][0])
+        raise IngestError(f"{path}: a hand joint radius is negative, above 1 m or not a "
+                          f"number at {hands.where.where(i)}")
+    return RawHands(t_ns=hands.t_ns, position=position.astype(np.float32),
+                    orientation=q.astype(np.float32), radius=radius.astype(np.float32),
+                    flags=hands.flags.astype(np.uint8), where=hands.where)
+
+
+def _normalise_head(path: Path, head: RawHead, frame: SourceFrame, units_m: float,
+                    limit: float) -> RawHead:
+    valid = np.ones(len(head.t_ns), bool)
+    position = convert_positions(head.position, frame, units_m)
+    _check_points(path, position, valid, head.where, "the head position", limit)
+    q = _unit_quaternions(path, convert_quaternions(head.orientation, frame), valid,
+                          head.where, "the head orientation")
+    return RawHead(t_ns=head.t_ns, position=position, orientation=q, where=head.where)
+
+
+def _merge_meshes(reads: list[_Read], cfg: IngestConfig) -> tuple[SpatialMesh, dict[str, Any]]:
+    meshes = [r.mesh for r in reads if r.mesh is not None]
+    if not meshes:
+        raise IngestError("none of the inputs holds a spatial mesh",
+                          hint="add the Device Portal OBJ (or a PLY/GLB/STL) of the cell")
+    offsets = np.cumsum([0] + [len(m.vertices) for m in meshes[:-1]])
+    verts = np.concatenate([m.vertices for m in meshes])
+    faces = np.concatenate([m.faces + off for m, off in zip(meshes, offsets, strict=True)])
+    mesh = SpatialMesh(vertices=verts, faces=faces)
+    tri = verts[faces]
+    area = 0.5 * float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]),
+                                      axis=1).sum())
+    bounds = mesh.bounds
+    info = {"vertices": len(verts), "faces": len(faces), "parts": sum(m.parts for m in meshes),
+            "files": len(meshes), "bounds_min": bounds[0], "bounds_max": bounds[1],
+            "size_m": bounds[1] - bounds[0], "area_m2": area}
+    return mesh, info
+
+
+def _clean_time(path: str, t: I64, where: Locator, what: str, cfg: IngestConfig,
+                warnings: list[str]) -> NDArray[np.bool_]:
+    """Which samples to keep: raise when time goes backwards, drop repeated time stamps."""
+    dt = np.diff(t)
+    back = np.flatnonzero(dt < 0)
+    if len(back):
+        i = int(back[0]) + 1
+        raise IngestError(f"{path}: {what} time goes backwards ({int(dt[i - 1])} ns) at "
+                          f"{where.where(i)}", hint="the file is corrupt or its samples are "
+                          "out of order")
+    keep = np.ones(len(t), bool)
+    dup = np.flatnonzero(dt == 0) + 1
+    if len(dup):
+        share = len(dup) / len(t)
+        if share > cfg.max_duplicate_share:
+            raise IngestError(f"{path}: {len(dup)} of {len(t)} {what} samples repeat the time "
+                              f"stamp before them ({100 * share:.1f} %, first at "
+                              f"{where.where(int(dup[0]))}): duplicate frames",
+                              hint="raise [ingest] max_duplicate_share to accept them")
+        keep[dup] = False
+        warnings.append(f"{path}: dropped {len(dup)} {what} samples with a repeated time "
+                        f"stamp (first at {where.where(int(dup[0]))})")
+    return keep
+
+
+def _one(reads: list[_Read], kind: str) -> _Read | None:
+    having = [r for r in reads if getattr(r, kind) is not None]
+    if len(having) > 1:
+        names = ", ".join(r.source.path for r in having)
+        raise IngestError(f"more than one input holds {kind}: {names}",
+                          hint="give one recording per kind (mesh, hands, head)")
+    return having[0] if having else None
+
+
+def _tracks(reads: list[_Read], cfg: IngestConfig,
+            warnings: list[str]) -> tuple[HandTrack, HeadTrack, dict[str, Any]]:
+    hands_read = _one(reads, "hands")
+    head_read = _one(reads, "head")
+    info: dict[str, Any] = {"duplicates_dropped": {"hands": 0, "head": 0}}
+    hands_raw = hands_read.hands if hands_read else None
+    head_raw = head_read.head if head_read else None
+    firsts = [int(x.t_ns[0]) for x in (hands_raw, head_raw) if x is not None and len(x.t_ns)]
+    t0 = min(firsts) if firsts else 0
+    if hands_raw is not None and hands_read is not None:
+        keep = _clean_time(hands_read.source.path, hands_raw.t_ns, hands_raw.where, "hand",
+                           cfg, warnings)
+        info["duplicates_dropped"]["hands"] = int(np.count_nonzero(~keep))
+        hands = HandTrack(t_ns=(hands_raw.t_ns[keep] - t0).astype(np.int64),
+                          position=np.ascontiguousarray(hands_raw.position[keep]),
+                          orientation=np.ascontiguousarray(hands_raw.orientation[keep]),
+                          radius=np.ascontiguousarray(hands_raw.radius[keep]),
+                          flags=np.ascontiguousarray(hands_raw.flags[keep]))
+    else:
+        hands = HandTrack.empty(0)
+        warnings.append("no hand recording among the inputs: the session has no hands")
+    if head_raw is not None and head_read is not None:
+        keep = _clean_time(head_read.source.path, head_raw.t_ns, head_raw.where, "head", cfg,
+                           warnings)
+        info["duplicates_dropped"]["head"] = int(np.count_nonzero(~keep))
+        head = HeadTrack(t_ns=(head_raw.t_ns[keep] - t0).astype(np.int64),
+                         position=head_raw.position[keep].astype(np.float32),
+                         orientation=head_raw.orientation[keep].astype(np.float32))
+    else:
+        head = HeadTrack(np.zeros(0, np.int64), np.zeros((0, 3), np.float32),
+                         np.zeros((0, 4), np.float32))
+    info["dropouts"] = [_dropouts(hands, h, cfg, warnings) for h in range(2)]
+    return hands, head, info
+
+
+def _dropouts(hands: HandTrack, h: int, cfg: IngestConfig, warnings: list[str]) -> dict[str, Any]:
+    """Share of frames a hand is untracked and its gaps (time from last to next tracked)."""
+    n = len(hands)
+    if n == 0:
+        return {"hand": HANDS[h], "tracked_share": 0.0, "dropout_share": 1.0,
+                "dropouts": 0, "longest_dropout_s": 0.0}
+    tracked = hands.tracked[:, h]
+    share = 1.0 - float(np.count_nonzero(tracked)) / n
+    if not tracked.any():
+        warnings.append(f"the {HANDS[h]} hand is never tracked")
+        return {"hand": HANDS[h], "tracked_share": 0.0, "dropout_share": 1.0,
+                "dropouts": 1, "longest_dropout_s": hands.duration_s}
+    edges = np.diff(np.concatenate([[0], (~tracked).astype(np.int8), [0]]))
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1)  # exclusive
+    t = hands.t_ns
+    gaps = []
+    for s, e in zip(starts, ends, strict=True):
+        before = t[s - 1] if s > 0 else t[s]
+        after = t[e] if e < n else t[e - 1]
+        gaps.append((int(after - before) / 1e9, float((t[s] - t[0]) / 1e9)))
+    longest = max(gaps, default=(0.0, 0.0))
+    long_gaps = [g for g in gaps if g[0] > cfg.long_dropout_s]
+    if long_gaps:
+        warnings.append(f"the {HANDS[h]} hand has {len(long_gaps)} dropout(s) longer than "
+                        f"{cfg.long_dropout_s:g} s (longest {longest[0]:.2f} s at "
+                        f"{longest[1]:.2f} s)")
+    return {"hand": HANDS[h], "tracked_share": 1.0 - share, "dropout_share": share,
+            "dropouts": len(gaps), "longest_dropout_s": longest[0]}
+
+
+def _rate(t_ns: I64) -> float:
+    if len(t_ns) < 2:
+        return 0.0
+    return float(1e9 / np.median(np.diff(t_ns)))
+
+
+# ---- seed and robot -------------------------------------------------------------------
+def seed_pose(cfg: IngestConfig) -> F64:
+    """seed_base2world from ``cfg.seed`` (x, y, z m, yaw deg) or ``cfg.seed_file``."""
+    if cfg.seed:
+        x, y, z, yaw = cfg.seed
+        return xyz_yaw_to_transform(x, y, z, math.radians(yaw))
+    if cfg.seed_file:
+        return read_seed_file(Path(cfg.seed_file))
+    return np.eye(4)
+
+
+def read_seed_file(path: Path) -> F64:
+    """A seed pose file (TOML or JSON; docs/ingest.md): ``position`` (m) with ``yaw_deg``,
+    ``orientation_xyzw`` or a 4x4 ``matrix``; ``frame`` names the convention it was
+    logged in (rep103 by default; yup_rh or unity for a pose the headset app logged)."""
+    try:
+        text = path.read_text(encoding="utf-8")
+        doc = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
+    except FileNotFoundError:
+        raise IngestError(f"{path}: seed file not found") from None
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise IngestError(f"{path}: seed file cannot be read: {err}") from None
+    seed = doc.get("seed", doc) if isinstance(doc, dict) else None
+    if not isinstance(seed, dict):
+        raise IngestError(f"{path}: seed file must hold a table with position and yaw_deg, "
+                          "orientation_xyzw or matrix")
+    try:
+        if "matrix" in seed:
+            pose = np.asarray(seed["matrix"], np.float64).reshape(4, 4)
+        else:
+            position = np.asarray(seed["position"], np.float64).reshape(3)
+            if "orientation_xyzw" in seed:
+                q = np.asarray(seed["orientation_xyzw"], np.float64).reshape(4)
+                pose = pose_to_transform(position, q)
+            else:
+                x, y, z = (float(v) for v in position)
+                pose = xyz_yaw_to_transform(x, y, z, math.radians(float(seed.get("yaw_deg", 0))))
+        frame = str(seed.get("frame", "rep103"))
+        if frame not in ("rep103", "yup_rh", "unity"):
+            raise ValueError(f"frame {frame!r} is not rep103, yup_rh or unity")
+    except (KeyError, TypeError, ValueError) as err:
+        raise IngestError(f"{path}: seed file is malformed ({err})") from None
+    if not np.all(np.isfinite(pose)):
+        raise IngestError(f"{path}: seed pose is not finite")
+    c = np.eye(4)
+    c[:3, :3] = axes_to_rep103(frame)  # type: ignore[arg-type]
+    # Both the world and the hologram's own axes follow the logged convention.
+    out: F64 = c @ pose @ np.linalg.inv(c)
+    r = out[:3, :3]
+    if not np.allclose(r @ r.T, np.eye(3), atol=1e-4) or np.linalg.det(r) < 0:
+        raise IngestError(f"{path}: seed orientation is not a rotation")
+    return out
+
+
+def _robot(cfg: IngestConfig, warnings: list[str]) -> tuple[str, tuple[str, ...],
+                                                            tuple[float, ...]]:
+    from hgcli.robot import BUILTIN_ROBOTS, load_robot
+
+    model = load_robot(cfg.robot, package_paths=[Path(p) for p in cfg.package_paths])
+    spec = cfg.robot if cfg.robot in BUILTIN_ROBOTS else str(Path(cfg.robot).resolve())
+    if not cfg.joints_at_seed:
+        warnings.append(f"no joint values at seed time given (--joints): taken as all zero "
+                        f"for {model.dof} joints")
+        return spec, model.joint_names, (0.0,) * model.dof
+    q = np.asarray(cfg.joints_at_seed, np.float64)
+    if len(q) != model.dof:
+        raise IngestError(f"--joints: robot {cfg.robot!r} has {model.dof} joints "
+                          f"({', '.join(model.joint_names)}), got {len(q)} values")
+    if cfg.joints_in_degrees:
+        q = np.where(model.is_prismatic, q, np.radians(q))
+    outside = ~((q >= model.lower - 1e-9) & (q <= model.upper + 1e-9))
+    if outside.any():
+        j = int(np.argmax(outside))
+        raise IngestError(f"--joints: {model.joint_names[j]} = {q[j]:.4g} is outside its "
+                          f"limits [{model.lower[j]:.4g}, {model.upper[j]:.4g}]",
+                          hint="values are radians unless --deg is given")
+    return spec, model.joint_names, tuple(float(v) for v in q)
+
+
+# ---- summary --------------------------------------------------------------------------
+def _summary(out: Path, reads: list[_Read], manifest: Manifest, mesh_info: dict[str, Any],
+             track_info: dict[str, Any], hands: HandTrack, head: HeadTrack) -> dict[str, Any]:
+    starts = [int(t[0]) for t in (hands.t_ns, head.t_ns) if len(t)]
+    ends = [int(t[-1]) for t in (hands.t_ns, head.t_ns) if len(t)]
+    duration = (max(ends) - min(starts)) / 1e9 if starts else 0.0
+    seed = manifest.seed_base2world
+    yaw = math.degrees(math.atan2(seed[1, 0], seed[0, 0]))
+    return {
+        "session": str(out),
+        "sources": [{"path": r.source.path, "format": r.importer.name,
+                     "sha256": r.source.sha256, "frame": r.frame, "units_m": r.units_m,
+                     "provides": sorted(k for k in ("mesh", "hands", "head")
+                                        if getattr(r, k) is not None),
+                     "details": r.details} for r in reads],
+        "duration_s": duration,
+        "hands": {"frames": len(hands), "rate_hz": manifest.hand_rate_hz,
+                  "duplicates_dropped": track_info["duplicates_dropped"]["hands"],
+                  "per_hand": track_info["dropouts"]},
+        "head": {"samples": len(head), "rate_hz": manifest.head_rate_hz,
+                 "duplicates_dropped": track_info["duplicates_dropped"]["head"]},
+        "mesh": mesh_info,
+        "seed": {"position": seed[:3, 3], "yaw_deg": yaw,
+                 "orientation_xyzw": matrix_to_quat_xyzw(seed[:3, :3])},
+        "robot": {"name": manifest.robot, "joint_names": list(manifest.joint_names),
+                  "joints_at_seed": list(manifest.joints_at_seed)},
+        "warnings": list(manifest.warnings),
+    }
+
+
+__all__ = ["IngestConfig", "IngestResult", "InputFile", "ingest", "read_seed_file", "seed_pose"]

@@ -1,0 +1,58 @@
+"""The ``[ingest]`` configuration section (docs/ingest.md lists every key)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from hgcli.errors import ConfigError
+
+Units = Literal["", "m", "cm", "mm"]
+UpAxis = Literal["", "y", "z"]
+FrameName = Literal["", "rep103", "yup_rh", "unity"]
+METRES_PER_UNIT = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+
+
+@dataclass(frozen=True)
+class IngestConfig:
+    """How ``hgcli ingest`` reads and checks recordings.
+
+    ``seed`` is x, y, z (m, world) and yaw (degrees about world z) of the seed hologram;
+    ``seed_file`` a TOML/JSON pose file instead. ``joints_at_seed`` are the robot's joint
+    values at seed time (rad, m; degrees for revolute joints with ``joints_in_degrees``).
+    ``format``, ``units``, ``up_axis`` and ``source_frame`` override what the files say
+    ("" = as detected). Recoverable oddities up to ``max_duplicate_share`` of duplicate
+    time stamps are dropped and reported; dropouts longer than ``long_dropout_s`` are
+    reported as warnings.
+    """
+
+    robot: str = "kr5_arc"
+    package_paths: tuple[str, ...] = ()
+    joints_at_seed: tuple[float, ...] = ()
+    joints_in_degrees: bool = False
+    seed: tuple[float, ...] = ()
+    seed_file: str = ""
+    format: str = ""
+    units: Units = ""
+    up_axis: UpAxis = ""
+    source_frame: FrameName = ""
+    max_coordinate_m: float = 100.0
+    max_duplicate_share: float = 0.01
+    long_dropout_s: float = 0.5
+    name: str = ""
+
+    def validate(self) -> None:
+        if self.seed and len(self.seed) != 4:
+            raise ConfigError(f"[ingest] seed takes 4 values x, y, z, yaw_deg, got "
+                              f"{len(self.seed)}")
+        if self.seed and self.seed_file:
+            raise ConfigError("[ingest] give seed or seed_file, not both")
+        if not all(math.isfinite(v) for v in (*self.seed, *self.joints_at_seed)):
+            raise ConfigError("[ingest] seed and joints_at_seed must be finite numbers")
+        if not self.max_coordinate_m > 0:
+            raise ConfigError("[ingest] max_coordinate_m must be positive")
+        if not 0.0 <= self.max_duplicate_share <= 1.0:
+            raise ConfigError("[ingest] max_duplicate_share must be between 0 and 1")
+        if not self.long_dropout_s > 0:
+            raise ConfigError("[ingest] long_dropout_s must be positive")
