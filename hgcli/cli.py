@@ -284,9 +284,61 @@ def register() -> None:
 
 
 @app.command()
-def guide() -> None:
+def guide(
+    session: Annotated[Path, typer.Argument(metavar="SESSION", help="Session directory.",
+                                            show_default=False)],
+    gain: Annotated[float | None, typer.Option("--gain", help="Robot motion per hand "
+                                               "motion (default 1).")] = None,
+    control_point: Annotated[str | None, typer.Option(
+        "--control-point", help="Hand point that holds a link: palm, index_tip or pinch.")]
+        = None,
+    engage: Annotated[str | None, typer.Option(
+        "--engage", help="touch (inside a zone) or pinch (inside and pinching).")] = None,
+    rate: Annotated[float | None, typer.Option(
+        "--rate", help="Controller rate in Hz: 250 (KUKA RSI, 4 ms) or 83.33 (12 ms).")]
+        = None,
+    base_pose: Annotated[str | None, typer.Option(
+        "--base-pose", help="Robot base in world as x,y,z,yaw (m, m, m, degrees) instead "
+                            "of the session's registration.")] = None,
+    robot: Annotated[str | None, typer.Option(
+        "--robot", help="Robot (built-in name or URDF) instead of the session's.")] = None,
+    package_path: PackagePathOpt = None,
+    config: ConfigOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
     """Turn the recorded hands into joint commands for the registered robot."""
-    not_built("guide", 6)
+    pose = None
+    if base_pose is not None:
+        pose = parse_floats(base_pose, "--base-pose")
+        if len(pose) != 4:
+            raise typer.BadParameter("--base-pose takes x,y,z,yaw (4 numbers)")
+
+    def body() -> None:
+        import math
+
+        from hgcli.config import load_section, replace_checked
+        from hgcli.console import print_json, stdout_console
+        from hgcli.frames import xyz_yaw_to_transform
+        from hgcli.guidance import GuideConfig, guide_session
+        from hgcli.session.artifacts import save_trajectory
+
+        cfg = replace_checked(load_section(GuideConfig, config, "guide"), "guide", gain=gain,
+                              control_point=control_point, engage=engage, rate_hz=rate)
+        b2w = None
+        if pose is not None:
+            b2w = xyz_yaw_to_transform(pose[0], pose[1], pose[2], math.radians(pose[3]))
+        model = _load(robot, package_path, None) if robot else None
+        traj = guide_session(session, cfg, base2world=b2w, robot=model)
+        path = save_trajectory(session, traj)
+        info = {"trajectory": str(path), **traj.summary}
+        if json_out:
+            print_json(info)
+            return
+        from hgcli.guidance.report import summary_table
+
+        stdout_console().print(summary_table(traj, path))
+
+    guarded(body)
 
 
 @app.command()
@@ -295,10 +347,67 @@ def replay() -> None:
     not_built("replay", 8)
 
 
+SessionArg = Annotated[Path, typer.Argument(metavar="SESSION", help="Session folder.",
+                                            show_default=False)]
+
+
 @app.command()
-def export() -> None:
+def export(
+    session: SessionArg,
+    format_: Annotated[str, typer.Option("--format", "-f",
+                                         help="mcap, rosbag2 or rosbag1.")] = "mcap",
+    target: Annotated[str | None, typer.Option(
+        "--target", help="Driver the commands are for: ros1-rsi (kuka_rsi_hw_interface, "
+        "/position_trajectory_controller) or ros2-rsi (/joint_trajectory_controller); "
+        "default by format.")] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Output file (rosbag2: "
+                                             "folder); default SESSION/exports/.")] = None,
+    start_time: Annotated[str | None, typer.Option(
+        "--start-time", help="Time of the recording's start: ns since the epoch or ISO 8601 "
+        "(default: the recording's own clock).")] = None,
+    rate_check: Annotated[str, typer.Option(
+        "--rate-check", help="Controller cycle to check against: 4ms (RSI) or 12ms.")] = "4ms",
+    storage: Annotated[str, typer.Option("--storage", help="rosbag2 storage: sqlite3 or "
+                                         "mcap.")] = "sqlite3",
+    force: Annotated[bool, typer.Option("--force", help="Export even when the trajectory "
+                                        "breaks the robot's limits.")] = False,
+    config: ConfigOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
     """Export the trajectory and the scene as MCAP, ROS 2 or ROS 1 bags."""
-    not_built("export", 8)
+    from hgcli.io.export import CYCLES_S, FORMATS
+
+    if format_ not in FORMATS:
+        raise typer.BadParameter(f"--format must be one of {', '.join(FORMATS)}, got "
+                                 f"{format_!r}")
+    if target not in (None, "ros1-rsi", "ros2-rsi"):
+        raise typer.BadParameter(f"--target must be ros1-rsi or ros2-rsi, got {target!r}")
+    if rate_check not in CYCLES_S:
+        raise typer.BadParameter(f"--rate-check must be 4ms or 12ms, got {rate_check!r}")
+    if storage not in ("sqlite3", "mcap"):
+        raise typer.BadParameter(f"--storage must be sqlite3 or mcap, got {storage!r}")
+
+    def body() -> None:
+        from hgcli.config import load_section
+        from hgcli.console import print_json, stdout_console
+        from hgcli.io.config import ExportConfig
+        from hgcli.io.export import export_session, parse_start_time
+        from hgcli.io.tables import export_tables
+
+        cfg = load_section(ExportConfig, config, "export")
+        start = parse_start_time(start_time) if start_time is not None else 0
+        options: dict[str, Any] = {"target": target, "storage": storage}
+        report = export_session(session, [format_], out=out,
+                                start_ns=start, cycle_s=CYCLES_S[rate_check], force=force,
+                                cfg=cfg, **options)
+        if json_out:
+            print_json(report.to_dict())
+            return
+        console = stdout_console()
+        for table in export_tables(report.to_dict()):
+            console.print(table)
+
+    guarded(body)
 
 
 @app.command()
