@@ -187,7 +187,8 @@ def _unit_quaternions(path: Path, q: F64, valid: NDArray[np.bool_], where: Locat
     bad = valid & ~(np.isfinite(norm) & (norm > 0.5) & (norm < 2.0))
     if bad.any():
         i = int(np.argwhere(bad)[0][0])
-        raise IngestError(f"{path}: {what} is not a unit quaternion at {where.where(i)}")
+        raise IngestError(f"{path}: {what} is NaN or not a unit quaternion at "
+                          f"{where.where(i)}")
     with np.errstate(invalid="ignore", divide="ignore"):
         out: F64 = q / norm[..., None]
     out[~valid] = np.nan

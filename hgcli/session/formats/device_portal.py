@@ -78,11 +78,11 @@ def _faces(path: Path, lines: list[str], v_idx: list[int], f_idx: list[int],
         raise fail(path, "a face needs at least three vertices", f"line {f_idx[few[0]] + 1}")
     try:
         flat = np.array([x for b in bodies for x in b], dtype=np.int64)
-    except ValueError:
+    except (ValueError, OverflowError):
         for k, b in enumerate(bodies):
             try:
-                [int(x) for x in b]
-            except ValueError:
+                [np.int64(int(x)) for x in b]
+            except (ValueError, OverflowError):
                 raise fail(path, f"face index is not a whole number: {lines[f_idx[k]]!r}",
                            f"line {f_idx[k] + 1}") from None
         raise

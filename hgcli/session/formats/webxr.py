@@ -82,11 +82,13 @@ def _schema(path: Path, schema: list[Any]) -> dict[int, dict[str, Any]]:
                 count = len(seq) if isinstance(seq, list) else "no"
                 raise fail(path, f"hand input {index} has {count} joints, which fits no known "
                            f"set ({KNOWN_SETS})", f"schema entry {k}")
-            unknown = [j for j in seq if j not in WEBXR_TO_OPENXR]
+            unknown = [j for j in seq if not isinstance(j, str) or j not in WEBXR_TO_OPENXR]
             if unknown:
                 raise fail(path, f"hand input {index} names an unknown WebXR joint "
                            f"{unknown[0]!r}", f"schema entry {k}")
-            if info.get("handedness") not in HANDEDNESS:
+            if len(set(seq)) != N_WEBXR:
+                raise fail(path, f"hand input {index} names a joint twice", f"schema entry {k}")
+            if not isinstance(info.get("handedness"), str) or info["handedness"] not in HANDEDNESS:
                 raise fail(path, f"hand input {index} has handedness "
                            f"{info.get('handedness')!r} (expected left or right)",
                            f"schema entry {k}")
@@ -140,17 +142,20 @@ def read(path: Path, options: ReadOptions) -> Recording:
             ray[k, h] = _numbers(path, inp[1:8], 7, f"target ray of input {inp[0]}", k)
             flat = _numbers(path, inp[pos], N_WEBXR * 8, f"joints of input {inp[0]}", k)
             joints[k, h, orders[inp[0]]] = flat.reshape(N_WEBXR, 8)
-    bad = ~np.isfinite(t_ms) | ~np.all(np.isfinite(head), axis=1)
+    # Beyond 9.2e12 ms the clock overflows int64 nanoseconds.
+    bad = ~np.isfinite(t_ms) | (np.abs(t_ms) > 9.2e12) | ~np.all(np.isfinite(head), axis=1)
     if bad.any():
-        raise fail(path, "time or head pose is not a finite number", f"frame {int(np.argmax(bad))}")
+        raise fail(path, "time or head pose is not a finite number (or out of range)",
+                   f"frame {int(np.argmax(bad))}")
     t_ns = np.rint(t_ms * 1e6).astype(np.int64)
-    hands = _hands(path, t_ns, ray, joints)
+    warnings: list[str] = []
+    hands = _hands(path, t_ns, ray, joints, warnings)
     head_q = _unit(path, head[:, 3:], "head orientation")
     return Recording(
         source_frame="yup_rh", units_m=1.0, hands=hands,
         head=RawHead(t_ns=t_ns, position=head[:, :3], orientation=head_q,
                      where=Locator("frame")),
-        details={"frames": n, "inputs": len(schema)},
+        warnings=tuple(warnings), details={"frames": n, "inputs": len(schema)},
     )
 
 
@@ -185,9 +190,15 @@ def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
-def _hands(path: Path, t_ns: np.ndarray, ray: np.ndarray, joints: np.ndarray) -> RawHands:
+def _hands(path: Path, t_ns: np.ndarray, ray: np.ndarray, joints: np.ndarray,
+           warnings: list[str]) -> RawHands:
     n = len(t_ns)
+    given = ~np.all(np.isnan(ray), axis=-1)
     present = np.all(np.isfinite(ray), axis=-1) & np.all(np.isfinite(joints), axis=(-1, -2))
+    partial = int(np.count_nonzero(given & ~present))
+    if partial:
+        warnings.append(f"{path}: {partial} hand poses had missing (null) values and are "
+                        "taken as untracked")
     ray_q = _unit(path, np.where(present[..., None], ray[..., 3:], [0.0, 0.0, 0.0, 1.0]),
                   "target-ray orientation")
     joint_q = _unit(path, np.where(present[..., None, None], joints[..., 3:7],

@@ -123,7 +123,7 @@ def write_csv(path: Path, t_s: np.ndarray, head: np.ndarray | None,
     rows = [f"# units: {units}", f"# frame: {frame}", ",".join(cols)]
     for k in range(len(t_s)):
         cells = [repr(float(t_s[k] * time_scale)) if time_col != "t_ns"
-                 else str(int(round(t_s[k] * 1e9)))]
+                 else str(round(t_s[k] * 1e9))]
         values: list[float] = []
         if head is not None:
             values += list(head[k])
