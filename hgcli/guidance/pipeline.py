@@ -1,0 +1,154 @@
+"""``guide_session``: a session directory in, the trajectory artifact out (not saved).
+
+Reads the session and its registration (or takes an explicit base pose), loads the robot
+the session names, checks that its joints match the session's, runs the offline driver,
+checks the commands against every limit (refusing to return an unsafe trajectory), and
+summarises: counts, speeds, timing, and fidelity when the session has ground truth.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from hgcli.config import config_to_dict
+from hgcli.errors import GuidanceError
+from hgcli.frames import check_transform
+from hgcli.guidance.config import GuideConfig
+from hgcli.guidance.offline import OfflineResult, run_offline
+from hgcli.guidance.safety import check_commands
+from hgcli.guidance.solver import GuidanceSolver
+from hgcli.robot.model import F64, RobotModel
+from hgcli.session.artifacts import Event, Trajectory
+
+SPEED_LIMITED_SHARE = 0.97     # a command this close to the speed cap is speed limited
+EVENT_GAP_NS = 250_000_000
+
+
+def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
+                  base2world: ArrayLike | None = None,
+                  robot: RobotModel | None = None) -> Trajectory:
+    """Guide the session's robot by its recorded hands; the caller saves the result."""
+    from hgcli.robot import load_robot
+    from hgcli.session.artifacts import (
+        load_ground_truth,
+        load_registration,
+        registration_sha256,
+    )
+    from hgcli.session.store import load_session
+
+    started = time.perf_counter()
+    d = Path(session_dir)
+    cfg.validate()
+    warnings: list[str] = []
+    if base2world is None:
+        reg = load_registration(d)
+        b2w = reg.robot_base2world
+        reg_sha = registration_sha256(d) or ""
+        if not reg.success:
+            warnings.append("the registration reports failure; the base pose may be wrong")
+    else:
+        b2w = check_transform(base2world, "the base pose")
+        reg_sha = ""
+    session = load_session(d)
+    man = session.manifest
+    model = robot or load_robot(man.robot)
+    if len(man.joint_names) != model.dof:
+        raise GuidanceError(
+            f"{d}: the session records {len(man.joint_names)} joints "
+            f"({', '.join(man.joint_names)}) but robot {model.name!r} has {model.dof} "
+            f"({', '.join(model.joint_names)})",
+            hint="guide the session with the robot it was recorded with")
+    if tuple(man.joint_names) != model.joint_names:
+        warnings.append("the session's joint names differ from the robot's; matched by order")
+    q0 = np.asarray(man.joints_at_seed, dtype=np.float64)
+    if len(q0) != model.dof:
+        raise GuidanceError(f"{d}: joints_at_seed has {len(q0)} values, the robot "
+                            f"{model.dof} joints")
+    if not model.within_limits(q0, tol=1e-6):
+        raise GuidanceError(f"{d}: the joint values at seed time are outside the robot's "
+                            "limits", hint="check session.toml [robot] joints_at_seed")
+    q0 = np.clip(q0, model.lower, model.upper)
+    loaded = time.perf_counter()
+    if len(session.hands) == 0:
+        raise GuidanceError(f"{d}: the session has no hand frames")
+    solver = GuidanceSolver(model, b2w, cfg, q0)
+    res = run_offline(model, b2w, cfg, session.hands, q0, solver=solver)
+    computed = time.perf_counter()
+    report = check_commands(model, solver.zones, cfg, res.position, res.velocity,
+                            res.acceleration)
+    if not report.ok:
+        raise GuidanceError(
+            f"{d}: the commanded trajectory breaks a limit ({report.to_dict()}); "
+            "nothing was written", hint="please report this with the session")
+    events = sorted(res.events + _speed_events(res, report.link_speed, cfg),
+                    key=lambda e: e.t_ns)
+    summary = _summary(res, events, report.to_dict(), cfg, warnings)
+    gt = load_ground_truth(d)
+    if gt is not None:
+        from hgcli.guidance.fidelity import fidelity
+
+        summary["fidelity"] = fidelity(model, solver.zones, b2w, res, gt)
+    summary["timing_s"] = {"load": loaded - started, "guide": computed - loaded,
+                           "check": time.perf_counter() - computed}
+    return Trajectory(
+        joint_names=model.joint_names,
+        link_names=solver.zones.link_names,
+        rate_hz=1e9 / cfg.cycle_ns,
+        t_ns=res.t_ns,
+        position=res.position,
+        velocity=res.velocity,
+        acceleration=res.acceleration,
+        gain=res.gain,
+        frame_t_ns=res.frames.t_ns,
+        frame_target=res.frames.target,
+        frame_link=res.frames.link,
+        events=tuple(events),
+        summary=summary,
+        config=config_to_dict(cfg),
+        robot_base2world=b2w,
+        registration_sha256=reg_sha,
+    )
+
+
+def _speed_events(res: OfflineResult, link_speed: F64, cfg: GuideConfig) -> list[Event]:
+    """``speed_limited`` where commands run at the Cartesian cap (rising edges, 0.25 s apart)."""
+    cap = cfg.speed_margin * cfg.cartesian_speed_limit_m_s * SPEED_LIMITED_SHARE
+    hot = link_speed >= cap
+    rising = np.flatnonzero(hot & ~np.concatenate([[False], hot[:-1]]))
+    out: list[Event] = []
+    last = -EVENT_GAP_NS * 2
+    for k in rising:
+        t = int(res.t_ns[k])
+        if t - last >= EVENT_GAP_NS:
+            out.append(Event(t, "speed_limited", -1, "",
+                             f"{link_speed[k]:.3f} m/s at the cap"))
+            last = t
+    return out
+
+
+def _summary(res: OfflineResult, events: list[Event], safety: dict[str, Any],
+             cfg: GuideConfig, warnings: list[str]) -> dict[str, Any]:
+    fr = res.frames
+    engaged = (fr.link >= 0).any(axis=1)
+    counts = Counter(e.kind for e in events)
+    duration = (float(fr.t_ns[-1] - fr.t_ns[0]) / 1e9) if len(fr.t_ns) > 1 else 0.0
+    return {
+        "frames": len(fr.t_ns),
+        "duration_s": duration,
+        "commands": len(res.t_ns),
+        "rate_hz": 1e9 / cfg.cycle_ns,
+        "engaged_share": float(engaged.mean()) if len(engaged) else 0.0,
+        "events": dict(sorted(counts.items())),
+        "watchdog_stops": res.watchdog_stops,
+        "braking_time_bound_s": res.braking_time_bound_s,
+        "replans": res.replans,
+        "rejected_plans": res.rejected_plans,
+        "safety": safety,
+        "warnings": warnings,
+    }

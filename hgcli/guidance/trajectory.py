@@ -1,0 +1,271 @@
+"""Raw joint targets → commands at the controller rate, jerk-limited, within every limit.
+
+:class:`CommandGenerator` is an online trajectory generator around ruckig (the
+jerk-limited successor of the Reflexxes library the paper used). Each controller cycle it
+returns the next (position, velocity, acceleration). It replans from the current state
+when the target changes, when the speed scale changes, and every ``REPLAN_S`` while moving,
+with:
+
+- the robot's velocity, acceleration and jerk limits (times the config's scales);
+- the **Cartesian speed limit** on the tool and every point of every link: the joint
+  velocity limits become ``min(vmax_j, c |target_j - q_j|)`` (all joints share one cruise
+  time, so the motion follows the target direction), with ``c`` such that moving along
+  that direction brings no link point above ``speed_margin`` times the limit. Every new
+  plan is then **verified**: its commands up to the next replan are sampled and the
+  exact speed of every link's box corners computed
+  (:func:`hgcli.guidance.speed.max_point_speeds`); while any exceeds ``HARD_SHARE`` of
+  the limit, ``c`` is lowered by the excess and the plan remade (then the generator
+  brakes). Since the generator replans at least every ``REPLAN_S`` while moving, every
+  command it emits lies in a verified window;
+- a speed scale 0..1 from outside (issue 7's collision awareness) multiplying the velocity
+  limits; 0 brakes to rest;
+- **position limits by construction**: targets are clamped into the joint ranges, and a
+  new plan is only accepted when its position extrema stay inside them; otherwise the
+  generator brakes (if the brake stays inside) or keeps following its previous plan, which
+  was inside and ends at rest. So the commanded positions never leave the limits.
+
+``brake()`` (the watchdog) plans the fastest jerk-limited stop per joint.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from hgcli.guidance.config import GuideConfig
+from hgcli.guidance.speed import direction_speed, max_point_speeds
+from hgcli.guidance.zones import ZoneSet
+from hgcli.robot.model import F64, RobotModel
+
+REPLAN_S = 0.02       # s; replan this often while moving (the Jacobian changes with q)
+LIMIT_TOL = 1e-9      # rad (m); numerical slack on position limits
+MIN_SPEED_SCALE = 1e-3
+HARD_SHARE = 0.98     # verified plans keep every link point below this share of the limit
+RETRIES = 4
+
+
+class CommandGenerator:
+    """Controller-rate commands from raw targets (ruckig inside, the speed limit inside).
+
+    ``q0`` (n,) the start (at rest). :meth:`update` is the per-cycle call for live use;
+    :meth:`set_target`, :meth:`set_speed_scale`, :meth:`brake` and :meth:`step` are the
+    same thing in pieces, for drivers that decide per cycle.
+    """
+
+    def __init__(self, robot: RobotModel, cfg: GuideConfig, q0: ArrayLike,
+                 zones: ZoneSet) -> None:
+        import ruckig
+
+        self._rk = ruckig
+        self.robot = robot
+        self.cfg = cfg
+        self.dof = robot.dof
+        self.dt = cfg.cycle_ns * 1e-9
+        self.vmax = robot.max_velocity * cfg.velocity_scale
+        self.amax = robot.max_acceleration * cfg.acceleration_scale
+        self.jmax = robot.max_jerk * cfg.jerk_scale
+        self.lower = robot.lower + LIMIT_TOL
+        self.upper = robot.upper - LIMIT_TOL
+        self.cart_limit = cfg.cartesian_speed_limit_m_s
+        self.margin = cfg.speed_margin
+        self._zones = zones
+        self._origins = np.ascontiguousarray(robot.segment_origins)
+        self._axes = np.ascontiguousarray(robot.axes)
+        self._prismatic = np.ascontiguousarray(robot.is_prismatic)
+        self._otg = ruckig.Ruckig(self.dof)
+        self._inp = ruckig.InputParameter(self.dof)
+        self._inp.max_acceleration = self.amax.tolist()
+        self._inp.max_jerk = self.jmax.tolist()
+        self._plan: Any = ruckig.Trajectory(self.dof)
+        self._spare: Any = ruckig.Trajectory(self.dof)
+        self._has_plan = False
+        self._plan_t = 0.0
+        self._duration = 0.0
+        self._final = np.zeros(self.dof)
+        q = robot.check_joints(q0, what="start joint values")
+        self.p = np.clip(np.asarray(q, dtype=np.float64), robot.lower, robot.upper)
+        self.v = np.zeros(self.dof)
+        self.a = np.zeros(self.dof)
+        self.target = self.p.copy()
+        self.speed_scale = 1.0
+        self.speed_factor = 1.0     # share of the joint speed limits the speed cap leaves
+        self.braking = False
+        self._dirty = False
+        self._since = 0
+        self._replan_every = max(1, round(REPLAN_S / self.dt))
+        self.replans = 0
+        self.rejected = 0
+
+    # ---- inputs --------------------------------------------------------------------------
+    def set_target(self, q: ArrayLike) -> None:
+        """A new raw target (n,); clamped into the joint ranges. Ignored while braking."""
+        if self.braking:
+            return
+        tgt = np.clip(np.asarray(q, dtype=np.float64), self.lower, self.upper)
+        if not np.array_equal(tgt, self.target):
+            self.target = tgt
+            self._dirty = True
+
+    def set_speed_scale(self, scale: float) -> None:
+        """Scale the velocity limits by ``scale`` in [0, 1] (collision awareness)."""
+        s = float(np.clip(scale, 0.0, 1.0)) if np.isfinite(scale) else 0.0
+        if s != self.speed_scale:
+            self.speed_scale = s
+            self._dirty = True
+
+    def brake(self) -> float:
+        """Stop as fast as the limits allow; the target becomes where it stops. Returns
+        the time to rest (s)."""
+        self.braking = True
+        self._dirty = False
+        if not self.moving:
+            self.braking = False
+            return 0.0
+        if self._plan_brake():
+            self.target = self._final.copy()
+            return self._duration
+        # The brake would leave the limits: the current plan stops inside them.
+        self.target = self._final.copy()
+        return self._duration - self._plan_t
+
+    # ---- the cycle -----------------------------------------------------------------------
+    @property
+    def moving(self) -> bool:
+        return self._has_plan
+
+    def step(self) -> tuple[F64, F64, F64]:
+        """Advance one controller cycle; returns (position, velocity, acceleration) (n,)."""
+        if self._dirty or (self._has_plan and not self.braking
+                           and self._since >= self._replan_every):
+            self._replan()
+        self._since += 1
+        if self._has_plan:
+            self._plan_t += self.dt
+            if self._plan_t >= self._duration:
+                self.p = self._final.copy()
+                self.v = np.zeros(self.dof)
+                self.a = np.zeros(self.dof)
+                self._has_plan = False
+                self.braking = False
+            else:
+                p, v, a = self._plan.at_time(self._plan_t)
+                self.p, self.v, self.a = np.array(p), np.array(v), np.array(a)
+        return self.p, self.v, self.a
+
+    def update(self, target_q: ArrayLike, speed_scale: float | None = None) -> tuple[F64, F64,
+                                                                                     F64]:
+        """One controller cycle toward ``target_q`` (n,)."""
+        self.set_target(target_q)
+        if speed_scale is not None:
+            self.set_speed_scale(speed_scale)
+        return self.step()
+
+    # ---- planning ------------------------------------------------------------------------
+    def _velocity_limits(self, shrink: float) -> F64:
+        """Joint velocity limits (n,) toward the target; ``shrink`` in (0, 1] lowers ``c``."""
+        z = self._zones
+        delta = self.target - self.p
+        vlim = self.vmax * self.speed_scale
+        along = direction_speed(self.p, delta, self._origins, self._axes, self._prismatic,
+                                z.check_points, z.check_segment)
+        budget = self.margin * self.cart_limit * shrink
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = budget / along if along > 0.0 else np.inf
+            out = np.minimum(vlim, c * np.abs(delta))
+        self.speed_factor = float(min(1.0, c * float(np.max(np.abs(delta) / vlim))))
+        return np.maximum(out, 1e-9)
+
+    def _window_speed(self, traj: Any) -> float:
+        """The fastest link point over the plan's commands up to the next replan."""
+        k = self._replan_every
+        qs = np.empty((k, self.dof))
+        vs = np.empty((k, self.dof))
+        for i in range(k):
+            tau = min((i + 1) * self.dt, float(traj.duration))
+            p, v, _ = traj.at_time(tau)
+            qs[i], vs[i] = p, v
+        z = self._zones
+        speeds = max_point_speeds(qs, vs, self._origins, self._axes, self._prismatic,
+                                  z.check_points, z.check_segment)
+        return float(speeds.max())
+
+    def _inside(self, traj: Any) -> bool:
+        for k, ext in enumerate(traj.position_extrema):
+            if ext.min < self.robot.lower[k] or ext.max > self.robot.upper[k]:
+                return False
+        return True
+
+    def _accept(self) -> None:
+        self._plan, self._spare = self._spare, self._plan
+        self._has_plan = True
+        self._plan_t = 0.0
+        self._duration = float(self._plan.duration)
+        self._final = np.array(self._plan.at_time(self._duration)[0])
+        self._since = 0
+
+    def _replan(self) -> None:
+        self._dirty = False
+        self._since = 0
+        if self.speed_scale < MIN_SPEED_SCALE:
+            if self.moving and not self.braking:
+                self._plan_brake()
+            return
+        if np.array_equal(self.target, self.p) and not self.v.any() and not self.a.any():
+            self._has_plan = False
+            return
+        rk = self._rk
+        inp = self._inp
+        inp.control_interface = rk.ControlInterface.Position
+        inp.synchronization = rk.Synchronization.Time
+        inp.current_position = self.p.tolist()
+        inp.current_velocity = self.v.tolist()
+        inp.current_acceleration = self.a.tolist()
+        inp.target_position = self.target.tolist()
+        inp.target_velocity = [0.0] * self.dof
+        inp.target_acceleration = [0.0] * self.dof
+        self.replans += 1
+        hard = HARD_SHARE * self.cart_limit
+        shrink = 1.0
+        for _ in range(RETRIES):
+            inp.max_velocity = self._velocity_limits(shrink).tolist()
+            try:
+                result = self._otg.calculate(inp, self._spare)
+            except RuntimeError:
+                break
+            if result != rk.Result.Working or not self._inside(self._spare):
+                break
+            fastest = self._window_speed(self._spare)
+            if fastest <= hard:
+                self._accept()
+                return
+            shrink *= 0.97 * hard / fastest
+        self.rejected += 1
+        if self.moving and not self._plan_brake():
+            return  # keep the previous plan: it stays inside the limits and ends at rest
+
+    def _plan_brake(self) -> bool:
+        """Replace the plan by the fastest stop, if that stays inside the limits."""
+        rk = self._rk
+        inp = self._inp
+        inp.control_interface = rk.ControlInterface.Velocity
+        inp.synchronization = rk.Synchronization.No
+        inp.current_position = self.p.tolist()
+        inp.current_velocity = self.v.tolist()
+        inp.current_acceleration = self.a.tolist()
+        inp.target_velocity = [0.0] * self.dof
+        inp.target_acceleration = [0.0] * self.dof
+        inp.max_velocity = np.maximum(self.vmax, np.abs(self.v)).tolist()
+        try:
+            result = self._otg.calculate(inp, self._spare)
+        except RuntimeError:
+            return False
+        if result == rk.Result.Working and self._inside(self._spare):
+            self._accept()
+            return True
+        return False
+
+    def braking_time_bound(self) -> float:
+        """An upper bound (s) on any stop from within the limits: v/a + 2 a/j, worst joint."""
+        return float(np.max(self.vmax / self.amax + 2.0 * self.amax / self.jmax))
