@@ -1,0 +1,452 @@
+"""Collision awareness: keep every link a margin away from the scanned cell and each other.
+
+Precomputed once per session, so that the per-frame check is two compiled loops (about
+0.1 ms for the KR 5 on this machine):
+
+- **Link spheres.** Each link's collision surface is sampled densely and thinned to one
+  sphere centre per ``sphere_spacing_m`` voxel; all spheres of a link share the radius that
+  reaches every dense sample (about 2.5 cm at 3 cm spacing). The spheres contain the
+  surface, so a gap measured from them is never larger than the true one. (Few large
+  spheres per link would be cheaper but protrude up to 14 cm beyond the KR 5's boxy links.)
+- **Environment.** The registered spatial mesh is sampled on its surface (``env_spacing_m``)
+  and every sample within ``robot_clearance_m`` of the robot's own surface at the seed
+  configuration is removed: what is left is the table, the walls, the fixtures. The points
+  go into a :class:`DistanceField` (exact distances on a 2 cm grid near the surfaces,
+  interpolated) in the robot's base frame. The base link (fixed, standing on the table) is
+  not checked against the environment.
+- **Self-collision pairs.** Links on adjacent chain segments are never checked (they touch
+  at their joint); neither are pairs already within the margin at the reference
+  configurations (the seed and all-zero poses), the rule the MoveIt Setup Assistant uses
+  for its "adjacent" and "default" disabled pairs. Spheres are grouped in clusters with
+  bounding spheres; only cluster pairs within the band are compared sphere by sphere.
+
+Per step, :meth:`CollisionChecker.check` takes the current and the next joint target. The
+clearance (smallest sphere-to-environment or sphere-to-sphere gap) decides: free above
+``margin_m + slowdown_m``; inside the band and closing in, a speed factor falls linearly
+from 1 to 0 across the band (``slow``); a step that would end below the margin is cut back
+(bisection) to end at the margin (``stop``). Motion that opens the gap is never slowed,
+so the user can always back out.
+
+:class:`CollisionScaler` is the command generator's ``speed_scaler`` hook: every controller
+cycle it multiplies the velocity limits by that factor when the commanded motion closes
+in (so the robot really slows, within its acceleration and jerk limits), and records
+``collision_slowdown`` / ``collision_stop`` events. Far from everything it skips cycles: a
+gap can shrink at most by twice the Cartesian speed limit per second.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hgcli.errors import ConfigError
+from hgcli.frames import invert, transform_points
+from hgcli.guidance.ee_drag import ChainKinematics
+from hgcli.robot.model import RobotModel
+
+if TYPE_CHECKING:
+    from hgcli.session.artifacts import Event
+    from hgcli.session.model import SpatialMesh
+
+F64 = NDArray[np.float64]
+Status = Literal["free", "slow", "stop"]
+
+
+@dataclass(frozen=True)
+class CollisionConfig:
+    """The ``[guide.collision]`` keys (metres).
+
+    ``margin_m``: the closest a link may come to the cell or another link;
+    ``slowdown_m``: the band above the margin in which motion is slowed;
+    ``robot_clearance_m``: mesh within this distance of the robot at the seed pose is the
+    robot itself; ``env_spacing_m``: sampling step of the spatial mesh;
+    ``sphere_spacing_m``: spacing of the small spheres that cover each link's surface;
+    ``field_spacing_m``: voxel size of the distance fields.
+    """
+
+    enabled: bool = True
+    margin_m: float = 0.05
+    slowdown_m: float = 0.10
+    robot_clearance_m: float = 0.04
+    env_spacing_m: float = 0.01
+    sphere_spacing_m: float = 0.03
+    field_spacing_m: float = 0.02
+    self_collision: bool = True
+    bisection_steps: int = 8
+
+    def validate(self) -> None:
+        for key in ("margin_m", "slowdown_m", "robot_clearance_m", "env_spacing_m",
+                    "sphere_spacing_m", "field_spacing_m"):
+            value = getattr(self, key)
+            if not value > 0:
+                raise ConfigError(f"[guide] collision.{key} must be positive, got {value}")
+        if self.bisection_steps < 1:
+            raise ConfigError("[guide] collision.bisection_steps must be at least 1")
+
+
+@dataclass(frozen=True)
+class LinkSpheres:
+    """Small spheres covering the links: centres (S, 3) in their segment's frame, radii (S,),
+    segment (S,) the chain segment each rides on, link (S,) its index into ``names``."""
+
+    centers: F64
+    radii: F64
+    segment: NDArray[np.int64]
+    link: NDArray[np.int64]
+    names: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Clearance:
+    """The smallest gap (m) at one configuration, and between what: ``link`` and ``other``
+    (another link's name, or ``environment``)."""
+
+    distance: float
+    link: str
+    other: str
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What :meth:`CollisionChecker.check` allows: ``q`` (n,) the (possibly cut back) target,
+    ``factor`` the speed factor (1 free … 0 stopped), ``status``, and the clearance at ``q``."""
+
+    q: F64
+    factor: float
+    status: Status
+    clearance: Clearance
+
+
+def link_spheres(robot: RobotModel, spacing: float = 0.03, seed: int = 0) -> LinkSpheres:
+    """Cover each link's collision surface with spheres about ``spacing`` apart.
+
+    The surface is sampled densely (one sample per ~ (spacing / 6)²), the samples are
+    thinned to one centre per ``spacing`` voxel, and every sphere of a link gets the radius
+    that reaches the farthest dense sample from its nearest centre, plus the dense samples'
+    spacing: the spheres contain the surface, and a gap measured from them is a lower
+    bound of the true gap.
+    """
+    from scipy.spatial import cKDTree
+
+    from hgcli.robot.meshes import link_meshes
+
+    centers, radii, segs, links = [], [], [], []
+    names = robot.link_names
+    for name, mesh in link_meshes(robot, "collision").items():
+        count = int(np.clip(mesh.area / (spacing / 6.0) ** 2, 2000, 60000))
+        dense = np.concatenate([np.asarray(mesh.vertices, np.float64),
+                                np.asarray(mesh.sample(count, seed=seed), np.float64)])
+        cell = np.floor(dense / spacing).astype(np.int64)
+        _, inverse = np.unique(cell, axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        sums = np.zeros((int(inverse.max()) + 1, 3))
+        np.add.at(sums, inverse, dense)
+        cent = sums / np.bincount(inverse)[:, None]
+        reach, _ = cKDTree(cent).query(dense, k=1)
+        offset = robot.link_offset[name]
+        centers.append(cent @ offset[:3, :3].T + offset[:3, 3])
+        # Pad by the dense samples' spacing: surface between samples is covered too.
+        pad = float(np.sqrt(mesh.area / count))
+        radii.append(np.full(len(cent), float(reach.max()) + pad))
+        segs.append(np.full(len(cent), robot.link_segment[name], np.int64))
+        links.append(np.full(len(cent), names.index(name), np.int64))
+    return LinkSpheres(np.concatenate(centers), np.concatenate(radii), np.concatenate(segs),
+                       np.concatenate(links), names)
+
+
+class DistanceField:
+    """Distance to a point set on a voxel grid, looked up by trilinear interpolation.
+
+    Grid nodes (``spacing`` apart, over the points' bounds padded by ``pad``) closer than
+    ``band`` to the points hold the exact distance to the nearest point (KD-tree, at build
+    time); farther nodes hold a distance-transform lower bound. Interpolated between
+    nodes the distance is exact for a plane and within about spacing² / (8 R) of the truth
+    near a surface of curvature radius R (0.5 mm at 2 cm spacing and R = 10 cm); outside the
+    grid it is ``pad``. The per-frame lookup is a compiled loop, microseconds for
+    thousands of spheres.
+    """
+
+    def __init__(self, points: F64, spacing: float = 0.02, pad: float = 0.3,
+                 band: float | None = None) -> None:
+        from scipy import ndimage
+        from scipy.spatial import cKDTree
+
+        pts = np.asarray(points, np.float64).reshape(-1, 3)
+        self.points = pts
+        self.spacing = spacing
+        self.pad = pad
+        self.tree = cKDTree(pts) if len(pts) else None
+        if self.tree is None:
+            self.origin = np.zeros(3)
+            self.field = np.full((2, 2, 2), np.inf, np.float32)
+            return
+        self.origin = pts.min(axis=0) - pad
+        dims = np.ceil((pts.max(axis=0) + pad - self.origin) / spacing).astype(np.int64) + 2
+        occupied = np.zeros(tuple(int(d) for d in dims), bool)
+        idx = np.rint((pts - self.origin) / spacing).astype(np.int64)
+        occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+        # A node's distance to the nearest occupied node overestimates its distance to
+        # the nearest point by at most the half-diagonal of a voxel.
+        edt = ndimage.distance_transform_edt(~occupied, sampling=spacing)
+        field = np.maximum(edt - 0.5 * np.sqrt(3.0) * spacing, 0.0)
+        near = np.argwhere(edt < (pad if band is None else band) + spacing)
+        exact, _ = self.tree.query(self.origin + near * spacing, k=1)
+        field[near[:, 0], near[:, 1], near[:, 2]] = exact
+        self.field = field.astype(np.float32)
+
+    def distance(self, x: F64) -> F64:
+        """Interpolated distance (k,) from each point (k, 3) to the point set."""
+        xa = np.ascontiguousarray(x, np.float64).reshape(-1, 3)
+        from hgcli.guidance.collision_kernels import field_gaps
+
+        out = np.empty(len(xa))
+        field_gaps(xa, np.zeros(len(xa)), np.arange(len(xa)), self.field, self.origin,
+                    self.spacing, self.pad, out)
+        return out
+
+
+def sample_mesh(vertices: F64, faces: NDArray[np.int64], spacing: float) -> F64:
+    """Points (P, 3) on a triangle mesh about ``spacing`` apart (vertices included)."""
+    verts = np.asarray(vertices, np.float64)
+    if len(faces) == 0:
+        return verts.copy()
+    tri = verts[np.asarray(faces)]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    # Enough samples per triangle for the spacing: a regular barycentric grid.
+    per = np.ceil(np.sqrt(2.0 * area) / spacing).astype(np.int64)
+    out = [verts]
+    for m in np.unique(per[per > 1]):
+        sel = tri[per == m]
+        i, j = np.meshgrid(np.arange(m + 1), np.arange(m + 1), indexing="ij")
+        keep = (i + j) <= m
+        a, b = (i[keep] / m)[None, :, None], (j[keep] / m)[None, :, None]
+        pts = sel[:, None, 0] + a * (sel[:, None, 1] - sel[:, None, 0]) \
+            + b * (sel[:, None, 2] - sel[:, None, 0])
+        out.append(pts.reshape(-1, 3))
+    return np.concatenate(out)
+
+
+def environment_points(mesh: SpatialMesh, robot: RobotModel, base2world: F64,
+                       q_seed: F64, cfg: CollisionConfig) -> F64:
+    """The scanned cell without the robot: points (P, 3) in the robot's base frame."""
+    from scipy.spatial import cKDTree
+
+    from hgcli.robot.meshes import sample_surface
+
+    pts_world = sample_mesh(mesh.vertices, mesh.faces, cfg.env_spacing_m)
+    pts = transform_points(invert(np.asarray(base2world, np.float64)), pts_world)
+    surf, _, _ = sample_surface(robot, q_seed, 40000, kind="collision", seed=0)
+    near, _ = cKDTree(surf).query(pts, k=1, distance_upper_bound=cfg.robot_clearance_m)
+    keep = ~np.isfinite(near)
+    return np.asarray(pts[keep], np.float64)
+
+
+class CollisionChecker:
+    """Clearance of a configuration to the environment and between links.
+
+    ``env_points`` (P, 3) in the base frame (None or empty: self-collision only);
+    ``reference_q`` configurations (k, n) whose close link pairs are not checked.
+
+    The environment test runs over every sphere (a compiled field lookup, microseconds).
+    For self-collision the spheres of each link are grouped into clusters (k-means,
+    about 40 spheres each) with a bounding sphere; only cluster pairs that come within the
+    band are compared sphere by sphere.
+    """
+
+    def __init__(self, robot: RobotModel, cfg: CollisionConfig | None = None,
+                 env_points: F64 | None = None, *, reference_q: F64 | None = None,
+                 spheres: LinkSpheres | None = None) -> None:
+        from scipy.cluster.vq import kmeans2
+
+        from hgcli.guidance import collision_kernels
+
+        self._k = collision_kernels
+        self.robot = robot
+        self.cfg = cfg or CollisionConfig()
+        self.kin = ChainKinematics(robot)
+        self.spheres = spheres or link_spheres(robot, self.cfg.sphere_spacing_m)
+        sp = self.spheres
+        self.threshold = self.cfg.margin_m + self.cfg.slowdown_m
+        pts = np.zeros((0, 3)) if env_points is None else np.asarray(env_points, np.float64)
+        self.env = DistanceField(pts, self.cfg.field_spacing_m, pad=self.threshold + 0.1,
+                                 band=self.threshold + 0.06)
+        self._env_idx = np.flatnonzero(sp.segment > 0)  # the base stands on the table
+        self._x = np.zeros_like(sp.centers)
+        self._lb = np.zeros(len(self._env_idx))
+        cl_c, cl_r, cl_seg, cl_link, order, starts = [], [], [], [], [], [0]
+        for li in np.unique(sp.link):
+            idx = np.flatnonzero(sp.link == li)
+            k = int(np.clip(len(idx) // 40, 1, 16))
+            label = (np.zeros(len(idx), np.int64) if k == 1
+                     else kmeans2(sp.centers[idx], k, seed=0, minit="++")[1])
+            for lab in np.unique(label):
+                sub = idx[label == lab]
+                c = sp.centers[sub].mean(axis=0)
+                cl_c.append(c)
+                cl_r.append(float(np.max(np.linalg.norm(sp.centers[sub] - c, axis=1)
+                                         + sp.radii[sub])))
+                cl_seg.append(int(sp.segment[sub[0]]))
+                cl_link.append(int(li))
+                order.extend(sub.tolist())
+                starts.append(len(order))
+        self._cl_c = np.array(cl_c)
+        self._cl_r = np.array(cl_r)
+        self._cl_seg = np.array(cl_seg, np.int64)
+        self._cl_link = np.array(cl_link, np.int64)
+        self._order = np.array(order, np.int64)
+        self._starts = np.array(starts, np.int64)
+        self._cw = np.zeros_like(self._cl_c)
+        refs = [np.zeros(robot.dof)]
+        if reference_q is not None:
+            refs += list(np.atleast_2d(np.asarray(reference_q, np.float64)))
+        seg_of = {int(li): int(sp.segment[sp.link == li][0]) for li in np.unique(sp.link)}
+        candidates = [(a, b) for a in seg_of for b in seg_of
+                      if a < b and abs(seg_of[a] - seg_of[b]) > 1]
+        self.pairs: list[tuple[int, int]] = []
+        for pair in candidates:
+            self._use_pairs([pair])
+            if all(self._self_gap(q)[0] >= self.cfg.margin_m for q in refs):
+                self.pairs.append(pair)
+        self._use_pairs(self.pairs)
+        self.checked_pairs = [(sp.names[a], sp.names[b]) for a, b in self.pairs]
+        self.clearance(np.zeros(robot.dof))  # compile the kernels now, not in a frame
+
+    def _use_pairs(self, pairs: list[tuple[int, int]]) -> None:
+        pa, pb = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+        for la, lb in pairs:
+            ca = np.flatnonzero(self._cl_link == la)
+            cb = np.flatnonzero(self._cl_link == lb)
+            pa.append(np.repeat(ca, len(cb)))
+            pb.append(np.tile(cb, len(ca)))
+        self._pa, self._pb = np.concatenate(pa), np.concatenate(pb)
+
+    def _self_gap(self, q: F64, seg: F64 | None = None) -> tuple[float, int, int]:
+        seg = self.kin.segments(np.asarray(q, np.float64)) if seg is None else seg
+        sp = self.spheres
+        self._k.place(seg, sp.centers, sp.segment, self._x)
+        self._k.place(seg, self._cl_c, self._cl_seg, self._cw)
+        g, a, b = self._k.self_min(self._x, sp.radii, self._cw, self._cl_r, self._pa, self._pb,
+                            self._starts, self._order, self.threshold)
+        return float(g), int(a), int(b)
+
+    def centers(self, q: F64) -> F64:
+        """Sphere centres (S, 3) in the base frame at ``q`` (n,)."""
+        out = np.zeros_like(self.spheres.centers)
+        self._k.place(self.kin.segments(np.asarray(q, np.float64)), self.spheres.centers,
+               self.spheres.segment, out)
+        return out
+
+    def clearance(self, q: F64) -> Clearance:
+        """The smallest gap (m) between a link and the environment or another link; exact
+        (to the spheres) below ``margin_m + slowdown_m``, a lower bound above."""
+        seg = self.kin.segments(np.asarray(q, np.float64))
+        sp = self.spheres
+        names = sp.names
+        best, link, other = np.inf, "", ""
+        if self.cfg.self_collision and len(self._pa):
+            g, a, _b = self._self_gap(q, seg)
+            if a >= 0:
+                best, link, other = g, names[self._cl_link[a]], names[self._cl_link[_b]]
+        else:
+            self._k.place(seg, sp.centers, sp.segment, self._x)
+        field = self.env
+        if field.tree is not None and len(self._env_idx):
+            lb = self._lb
+            self._k.field_gaps(self._x, sp.radii, self._env_idx, field.field, field.origin,
+                        field.spacing, field.pad, lb)
+            i = int(np.argmin(lb))
+            if lb[i] < best:
+                best, link, other = float(lb[i]), names[sp.link[self._env_idx[i]]], \
+                    "environment"
+        return Clearance(best, link, other)
+
+    def factor(self, distance: float) -> float:
+        """Speed factor at a clearance: 1 above the band, linear to 0 at the margin."""
+        return float(np.clip((distance - self.cfg.margin_m) / self.cfg.slowdown_m, 0.0, 1.0))
+
+    def check(self, q_now: F64, q_next: F64, now: Clearance | None = None) -> Verdict:
+        """Allow, slow or cut back the step from ``q_now`` to ``q_next`` (each (n,))."""
+        qn, qx = np.asarray(q_now, np.float64), np.asarray(q_next, np.float64)
+        now = now or self.clearance(qn)
+        nxt = self.clearance(qx)
+        m = self.cfg.margin_m
+        if nxt.distance >= now.distance - 1e-12 or nxt.distance >= m + self.cfg.slowdown_m:
+            return Verdict(qx, 1.0, "free", nxt)
+        if nxt.distance >= m:
+            return Verdict(qx, self.factor(nxt.distance), "slow", nxt)
+        if now.distance < m:
+            return Verdict(qn.copy(), 0.0, "stop", now)
+        lo, hi = 0.0, 1.0  # lo always ends at or above the margin
+        best = now
+        for _ in range(self.cfg.bisection_steps):
+            mid = 0.5 * (lo + hi)
+            cl = self.clearance(qn + mid * (qx - qn))
+            if cl.distance >= m:
+                lo, best = mid, cl
+            else:
+                hi = mid
+        return Verdict(qn + lo * (qx - qn), 0.0, "stop", best)
+
+
+class CollisionScaler:
+    """The ``speed_scaler`` hook of the command generator: ``(t_ns, q, dq) -> factor``.
+
+    ``lookahead_s``: the commanded velocity is extrapolated this far to tell whether the
+    motion closes in. ``closing_speed_m_s``: the fastest any gap can shrink (two links each
+    at the Cartesian limit); far from everything the check is skipped until the gap could
+    have reached the band. ``events`` collects ``collision_slowdown`` and
+    ``collision_stop`` (one per episode); ``min_clearance`` the smallest gap seen.
+    """
+
+    def __init__(self, checker: CollisionChecker, *, closing_speed_m_s: float = 0.5,
+                 lookahead_s: float = 0.1) -> None:
+        self.checker = checker
+        self.closing = closing_speed_m_s
+        self.lookahead = lookahead_s
+        self.events: list[Event] = []
+        self.min_clearance = np.inf
+        self.where = ("", "")
+        self.checks = 0
+        self._skip_until = -1
+        self._state: Status = "free"
+
+    def __call__(self, t_ns: int, q: F64, dq: F64) -> float:
+        if t_ns < self._skip_until:
+            return 1.0
+        self.checks += 1
+        ch = self.checker
+        now = ch.clearance(q)
+        if now.distance < self.min_clearance:
+            self.min_clearance, self.where = now.distance, (now.link, now.other)
+        if now.distance >= ch.threshold:
+            spare = now.distance - ch.threshold
+            self._skip_until = t_ns + int(spare / self.closing * 1e9)
+            self._set(t_ns, "free", now)
+            return 1.0
+        dqa = np.asarray(dq, np.float64)
+        if not np.any(dqa):
+            self._set(t_ns, "free", now)
+            return 1.0
+        ahead = ch.clearance(np.asarray(q, np.float64) + dqa * self.lookahead)
+        if ahead.distance >= now.distance:
+            self._set(t_ns, "free", now)
+            return 1.0
+        f = ch.factor(now.distance)
+        self._set(t_ns, "stop" if f == 0.0 else "slow", now)
+        return f
+
+    def _set(self, t_ns: int, state: Status, cl: Clearance) -> None:
+        from hgcli.session.artifacts import Event
+
+        if state == self._state:
+            return
+        if state == "slow" and self._state == "free":
+            self.events.append(Event(t_ns, "collision_slowdown", -1, cl.link,
+                                     f"{cl.distance * 1e3:.0f} mm from {cl.other}"))
+        elif state == "stop":
+            self.events.append(Event(t_ns, "collision_stop", -1, cl.link,
+                                     f"{cl.distance * 1e3:.0f} mm from {cl.other}"))
+        self._state = state

@@ -1,0 +1,73 @@
+"""Compiled loops of the collision check (numba): kept apart so that importing
+:mod:`hgcli.guidance.collision` (and its config) stays light."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+
+@njit(cache=True)
+def place(seg: F64, local: F64, segment: NDArray[np.int64], out: F64) -> None:
+    """Points ``local`` (k, 3) riding on chain segments ``segment`` (k,) into the base frame."""
+    for k in range(local.shape[0]):
+        s = segment[k]
+        x, y, z = local[k, 0], local[k, 1], local[k, 2]
+        for i in range(3):
+            out[k, i] = seg[s, i, 0] * x + seg[s, i, 1] * y + seg[s, i, 2] * z + seg[s, i, 3]
+
+
+@njit(cache=True)
+def field_gaps(x: F64, radii: F64, idx: NDArray[np.int64], field: NDArray[np.float32],
+                origin: F64, spacing: float, pad: float, out: F64) -> None:
+    """Gaps ``out`` (m,) of spheres ``idx`` (m,) (centres ``x``, radii) to the points behind
+    a :class:`DistanceField`, by trilinear interpolation of its grid."""
+    nx, ny, nz = field.shape
+    for m in range(idx.shape[0]):
+        k = idx[m]
+        u = (x[k, 0] - origin[0]) / spacing
+        v = (x[k, 1] - origin[1]) / spacing
+        w = (x[k, 2] - origin[2]) / spacing
+        i, j, c = math.floor(u), math.floor(v), math.floor(w)
+        if not (0 <= i < nx - 1 and 0 <= j < ny - 1 and 0 <= c < nz - 1):
+            out[m] = pad - radii[k]
+            continue
+        fu, fv, fw = u - i, v - j, w - c
+        c00 = field[i, j, c] * (1 - fu) + field[i + 1, j, c] * fu
+        c10 = field[i, j + 1, c] * (1 - fu) + field[i + 1, j + 1, c] * fu
+        c01 = field[i, j, c + 1] * (1 - fu) + field[i + 1, j, c + 1] * fu
+        c11 = field[i, j + 1, c + 1] * (1 - fu) + field[i + 1, j + 1, c + 1] * fu
+        c0 = c00 * (1 - fv) + c10 * fv
+        c1 = c01 * (1 - fv) + c11 * fv
+        out[m] = c0 * (1 - fw) + c1 * fw - radii[k]
+
+
+@njit(cache=True)
+def self_min(x: F64, radii: F64, cw: F64, cl_r: F64, pa: NDArray[np.int64],
+              pb: NDArray[np.int64], starts: NDArray[np.int64], order: NDArray[np.int64],
+              threshold: float) -> tuple[float, int, int]:
+    """Smallest gap between the spheres of cluster pairs (``pa``, ``pb``); a pair whose
+    bounding spheres are ``threshold`` apart or more counts with that bound."""
+    best, ba, bb = np.inf, -1, -1
+    for p in range(pa.shape[0]):
+        a, b = pa[p], pb[p]
+        d = math.sqrt((cw[a, 0] - cw[b, 0]) ** 2 + (cw[a, 1] - cw[b, 1]) ** 2
+                      + (cw[a, 2] - cw[b, 2]) ** 2) - cl_r[a] - cl_r[b]
+        if d >= threshold:
+            if d < best:
+                best, ba, bb = d, a, b
+            continue
+        for ia in range(starts[a], starts[a + 1]):
+            ka = order[ia]
+            for ib in range(starts[b], starts[b + 1]):
+                kb = order[ib]
+                g = math.sqrt((x[ka, 0] - x[kb, 0]) ** 2 + (x[ka, 1] - x[kb, 1]) ** 2
+                              + (x[ka, 2] - x[kb, 2]) ** 2) - radii[ka] - radii[kb]
+                if g < best:
+                    best, ba, bb = g, a, b
+    return best, ba, bb

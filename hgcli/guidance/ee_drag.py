@@ -1,0 +1,395 @@
+"""End-effector drag: the grasped point follows the hand, by damped least-squares IK.
+
+A hand that grasps the tool moves a Cartesian target (the grasped point plus the hand's
+displacement times the gain); every hand frame the whole chain takes one damped
+least-squares (DLS) step toward that target. Everything here is in the robot's base frame.
+
+Singularity handling (thresholds in :class:`EeDragConfig`, defaults measured on the KR 5):
+
+- **Damping** ``λ`` grows as the smallest singular value ``σ_min`` of the (unit-scaled)
+  Jacobian falls below ``sigma_damping``: ``λ² = λ_max² (1 − (σ_min / sigma_damping)²)``
+  (Nakamura & Hanafusa; Chiaverini). The joint step is bounded by ``|e| / (2 λ)`` there.
+- **Slow-down and stop** as MoveIt Servo does: the condition number ``κ = σ_max / σ_min``
+  is computed every step; when the commanded motion goes *toward* the singularity (it
+  raises ``κ`` along the last singular vector) and ``κ`` exceeds ``cond_slowdown`` the step
+  is scaled down linearly, reaching zero at ``cond_stop``. Motion away from the
+  singularity is never slowed, so the user can always back out.
+
+Angular rows of the Jacobian are multiplied by ``characteristic_length`` (m), so that
+linear and angular errors are compared in metres and the condition number does not depend
+on units. On a redundant chain (more joints than task rows) a null-space motion pushes the
+joints toward the middle of their ranges without moving the tool.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hgcli.errors import ConfigError
+from hgcli.robot.model import RobotModel
+
+F64 = NDArray[np.float64]
+Orientation = Literal["hold", "follow"]
+
+
+@dataclass(frozen=True)
+class EeDragConfig:
+    """Settings of end-effector drag (the ``[guide.ee]`` keys; SI units).
+
+    ``orientation``: ``hold`` keeps the tool orientation it had when the hand engaged;
+    ``follow`` turns it with the hand's rotation (times the gain).
+    ``max_error_m`` / ``max_error_rad``: how far the target may run ahead of the tool; beyond
+    that the grasp "slips" (the target is pulled back), so an unreachable target never
+    winds up an offset that would jump when it becomes reachable again.
+    """
+
+    orientation: Orientation = "hold"
+    damping_max: float = 0.05
+    sigma_damping: float = 0.08
+    cond_slowdown: float = 40.0
+    cond_stop: float = 120.0
+    characteristic_length: float = 0.5
+    iterations: int = 1
+    max_error_m: float = 0.05
+    max_error_rad: float = 0.3
+    nullspace_gain: float = 0.5
+    limit_margin_rad: float = 0.01
+
+    def validate(self) -> None:
+        positive = {"damping_max": self.damping_max, "sigma_damping": self.sigma_damping,
+                    "characteristic_length": self.characteristic_length,
+                    "max_error_m": self.max_error_m, "max_error_rad": self.max_error_rad}
+        for key, value in positive.items():
+            if not value > 0:
+                raise ConfigError(f"[guide] ee.{key} must be positive, got {value}")
+        if not 1.0 <= self.cond_slowdown < self.cond_stop:
+            raise ConfigError("[guide] ee.cond_slowdown must be at least 1 and below "
+                              f"ee.cond_stop, got {self.cond_slowdown} and {self.cond_stop}")
+        if self.iterations < 1:
+            raise ConfigError(f"[guide] ee.iterations must be at least 1, got {self.iterations}")
+        if self.nullspace_gain < 0 or self.limit_margin_rad < 0:
+            raise ConfigError("[guide] ee.nullspace_gain and ee.limit_margin_rad must not be "
+                              "negative")
+
+
+@dataclass(frozen=True)
+class EeStep:
+    """One DLS step: ``q`` (n,) the new joint target, ``scale`` the singularity slow-down
+    applied (1 none, 0 stopped), ``cond`` the condition number, ``sigma_min`` the smallest
+    singular value, ``damping`` λ, ``error_m`` the position error before the step (m), ``limited``
+    the joints that were held at a limit."""
+
+    q: F64
+    scale: float
+    cond: float
+    sigma_min: float
+    damping: float
+    error_m: float
+    limited: NDArray[np.bool_]
+
+
+def rotvec_from_matrix(r: F64) -> F64:
+    """Rotation vector (3,) of a rotation matrix (3, 3) (axis times angle, angle ≤ π)."""
+    cos = np.clip((np.trace(r) - 1.0) * 0.5, -1.0, 1.0)
+    angle = float(np.arccos(cos))
+    w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    if angle < 1e-7:
+        out: F64 = 0.5 * w
+        return out
+    if angle > np.pi - 1e-4:
+        # Near π the skew part vanishes: take the axis from the symmetric part.
+        k = int(np.argmax(np.diag(r)))
+        axis = (r[:, k] + r[k, :]) * 0.5
+        axis[k] = np.sqrt(max((r[k, k] + 1.0) * 0.5, 0.0))
+        axis /= np.linalg.norm(axis)
+        near_pi: F64 = axis * angle
+        return near_pi
+    general: F64 = w * (angle / (2.0 * np.sin(angle)))
+    return general
+
+
+def matrix_from_rotvec(v: F64) -> F64:
+    """Rotation matrix (3, 3) of a rotation vector (3,) (Rodrigues)."""
+    angle = float(np.linalg.norm(v))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = v / angle
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    out: F64 = np.eye(3) + np.sin(angle) * kx + (1.0 - np.cos(angle)) * (kx @ kx)
+    return out
+
+
+def matrix_from_quat(q: ArrayLike) -> F64:
+    """Rotation matrix (3, 3) of a unit quaternion x, y, z, w."""
+    x, y, z, w = np.asarray(q, np.float64) / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+class ChainKinematics:
+    """Forward kinematics of ONE configuration with few numpy calls.
+
+    ``RobotModel`` is vectorised over leading dimensions and pays for that in per-call
+    overhead; a per-frame solver needs one configuration at a time, and on this machine
+    each numpy call costs about 2 µs, so this builds all joint motions in one vectorised
+    Rodrigues step and chains them with one matmul per joint (same results as the model).
+    """
+
+    def __init__(self, robot: RobotModel) -> None:
+        self.robot = robot
+        self.n = robot.dof
+        self._origins = np.ascontiguousarray(robot.segment_origins)
+        k = robot.axes
+        self._axes = k
+        self._prismatic = robot.is_prismatic
+        kx = np.zeros((self.n, 3, 3))
+        kx[:, 0, 1], kx[:, 0, 2] = -k[:, 2], k[:, 1]
+        kx[:, 1, 0], kx[:, 1, 2] = k[:, 2], -k[:, 0]
+        kx[:, 2, 0], kx[:, 2, 1] = -k[:, 1], k[:, 0]
+        self._kx = kx
+        self._kk = kx @ kx
+        self._revolute = (~self._prismatic).astype(np.float64)
+        self._slide = np.where(self._prismatic[:, None], k, 0.0)
+        self._motion = np.zeros((self.n, 4, 4))
+        self._motion[:, :3, :3] = np.eye(3)
+        self._motion[:, 3, 3] = 1.0
+
+    def segments(self, q: F64) -> F64:
+        """segment2base (n + 1, 4, 4) at ``q`` (n,)."""
+        theta = q * self._revolute
+        m = self._motion.copy()
+        m[:, :3, :3] += (np.sin(theta)[:, None, None] * self._kx
+                         + (1.0 - np.cos(theta))[:, None, None] * self._kk)
+        m[:, :3, 3] = self._slide * q[:, None]
+        local = self._origins @ m
+        seg = np.empty((self.n + 1, 4, 4))
+        seg[0] = np.eye(4)
+        cur = seg[0]
+        for i in range(self.n):
+            cur = cur @ local[i]
+            seg[i + 1] = cur
+        return seg
+
+    def frames(self, q: F64) -> tuple[F64, F64, F64]:
+        """segment2base (n + 1, 4, 4), joint axis origins (n, 3) and unit directions (n, 3)
+        in the base frame, at ``q`` (n,)."""
+        seg = self.segments(q)
+        jf = seg[:-1] @ self._origins
+        dirs = (jf[:, :3, :3] @ self._axes[:, :, None])[:, :, 0]
+        return seg, jf[:, :3, 3], dirs
+
+
+def cross_rows(a: F64, b: F64) -> F64:
+    """Row-wise cross product of (k, 3) arrays (np.cross is slow for small arrays)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+class EeDrag:
+    """DLS differential IK that drags ``point_in_link`` of ``link`` (default: the tip).
+
+    Use: :meth:`engage` when a hand grasps, then :meth:`step` once per hand frame with the
+    hand's position (3,) and orientation (3, 3) in the base frame, :meth:`release` at the end.
+    """
+
+    def __init__(self, robot: RobotModel, cfg: EeDragConfig | None = None, *,
+                 link: str | None = None, point_in_link: ArrayLike | None = None) -> None:
+        self.robot = robot
+        self.cfg = cfg or EeDragConfig()
+        self.link = link or robot.tip_link
+        self.point = (np.zeros(3) if point_in_link is None
+                      else np.asarray(point_in_link, np.float64).reshape(3))
+        self._segment = robot.link_segment[self.link]
+        self._offset = robot.link_offset[self.link]
+        self.kin = ChainKinematics(robot)
+        self._axes = robot.axes
+        self._prismatic = robot.is_prismatic
+        self._active = np.arange(robot.dof) < self._segment
+        self._lin_rev = (~self._prismatic & self._active).astype(np.float64)[:, None]
+        self._lin_pri = (self._prismatic & self._active).astype(np.float64)[:, None]
+        self._lower = robot.lower + self.cfg.limit_margin_rad
+        self._upper = robot.upper - self.cfg.limit_margin_rad
+        self._mid = 0.5 * (robot.lower + robot.upper)
+        self._range = np.maximum(robot.upper - robot.lower, 1e-6)
+        self._w = np.array([1.0, 1.0, 1.0] + [self.cfg.characteristic_length] * 3)
+        self.target_p: F64 | None = None
+        self.target_r: F64 | None = None
+        self._hand_p: F64 | None = None
+        self._hand_r: F64 | None = None
+
+    # ---- kinematics in one pass --------------------------------------------------------
+    def pose_jacobian(self, q: F64) -> tuple[F64, F64, F64]:
+        """Grasped point (3,), link rotation (3, 3) and Jacobian (6, n) at ``q`` (n,)."""
+        seg, origins, dirs = self.kin.frames(q)
+        pose = seg[self._segment] @ self._offset
+        rot = pose[:3, :3]
+        p = rot @ self.point + pose[:3, 3]
+        jac = np.zeros((6, self.robot.dof))
+        jac[:3] = (cross_rows(dirs, p - origins) * self._lin_rev
+                   + dirs * self._lin_pri).T
+        jac[3:] = (dirs * self._lin_rev).T
+        return p, rot, jac
+
+    def point_at(self, q: ArrayLike) -> F64:
+        """The grasped point (3,) in the base frame at ``q`` (n,)."""
+        return self.pose_jacobian(np.asarray(q, np.float64))[0]
+
+    # ---- the drag --------------------------------------------------------------------
+    def engage(self, q: ArrayLike, hand_p: ArrayLike, hand_r: ArrayLike | None = None) -> None:
+        """Start a drag: the target is the grasped point and orientation at ``q``."""
+        p, r, _ = self.pose_jacobian(np.asarray(q, np.float64))
+        self.target_p, self.target_r = p.copy(), r.copy()
+        self._hand_p = np.asarray(hand_p, np.float64).copy()
+        self._hand_r = None if hand_r is None else np.asarray(hand_r, np.float64).copy()
+
+    def release(self) -> None:
+        self.target_p = self.target_r = self._hand_p = self._hand_r = None
+
+    @property
+    def engaged(self) -> bool:
+        return self.target_p is not None
+
+    def move_target(self, hand_p: ArrayLike, hand_r: ArrayLike | None, gain: float,
+                    p_now: F64, r_now: F64) -> None:
+        """Advance the target by the hand's displacement since the last frame times ``gain``."""
+        assert self.target_p is not None and self.target_r is not None and self._hand_p is not None
+        hp = np.asarray(hand_p, np.float64)
+        self.target_p = self.target_p + gain * (hp - self._hand_p)
+        self._hand_p = hp.copy()
+        if self.cfg.orientation == "follow" and hand_r is not None:
+            hr = np.asarray(hand_r, np.float64)
+            if self._hand_r is not None:
+                delta = rotvec_from_matrix(hr @ self._hand_r.T) * gain
+                self.target_r = matrix_from_rotvec(delta) @ self.target_r
+            self._hand_r = hr.copy()
+        # The grasp slips rather than winding up an offset the arm cannot follow.
+        lead = self.target_p - p_now
+        dist = float(np.linalg.norm(lead))
+        if dist > self.cfg.max_error_m:
+            self.target_p = p_now + lead * (self.cfg.max_error_m / dist)
+        rot_lead = rotvec_from_matrix(self.target_r @ r_now.T)
+        ang = float(np.linalg.norm(rot_lead))
+        if ang > self.cfg.max_error_rad:
+            self.target_r = matrix_from_rotvec(rot_lead * (self.cfg.max_error_rad / ang)) @ r_now
+
+    def step(self, q: ArrayLike, hand_p: ArrayLike | None = None,
+             hand_r: ArrayLike | None = None, *, gain: float = 1.0) -> EeStep:
+        """One hand frame: move the target with the hand (if given), then step toward it."""
+        qa = np.asarray(q, np.float64).copy()
+        p, r, jac = self.pose_jacobian(qa)
+        if hand_p is not None and self.engaged:
+            self.move_target(hand_p, hand_r, gain, p, r)
+        assert self.target_p is not None and self.target_r is not None, "engage() first"
+        return self.solve(qa, self.target_p, self.target_r, first=(p, r, jac))
+
+    def solve(self, q: F64, target_p: F64, target_r: F64 | None,
+              first: tuple[F64, F64, F64] | None = None) -> EeStep:
+        """DLS iterations from ``q`` toward ``target_p`` (3,) and ``target_r`` (3, 3) (None:
+        position only), with damping, slow-down, null-space motion and joint limits."""
+        cfg = self.cfg
+        qa = q.copy()
+        scale, cond, smin, lam = 1.0, 1.0, 1.0, 0.0
+        limited = np.zeros(self.robot.dof, bool)
+        for it in range(cfg.iterations):
+            p, r, jac = first if (it == 0 and first is not None) else self.pose_jacobian(qa)
+            err = np.zeros(6)
+            err[:3] = target_p - p
+            if it == 0:
+                error_m = float(np.sqrt(err[0] ** 2 + err[1] ** 2 + err[2] ** 2))
+            if target_r is not None:
+                err[3:] = rotvec_from_matrix(target_r @ r.T)
+            rows = slice(None) if target_r is not None else slice(0, 3)
+            jw = (self._w[:, None] * jac)[rows]
+            ew = (self._w * err)[rows]
+            dq, lam, cond, smin, toward = self._dls(jw, ew, limited, qa, rows)
+            if it == 0:
+                scale = self._singularity_scale(cond, toward)
+            dq *= scale
+            dq += self._nullspace(jw, qa, limited) * scale
+            q_new = qa + dq
+            over = (q_new < self._lower) | (q_new > self._upper)
+            if np.any(over & ~limited):
+                # Hold the joint at its limit and let the rest of the chain do the motion.
+                limited |= over
+                dq, lam, cond, smin, _ = self._dls(jw, ew, limited, qa, rows)
+                dq *= scale
+                q_new = qa + dq
+            qa = np.clip(q_new, np.minimum(self._lower, qa), np.maximum(self._upper, qa))
+            if scale == 0.0:
+                break
+        return EeStep(q=qa, scale=scale, cond=cond, sigma_min=smin, damping=lam,
+                      error_m=error_m, limited=limited)
+
+    def _dls(self, jw: F64, ew: F64, frozen: NDArray[np.bool_], q: F64, rows: slice
+             ) -> tuple[F64, float, float, float, bool]:
+        """Damped least squares: dq (n,), λ, condition number, σ_min, and whether ``ew``
+        points toward the singularity (only tested where κ is above the slow-down level)."""
+        mask = (~frozen & self._active)[None, :]
+        j = jw * mask
+        u, s, vt = np.linalg.svd(j, full_matrices=False)
+        smin, smax = float(s[-1]), float(s[0])
+        cond = smax / smin if smin > 1e-12 else float("inf")
+        sd = self.cfg.sigma_damping
+        lam2 = self.cfg.damping_max ** 2 * (1.0 - (smin / sd) ** 2) if smin < sd else 0.0
+        denom = s * s + lam2
+        coeff = np.divide(s, denom, out=np.zeros_like(s), where=denom > 1e-24)
+        dq = vt.T @ (coeff * (u.T @ ew))
+        toward = False
+        if cond > self.cfg.cond_slowdown:
+            toward = self._toward_singularity(q, u[:, -1], vt[-1], ew, cond, mask, rows)
+        return dq, float(np.sqrt(lam2)), cond, smin, toward
+
+    def _toward_singularity(self, q: F64, u_last: F64, v_last: F64, ew: F64, cond: float,
+                            mask: NDArray[np.bool_], rows: slice) -> bool:
+        """MoveIt Servo's rule: a small joint step along the last right singular vector
+        either raises or lowers κ; the task-space direction ``±u_last`` that raises it points
+        toward the singularity, and a command with a positive component along it is slowed."""
+        if not np.isfinite(cond):
+            return True
+        _, _, jac = self.pose_jacobian(q + 0.01 * v_last)
+        s2 = np.linalg.svd((self._w[:, None] * jac)[rows] * mask, compute_uv=False)
+        cond2 = s2[0] / s2[-1] if s2[-1] > 1e-12 else float("inf")
+        direction = u_last if cond2 > cond else -u_last
+        return bool(np.dot(direction, ew) > 0.0)
+
+    def _singularity_scale(self, cond: float, toward: bool) -> float:
+        lo, hi = self.cfg.cond_slowdown, self.cfg.cond_stop
+        if not toward or cond <= lo:
+            return 1.0
+        if cond >= hi:
+            return 0.0
+        return float((hi - cond) / (hi - lo))
+
+    def _nullspace(self, jw: F64, q: F64, frozen: NDArray[np.bool_]) -> F64:
+        """A step (n,) toward the middle of the joint ranges, projected into the null space
+        of the task Jacobian (exact pseudo-inverse projector): the tool does not move."""
+        n_free = int(np.sum(~frozen & self._active))
+        if self.cfg.nullspace_gain == 0.0 or n_free <= jw.shape[0]:
+            return np.zeros(self.robot.dof)
+        j = jw * (~frozen & self._active)[None, :]
+        _, s, vt = np.linalg.svd(j, full_matrices=True)
+        rank = int(np.sum(s > 1e-6 * max(s[0], 1e-12)))
+        null = vt[rank:]
+        # Zghal's joint-limit index H = Σ range² / (4 (u − q)(q − l)): 1 at mid-range,
+        # unbounded at a limit, so its gradient pushes hardest on the joint nearest a limit.
+        lo = np.maximum(q - self.robot.lower, 1e-6)
+        hi = np.maximum(self.robot.upper - q, 1e-6)
+        grad = self._range ** 2 * (hi - lo) / (4.0 * hi ** 2 * lo ** 2)
+        grad = grad * (~frozen & self._active)
+        step = null.T @ (null @ grad)
+        norm = float(np.linalg.norm(step))
+        # At most nullspace_gain × 0.01 rad per step: self-motion never outruns the drag.
+        limit = self.cfg.nullspace_gain * 0.01
+        if norm > limit:
+            step *= limit / norm
+        return np.asarray(step, np.float64)
