@@ -342,9 +342,38 @@ def guide(
 
 
 @app.command()
-def replay() -> None:
+def replay(
+    session: SessionArg,
+    save: Annotated[Path | None, typer.Option(
+        "--save", help="Write an .rrd here (default: SESSION/replay.rrd when neither "
+        "--connect nor --spawn is given).")] = None,
+    connect: Annotated[str | None, typer.Option(
+        "--connect", help="Stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy."
+        )] = None,
+    spawn: Annotated[bool, typer.Option("--spawn", help="Start a local rerun viewer and "
+                                        "stream to it.")] = False,
+    config: ConfigOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
     """Replay a session and its results into rerun (.rrd or a live viewer)."""
-    not_built("replay", 8)
+
+    def body() -> None:
+        from hgcli.config import load_section
+        from hgcli.console import print_json, stdout_console
+        from hgcli.io.config import ReplayConfig
+        from hgcli.io.rerun_replay import replay_session
+        from hgcli.io.tables import replay_lines
+
+        cfg = load_section(ReplayConfig, config, "replay")
+        result = replay_session(session, save=save, connect=connect, spawn=spawn, cfg=cfg)
+        if json_out:
+            print_json(result.to_dict())
+            return
+        console = stdout_console()
+        for line in replay_lines(result.to_dict()):
+            console.print(line, highlight=False)
+
+    guarded(body)
 
 
 SessionArg = Annotated[Path, typer.Argument(metavar="SESSION", help="Session folder.",

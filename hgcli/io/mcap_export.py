@@ -6,13 +6,13 @@ latched topics carry their transient-local QoS in the channel metadata, as rosba
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from hgcli.io.atomic import atomic_path
+from hgcli.io.files import make_readable
 from hgcli.io.messages import MessageFactory, Stream
 from hgcli.io.qos import offered_qos_yaml
 
@@ -56,12 +56,6 @@ def write_mcap(streams: Sequence[Stream], target: Path | str) -> Path:
             add(channels[w], log_time=t, data=streams[w].payloads[i], publish_time=t,
                 sequence=int(seq[w]))
         writer.finish()
-        _readable(tmp)
+        make_readable(tmp)
     return target
 
-
-def _readable(path: Path) -> None:
-    """Give a temporary file (created 0600) the permissions a normal new file gets."""
-    mask = os.umask(0)
-    os.umask(mask)
-    path.chmod(0o666 & ~mask)

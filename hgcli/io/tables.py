@@ -45,3 +45,21 @@ def export_tables(report: dict[str, Any]) -> list[Any]:
                         f"{v['t_ns'] / 1e9:.3f}", str(v["count"]))
         tables.append(bad)
     return tables
+
+
+def replay_lines(result: dict[str, Any]) -> list[str]:
+    """What a replay wrote or streamed, and how to open it."""
+    lines = []
+    if result["path"]:
+        lines.append(f"wrote {result['path']} ({_size(result['bytes'])}, "
+                     f"{result['seconds']['total']:.1f} s); open it with: rerun "
+                     f"{result['path']}")
+    if result["connect"]:
+        lines.append(f"streamed to {result['connect']}")
+    if result["spawned"]:
+        lines.append("streamed to a local viewer")
+    temporal = {k: v for k, v in result["rows"].items() if v}
+    lines.append(f"{len(result['rows'])} entities, {sum(temporal.values())} rows on the "
+                 "time line")
+    lines += [f"[yellow]warning:[/] {w}" for w in result["warnings"]]
+    return lines

@@ -21,6 +21,7 @@ from hgcli.session.artifacts import (
     save_registration,
     save_trajectory,
 )
+from hgcli.session.model import SpatialMesh
 from hgcli.session.store import save_session
 from tests.session.factory import tiny_session
 
@@ -30,6 +31,7 @@ AMP = np.array([0.3, 0.2, 0.25, 0.5, 0.4, 0.8])
 OMEGA = np.array([1.0, 1.5, 1.2, 2.0, 1.7, 2.5])
 PHASE = np.linspace(0.0, 1.0, 6)
 BASE2WORLD = xyz_yaw_to_transform(1.0, -0.5, 0.0, 0.3)
+SEED_JOINTS = np.array([0.0, -1.5707963, 1.5707963, 0.0, 0.5, 0.0])  # tiny_session's
 
 
 def known_motion(t_s: np.ndarray, scale: float = 1.0) -> tuple[np.ndarray, ...]:
@@ -61,11 +63,24 @@ def make_trajectory(duration_s: float = 2.0, rate_hz: float = 250.0, scale: floa
         robot_base2world=BASE2WORLD)
 
 
+def robot_scene(offset_m: float) -> SpatialMesh:
+    """The robot's collision mesh at the seed joints and pose, pushed out by ``offset_m``."""
+    from hgcli.robot.meshes import robot_mesh
+
+    mesh = robot_mesh(load_robot("kr5_arc"), SEED_JOINTS, BASE2WORLD)
+    verts = np.asarray(mesh.vertices) + offset_m * np.asarray(mesh.vertex_normals)
+    return SpatialMesh(verts, np.asarray(mesh.faces, np.int64))
+
+
 def make_session(root: Path, name: str = "s", duration_s: float = 2.0, rate_hz: float = 250.0,
-                 scale: float = 1.0, trajectory: bool = True) -> Path:
-    """A session dir with hands (30 Hz), a registration and (optionally) a trajectory."""
+                 scale: float = 1.0, trajectory: bool = True,
+                 scene_offset_m: float | None = None) -> Path:
+    """A session dir with hands (30 Hz), a registration and (optionally) a trajectory;
+    with ``scene_offset_m`` the spatial mesh is the robot itself, that far off its surface."""
     base = tiny_session(n=int(duration_s * 30), seed=1)
     session = replace(base, manifest=replace(base.manifest, name=name))
+    if scene_offset_m is not None:
+        session = replace(session, mesh=robot_scene(scene_offset_m))
     d = save_session(session, root / name)
     save_registration(d, Registration(robot_base2world=BASE2WORLD, method="test", success=True,
                                       metrics={"rms_m": 0.004}))
