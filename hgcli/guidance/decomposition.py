@@ -28,16 +28,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
+from hgcli.guidance._jit import jit
 from hgcli.robot.model import F64
 
 DONE_M = 1e-6          # remaining displacement below this is done
 MIN_LEVER_M = 1e-4     # a hand this close to a joint axis cannot turn it
 
 
-@njit(cache=True)
+@jit
 def matmul4(a: F64, b: F64, out: F64) -> None:
     """out = a @ b for 4x4 rigid transforms (out may not alias a or b)."""
     for i in range(3):
@@ -50,7 +50,7 @@ def matmul4(a: F64, b: F64, out: F64) -> None:
     out[3, 3] = 1.0
 
 
-@njit(cache=True)
+@jit
 def chain_frames(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_],
                  seg: F64, joint: F64, motion: F64) -> None:
     """Forward kinematics into caller buffers.
@@ -95,7 +95,7 @@ def chain_frames(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_],
         matmul4(joint[k], motion, seg[k + 1])
 
 
-@njit(cache=True)
+@jit
 def rotate_about(p: F64, o: F64, a0: float, a1: float, a2: float, angle: float) -> None:
     """Rotate point ``p`` (3,) in place about the axis through ``o`` along unit (a0, a1, a2)."""
     v0, v1, v2 = p[0] - o[0], p[1] - o[1], p[2] - o[2]
@@ -109,7 +109,7 @@ def rotate_about(p: F64, o: F64, a0: float, a1: float, a2: float, angle: float) 
     p[2] = o[2] + v2 * c + c2 * s + a2 * dot * (1.0 - c)
 
 
-@njit(cache=True)
+@jit
 def decompose(q: F64, p0: F64, p1: F64, first: int, last: int, passes: int,
               origins: F64, axes: F64, prismatic: NDArray[np.bool_], lower: F64, upper: F64,
               seg: F64, joint: F64, motion: F64) -> int:

@@ -31,9 +31,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
+from hgcli.guidance._jit import jit
 from hgcli.guidance.filters import dead_band_step, is_glitch, one_euro_step
 from hgcli.robot.model import F64
 from hgcli.session.model import INDEX_TIP, PALM, POSITION_VALID, THUMB_TIP
@@ -53,14 +53,14 @@ HI_SIZE = 6
 GATE_OK, GATE_INVALID, GATE_GLITCH, GATE_RESTART = 0, 1, 2, 3
 
 
-@njit(cache=True)
+@jit
 def _joint_valid(pos: NDArray[np.float32], flags: NDArray[np.uint8], j: int) -> bool:
     if (flags[j] & POSITION_VALID) == 0:
         return False
     return bool(np.isfinite(pos[j, 0]) and np.isfinite(pos[j, 1]) and np.isfinite(pos[j, 2]))
 
 
-@njit(cache=True)
+@jit
 def control_point(pos: NDArray[np.float32], flags: NDArray[np.uint8], cp: int,
                   world2base: F64, out: F64) -> bool:
     """The hand's control point in the base frame into ``out`` (3,); False if not valid.
@@ -87,7 +87,7 @@ def control_point(pos: NDArray[np.float32], flags: NDArray[np.uint8], cp: int,
     return True
 
 
-@njit(cache=True)
+@jit
 def pinch_distance(pos: NDArray[np.float32], flags: NDArray[np.uint8]) -> float:
     """Thumb tip to index tip distance of one hand (m), or NaN when either is not valid."""
     if not (_joint_valid(pos, flags, THUMB_TIP) and _joint_valid(pos, flags, INDEX_TIP)):
@@ -99,7 +99,7 @@ def pinch_distance(pos: NDArray[np.float32], flags: NDArray[np.uint8]) -> float:
     return math.sqrt(d)
 
 
-@njit(cache=True)
+@jit
 def gate_hand(t_ns: int, pos: NDArray[np.float32], flags: NDArray[np.uint8], hf: F64,
               hi: NDArray[np.int64], world2base: F64, cp: int, glitch_speed: float,
               min_cutoff: float, beta: float, d_cutoff: float, dead_band: float,
@@ -144,7 +144,7 @@ def gate_hand(t_ns: int, pos: NDArray[np.float32], flags: NDArray[np.uint8], hf:
     return GATE_OK
 
 
-@njit(cache=True)
+@jit
 def motion_order(link0: int, link1: int, zsegment: NDArray[np.int64], seq0: int,
                  seq1: int) -> tuple[int, int]:
     """Which hand moves first (the more proximal link; on one link, the earlier grip)."""

@@ -64,9 +64,11 @@ def fidelity(robot: RobotModel, zones: ZoneSet, base2world: F64, res: OfflineRes
     if ok.sum() < 2:
         return out
 
+    path = gt.target_path
+
     def target_at(shift_s: float) -> F64:
         ts = t[ok].astype(np.float64) - shift_s * 1e9
-        return np.stack([np.interp(ts, tt, gt.target_path[:, c]) for c in range(3)], axis=1)
+        return np.stack([np.interp(ts, tt, path[:, c]) for c in range(3)], axis=1)
 
     best = (np.inf, 0.0)
     for lag in np.arange(0.0, 1.0001, 0.01):

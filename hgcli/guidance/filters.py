@@ -20,18 +20,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from hgcli.guidance._jit import jit
 from hgcli.robot.model import F64
 
 
-@njit(cache=True, inline="always")
+@jit
 def smoothing_alpha(cutoff_hz: float, dt: float) -> float:
     """The exponential smoothing factor of a first-order low-pass at ``cutoff_hz``."""
     return 1.0 / (1.0 + 1.0 / (2.0 * math.pi * cutoff_hz * dt))
 
 
-@njit(cache=True)
+@jit
 def one_euro_step(x_hat: F64, dx_hat: F64, x: F64, dt: float, min_cutoff: float,
                   beta: float, d_cutoff: float) -> None:
     """Advance a One Euro filter by one sample ``x`` (3,), ``dt`` s after the last.
@@ -50,7 +50,7 @@ def one_euro_step(x_hat: F64, dx_hat: F64, x: F64, dt: float, min_cutoff: float,
         x_hat[i] += a * (x[i] - x_hat[i])
 
 
-@njit(cache=True)
+@jit
 def dead_band_step(anchor: F64, x: F64, width: float) -> None:
     """Drag ``anchor`` (3,) toward ``x`` (3,) so that it stays within ``width`` of it."""
     d0, d1, d2 = x[0] - anchor[0], x[1] - anchor[1], x[2] - anchor[2]
@@ -62,13 +62,13 @@ def dead_band_step(anchor: F64, x: F64, width: float) -> None:
         anchor[2] += k * d2
 
 
-@njit(cache=True, inline="always")
+@jit
 def is_glitch(previous: F64, current: F64, dt: float, max_speed: float) -> bool:
     """True when moving from ``previous`` to ``current`` (3,) in ``dt`` s is too fast."""
     d0 = current[0] - previous[0]
     d1 = current[1] - previous[1]
     d2 = current[2] - previous[2]
-    return d0 * d0 + d1 * d1 + d2 * d2 > (max_speed * dt) ** 2
+    return bool(d0 * d0 + d1 * d1 + d2 * d2 > (max_speed * dt) ** 2)
 
 
 def one_euro(t_s: F64, x: F64, min_cutoff: float, beta: float, d_cutoff: float) -> F64:

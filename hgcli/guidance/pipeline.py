@@ -135,7 +135,7 @@ def _speed_events(res: OfflineResult, link_speed: F64, cfg: GuideConfig) -> list
 def _summary(res: OfflineResult, events: list[Event], safety: dict[str, Any],
              cfg: GuideConfig, warnings: list[str]) -> dict[str, Any]:
     fr = res.frames
-    engaged = (fr.link >= 0).any(axis=1)
+    engaged: np.ndarray = np.asarray((fr.link >= 0).any(axis=1))
     counts = Counter(e.kind for e in events)
     duration = (float(fr.t_ns[-1] - fr.t_ns[0]) / 1e9) if len(fr.t_ns) > 1 else 0.0
     return {

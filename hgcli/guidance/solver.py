@@ -16,10 +16,10 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
-from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from hgcli.frames import invert
+from hgcli.guidance._jit import jit
 from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.decomposition import chain_frames, decompose
 from hgcli.guidance.engagement import (
@@ -127,7 +127,7 @@ class FrameBatch:
     events: list[Event] = field(default_factory=list)
 
 
-@njit(cache=True)
+@jit
 def _emit(ev: I64, count: I64, frame: int, kind: int, hand: int, arg: int) -> None:
     k = count[0]
     if k < ev.shape[0]:
@@ -135,7 +135,7 @@ def _emit(ev: I64, count: I64, frame: int, kind: int, hand: int, arg: int) -> No
         count[0] = k + 1
 
 
-@njit(cache=True)
+@jit
 def _finish_frame(i: int, q: F64, hf: F64, hi: I64, status: int, target: F64,
                   link: NDArray[np.int16], st: NDArray[np.int8], grasp: F64) -> None:
     """Write frame ``i``'s outputs and make the current points the previous ones."""
@@ -152,7 +152,7 @@ def _finish_frame(i: int, q: F64, hf: F64, hi: I64, status: int, target: F64,
     st[i] = status
 
 
-@njit(cache=True)
+@jit
 def run_frames(t_ns: I64, pos: F32, flags: U8, gains: F64, world2base: F64, q: F64, hf: F64,
                hi: I64, gs: I64, par: F64, origins: F64, axes: F64,
                prismatic: NDArray[np.bool_], lower: F64, upper: F64, zsegment: I64,

@@ -11,16 +11,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
+from hgcli.guidance._jit import jit
 from hgcli.guidance.decomposition import chain_frames
 from hgcli.robot.model import F64
 
 I64 = NDArray[np.int64]
 
 
-@njit(cache=True)
+@jit
 def max_point_speeds(q: F64, dq: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_],
                      points: F64, point_seg: I64) -> F64:
     """The speed of the fastest check point per sample: ``q``, ``dq`` (M, n) → (M,) m/s."""
@@ -70,7 +70,7 @@ def max_point_speeds(q: F64, dq: F64, origins: F64, axes: F64, prismatic: NDArra
 
 
 
-@njit(cache=True)
+@jit
 def direction_speed(q: F64, delta: F64, origins: F64, axes: F64,
                     prismatic: NDArray[np.bool_], points: F64, point_seg: I64) -> float:
     """The fastest check point's speed (m/s) for joint velocity ``delta`` (n,) at ``q`` (n,)."""

@@ -18,10 +18,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from hgcli.errors import GuidanceError
+from hgcli.guidance._jit import jit
 from hgcli.robot.model import F64, RobotModel
 
 I64 = NDArray[np.int64]
@@ -130,7 +130,7 @@ def build_zones(robot: RobotModel, margin: float) -> ZoneSet:
     )
 
 
-@njit(cache=True)
+@jit
 def inside_zone(p: F64, zone: int, seg: F64, zsegment: I64, normals: F64, offsets: F64,
                 start: I64, margin: float) -> bool:
     """Is base-frame point ``p`` (3,) in zone ``zone``, its planes pushed out by ``margin``?
@@ -148,7 +148,7 @@ def inside_zone(p: F64, zone: int, seg: F64, zsegment: I64, normals: F64, offset
     return True
 
 
-@njit(cache=True)
+@jit
 def zone_containing(p: F64, seg: F64, zsegment: I64, normals: F64, offsets: F64, start: I64,
                     margin: float) -> int:
     """The most distal zone holding base-frame point ``p`` (3,), or -1."""
