@@ -272,15 +272,247 @@ def ingest(
 
 
 @app.command()
-def simulate() -> None:
-    """Write a synthetic session of a robot cell, with ground truth."""
-    not_built("simulate", 4)
+def simulate(
+    out: Annotated[Path, typer.Argument(help="Session directory to write.", show_default=False)],
+    robot: Annotated[str | None, typer.Option(
+        help="Built-in robot name or URDF path. [default: kr5_arc]")] = None,
+    scenario: Annotated[str | None, typer.Option(
+        help="Built-in scenario: push-a1, push-a3-forearm, drag-tool, two-hands, dropouts, "
+             "stress. [default: push-a1]")] = None,
+    script: Annotated[Path | None, typer.Option(
+        help="TOML gesture script (docs/simulate.md); replaces --scenario.")] = None,
+    duration_s: Annotated[float | None, typer.Option(
+        help="Recording length, s (0 = the scenario's own). [default: 0]")] = None,
+    seed_rng: Annotated[int | None, typer.Option(
+        help="Seed of every random draw (same seed, same bytes). [default: 0]")] = None,
+    base_pose: Annotated[str | None, typer.Option(
+        help="True robot base pose 'x,y,z,yaw': m, m, m, deg. [default: 0,0,0,0]")] = None,
+    joints_deg: Annotated[str | None, typer.Option(
+        help="Joint state at seed time, comma-separated, deg (m for prismatic). "
+             "[default: KUKA home 0,-90,90,0,0,0]")] = None,
+    seed_error: Annotated[str | None, typer.Option(
+        help="Seed hologram error 'metres,degrees': offset in a random horizontal "
+             "direction, m, and yaw, deg. [default: 0.05,10]")] = None,
+    table: Annotated[bool | None, typer.Option(
+        "--table/--no-table", help="A table beside the robot. [default: on]")] = None,
+    table_distance_m: Annotated[float | None, typer.Option(
+        help="Gap between robot and table edge, m. [default: 0.3]")] = None,
+    table_size: Annotated[str | None, typer.Option(
+        help="Table 'length,depth,height', m. [default: 1.2,0.7,0.75]")] = None,
+    walls: Annotated[bool | None, typer.Option(
+        "--walls/--no-walls", help="Two walls behind and right of the robot. "
+             "[default: on]")] = None,
+    wall_distance_m: Annotated[float | None, typer.Option(
+        help="Distance from the robot base to each wall, m. [default: 1.6]")] = None,
+    clutter: Annotated[int | None, typer.Option(
+        help="Count of boxes on the floor and the table (count). [default: 3]")] = None,
+    tool: Annotated[bool | None, typer.Option(
+        "--tool/--no-tool", help="A welding torch on the flange that the robot model "
+             "lacks. [default: on]")] = None,
+    cables: Annotated[bool | None, typer.Option(
+        "--cables/--no-cables", help="A cable bundle along the arm that the model lacks. "
+             "[default: on]")] = None,
+    density: Annotated[str | None, typer.Option(
+        help="Spatial mesh density: big (1,240,000 triangles/m³, 256,000 samples), small "
+             "(1,000 triangles/m³, 16,000 samples) or custom. [default: small]")] = None,
+    triangles_per_m3: Annotated[float | None, typer.Option(
+        help="Requested triangles per m³ (HoloLens level of detail; 0 = preset). "
+             "[default: 0]")] = None,
+    samples: Annotated[int | None, typer.Option(
+        help="Points per mesh for registration, count (0 = preset). [default: 0]")] = None,
+    voxel_m: Annotated[float | None, typer.Option(
+        help="Re-meshing grid spacing, m (0 = from the density). [default: 0]")] = None,
+    min_voxel_m: Annotated[float | None, typer.Option(
+        help="Finest grid a headset resolves, m (clamps big). [default: 0.01]")] = None,
+    region_margin_m: Annotated[float | None, typer.Option(
+        help="Meshed space beyond the robot's reach, m. [default: 0.6]")] = None,
+    vertex_noise_m: Annotated[float | None, typer.Option(
+        help="Vertex noise, standard deviation per axis, m. [default: 0.004]")] = None,
+    outlier_fraction: Annotated[float | None, typer.Option(
+        help="Floating outlier triangles, fraction of the triangle count (0–0.5). "
+             "[default: 0.01]")] = None,
+    occlusion: Annotated[bool | None, typer.Option(
+        "--occlusion/--no-occlusion", help="Holes where no scan viewpoint saw the "
+             "surface. [default: on]")] = None,
+    scan_viewpoints: Annotated[int | None, typer.Option(
+        help="Head positions the cell was scanned from, count. [default: 12]")] = None,
+    scan_radius_m: Annotated[float | None, typer.Option(
+        help="Distance of the scan path from the robot base, m. [default: 2.0]")] = None,
+    scan_arc_deg: Annotated[float | None, typer.Option(
+        help="Arc of the scan path around the robot's front, deg. [default: 220]")] = None,
+    head_height_m: Annotated[float | None, typer.Option(
+        help="Headset height above the floor, m. [default: 1.65]")] = None,
+    depth_range_m: Annotated[float | None, typer.Option(
+        help="Farthest surface the depth camera meshes, m. [default: 3.5]")] = None,
+    hand_rate_hz: Annotated[float | None, typer.Option(
+        help="Hand and head tracking rate, Hz (30 or 60). [default: 30]")] = None,
+    hands: Annotated[int | None, typer.Option(
+        help="Tracked hands, count: 1 (right) or 2 (0 = the scenario's own). "
+             "[default: 0]")] = None,
+    control_point: Annotated[str | None, typer.Option(
+        help="Hand point placed on the grasped surface: palm, index_tip or pinch. "
+             "[default: palm]")] = None,
+    pinch: Annotated[bool | None, typer.Option(
+        "--pinch/--no-pinch", help="Pinch (thumb and index tips together) while in "
+             "contact. [default: off]")] = None,
+    grasp_offset_m: Annotated[float | None, typer.Option(
+        help="Control point's distance off the link surface, m. [default: 0.02]")] = None,
+    hand_noise_m: Annotated[float | None, typer.Option(
+        help="Slow hand-tracking error (drift), std per axis, m. [default: 0.008]")] = None,
+    hand_jitter_m: Annotated[float | None, typer.Option(
+        help="Frame-to-frame joint jitter, std per axis, m. [default: 0.002]")] = None,
+    hand_noise_tau_s: Annotated[float | None, typer.Option(
+        help="Correlation time of the slow error, s. [default: 0.8]")] = None,
+    latency_ms: Annotated[float | None, typer.Option(
+        help="Tracking latency: frame t shows the hand at t − latency, ms. "
+             "[default: 40]")] = None,
+    dropout_rate_per_min: Annotated[float | None, typer.Option(
+        help="Short dropouts per minute (away from the robot). [default: 2]")] = None,
+    dropout_short_s: Annotated[str | None, typer.Option(
+        help="Short dropout length range 'min,max', s. [default: 0.05,0.25]")] = None,
+    long_dropout_rate_per_min: Annotated[float | None, typer.Option(
+        help="Long dropouts per minute. [default: 0.3]")] = None,
+    dropout_long_s: Annotated[str | None, typer.Option(
+        help="Long dropout length range 'min,max', s. [default: 0.5,2]")] = None,
+    near_robot_factor: Annotated[float | None, typer.Option(
+        help="Dropout rate factor while a hand touches the robot (ratio). "
+             "[default: 3]")] = None,
+    dark_surface_factor: Annotated[float | None, typer.Option(
+        help="Further dropout factor on dark links: base, flange, tool (ratio). "
+             "[default: 3]")] = None,
+    glitch_rate_per_min: Annotated[float | None, typer.Option(
+        help="Glitch frames (the hand jumps) per minute. [default: 1]")] = None,
+    glitch_size_m: Annotated[float | None, typer.Option(
+        help="Typical glitch jump, m. [default: 0.15]")] = None,
+    invalid_joint_fraction: Annotated[float | None, typer.Option(
+        help="Share of single joints flagged invalid in tracked frames (fraction). "
+             "[default: 0.002]")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace OUT if it exists.")] = False,
+    config: ConfigOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Write a synthetic session of a robot cell, with ground truth.
+
+    A headset-like spatial mesh of the robot in a cell (floor, walls, a table, clutter,
+    a torch and cables the model lacks), OpenXR hands doing the scenario's gestures with
+    noise, latency, dropouts and glitches, and ground_truth.toml with the true base
+    pose, contacts, dropouts, joint trajectory and target path. Every parameter is also
+    a key of the [simulate] config section.
+    """
+    given: dict[str, Any] = {
+        "robot": robot, "scenario": scenario, "script": str(script) if script else None,
+        "duration_s": duration_s, "seed_rng": seed_rng, "table": table,
+        "table_distance_m": table_distance_m, "walls": walls,
+        "wall_distance_m": wall_distance_m, "clutter": clutter, "tool": tool,
+        "cables": cables, "density": density, "triangles_per_m3": triangles_per_m3,
+        "samples": samples, "voxel_m": voxel_m, "min_voxel_m": min_voxel_m,
+        "region_margin_m": region_margin_m, "vertex_noise_m": vertex_noise_m,
+        "outlier_fraction": outlier_fraction, "occlusion": occlusion,
+        "scan_viewpoints": scan_viewpoints, "scan_radius_m": scan_radius_m,
+        "scan_arc_deg": scan_arc_deg, "head_height_m": head_height_m,
+        "depth_range_m": depth_range_m, "hand_rate_hz": hand_rate_hz, "hands": hands,
+        "control_point": control_point, "pinch": pinch, "grasp_offset_m": grasp_offset_m,
+        "hand_noise_m": hand_noise_m, "hand_jitter_m": hand_jitter_m,
+        "hand_noise_tau_s": hand_noise_tau_s, "latency_ms": latency_ms,
+        "dropout_rate_per_min": dropout_rate_per_min,
+        "long_dropout_rate_per_min": long_dropout_rate_per_min,
+        "near_robot_factor": near_robot_factor, "dark_surface_factor": dark_surface_factor,
+        "glitch_rate_per_min": glitch_rate_per_min, "glitch_size_m": glitch_size_m,
+        "invalid_joint_fraction": invalid_joint_fraction,
+    }
+    for name, text, count in (("base_pose", base_pose, 4), ("seed_error", seed_error, 2),
+                              ("table_size", table_size, 3),
+                              ("dropout_short_s", dropout_short_s, 2),
+                              ("dropout_long_s", dropout_long_s, 2),
+                              ("joints_deg", joints_deg, 0)):
+        if text is not None:
+            values = parse_floats(text, "--" + name.replace("_", "-"))
+            if count and len(values) != count:
+                raise typer.BadParameter(f"--{name.replace('_', '-')} takes {count} "
+                                         f"comma-separated numbers, got {text!r}")
+            given[name] = values
+    argv = " ".join(["hgcli", *sys.argv[1:]]) if sys.argv and "simulate" in sys.argv else None
+
+    def body() -> None:
+        import time
+
+        from hgcli.config import load_section, replace_checked
+        from hgcli.console import print_json, stdout_console
+        from hgcli.sim import SimulateConfig
+        from hgcli.sim import simulate as run_simulate
+        from hgcli.sim.report import summary, summary_table
+
+        cfg = replace_checked(load_section(SimulateConfig, config, "simulate"), "simulate",
+                              **given)
+        t0 = time.perf_counter()
+        path = run_simulate(cfg, out, overwrite=force, created_by=argv)
+        info = summary(path, time.perf_counter() - t0)
+        if json_out:
+            print_json(info)
+        else:
+            stdout_console().print(summary_table(info))
+
+    guarded(body)
 
 
 @app.command()
-def register() -> None:
-    """Find the robot in the session's spatial mesh (robot_base2world)."""
-    not_built("register", 5)
+def register(
+    session: Annotated[Path, typer.Argument(metavar="SESSION", help="Session directory.",
+                                            show_default=False)],
+    method: Annotated[str | None, typer.Option(
+        "--method", help="seeded (ICP from the seed hologram), global (no seed needed) or "
+                         "auto (seeded, global when that fails). [default: auto]")] = None,
+    density: Annotated[str | None, typer.Option(
+        "--density", help="Samples drawn from the spatial mesh: big (256,000) or small "
+                          "(16,000), the paper's presets. [default: big]")] = None,
+    samples: Annotated[int | None, typer.Option(
+        "--samples", help="Explicit sample count (overrides --density).", min=1)] = None,
+    robot: Annotated[str | None, typer.Option(
+        "--robot", help="Robot to register instead of the session's: built-in name or URDF "
+                        "path (e.g. with real .stl/.dae meshes).")] = None,
+    package_path: PackagePathOpt = None,
+    config: ConfigOpt = None,
+    max_rms: Annotated[float | None, typer.Option(
+        "--max-rms", help="Fail (exit 1) when the paper's RMS metric exceeds this (m).")] = None,
+    min_fitness: Annotated[float | None, typer.Option(
+        "--min-fitness", help="Fail (exit 1) when fitness is below this (0..1) "
+                              "[default: 0.5].")] = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Find the robot in the session's spatial mesh (robot_base2world).
+
+    Writes registration.toml into the session (with the effective config); exits 1 when
+    the robot cannot be registered confidently or a --max-rms / --min-fitness gate fails.
+    """
+    if method is not None and method not in ("seeded", "global", "auto"):
+        raise typer.BadParameter(f"--method must be seeded, global or auto, got {method!r}")
+    if density is not None and density not in ("big", "small"):
+        raise typer.BadParameter(f"--density must be big or small, got {density!r}")
+
+    def body() -> None:
+        from hgcli.config import load_section, replace_checked
+        from hgcli.console import print_json, stderr_console, stdout_console
+        from hgcli.registration import RegisterConfig, register_session
+        from hgcli.registration.report import registration_dict, registration_table
+        from hgcli.session.artifacts import save_registration
+
+        cfg = load_section(RegisterConfig, config, "register")
+        cfg = replace_checked(cfg, "register", method=method, density=density,
+                              samples=samples, max_rms_m=max_rms, min_fitness=min_fitness)
+        model = _load(robot, package_path, None) if robot else None
+        reg = register_session(session, cfg, robot=model)
+        path = save_registration(session, reg)
+        if json_out:
+            print_json(registration_dict(reg, path=path))
+        else:
+            stdout_console().print(registration_table(reg, path=path))
+        if not reg.success:
+            reasons = "; ".join(reg.verdict.get("reasons", [])) or "the pose is not trusted"
+            stderr_console().print(f"[bold red]error:[/] could not register: {reasons}",
+                                   highlight=False, soft_wrap=True)
+            raise typer.Exit(code=1)
+
+    guarded(body)
 
 
 @app.command()

@@ -9,6 +9,7 @@ is wrong and how.
 from __future__ import annotations
 
 import hashlib
+import shutil
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -183,11 +184,16 @@ def validate_tracks(hands: HandTrack, head: HeadTrack, where: Path) -> None:
 
 
 def save_session(session: Session, out_dir: Path | str, *, overwrite: bool = False,
-                 extra_files: dict[str, bytes] | None = None) -> Path:
+                 extra_files: dict[str, bytes] | None = None,
+                 prewritten: dict[str, Path] | None = None) -> Path:
     """Write a session directory atomically and return its path.
 
     ``extra_files`` maps relative paths (e.g. ``ground_truth.toml``) to their bytes; they are
-    written in the same atomic step but not listed in the manifest.
+    written in the same atomic step but not listed in the manifest. ``prewritten`` maps
+    track array paths (e.g. ``hands/position.npy``) to ``.npy`` files already written (for
+    example chunk by chunk through ``np.lib.format.open_memmap``, so a long recording never
+    sits in memory whole); they are moved into the session instead of being written from
+    the session's arrays, which must be the same data (typically memory maps of them).
     """
     out = Path(out_dir)
     validate_tracks(session.hands, session.head, out)
@@ -203,8 +209,11 @@ def save_session(session: Session, out_dir: Path | str, *, overwrite: bool = Fal
             (tmp / group).mkdir()
             for key in arrays:
                 rel = f"{group}/{key}.npy"
-                np.save(tmp / rel, np.ascontiguousarray(getattr(track, key)),
-                        allow_pickle=False)
+                if prewritten and rel in prewritten:
+                    shutil.move(prewritten[rel], tmp / rel)
+                else:
+                    np.save(tmp / rel, np.ascontiguousarray(getattr(track, key)),
+                            allow_pickle=False)
                 files[f"{group}_{key}"] = {"path": rel}
         for entry in files.values():
             entry["sha256"] = sha256_file(tmp / entry["path"])

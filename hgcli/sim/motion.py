@@ -1,0 +1,340 @@
+"""The true motion of a scripted session: the robot's joints, the grasps, the person.
+
+``plan_motion`` turns a script into a :class:`Plan`: for every gesture the grasped point on
+its link (chosen where a palm can push the link the scripted way, at a height a standing
+person reaches, with room to stand), the joint motion it causes (a minimum-jerk change of
+one joint for a push; inverse kinematics along the path for a drag, verified within the
+joint limits), the hand pose at the grasp and where the person stands. Everything here is
+a function of time that can be evaluated for any chunk of frames, so a one-hour session
+never needs its whole timeline in memory.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hgcli.errors import SimulationError
+from hgcli.frames import invert
+from hgcli.robot import RobotModel
+from hgcli.sim.cell import Cell
+from hgcli.sim.config import SimulateConfig
+from hgcli.sim.scenarios import Gesture, Script
+
+F64 = NDArray[np.float64]
+STAND_OFF_M = 0.55       # person's distance from the grasped surface (horizontal)
+REST_HEIGHT_M = 1.05     # height of a resting hand
+REACH_Z = (0.3, 1.9)     # heights a standing person reaches comfortably
+UP = np.array([0.0, 0.0, 1.0])
+
+
+def minjerk(s: F64) -> F64:
+    """Minimum-jerk profile 10s³ − 15s⁴ + 6s⁵ of s clipped to [0, 1]."""
+    c = np.clip(s, 0.0, 1.0)
+    out: F64 = c * c * c * (10.0 - 15.0 * c + 6.0 * c * c)
+    return out
+
+
+@dataclass(frozen=True)
+class PlannedGesture:
+    """A gesture with its grasp and motion resolved.
+
+    ``grasp_link`` (3,) is the grasped surface point and ``normal_link`` (3,) its outward
+    normal, in the link's frame; ``control_link`` (3,) the hand's control point (off the
+    surface by the grasp offset), also in the link frame. ``contact_hand2world`` (4, 4) is
+    the hand frame at contact. ``drag_t`` (K,) s and ``drag_q`` (K, n) the inverse-kinematics
+    samples of a drag. ``station`` (3,) is where the person stands (floor).
+    """
+
+    gesture: Gesture
+    joint_index: int
+    delta: float
+    grasp_link: F64
+    normal_link: F64
+    control_link: F64
+    contact_hand2world: F64
+    contact_link2world: F64
+    station: F64
+    dark: bool
+    drag_t: F64 | None = None
+    drag_q: F64 | None = None
+
+
+@dataclass
+class Plan:
+    """The true timeline of a session (times in s from the first frame)."""
+
+    robot: RobotModel
+    base2world: F64
+    q0: F64
+    script: Script
+    gestures: list[PlannedGesture]
+    control_hand: F64            # (2, 3) control point per hand, hand frame (in contact)
+    stations: list[tuple[float, float, F64, F64]]  # (start, end, position, focus)
+
+    # ---- joints -----------------------------------------------------------------------
+    def joints_at(self, t: F64) -> F64:
+        """True joint values (N, n) at times t (N,) s."""
+        t = np.asarray(t, float)
+        q = np.broadcast_to(self.q0, (len(t), len(self.q0))).copy()
+        for pg in self.gestures:
+            _add_motion(q, t, pg)
+        return q
+
+    # ---- the person ---------------------------------------------------------------------
+    def person_at(self, t: F64) -> tuple[F64, F64]:
+        """Where the person stands (N, 3, floor) and what they look at (N, 3), at t (N,)."""
+        t = np.asarray(t, float)
+        st = self.stations
+        pos = np.empty((len(t), 3))
+        focus = np.empty((len(t), 3))
+        pos[:] = st[0][2]
+        focus[:] = st[0][3]
+        for k, (_start, end, p, f) in enumerate(st):
+            if k + 1 < len(st):
+                nxt_start, _, p2, f2 = st[k + 1]
+                walk0 = max(end, nxt_start - max(1.0, float(np.linalg.norm(p2 - p)) / 0.8))
+                walk0 = min(walk0, nxt_start)
+                dur = max(nxt_start - walk0, 1e-6)
+                a = minjerk((t - walk0) / dur)[:, None]
+                sel = t >= end
+                pos[sel] = (p + a * (p2 - p))[sel]
+                focus[sel] = (f + a * (f2 - f))[sel]
+        return pos, focus
+
+
+def _add_motion(q: F64, t: F64, pg: PlannedGesture) -> None:
+    g = pg.gesture
+    if g.kind == "push" and pg.joint_index >= 0:
+        q[:, pg.joint_index] += pg.delta * minjerk((t - g.move0_s) / max(g.move_s, 1e-9))
+    elif g.kind == "drag" and pg.drag_q is not None and pg.drag_t is not None:
+        for j in range(q.shape[1]):
+            q[:, j] += np.interp(t, pg.drag_t, pg.drag_q[:, j]) - pg.drag_q[0, j]
+
+
+# ---- grasp selection --------------------------------------------------------------------
+_SAMPLES: dict[tuple[str, str], tuple[F64, F64]] = {}
+
+
+def _surface_samples(robot: RobotModel, link: str) -> tuple[F64, F64]:
+    """(M, 3) points and outward normals on a link's visual surface, in the link frame."""
+    key = (str(robot.urdf_path), link)
+    if key not in _SAMPLES:
+        _SAMPLES[key] = _sample_link(robot, link)
+    return _SAMPLES[key]
+
+
+def _sample_link(robot: RobotModel, link: str) -> tuple[F64, F64]:
+    from hgcli.robot.meshes import link_mesh
+
+    mesh = link_mesh(robot, link, "visual")
+    if mesh is None:
+        raise SimulationError(f"link {link!r} of robot {robot.name!r} has no geometry to grasp")
+    tri = np.asarray(mesh.triangles)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    keep = area > 1e-12
+    tri, cross, area = tri[keep], cross[keep], area[keep]
+    rng = np.random.default_rng(12345)
+    m = 3000
+    face = rng.choice(len(area), m, p=area / area.sum())
+    u, v = rng.random(m), rng.random(m)
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    t = tri[face]
+    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    nrm = cross[face] / (2.0 * area[face][:, None])
+    return pts, nrm
+
+
+def _station_for(p: F64, n: F64, base_xy: F64) -> F64:
+    nh = n.copy()
+    nh[2] = 0.0
+    if np.linalg.norm(nh) < 0.3:
+        nh = p - np.array([base_xy[0], base_xy[1], p[2]])
+        nh[2] = 0.0
+    nh /= max(float(np.linalg.norm(nh)), 1e-9)
+    out: F64 = np.array([p[0], p[1], 0.0]) + STAND_OFF_M * nh
+    return out
+
+
+def _choose_grasp(plan_robot: RobotModel, cell: Cell, q: F64, g: Gesture, joint_index: int,
+                  sign: float, robot_pts_xy: F64) -> tuple[F64, F64, F64]:
+    """Grasp point and normal in the link frame, and the person's station (world)."""
+    pts_l, nrm_l = _surface_samples(plan_robot, g.link)
+    b2w = cell.robot_base2world
+    l2w = b2w @ plan_robot.link_pose(q, g.link)
+    p = pts_l @ l2w[:3, :3].T + l2w[:3, 3]
+    n = nrm_l @ l2w[:3, :3].T
+    if g.kind == "push" and joint_index >= 0:
+        origins, dirs = plan_robot.joint_axes_world(q)
+        o = b2w[:3, :3] @ origins[joint_index] + b2w[:3, 3]
+        a = b2w[:3, :3] @ dirs[joint_index]
+        if plan_robot.is_prismatic[joint_index]:
+            v = np.broadcast_to(sign * a, p.shape)
+        else:
+            v = sign * np.cross(a, p - o)
+        speed = np.linalg.norm(v, axis=1)
+        push = np.clip(-np.einsum("ij,ij->i", n, v) / np.maximum(speed, 1e-9), 0.0, 1.0)
+        score = speed * push ** 2
+    else:
+        score = np.sqrt(np.maximum(0.0, 1.0 - n[:, 2] ** 2)) + 1e-3
+    ok = (p[:, 2] >= REACH_Z[0]) & (p[:, 2] <= REACH_Z[1]) & (n[:, 2] > -0.3)
+    stations = np.array([_station_for(pi, ni, b2w[:2, 3]) for pi, ni in zip(p, n,
+                                                                          strict=True)])
+    probe = stations + np.array([0.0, 0.0, 1.0])
+    d_env, _ = cell.analytic_sdf(probe)
+    from scipy.spatial import cKDTree
+
+    d_rob, _ = cKDTree(robot_pts_xy).query(stations[:, :2])
+    clear = (d_env > 0.25) & (d_rob > 0.3)
+    for mask in (ok & clear, ok, np.ones(len(p), bool)):
+        cand = np.flatnonzero(mask & (score > 0))
+        if len(cand):
+            best = int(cand[np.argmax(score[cand])])
+            return pts_l[best], nrm_l[best], stations[best]
+    raise SimulationError(f"no place on {g.link} to grasp for gesture at {g.start_s} s")
+
+
+def _contact_pose(p: F64, n: F64, motion: F64, control_hand: F64, offset: float) -> F64:
+    """Hand frame at a grasp: palm towards the surface (hand z = outward normal), fingers
+    along the surface, pointing up where they can; control point ``offset`` off it."""
+    z = n / np.linalg.norm(n)
+    x = UP - (UP @ z) * z
+    if np.linalg.norm(x) < 0.3:
+        x = motion - (motion @ z) * z
+    if np.linalg.norm(x) < 1e-6:
+        x = np.cross(z, [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    out = np.eye(4)
+    out[:3, :3] = np.column_stack([x, y, z])
+    out[:3, 3] = p + offset * z - out[:3, :3] @ control_hand
+    return out
+
+
+def _drag_ik(robot: RobotModel, q_start: F64, link: str, point_link: F64,
+             path_base: F64, g: Gesture, rate_hz: float) -> tuple[F64, F64]:
+    """Joint samples that carry ``point_link`` along ``path_base`` (K, 3) offsets (base
+    frame) with the link's orientation kept. Raises when it leaves reach or limits."""
+    seg = np.linalg.norm(np.diff(path_base, axis=0), axis=1)
+    length = float(seg.sum())
+    k = max(2, int(np.ceil(g.move_s * rate_hz)) + 1)
+    ts = np.linspace(0.0, g.move_s, k)
+    s = minjerk(ts / max(g.move_s, 1e-9)) * length
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    offsets = np.stack([np.interp(s, cum, path_base[:, i]) for i in range(3)], axis=1)
+    pose0 = robot.link_pose(q_start, link)
+    p0 = pose0[:3, :3] @ point_link + pose0[:3, 3]
+    r0 = pose0[:3, :3]
+    q = q_start.copy()
+    out = np.empty((k, robot.dof))
+    for i in range(k):
+        target = p0 + offsets[i]
+        for _ in range(20):
+            pose = robot.link_pose(q, link)
+            p = pose[:3, :3] @ point_link + pose[:3, 3]
+            rerr = r0 @ pose[:3, :3].T
+            ang = np.array([rerr[2, 1] - rerr[1, 2], rerr[0, 2] - rerr[2, 0],
+                            rerr[1, 0] - rerr[0, 1]]) / 2.0
+            err = np.concatenate([target - p, ang])
+            if np.linalg.norm(err[:3]) < 1e-5 and np.linalg.norm(err[3:]) < 1e-5:
+                break
+            jac = robot.jacobian(q, point_link, link)
+            lam = 1e-3
+            q = q + jac.T @ np.linalg.solve(jac @ jac.T + lam * np.eye(6), err)
+        if np.linalg.norm(err[:3]) > 1e-3 or not robot.within_limits(q):
+            raise SimulationError(f"the drag at {g.start_s} s leaves the robot's reach or "
+                                  "joint limits", hint="shorten its path_m")
+        out[i] = q
+    return g.move0_s + ts, out
+
+
+def plan_motion(cfg: SimulateConfig, robot: RobotModel, cell: Cell, script: Script,
+                q0: F64, control_hand: F64) -> Plan:
+    """Resolve every gesture of ``script`` (see module docstring)."""
+    b2w = cell.robot_base2world
+    plan = Plan(robot, b2w, q0, script, [], control_hand, [])
+    robot_xy = np.concatenate([np.asarray(m.vertices)[:, :2]
+                               for m in cell.robot_meshes.values()])
+    for g in sorted(script.gestures, key=lambda g: g.start_s):
+        for other in plan.gestures:
+            og = other.gesture
+            moving = g.kind != "hold" and og.kind != "hold"
+            if moving and og.move0_s < g.move1_s and g.move0_s < og.move1_s and (
+                    g.kind == "drag" or og.kind == "drag"):
+                raise SimulationError(f"the drag at {min(g.start_s, og.start_s)} s overlaps "
+                                      "another motion", hint="move the gestures apart")
+        q_c = plan.joints_at(np.array([g.contact_s]))[0]
+        j = robot.joint_names.index(g.joint) if g.kind == "push" else -1
+        delta = float(np.radians(g.delta_deg)) if j >= 0 and not robot.is_prismatic[j] \
+            else g.delta_deg
+        pt, nr, station = _choose_grasp(robot, cell, q_c, g, j, 1.0 if delta >= 0 else -1.0,
+                                        robot_xy)
+        l2w = b2w @ robot.link_pose(q_c, g.link)
+        p = l2w[:3, :3] @ pt + l2w[:3, 3]
+        n = l2w[:3, :3] @ nr
+        contact = _contact_pose(p, n, UP, control_hand[g.hand], cfg.grasp_offset_m)
+        ctrl_world = contact[:3, :3] @ control_hand[g.hand] + contact[:3, 3]
+        ctrl_link = invert(l2w)[:3, :3] @ ctrl_world + invert(l2w)[:3, 3]
+        drag_t = drag_q = None
+        if g.kind == "drag":
+            path = np.asarray(g.path_m, float)
+            path_base = (path - path[0]) @ b2w[:3, :3]
+            q_m = plan.joints_at(np.array([g.move0_s]))[0]
+            drag_t, drag_q = _drag_ik(robot, q_m, g.link, ctrl_link, path_base, g,
+                                      max(cfg.hand_rate_hz, 30.0))
+        if j >= 0:
+            q_end = plan.joints_at(np.array([g.move1_s]))[0]
+            q_end[j] += delta
+            if not robot.within_limits(q_end):
+                raise SimulationError(f"the push at {g.start_s} s drives {g.joint} past its "
+                                      "limits", hint="change delta_deg or the seed joints")
+        plan.gestures.append(PlannedGesture(
+            gesture=g, joint_index=j, delta=delta, grasp_link=pt, normal_link=nr,
+            control_link=ctrl_link, contact_hand2world=contact, contact_link2world=l2w,
+            station=station, dark=g.link in cell.dark_links or (
+                g.kind == "drag" and cfg.tool), drag_t=drag_t, drag_q=drag_q))
+    plan.stations = _stations(plan, cell)
+    return plan
+
+
+def _stations(plan: Plan, cell: Cell) -> list[tuple[float, float, F64, F64]]:
+    """Where the person stands while gestures overlap in time, and what they look at."""
+    b2w = cell.robot_base2world
+    centre = b2w[:3, 3] + np.array([0.0, 0.0, 0.8])
+    groups: list[list[PlannedGesture]] = []
+    for pg in sorted(plan.gestures, key=lambda x: x.gesture.start_s):
+        if groups and pg.gesture.start_s < max(x.gesture.end_s for x in groups[-1]):
+            groups[-1].append(pg)
+        else:
+            groups.append([pg])
+    out = []
+    for grp in groups:
+        pos = np.mean([x.station for x in grp], axis=0)
+        focus = np.mean([x.contact_hand2world[:3, 3] for x in grp], axis=0)
+        out.append((min(x.gesture.start_s for x in grp), max(x.gesture.end_s for x in grp),
+                    pos, focus))
+    if not out:
+        front = b2w[:3, :3] @ np.array([1.4, -0.3, 0.0]) + b2w[:3, 3]
+        front[2] = 0.0
+        out.append((0.0, plan.script.duration_s, front, centre))
+    return out
+
+
+def info(plan: Plan) -> dict[str, Any]:
+    """Plain description of the plan for the ground truth's parameters."""
+    return {
+        "gestures": [{
+            "kind": pg.gesture.kind, "hand": pg.gesture.hand, "link": pg.gesture.link,
+            "joint": pg.gesture.joint, "delta": pg.delta,
+            "start_s": pg.gesture.start_s, "contact_s": pg.gesture.contact_s,
+            "move0_s": pg.gesture.move0_s, "move1_s": pg.gesture.move1_s,
+            "release_s": pg.gesture.release_s, "end_s": pg.gesture.end_s,
+            "grasp_point_in_link": pg.grasp_link, "grasp_normal_in_link": pg.normal_link,
+            "control_point_in_link": pg.control_link, "dark_surface": pg.dark,
+        } for pg in plan.gestures],
+    }
