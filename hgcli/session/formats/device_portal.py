@@ -5,12 +5,14 @@ Several ``o Object.N`` blocks, one per spatial surface, each with ``v x y z`` ve
 so far). Metres, HoloLens world frame (right-handed, +y up). The surfaces are merged into
 one mesh; normals are dropped (the mesh's winding defines its faces).
 
-The parser classifies lines once and converts each kind in bulk; Python touches every line
-only to split it, which keeps a million-triangle export to about a second.
+The parser classifies lines with numpy and converts all vertex and all face lines in one
+numpy call each; only files that need it (polygons, mixed face styles, or an error to
+place) take a line-by-line path.
 """
 
 from __future__ import annotations
 
+import io
 import re
 from pathlib import Path
 
@@ -23,7 +25,7 @@ from hgcli.session.formats.base import (
     ReadOptions,
     Recording,
     fail,
-    read_text,
+    read_bytes,
 )
 
 _OBJECT = re.compile(rb"^o Object\.?\d*\s*$", re.MULTILINE)
@@ -39,17 +41,87 @@ def sniff(head: bytes, path: Path) -> bool:
     return face is None or face.group(2) is None or face.group(2).startswith(b"//")
 
 
-def parse_obj(path: Path, text: str) -> RawMesh:
-    """Vertices, faces (fan-triangulated) and the object count of an OBJ text."""
-    lines = text.splitlines()
-    v_idx = [i for i, line in enumerate(lines) if line.startswith("v ")]
-    f_idx = [i for i, line in enumerate(lines) if line.startswith("f ")]
-    objects = sum(1 for line in lines if line.startswith("o "))
-    verts = _vertices(path, lines, v_idx)
-    faces = _faces(path, lines, v_idx, f_idx, len(verts))
-    line_of_vertex = np.asarray(v_idx, np.int64) + 1
-    return RawMesh(vertices=verts, faces=faces, parts=max(objects, 1),
-                   where=Locator("line", line_of_vertex))
+def _line_kinds(data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Line starts and ends (byte offsets), the 0-based indices of the ``v`` and ``f``
+    lines, and the count of ``o`` lines."""
+    buf = np.frombuffer(data, np.uint8)
+    newlines = np.flatnonzero(buf == 10)
+    starts = np.concatenate([[0], newlines + 1])
+    ends = np.concatenate([newlines, [len(buf)]])
+    keep = starts < len(buf) - 1
+    starts, ends = starts[keep], ends[keep]
+    first, second = buf[starts], buf[starts + 1]
+    blank = second == 32
+    v_idx = np.flatnonzero((first == ord("v")) & blank)
+    f_idx = np.flatnonzero((first == ord("f")) & blank)
+    objects = int(np.count_nonzero((first == ord("o")) & blank))
+    return starts, ends, v_idx, f_idx, objects
+
+
+def _blocks(data: bytes, starts: np.ndarray, ends: np.ndarray, idx: np.ndarray) -> bytes:
+    """The lines ``idx`` joined, copied as runs of consecutive lines (a few big slices)."""
+    if len(idx) == 0:
+        return b""
+    cut = np.flatnonzero(np.diff(idx) != 1) + 1
+    first = np.concatenate([[0], cut])
+    last = np.concatenate([cut, [len(idx)]]) - 1
+    return b"\n".join(data[starts[idx[a]]:ends[idx[b]]] for a, b in zip(first, last, strict=True))
+
+
+def _fast(data: bytes, starts: np.ndarray, ends: np.ndarray, v_idx: np.ndarray,
+          f_idx: np.ndarray) -> RawMesh | None:
+    """The common case in bulk: ``v x y z`` lines and triangles written alike (``a``,
+    ``a//a``, ``a/b/c``), single-spaced. None when the file needs the line-by-line path."""
+    vtext = _blocks(data, starts, ends, v_idx)
+    ftext = _blocks(data, starts, ends, f_idx)
+    nv, nf = len(v_idx), len(f_idx)
+    # Single spaces only: then the space count proves three values per line (no quads).
+    if not nv or not nf or vtext.count(b" ") != 3 * nv or ftext.count(b" ") != 3 * nf:
+        return None
+    spec = ftext[2:].split(None, 1)[0]
+    parts = len([x for x in spec.split(b"/") if x])
+    try:
+        verts = np.loadtxt(io.BytesIO(vtext), dtype=np.float64, ndmin=2, comments=None,
+                           usecols=(1, 2, 3))
+        faces = np.loadtxt(io.BytesIO(ftext.replace(b"/", b" ")), dtype=np.int64, ndmin=2,
+                           comments=None, usecols=(1, 1 + parts, 1 + 2 * parts))
+    except (ValueError, OverflowError, IndexError):
+        return None
+    if verts.shape != (nv, 3) or faces.shape != (nf, 3):
+        return None
+    before = np.searchsorted(v_idx, f_idx)
+    faces = np.where(faces < 0, before[:, None] + faces, faces - 1)
+    return RawMesh(vertices=verts, faces=faces, where=Locator("line", v_idx + 1))
+
+
+def parse_obj(path: Path, data: bytes) -> RawMesh:
+    """Vertices, faces (fan-triangulated) and the object count of an OBJ file's bytes."""
+    starts, ends, v_lines, f_lines, objects = _line_kinds(data)
+    mesh = _fast(data, starts, ends, v_lines, f_lines)
+    if mesh is None:
+        lines = _decode(path, data).splitlines()
+        v_idx = [i for i, line in enumerate(lines) if line.startswith("v ")]
+        f_idx = [i for i, line in enumerate(lines) if line.startswith("f ")]
+        verts = _vertices(path, lines, v_idx)
+        mesh = RawMesh(vertices=verts, faces=_faces(path, lines, v_idx, f_idx, len(verts)),
+                       where=Locator("line", np.asarray(v_idx, np.int64) + 1))
+    bad = np.flatnonzero((mesh.faces < 0).any(axis=1) | (mesh.faces >= len(mesh.vertices)).any(
+        axis=1))
+    if len(bad):
+        k = int(bad[0])
+        row = mesh.faces[k]
+        v = int(row[(row < 0) | (row >= len(mesh.vertices))][0]) + 1
+        raise fail(path, f"face refers to vertex {v}, but the file has {len(mesh.vertices)} "
+                   "vertices", f"line {int(f_lines[k]) + 1}" if k < len(f_lines) else None)
+    return RawMesh(vertices=mesh.vertices, faces=mesh.faces, parts=max(objects, 1),
+                   where=mesh.where)
+
+
+def _decode(path: Path, data: bytes) -> str:
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise fail(path, "is not UTF-8 text", f"byte {err.start}") from None
 
 
 def _vertices(path: Path, lines: list[str], v_idx: list[int]) -> np.ndarray:
@@ -106,7 +178,7 @@ def _faces(path: Path, lines: list[str], v_idx: list[int], f_idx: list[int],
 
 
 def read(path: Path, options: ReadOptions) -> Recording:
-    mesh = parse_obj(path, read_text(path))
+    mesh = parse_obj(path, read_bytes(path))
     return Recording(source_frame="yup_rh", units_m=1.0, mesh=mesh,
                      details={"objects": mesh.parts})
 

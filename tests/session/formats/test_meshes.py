@@ -123,3 +123,24 @@ def test_forced_format_and_unrecognised(tmp_path: Path, hands_file: Path) -> Non
         ingest([junk, src], IngestConfig(), tmp_path / "t")
     with pytest.raises(IngestError, match=r"unknown format 'nope'"):
         ingest([InputFile(src, "nope")], IngestConfig(), tmp_path / "t")
+
+
+@pytest.mark.parametrize("newline", ["\n", "\r\n"])
+def test_obj_polygons_relative_indices_and_crlf(tmp_path: Path, hands_file: Path,
+                                                newline: str) -> None:
+    # A unit square as one quad with relative indices, then a triangle: fan-triangulated.
+    text = newline.join(["o Object.1", "v 0 0 0", "v 1 0 0", "v 1 0 -1", "v 0 0 -1",
+                         "f -4//-4 -3//-3 -2//-2 -1//-1", "o Object.2", "v 0 1 0",
+                         "v 1 1 0", "v 0 1 -1", "f 5//5 6//6 7//7", ""])
+    src = tmp_path / "poly.obj"
+    src.write_bytes(text.encode())
+    mesh = load_session(ingest([src, hands_file], IngestConfig(), tmp_path / "s")
+                        .session_dir).mesh
+    assert len(mesh.faces) == 3
+    # y-up (x, y, z) -> (-z, -x, y): the square lies in world z = 0, x in [0, 1], y in [-1, 0].
+    np.testing.assert_allclose(mesh.vertices[mesh.faces[0]], [[0, 0, 0], [0, -1, 0],
+                                                              [1, -1, 0]], atol=1e-12)
+    np.testing.assert_allclose(mesh.vertices[mesh.faces[1]], [[0, 0, 0], [1, -1, 0],
+                                                              [1, 0, 0]], atol=1e-12)
+    np.testing.assert_allclose(mesh.vertices[mesh.faces[2]], [[0, 0, 1], [0, -1, 1],
+                                                              [1, 0, 1]], atol=1e-12)
