@@ -1,0 +1,128 @@
+"""Cleaning the scene cloud before registration: crop, voxel grid, outliers, floor, normals.
+
+Each step takes and returns a :class:`~hgcli.registration.sampling.Cloud`; which steps run,
+and with which parameters, is the ``[register]`` config's business (pipeline.py).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hgcli.frames import F64
+from hgcli.registration.sampling import Cloud
+
+
+def to_o3d(cloud: Cloud) -> Any:
+    """An open3d PointCloud with the cloud's points (and normals)."""
+    import open3d as o3d
+
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud.points))
+    if cloud.normals is not None:
+        pc.normals = o3d.utility.Vector3dVector(cloud.normals)
+    return pc
+
+
+def from_o3d(pc: Any) -> Cloud:
+    """A Cloud from an open3d PointCloud (normals kept when present)."""
+    points = np.asarray(pc.points, dtype=np.float64)
+    normals = np.asarray(pc.normals, dtype=np.float64) if pc.has_normals() else None
+    return Cloud(points, normals)
+
+
+def crop_sphere(cloud: Cloud, center: ArrayLike, radius: float) -> Cloud:
+    """The points within ``radius`` (m) of ``center`` (3,)."""
+    c = np.asarray(center, dtype=np.float64)
+    d2 = np.einsum("ij,ij->i", cloud.points - c, cloud.points - c)
+    return cloud.select(d2 <= radius * radius)
+
+
+def voxel_downsample(cloud: Cloud, size: float) -> Cloud:
+    """One point per ``size`` (m) voxel: the mean of its points (normals averaged, unit)."""
+    if len(cloud) == 0:
+        return cloud
+    out = from_o3d(to_o3d(cloud).voxel_down_sample(size))
+    if out.normals is not None:
+        norm = np.linalg.norm(out.normals, axis=1, keepdims=True)
+        out = Cloud(out.points, out.normals / np.maximum(norm, 1e-12))
+    return out
+
+
+def remove_statistical_outliers(cloud: Cloud, neighbors: int, std_ratio: float) -> Cloud:
+    """Drop points whose mean distance to ``neighbors`` nearest is > mean + ratio * std.
+
+    The rule of PCL's and open3d's StatisticalOutlierRemoval, on a scipy KD-tree queried
+    on both cores (faster here than open3d's single-threaded filter).
+    """
+    from scipy.spatial import cKDTree
+
+    if len(cloud) <= neighbors:
+        return cloud
+    dist, _ = cKDTree(cloud.points).query(cloud.points, k=neighbors + 1, workers=2)
+    mean = dist[:, 1:].mean(axis=1)
+    keep = mean <= mean.mean() + std_ratio * mean.std()
+    return cloud.select(keep)
+
+
+def estimate_normals(cloud: Cloud, radius: float, max_nn: int) -> Cloud:
+    """Normals from local PCA; oriented like the cloud's previous normals where it had them."""
+    import open3d as o3d
+
+    if len(cloud) < 3:
+        return cloud
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud.points))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=max_nn))
+    normals = np.asarray(pc.normals, dtype=np.float64)
+    if cloud.normals is not None:
+        # PCA normals have no sign: take the side the mesh faces said was outside
+        flip = np.einsum("ij,ij->i", normals, cloud.normals) < 0
+        normals[flip] *= -1.0
+    return Cloud(cloud.points, normals, cloud.link)
+
+
+def fit_plane(points: F64, distance: float, *, iterations: int = 200,
+              seed: int = 0) -> tuple[F64, NDArray[np.bool_]]:
+    """RANSAC plane (a, b, c, d) with unit normal, and the inlier mask (N,) of ``points``."""
+    import open3d as o3d
+
+    o3d.utility.random.seed(seed)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    model, inliers = pc.segment_plane(distance_threshold=distance, ransac_n=3,
+                                      num_iterations=iterations)
+    plane = np.asarray(model, dtype=np.float64)
+    plane /= np.linalg.norm(plane[:3])
+    mask = np.zeros(len(points), dtype=bool)
+    mask[np.asarray(inliers, dtype=np.intp)] = True
+    return plane, mask
+
+
+def find_floor(cloud: Cloud, base_z: float, distance: float, *, max_tilt_deg: float = 10.0,
+               max_offset_m: float = 0.2, seed: int = 0) -> F64 | None:
+    """The floor plane (a, b, c, d; normal up) near height ``base_z``, or None.
+
+    Only points lower than the seed base + 15 cm are searched: the floor is the large
+    horizontal plane under the robot, not a table top beside it.
+    """
+    low = cloud.points[cloud.points[:, 2] < base_z + 0.15]
+    if len(low) < 100:
+        return None
+    # a few thousand points define a plane as well as all of them, at a fraction of the cost
+    if len(low) > 4000:
+        low = low[np.random.default_rng(seed).choice(len(low), 4000, replace=False)]
+    plane, mask = fit_plane(low, distance, seed=seed)
+    if plane[2] < 0:
+        plane = -plane
+    tilt = np.degrees(np.arccos(np.clip(plane[2], -1.0, 1.0)))
+    height = -plane[3] / plane[2]
+    if tilt > max_tilt_deg or abs(height - base_z) > max_offset_m or mask.sum() < 0.1 * len(low):
+        return None
+    return plane
+
+
+def remove_plane(cloud: Cloud, plane: ArrayLike, distance: float) -> Cloud:
+    """Drop the points within ``distance`` (m) of the plane or below it (a, b, c, d)."""
+    pl = np.asarray(plane, dtype=np.float64)
+    signed = cloud.points @ pl[:3] + pl[3]
+    return cloud.select(signed > distance)

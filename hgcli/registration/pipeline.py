@@ -1,0 +1,259 @@
+"""The register stage: spatial mesh + robot model + seed → ``robot_base2world``, scored.
+
+Steps (each timed, each optional per the ``[register]`` config): sample the spatial mesh,
+sample the model at the seed joints, crop around the seed, voxel grid, statistical outliers,
+MLS, floor removal, normals; then seeded coarse-to-fine ICP (``seeded``), global search
+(``global``) or seeded with a global fallback when the seeded verdict fails (``auto``); then
+the quality assessment.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from hgcli.config import config_to_dict
+from hgcli.errors import RegistrationError
+from hgcli.frames import F64, check_transform
+from hgcli.registration import cleaning
+from hgcli.registration.config import RegisterConfig
+from hgcli.registration.quality import assess, ground_truth_error
+from hgcli.registration.sampling import Cloud, model_cloud, robot_extent, sample_mesh
+from hgcli.registration.seeded import Candidate, build_levels, distinct, refine, seeded_starts
+from hgcli.session.artifacts import Registration
+
+if TYPE_CHECKING:
+    from hgcli.robot.model import RobotModel
+    from hgcli.session.model import SpatialMesh
+
+T = TypeVar("T")
+
+
+class Timer:
+    """Seconds per named step, accumulated."""
+
+    def __init__(self) -> None:
+        self.times: dict[str, float] = {}
+
+    @contextmanager
+    def step(self, name: str) -> Iterator[None]:
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - start
+
+    def run(self, name: str, fn: Callable[[], T]) -> T:
+        with self.step(name):
+            return fn()
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """The cleaned scene (with normals), the model cloud and the crop that made them.
+
+    ``spacing`` is the scene's typical point spacing (m, median nearest-neighbour distance):
+    with the paper's ``small`` density it is centimetres, and gates scale with it.
+    """
+
+    scene: Cloud
+    raw_scene: Cloud
+    model: Cloud
+    center: F64
+    radius: float
+    floor: F64 | None
+    spacing: float
+
+
+def scene_spacing(points: F64, *, sample: int = 3000, seed: int = 0) -> float:
+    """Median distance (m) from a point to its nearest neighbour (on a subsample)."""
+    from scipy.spatial import cKDTree
+
+    if len(points) < 2:
+        return float("inf")
+    rng = np.random.default_rng(seed)
+    probe = points[rng.choice(len(points), min(sample, len(points)), replace=False)]
+    dist, _ = cKDTree(points).query(probe, k=2, workers=2)
+    return float(np.median(dist[:, 1]))
+
+
+def prepare(mesh: SpatialMesh, robot: RobotModel, joints: ArrayLike,
+            seed_base2world: F64 | None, cfg: RegisterConfig, timer: Timer, *,
+            extra_margin: float = 0.0) -> Prepared:
+    """Sample, crop and clean the scene; sample the model (steps per config).
+
+    The crop is a sphere around the seed of the robot's extent at the seed joints plus
+    ``crop_margin_m`` (+ ``extra_margin``: global registration looks further, the seed may
+    be far off). Without a seed the whole mesh is used.
+    """
+    model = timer.run("model", lambda: model_cloud(
+        robot, joints, cfg.model_samples, kind=cfg.model_kind,
+        drop_down_facing=cfg.model_drop_down_facing, drop_hidden=cfg.model_drop_hidden,
+        seed=cfg.rng_seed))
+    radius = (cfg.crop_radius_m or robot_extent(model) + cfg.crop_margin_m) + extra_margin
+    cropping = cfg.crop and seed_base2world is not None
+    center = seed_base2world[:3, 3].copy() if seed_base2world is not None else None
+    raw = timer.run("sample", lambda: sample_mesh(
+        mesh, cfg.sample_count, seed=cfg.rng_seed, center=center if cropping else None,
+        radius=radius))
+    scene = raw
+    with timer.step("clean"):
+        if cropping:
+            assert center is not None
+            scene = cleaning.crop_sphere(scene, center, radius)
+            if len(scene) < 50:
+                raise RegistrationError(
+                    f"only {len(scene)} scene points within {radius:.2f} m of the seed at "
+                    f"({center[0]:.2f}, {center[1]:.2f}, {center[2]:.2f})",
+                    hint="the seed is far from the scanned surface: check the seed pose, or "
+                         "use --method global")
+        if center is None:
+            center = np.median(raw.points, axis=0)
+        floor = None
+        if cfg.remove_floor:
+            # the floor is most of a crop: drop it first, every later step gets cheaper
+            base_z = float(center[2]) if seed_base2world is not None else float(
+                np.percentile(scene.points[:, 2], 2))
+            floor = cleaning.find_floor(scene, base_z, cfg.floor_distance_m, seed=cfg.rng_seed)
+            if floor is not None:
+                scene = cleaning.remove_plane(scene, floor, cfg.floor_distance_m)
+        if cfg.voxel:
+            scene = cleaning.voxel_downsample(scene, cfg.voxel_size_m)
+        if cfg.outliers:
+            scene = cleaning.remove_statistical_outliers(scene, cfg.outlier_neighbors,
+                                                         cfg.outlier_std_ratio)
+    if len(scene) < 50:
+        raise RegistrationError(f"only {len(scene)} scene points are left after cleaning",
+                                hint="the mesh holds nothing but floor near the seed")
+    spacing = scene_spacing(scene.points, seed=cfg.rng_seed)
+    if cfg.mls:
+        from hgcli.registration.mls import mls_resample
+
+        radius_mls = max(cfg.mls_radius_m, 2.0 * spacing)
+        scene = timer.run("mls", lambda: mls_resample(scene, radius_mls, order=cfg.mls_order,
+                                                      min_neighbors=cfg.mls_min_neighbors))
+    with timer.step("normals"):
+        scene = cleaning.estimate_normals(scene, max(cfg.normals_radius_m, 3.0 * spacing),
+                                          cfg.normals_max_nn)
+    return Prepared(scene, raw, model, center, radius, floor, spacing)
+
+
+def _levels(prep: Prepared, cfg: RegisterConfig) -> list[Any]:
+    voxels = sorted(set(cfg.levels_m), reverse=True)
+    return build_levels(prep.scene, prep.model, voxels, cfg, fine_scene=prep.scene,
+                        spacing=prep.spacing)
+
+
+def _ambiguity(best: Candidate, others: list[Candidate], cfg: RegisterConfig) -> float:
+    """The best distinct rival's score over the best score (0 when there is none)."""
+    rivals = [c.score for c in others
+              if distinct(best.pose, c.pose, cfg.distinct_translation_m,
+                          cfg.distinct_rotation_deg)]
+    if not rivals or best.score <= 0:
+        return 0.0
+    return float(max(0.0, *rivals) / best.score)
+
+
+def register_seeded(prep: Prepared, seed_base2world: F64, cfg: RegisterConfig,
+                    timer: Timer) -> tuple[Candidate, float]:
+    """Coarse-to-fine ICP from yaw starts around the seed; the best candidate and ambiguity."""
+    with timer.step("levels"):
+        levels = _levels(prep, cfg)
+    with timer.step("register"):
+        cands = refine(levels, seeded_starts(seed_base2world, cfg.yaw_starts_deg), cfg)
+    return cands[0], _ambiguity(cands[0], cands[1:], cfg)
+
+
+def register_prepared(prep: Prepared, robot: RobotModel, seed_base2world: F64 | None,
+                      cfg: RegisterConfig, timer: Timer) -> tuple[str, Candidate, float]:
+    """Run the configured method on a prepared scan: (method used, best, ambiguity)."""
+    method = cfg.method
+    if method in ("seeded", "auto") and seed_base2world is None:
+        if method == "seeded":
+            raise RegistrationError("seeded registration needs a seed pose",
+                                    hint="use --method global")
+        method = "global"
+    if method in ("seeded", "auto"):
+        assert seed_base2world is not None
+        best, amb = register_seeded(prep, seed_base2world, cfg, timer)
+        if method == "seeded":
+            return "seeded", best, amb
+        q = assess(prep.scene, prep.model, best.pose, robot.link_names, cfg, ambiguity=amb,
+                   spacing=prep.spacing)
+        if q.verdict["ok"]:
+            return "seeded", best, amb
+    from hgcli.registration.global_ import register_global
+
+    gbest, gamb = register_global(prep, seed_base2world, cfg, timer)
+    if method == "auto":
+        # keep whichever of the two is better
+        if best.score > gbest.score:
+            return "seeded", best, amb
+        return "auto-global", gbest, gamb
+    return "global", gbest, gamb
+
+
+def register_scan(mesh: SpatialMesh, robot: RobotModel, joints: ArrayLike,
+                  seed_base2world: ArrayLike | None, cfg: RegisterConfig, *,
+                  true_base2world: ArrayLike | None = None) -> Registration:
+    """Register ``robot`` (at ``joints``) in a spatial mesh; the result is never saved here.
+
+    ``seed_base2world`` (4, 4) is the user's seed hologram (None: no seed, global only).
+    ``true_base2world`` adds the ground-truth error when known (simulated sessions).
+    """
+    timer = Timer()
+    t0 = time.perf_counter()
+    seed = None if seed_base2world is None else check_transform(seed_base2world,
+                                                                "seed_base2world")
+    prep = prepare(mesh, robot, joints, seed, cfg, timer,
+                   extra_margin=cfg.global_crop_margin_m if cfg.method == "global" else 0.0)
+    method, best, amb = register_prepared(prep, robot, seed, cfg, timer)
+    with timer.step("score"):
+        q = assess(prep.scene, prep.model, best.pose, robot.link_names, cfg, ambiguity=amb,
+                   spacing=prep.spacing)
+    timer.times["total"] = time.perf_counter() - t0
+    gt = None if true_base2world is None else ground_truth_error(
+        best.pose, check_transform(true_base2world, "true_base2world"))
+    verdict = dict(q.verdict)
+    verdict["link_offsets_m"] = q.link_offsets
+    return Registration(robot_base2world=best.pose, method=method, success=bool(q.verdict["ok"]),
+                        metrics=q.metrics, verdict=verdict, ground_truth_error=gt,
+                        timing_s=timer.times, config=config_to_dict(cfg))
+
+
+def register_session(session_dir: Path | str, cfg: RegisterConfig, *,
+                     robot: RobotModel | None = None) -> Registration:
+    """Register the robot of a session directory (computes only: the caller saves).
+
+    ``robot`` overrides the one the manifest names (e.g. a URDF with real CAD meshes).
+    """
+    from hgcli.robot import load_robot
+    from hgcli.session.artifacts import load_ground_truth
+    from hgcli.session.store import load_session
+
+    t0 = time.perf_counter()
+    session = load_session(session_dir)
+    man = session.manifest
+    model = robot if robot is not None else load_robot(man.robot)
+    if tuple(man.joint_names) and tuple(man.joint_names) != model.joint_names:
+        raise RegistrationError(
+            f"{session_dir}: the session's joints ({', '.join(man.joint_names)}) are not the "
+            f"robot's ({', '.join(model.joint_names)})", hint="pass the matching --robot")
+    gt = load_ground_truth(session_dir)
+    load_s = time.perf_counter() - t0
+    reg = register_scan(session.mesh, model, np.asarray(man.joints_at_seed, float),
+                        man.seed_base2world, cfg,
+                        true_base2world=None if gt is None else gt.robot_base2world)
+    timing = {"load": load_s, **reg.timing_s}
+    timing["total"] = reg.timing_s["total"] + load_s
+    return Registration(robot_base2world=reg.robot_base2world, method=reg.method,
+                        success=reg.success, metrics=reg.metrics, verdict=reg.verdict,
+                        ground_truth_error=reg.ground_truth_error, timing_s=timing,
+                        config=reg.config)

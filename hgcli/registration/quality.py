@@ -1,0 +1,199 @@
+"""How good a registration is: the paper's metric, and what it cannot see.
+
+- ``rms_m``: the paper's metric, the RMS of the distances between the scene points near
+  the registered robot (within the paper's 5 cm ICP gate) and the robot's surface (the
+  tangent plane at the closest model point). ``model_rms_m`` is the other direction, every
+  visible model point to its closest scene point, ungated: holes and mismatch count.
+- ``fitness`` / ``inlier_rmse_m``: the fraction of model points that lie on the scene's
+  surface within ``fitness_threshold_m`` (point-to-plane, matched up to 2 scene spacings
+  away, so a sparse ``small`` cloud is not penalised for its spacing), and their RMSE.
+- ``tight_fitness``: the same within ``tight_threshold_m`` (about 1.5 x the scan noise): a
+  pose 1 cm off keeps its fitness at 2 cm but loses it here.
+- bias: from the pose, a robust point-to-plane least-squares step over all inliers says
+  where the data would move the robot (``bias_m``, ``bias_deg``); per link, a
+  translation-only step (``link_offsets``) shows whether links agree. A converged, right
+  pose has a step near zero; a pose held off by a wrong local minimum, a mismatching model
+  or a fused neighbour has a step or a spread of link offsets that RMS and fitness miss.
+- ambiguity: the best other hypothesis (the robot turned about its vertical axis, or
+  flipped) and how close its score comes (``ambiguity`` = its score / the best score).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from hgcli.frames import F64, invert, rotation_angle_deg, transform_points
+from hgcli.registration.config import RegisterConfig
+from hgcli.registration.sampling import Cloud
+
+#: The paper's ICP gate: scene points this close to the registered robot count in its RMS.
+PAPER_GATE_M = 0.05
+
+
+@dataclass(frozen=True)
+class Quality:
+    """Numbers (``metrics``) and the judgement (``verdict``) of one registration."""
+
+    metrics: dict[str, float]
+    verdict: dict[str, Any]
+    link_offsets: dict[str, list[float]]
+
+
+def _skew_rows(p: F64, n: F64) -> F64:
+    """Point-to-plane Jacobian rows (N, 6): d(residual)/d(rotation, translation)."""
+    return np.concatenate([np.cross(p, n), n], axis=1)
+
+
+def robust_step(points: F64, normals_at_match: F64, residual: F64, scale: float,
+                translation_only: bool = False) -> tuple[F64, F64]:
+    """A Tukey-weighted Gauss-Newton point-to-plane step and its standard errors.
+
+    ``points`` (N, 3) are registered model points, ``normals_at_match`` (N, 3) the scene
+    normals at their matches and ``residual`` (N,) the signed distances along them. Returns
+    the step (6,) (rotation vector, translation; or (3,) translation) and its standard
+    error (same shape) from the weighted residual scatter.
+    """
+    w = np.clip(1.0 - (residual / scale) ** 2, 0.0, None) ** 2
+    jac = normals_at_match if translation_only else _skew_rows(points, normals_at_match)
+    h = (jac * w[:, None]).T @ jac
+    g = (jac * w[:, None]).T @ residual
+    dim = jac.shape[1]
+    h += np.eye(dim) * 1e-9 * max(np.trace(h), 1e-12)
+    step: F64 = np.asarray(-np.linalg.solve(h, g), dtype=np.float64)
+    dof = max(float(np.sum(w > 0)) - dim, 1.0)
+    sigma2 = float(np.sum(w * residual**2) / dof)
+    cov = sigma2 * np.linalg.inv(h)
+    err: F64 = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    return step, err
+
+
+def surface_fitness(scene: Cloud, tree: Any, pts: F64, lateral_gate: float,
+                    threshold: float) -> tuple[float, float]:
+    """Fraction of ``pts`` (N, 3) on the scene surface within ``threshold``, and their RMSE.
+
+    A point counts when its nearest scene point is within ``lateral_gate`` and the scene's
+    tangent plane there passes within ``threshold`` of it (point-to-plane distance).
+    """
+    dist, idx = tree.query(pts, k=1, distance_upper_bound=lateral_gate, workers=2)
+    near = np.isfinite(dist)
+    if not np.any(near):
+        return 0.0, float("inf")
+    assert scene.normals is not None
+    j = idx[near]
+    plane = np.abs(np.einsum("ij,ij->i", pts[near] - scene.points[j], scene.normals[j]))
+    ok = plane <= threshold
+    if not np.any(ok):
+        return 0.0, float("inf")
+    return float(ok.sum() / len(pts)), float(np.sqrt(np.mean(plane[ok] ** 2)))
+
+
+def assess(scene: Cloud, model: Cloud, base2world: F64, link_names: tuple[str, ...],
+           cfg: RegisterConfig, *, spacing: float = 0.0, ambiguity: float = 0.0,
+           tree: Any = None) -> Quality:
+    """Score ``base2world`` against the cleaned scene (with normals) for the visible model.
+
+    ``spacing`` is the scene's point spacing (m): a model point is matched to a scene point
+    up to 2 spacings away (and at least ``fitness_threshold_m``), then judged by its
+    distance to the scene's tangent plane there.
+    """
+    from scipy.spatial import cKDTree
+
+    assert scene.normals is not None and model.normals is not None
+    tree = tree if tree is not None else cKDTree(scene.points)
+    pts = transform_points(base2world, model.points)
+    dist, idx = tree.query(pts, k=1, workers=2)
+    n = scene.normals[idx]
+    residual = np.einsum("ij,ij->i", pts - scene.points[idx], n)
+    near = dist <= max(cfg.fitness_threshold_m, 2.0 * spacing)
+    plane = np.abs(residual)
+    ok = near & (plane <= cfg.fitness_threshold_m)
+    fit = float(ok.mean())
+    inlier_rmse = float(np.sqrt(np.mean(plane[ok] ** 2))) if np.any(ok) else float("inf")
+    tight = float(np.mean(near & (plane <= cfg.tight_threshold_m)))
+    # the paper's metric: scene points near the registered robot to the robot's surface
+    model_normals = model.normals @ base2world[:3, :3].T
+    s_dist, s_idx = cKDTree(pts).query(scene.points, k=1, distance_upper_bound=PAPER_GATE_M,
+                                       workers=2)
+    close = np.isfinite(s_dist)
+    if np.any(close):
+        j = s_idx[close]
+        to_surface = np.einsum("ij,ij->i", scene.points[close] - pts[j], model_normals[j])
+        paper_rms = float(np.sqrt(np.mean(to_surface**2)))
+    else:
+        paper_rms = float("inf")
+    metrics: dict[str, float] = {
+        "rms_m": paper_rms, "model_rms_m": float(np.sqrt(np.mean(dist**2))), "fitness": fit,
+        "inlier_rmse_m": inlier_rmse, "tight_fitness": tight,
+        "model_points": float(len(model)), "scene_points": float(len(scene)),
+        "scene_spacing_m": float(spacing)}
+    bias_t = bias_r = bias_err = float("nan")
+    spread = float("nan")
+    offsets: dict[str, list[float]] = {}
+    if ok.sum() >= 30:
+        step, err = robust_step(pts[ok], n[ok], residual[ok], cfg.fitness_threshold_m)
+        # the step is about the world origin: the base moves by rot x base + t
+        rot = step[:3]
+        moved = np.cross(rot, base2world[:3, 3]) + step[3:]
+        bias_t = float(np.linalg.norm(moved))
+        bias_r = float(np.degrees(np.linalg.norm(rot)))
+        bias_err = float(np.linalg.norm(err[3:]))
+        metrics["signed_residual_m"] = float(np.median(residual[ok]))
+        link_steps = []
+        assert model.link is not None
+        for li, name in enumerate(link_names):
+            sel = ok & (model.link == li)
+            if sel.sum() < 40:
+                continue
+            t, _ = robust_step(pts[sel], n[sel], residual[sel], cfg.fitness_threshold_m,
+                               translation_only=True)
+            offsets[name] = [float(v) for v in t]
+            link_steps.append(t)
+        if len(link_steps) >= 2:
+            arr = np.array(link_steps)
+            spread = float(np.max(np.linalg.norm(arr - np.median(arr, axis=0), axis=1)))
+    metrics.update({"bias_m": bias_t, "bias_deg": bias_r, "bias_stderr_m": bias_err,
+                    "link_spread_m": spread, "ambiguity": float(ambiguity)})
+    return Quality(metrics, judge(metrics, cfg), offsets)
+
+
+def judge(metrics: dict[str, float], cfg: RegisterConfig) -> dict[str, Any]:
+    """The verdict: ok, a confidence in [0, 1] and the reasons against."""
+    reasons: list[str] = []
+    fit = metrics["fitness"]
+    bias = metrics["bias_m"]
+    if not np.isfinite(bias):
+        reasons.append("too few model points match the scene to judge the pose")
+    min_fit = cfg.min_fitness if cfg.min_fitness is not None else 0.5
+    if fit < min_fit:
+        reasons.append(f"fitness {fit:.2f} < {min_fit:.2f}: the robot is not where the pose says")
+    if np.isfinite(bias) and bias > cfg.max_bias_m:
+        reasons.append(f"bias {1000 * bias:.1f} mm > {1000 * cfg.max_bias_m:.1f} mm: the data "
+                       "pull the pose elsewhere")
+    if np.isfinite(metrics["bias_deg"]) and metrics["bias_deg"] > 0.5:
+        reasons.append(f"rotation bias {metrics['bias_deg']:.2f} deg > 0.5 deg")
+    amb = metrics.get("ambiguity", 0.0)
+    if amb >= cfg.ambiguity_ratio:
+        reasons.append(f"ambiguous: another pose scores {100 * amb:.0f} % of the best")
+    if cfg.max_rms_m is not None and metrics["rms_m"] > cfg.max_rms_m:
+        reasons.append(f"rms {1000 * metrics['rms_m']:.1f} mm > gate "
+                       f"{1000 * cfg.max_rms_m:.1f} mm")
+    # confidence: each factor is 1 when clearly fine and falls towards 0 at its limit
+    f_fit = float(np.clip((fit - 0.3) / 0.4, 0.0, 1.0))
+    # 1 up to half the bias limit, 0.5 at the limit, 0 at 1.5 x the limit
+    f_bias = float(np.clip(1.5 - bias / cfg.max_bias_m, 0.0, 1.0)) if np.isfinite(bias) \
+        else 0.0
+    f_amb = float(np.clip((1.0 - amb) / (1.0 - 0.8), 0.0, 1.0))
+    f_tight = float(np.clip(metrics["tight_fitness"] / 0.4, 0.0, 1.0))
+    confidence = round(f_fit * f_bias * f_amb * (0.5 + 0.5 * f_tight), 3)
+    return {"ok": not reasons, "confidence": confidence, "reasons": reasons}
+
+
+def ground_truth_error(base2world: F64, true_base2world: F64) -> dict[str, float]:
+    """Translation (m) and rotation (deg) error of a pose against the truth."""
+    d = invert(true_base2world) @ base2world
+    return {"translation_m": float(np.linalg.norm(base2world[:3, 3] - true_base2world[:3, 3])),
+            "rotation_deg": rotation_angle_deg(base2world, true_base2world),
+            "translation_base_m": float(np.linalg.norm(d[:3, 3]))}

@@ -1,0 +1,36 @@
+"""MLS resampling reduces noise on surfaces whose true shape is known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hgcli.registration.mls import mls_resample
+from hgcli.registration.sampling import Cloud
+
+
+def _sphere(rng: np.random.Generator, n: int, r: float, noise: float) -> np.ndarray:
+    u = rng.normal(size=(n, 3))
+    return u / np.linalg.norm(u, axis=1, keepdims=True) * r + rng.normal(0, noise, (n, 3))
+
+
+@pytest.mark.parametrize("order", ["plane", "quadric"])
+def test_mls_reduces_noise_on_a_sphere(rng, order) -> None:
+    pts = _sphere(rng, 30_000, 0.3, 0.004)
+    out = mls_resample(Cloud(pts), 0.03, order=order)
+    before = np.sqrt(np.mean((np.linalg.norm(pts, axis=1) - 0.3) ** 2))
+    after = np.sqrt(np.mean((np.linalg.norm(out.points, axis=1) - 0.3) ** 2))
+    assert before > 0.0035  # 4 mm per axis, of which the radial part counts
+    assert after < 0.45 * before
+    # normals are the sphere's radial direction (up to sign)
+    radial = out.points / np.linalg.norm(out.points, axis=1, keepdims=True)
+    assert np.median(np.abs(np.einsum("ij,ij->i", radial, out.normals))) > 0.98
+
+
+def test_mls_flattens_a_noisy_plane_and_keeps_isolated_points(rng) -> None:
+    p = rng.uniform(-0.5, 0.5, (20_000, 3))
+    p[:, 2] = rng.normal(0, 0.003, len(p))
+    far = np.array([[5.0, 5.0, 5.0]])
+    out = mls_resample(Cloud(np.concatenate([p, far])), 0.02)
+    assert np.std(out.points[:-1, 2]) < 0.3 * np.std(p[:, 2])
+    np.testing.assert_array_equal(out.points[-1], far[0])  # too few neighbours: untouched
