@@ -127,19 +127,20 @@ def gate_hand(t_ns: int, pos: NDArray[np.float32], flags: NDArray[np.uint8], hf:
         outcome = GATE_RESTART
     elif is_glitch(hf[HF_RAW:HF_RAW + 3], raw, dt, glitch_speed):
         outcome = GATE_GLITCH
-    for i in range(3):
-        hf[HF_RAW + i] = raw[i]
     hi[HI_LAST_T] = t_ns
     hi[HI_PREV_VALID] = 1
     if outcome != GATE_OK:
         for i in range(3):
+            hf[HF_RAW + i] = raw[i]
             hf[HF_XHAT + i] = raw[i]
             hf[HF_DXHAT + i] = 0.0
             hf[HF_POINT + i] = raw[i]
         hi[HI_FILTER] = 1
         return outcome
-    one_euro_step(hf[HF_XHAT:HF_XHAT + 3], hf[HF_DXHAT:HF_DXHAT + 3], raw, dt, min_cutoff,
-                  beta, d_cutoff)
+    one_euro_step(hf[HF_XHAT:HF_XHAT + 3], hf[HF_DXHAT:HF_DXHAT + 3], hf[HF_RAW:HF_RAW + 3],
+                  raw, dt, min_cutoff, beta, d_cutoff)
+    for i in range(3):
+        hf[HF_RAW + i] = raw[i]
     dead_band_step(hf[HF_POINT:HF_POINT + 3], hf[HF_XHAT:HF_XHAT + 3], dead_band)
     return GATE_OK
 

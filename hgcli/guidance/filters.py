@@ -8,7 +8,8 @@ caller-owned state arrays so that a whole session runs without a Python call per
   ``alpha(fc, dt) = 1 / (1 + 1 / (2 pi fc dt))``. Slow hands are smoothed hard (jitter goes),
   fast purposeful motion passes with little lag. For a 3-D point the speed is the norm of
   the velocity estimate and one cutoff serves all three axes (the point is not distorted).
-  The speed estimate uses the previous filtered value, as in the paper.
+  The speed is estimated from consecutive raw samples, as the authors' reference code
+  does (from the previous *output* a ramp's lag would read as speed).
 - **Dead band**: the output stays at an anchor until the hand is more than ``width`` away,
   then the anchor is dragged along at that distance: tremor below the width never moves
   the robot, and purposeful motion is passed on in full (minus one width at reversals).
@@ -32,9 +33,9 @@ def smoothing_alpha(cutoff_hz: float, dt: float) -> float:
 
 
 @jit
-def one_euro_step(x_hat: F64, dx_hat: F64, x: F64, dt: float, min_cutoff: float,
-                  beta: float, d_cutoff: float) -> None:
-    """Advance a One Euro filter by one sample ``x`` (3,), ``dt`` s after the last.
+def one_euro_step(x_hat: F64, dx_hat: F64, x_prev: F64, x: F64, dt: float,
+                  min_cutoff: float, beta: float, d_cutoff: float) -> None:
+    """Advance a One Euro filter by one sample ``x`` (3,), ``dt`` s after ``x_prev`` (3,).
 
     ``x_hat`` (3,) (previous output, updated in place to the new one) and ``dx_hat`` (3,)
     (low-passed velocity, updated in place).
@@ -42,7 +43,7 @@ def one_euro_step(x_hat: F64, dx_hat: F64, x: F64, dt: float, min_cutoff: float,
     a_d = smoothing_alpha(d_cutoff, dt)
     speed2 = 0.0
     for i in range(3):
-        dx = (x[i] - x_hat[i]) / dt
+        dx = (x[i] - x_prev[i]) / dt
         dx_hat[i] += a_d * (dx - dx_hat[i])
         speed2 += dx_hat[i] * dx_hat[i]
     a = smoothing_alpha(min_cutoff + beta * math.sqrt(speed2), dt)
@@ -79,7 +80,7 @@ def one_euro(t_s: F64, x: F64, min_cutoff: float, beta: float, d_cutoff: float) 
     dx_hat = np.zeros(3)
     out[0] = x_hat
     for i in range(1, len(samples)):
-        one_euro_step(x_hat, dx_hat, samples[i], float(t_s[i] - t_s[i - 1]), min_cutoff,
-                      beta, d_cutoff)
+        one_euro_step(x_hat, dx_hat, samples[i - 1], samples[i], float(t_s[i] - t_s[i - 1]),
+                      min_cutoff, beta, d_cutoff)
         out[i] = x_hat
     return out
