@@ -57,7 +57,7 @@ Status = Literal["free", "slow", "stop"]
 
 @dataclass(frozen=True)
 class CollisionConfig:
-    """The ``[guide.collision]`` keys (metres).
+    """The ``[guide.collision]`` keys (metres); off unless ``enabled`` (``--collision``).
 
     ``margin_m``: the closest a link may come to the cell or another link;
     ``slowdown_m``: the band above the margin in which motion is slowed;
@@ -67,7 +67,7 @@ class CollisionConfig:
     ``field_spacing_m``: voxel size of the distance fields.
     """
 
-    enabled: bool = True
+    enabled: bool = False
     margin_m: float = 0.05
     slowdown_m: float = 0.10
     robot_clearance_m: float = 0.04
@@ -331,6 +331,15 @@ class CollisionChecker:
         g, a, b = self._k.self_min(self._x, sp.radii, self._cw, self._cl_r, self._pa, self._pb,
                             self._starts, self._order, self.threshold)
         return float(g), int(a), int(b)
+
+    @classmethod
+    def for_session(cls, robot: RobotModel, mesh: SpatialMesh, base2world: F64, q_seed: F64,
+                    cfg: CollisionConfig | None = None) -> CollisionChecker:
+        """A checker for a session's registered spatial mesh, the robot's surface removed."""
+        cfg = cfg or CollisionConfig()
+        q = np.asarray(q_seed, np.float64)
+        env = environment_points(mesh, robot, np.asarray(base2world, np.float64), q, cfg)
+        return cls(robot, cfg, env, reference_q=q[None])
 
     def centers(self, q: F64) -> F64:
         """Sphere centres (S, 3) in the base frame at ``q`` (n,)."""

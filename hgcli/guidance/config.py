@@ -9,10 +9,13 @@ out-of-range values with one line naming the key.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Literal
 
 from hgcli.errors import ConfigError
+from hgcli.guidance.collision import CollisionConfig
+from hgcli.guidance.ee_drag import EeDragConfig
+from hgcli.guidance.scaling import ScalingConfig
 
 ControlPoint = Literal["palm", "index_tip", "pinch"]
 Engage = Literal["touch", "pinch"]
@@ -57,6 +60,10 @@ class GuideConfig:
     jerk_scale: float = 1.0                # share of the robot's jerk limits used
     # ---- hooks for guidance beyond the paper (issue 7) ------------------------------------
     mode: Mode = "joint"                   # joint; ee: always end-effector drag; auto: on tool
+    # ---- guidance beyond the paper (issue 7; docs/realtime.md) ----------------------------
+    ee: EeDragConfig = field(default_factory=EeDragConfig)              # [guide.ee]
+    scaling: ScalingConfig = field(default_factory=ScalingConfig)       # [guide.scaling]
+    collision: CollisionConfig = field(default_factory=CollisionConfig)  # [guide.collision]
 
     def validate(self) -> None:
         """Raise ConfigError naming the first value that is not finite or out of range."""
@@ -88,6 +95,9 @@ class GuideConfig:
             if not 0.0 < getattr(self, name) <= 1.0:
                 raise ConfigError(f"[guide] {name}: must be in (0, 1], "
                                   f"got {getattr(self, name)!r}")
+        self.ee.validate()
+        self.scaling.validate()
+        self.collision.validate()
 
     @property
     def cycle_ns(self) -> int:

@@ -24,13 +24,17 @@ joints toward the middle of their ranges without moving the tool.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hgcli.errors import ConfigError
 from hgcli.robot.model import RobotModel
+
+if TYPE_CHECKING:
+    from hgcli.guidance.solver import EeRequest
+    from hgcli.session.artifacts import Event
 
 F64 = NDArray[np.float64]
 Orientation = Literal["hold", "follow"]
@@ -203,14 +207,19 @@ class EeDrag:
     """
 
     def __init__(self, robot: RobotModel, cfg: EeDragConfig | None = None, *,
-                 link: str | None = None, point_in_link: ArrayLike | None = None) -> None:
+                 link: str | None = None, point_in_link: ArrayLike | None = None,
+                 segment: int | None = None) -> None:
         self.robot = robot
         self.cfg = cfg or EeDragConfig()
         self.link = link or robot.tip_link
         self.point = (np.zeros(3) if point_in_link is None
                       else np.asarray(point_in_link, np.float64).reshape(3))
-        self._segment = robot.link_segment[self.link]
-        self._offset = robot.link_offset[self.link]
+        if segment is None:
+            self._segment = robot.link_segment[self.link]
+            self._offset = robot.link_offset[self.link]
+        else:  # the point is given in a chain segment's frame (the solver's grasp_local)
+            self._segment = int(segment)
+            self._offset = np.eye(4)
         self.kin = ChainKinematics(robot)
         self._axes = robot.axes
         self._prismatic = robot.is_prismatic
@@ -245,11 +254,12 @@ class EeDrag:
         return self.pose_jacobian(np.asarray(q, np.float64))[0]
 
     # ---- the drag --------------------------------------------------------------------
-    def engage(self, q: ArrayLike, hand_p: ArrayLike, hand_r: ArrayLike | None = None) -> None:
+    def engage(self, q: ArrayLike, hand_p: ArrayLike | None = None,
+               hand_r: ArrayLike | None = None) -> None:
         """Start a drag: the target is the grasped point and orientation at ``q``."""
         p, r, _ = self.pose_jacobian(np.asarray(q, np.float64))
         self.target_p, self.target_r = p.copy(), r.copy()
-        self._hand_p = np.asarray(hand_p, np.float64).copy()
+        self._hand_p = None if hand_p is None else np.asarray(hand_p, np.float64).copy()
         self._hand_r = None if hand_r is None else np.asarray(hand_r, np.float64).copy()
 
     def release(self) -> None:
@@ -259,13 +269,12 @@ class EeDrag:
     def engaged(self) -> bool:
         return self.target_p is not None
 
-    def move_target(self, hand_p: ArrayLike, hand_r: ArrayLike | None, gain: float,
+    def move_target(self, delta_p: ArrayLike, hand_r: ArrayLike | None, gain: float,
                     p_now: F64, r_now: F64) -> None:
-        """Advance the target by the hand's displacement since the last frame times ``gain``."""
-        assert self.target_p is not None and self.target_r is not None and self._hand_p is not None
-        hp = np.asarray(hand_p, np.float64)
-        self.target_p = self.target_p + gain * (hp - self._hand_p)
-        self._hand_p = hp.copy()
+        """Advance the target by the hand's displacement ``delta_p`` (3,) times ``gain`` and,
+        with ``follow``, turn it by the hand's rotation since the last frame."""
+        assert self.target_p is not None and self.target_r is not None
+        self.target_p = self.target_p + gain * np.asarray(delta_p, np.float64)
         if self.cfg.orientation == "follow" and hand_r is not None:
             hr = np.asarray(hand_r, np.float64)
             if self._hand_r is not None:
@@ -285,11 +294,21 @@ class EeDrag:
     def step(self, q: ArrayLike, hand_p: ArrayLike | None = None,
              hand_r: ArrayLike | None = None, *, gain: float = 1.0) -> EeStep:
         """One hand frame: move the target with the hand (if given), then step toward it."""
+        delta = None
+        if hand_p is not None and self._hand_p is not None:
+            hp = np.asarray(hand_p, np.float64)
+            delta = hp - self._hand_p
+            self._hand_p = hp.copy()
+        return self.drag(q, delta, hand_r, gain=gain)
+
+    def drag(self, q: ArrayLike, delta_p: ArrayLike | None, hand_r: ArrayLike | None = None,
+             *, gain: float = 1.0) -> EeStep:
+        """One hand frame given the hand's displacement ``delta_p`` (3,) since the last one
+        (None: the hand did not move) and its orientation ``hand_r`` (3, 3) or None."""
         qa = np.asarray(q, np.float64).copy()
         p, r, jac = self.pose_jacobian(qa)
-        if hand_p is not None and self.engaged:
-            self.move_target(hand_p, hand_r, gain, p, r)
         assert self.target_p is not None and self.target_r is not None, "engage() first"
+        self.move_target(np.zeros(3) if delta_p is None else delta_p, hand_r, gain, p, r)
         return self.solve(qa, self.target_p, self.target_r, first=(p, r, jac))
 
     def solve(self, q: F64, target_p: F64, target_r: F64 | None,
@@ -393,3 +412,56 @@ class EeDrag:
         if norm > limit:
             step *= limit / norm
         return np.asarray(step, np.float64)
+
+
+class EeDragHook:
+    """The guidance solver's ``ee`` hook: a new :class:`EeDrag` per grasp, fed each frame
+    with the filtered hand displacement (base frame) and, for ``follow``, the palm's
+    orientation. Events: ``singularity_slowdown`` and ``singularity_stop`` when the
+    condition number starts slowing or stops the drag (once per episode).
+    """
+
+    def __init__(self, robot: RobotModel, cfg: EeDragConfig, zone_links: tuple[str, ...],
+                 world2base: ArrayLike) -> None:
+        self.robot = robot
+        self.cfg = cfg
+        self.zone_links = zone_links
+        self.world2base_r = np.asarray(world2base, np.float64)[:3, :3]
+        self.drag: EeDrag | None = None
+        self.last: EeStep | None = None
+        self._key = (-1, -1)
+        self._state = "free"
+
+    def __call__(self, request: EeRequest) -> tuple[F64, list[Event]]:
+        from hgcli.session.artifacts import Event
+
+        req = request
+        key = (int(req.hand), int(req.engage_seq))
+        if key != self._key or self.drag is None:
+            segment = self.robot.link_segment[self.zone_links[int(req.link)]]
+            self.drag = EeDrag(self.robot, self.cfg, segment=segment,
+                               point_in_link=req.grasp_local)
+            self.drag.engage(req.q, hand_r=self._palm(req.orientation))
+            self._key = key
+        hand_r = self._palm(req.orientation) if self.cfg.orientation == "follow" else None
+        step = self.drag.drag(req.q, np.asarray(req.current) - np.asarray(req.previous),
+                              hand_r, gain=float(req.gain))
+        self.last = step
+        events = []
+        state = "stop" if step.scale == 0.0 else "slow" if step.scale < 1.0 else "free"
+        if state not in (self._state, "free"):
+            kind = "singularity_stop" if state == "stop" else "singularity_slowdown"
+            events.append(Event(int(req.t_ns), kind, int(req.hand),
+                                self.zone_links[int(req.link)],
+                                f"condition number {step.cond:.0f}"))
+        self._state = state
+        return step.q, events
+
+    def _palm(self, orientation: Any) -> F64 | None:
+        if orientation is None:
+            return None
+        quat = np.asarray(orientation, np.float64)[0]
+        if not np.all(np.isfinite(quat)) or np.linalg.norm(quat) < 0.5:
+            return None
+        out: F64 = self.world2base_r @ matrix_from_quat(quat)
+        return out

@@ -78,7 +78,12 @@ def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
     if len(session.hands) == 0:
         raise GuidanceError(f"{d}: the session has no hand frames")
     solver = GuidanceSolver(model, b2w, cfg, q0)
-    res = run_offline(model, b2w, cfg, session.hands, q0, solver=solver)
+    from hgcli.guidance.hooks import attach_hooks  # issue 7: scaling, ee drag, collision
+
+    hooks = attach_hooks(solver, cfg, mesh=session.mesh, q_seed=q0,
+                         t0_ns=int(session.hands.t_ns[0]))
+    res = run_offline(model, b2w, cfg, session.hands, q0, solver=solver,
+                      speed_scaler=hooks.scaler)
     computed = time.perf_counter()
     report = check_commands(model, solver.zones, cfg, res.position, res.velocity,
                             res.acceleration)
@@ -86,9 +91,10 @@ def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
         raise GuidanceError(
             f"{d}: the commanded trajectory breaks a limit ({report.to_dict()}); "
             "nothing was written", hint="please report this with the session")
-    events = sorted(res.events + _speed_events(res, report.link_speed, cfg),
+    events = sorted(res.events + _speed_events(res, report.link_speed, cfg) + hooks.events(),
                     key=lambda e: e.t_ns)
     summary = _summary(res, events, report.to_dict(), cfg, warnings)
+    summary.update(hooks.summary())
     gt = load_ground_truth(d)
     if gt is not None:
         from hgcli.guidance.fidelity import fidelity

@@ -1,0 +1,97 @@
+"""The issue-7 hooks of the guidance solver and command generator, built from the config.
+
+:func:`attach_hooks` gives a :class:`~hgcli.guidance.solver.GuidanceSolver` its gain provider
+(online scaling), its end-effector hook (``mode`` ``ee`` or ``auto``) and, with collision
+awareness on, builds the checker for the session's spatial mesh and the speed scaler for
+the command generator. Both the offline pipeline and the real-time loop use it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from hgcli.robot.model import F64
+
+if TYPE_CHECKING:
+    from hgcli.guidance.collision import CollisionChecker, CollisionScaler
+    from hgcli.guidance.config import GuideConfig
+    from hgcli.guidance.ee_drag import EeDragHook
+    from hgcli.guidance.scaling import GainSchedule
+    from hgcli.guidance.solver import GuidanceSolver
+    from hgcli.session.artifacts import Event
+    from hgcli.session.model import SpatialMesh
+
+
+@dataclass
+class Hooks:
+    """What :func:`attach_hooks` built (None where the config leaves a feature off)."""
+
+    gain: GainSchedule | None = None
+    ee: EeDragHook | None = None
+    checker: CollisionChecker | None = None
+    scaler: CollisionScaler | None = None
+    setup_s: dict[str, float] = field(default_factory=dict)
+
+    def events(self) -> list[Event]:
+        """Events the hooks recorded outside the solver (collision slow-downs and stops)."""
+        return list(self.scaler.events) if self.scaler is not None else []
+
+    def summary(self) -> dict[str, Any]:
+        """Numbers for the trajectory summary."""
+        out: dict[str, Any] = {}
+        if self.scaler is not None and self.checker is not None:
+            cfg = self.checker.cfg
+            out["collision"] = {
+                "margin_m": cfg.margin_m,
+                "slowdown_m": cfg.slowdown_m,
+                "min_clearance_m": float(self.scaler.min_clearance),
+                "closest": list(self.scaler.where),
+                "environment_points": len(self.checker.env.points),
+                "spheres": len(self.checker.spheres.radii),
+                "checked_pairs": len(self.checker.pairs),
+                "checks": self.scaler.checks,
+                "slowdowns": sum(e.kind == "collision_slowdown" for e in self.scaler.events),
+                "stops": sum(e.kind == "collision_stop" for e in self.scaler.events),
+            }
+        if self.setup_s:
+            out["hook_setup_s"] = dict(self.setup_s)
+        return out
+
+
+def attach_hooks(solver: GuidanceSolver, cfg: GuideConfig, *, mesh: SpatialMesh | None = None,
+                 q_seed: F64 | None = None, t0_ns: int | None = None) -> Hooks:
+    """Give ``solver`` the gain and end-effector hooks its config asks for; build the
+    collision checker (against ``mesh``, the robot at ``q_seed`` removed) when enabled."""
+    import time
+
+    hooks = Hooks()
+    if cfg.scaling.active:
+        from hgcli.guidance.scaling import GainSchedule
+
+        hooks.gain = GainSchedule(cfg.scaling, cfg.gain, t0_ns)
+        solver.gain_provider = hooks.gain
+    if cfg.mode in ("ee", "auto"):
+        from hgcli.guidance.ee_drag import EeDragHook
+
+        hooks.ee = EeDragHook(solver.robot, cfg.ee, solver.zones.link_names,
+                              solver.world2base)
+        solver.ee = hooks.ee
+    if cfg.collision.enabled:
+        from hgcli.guidance.collision import CollisionChecker, CollisionScaler
+
+        started = time.perf_counter()
+        q_ref = solver.q.copy() if q_seed is None else np.asarray(q_seed, np.float64)
+        if mesh is not None and len(mesh.vertices):
+            hooks.checker = CollisionChecker.for_session(solver.robot, mesh,
+                                                         solver.base2world, q_ref,
+                                                         cfg.collision)
+        else:
+            hooks.checker = CollisionChecker(solver.robot, cfg.collision, None,
+                                             reference_q=q_ref[None])
+        hooks.scaler = CollisionScaler(hooks.checker,
+                                       closing_speed_m_s=2.0 * cfg.cartesian_speed_limit_m_s)
+        hooks.setup_s["collision"] = time.perf_counter() - started
+    return hooks
