@@ -223,8 +223,24 @@ def _remesh(cell: Cell, lo: F64, hi: F64, h: float) -> tuple[
                               hint="check base_pose and the cell settings")
     stats = {"blocks_active": int(active.sum()), "blocks_total": len(bi),
              "robot_grid_cells": int(robot.sdf.size)}
-    return (np.concatenate(verts_all), np.concatenate(faces_all),
-            np.concatenate(labels_all), stats)
+    verts, faces = _weld_seams(np.concatenate(verts_all), np.concatenate(faces_all),
+                               origin, h)
+    return verts, faces, np.concatenate(labels_all), stats
+
+
+def _weld_seams(verts: F64, faces: NDArray[np.int64], origin: F64,
+                h: float) -> tuple[F64, NDArray[np.int64]]:
+    """Merge the copies of vertices on block seams (blocks are meshed one by one)."""
+    cell = (verts - origin) / (BLOCK * h)
+    on_seam = np.any(np.abs(cell - np.rint(cell)) < 1e-6, axis=1)
+    idx = np.flatnonzero(on_seam)
+    if len(idx) == 0:
+        return verts, faces
+    key = np.rint((verts[idx] - origin) / (h * 1e-3)).astype(np.int64)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    remap = np.arange(len(verts))
+    remap[idx] = idx[first[inverse.reshape(-1)]]
+    return verts, remap[faces]
 
 
 # ---- what the headset saw -----------------------------------------------------------------
