@@ -37,8 +37,8 @@ def json_frame(t_ns: int, p: np.ndarray | None, **extra: object) -> str:
 
 
 def test_csv_stream_matches_the_documented_layout_and_converts_frames() -> None:
-    lines = csv_header("yup_rh", "mm") + [csv_row(0.0, np.array([100.0, 200.0, -300.0])),
-                                            csv_row(0.016, None)]
+    lines = [*csv_header("yup_rh", "mm"), csv_row(0.0, np.array([100.0, 200.0, -300.0])),
+             csv_row(0.016, None)]
     parser = StreamParser(max_rate_hz=0)
     frames = list(iter_frames(parser, iter(lines)))
     assert len(frames) == 2
