@@ -671,16 +671,95 @@ def export(
     guarded(body)
 
 
+def _run_and_report(items: list[str], options: Any, jobs: int, scheduler: str | None,
+                    json_out: bool) -> dict[str, Any]:
+    from hgcli.batch import STAGES, run_batch
+    from hgcli.console import print_json, stdout_console
+    from hgcli.io.tables import StageProgress, run_errors, run_table
+
+    stages = STAGES if options.run.replay else STAGES[:-1]
+    if json_out:
+        report = run_batch(items, options, jobs=jobs, scheduler=scheduler)
+        print_json(report)
+    else:
+        with StageProgress([str(i) for i in items], stages) as bar:
+            report = run_batch(items, options, jobs=jobs, scheduler=scheduler, progress=bar)
+        console = stdout_console()
+        console.print(run_table(report))
+        for line in run_errors(report):
+            console.print(line, highlight=False, soft_wrap=True)
+    return report
+
+
 @app.command()
-def run() -> None:
-    """Run the whole pipeline on sessions or raw recordings (batch-friendly)."""
-    not_built("run", 8)
+def run(
+    inputs: Annotated[list[Path], typer.Argument(
+        metavar="SESSION|RECORDING...", help="Session folders, or raw recordings (a file, or "
+        "a folder of files) to ingest first.", show_default=False)],
+    jobs: Annotated[int, typer.Option("--jobs", "-j", min=1,
+                                      help="Inputs processed in parallel processes.")] = 1,
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", help="Run on an existing Dask cluster at this address "
+        "(tcp://host:8786; needs the 'dask' extra and shared storage).")] = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", "-o", help="Work on copies in this folder (needed for raw recordings); "
+        "default: in place.")] = None,
+    max_rms_m: Annotated[float | None, typer.Option(
+        "--max-rms-m", help="Gate: registration RMS, m. [default: 0.01]")] = None,
+    max_tracking_error_m: Annotated[float | None, typer.Option(
+        "--max-tracking-error-m", help="Gate: 95th-percentile distance of the guided point "
+        "from the true path (sessions with ground truth), m. [default: 0.05]")] = None,
+    no_replay: Annotated[bool, typer.Option("--no-replay", help="Skip the rerun replay."
+                                            )] = False,
+    config: ConfigOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Run the whole pipeline on sessions or raw recordings (batch-friendly).
+
+    Exits 1 when any input fails a stage or a quality gate (registration RMS, tracking
+    error, limit violations); the report lists each input.
+    """
+
+    def body() -> None:
+        from hgcli.batch import RunConfig, RunOptions
+        from hgcli.config import load_section, replace_checked
+
+        cfg = replace_checked(load_section(RunConfig, config, "run"), "run",
+                              max_rms_m=max_rms_m, max_tracking_error_m=max_tracking_error_m,
+                              replay=False if no_replay else None)
+        options = RunOptions(str(config) if config else None, cfg,
+                             str(out) if out else None)
+        report = _run_and_report([str(i) for i in inputs], options, jobs, scheduler, json_out)
+        if not report["ok"]:
+            raise typer.Exit(code=1)
+
+    guarded(body)
 
 
 @app.command()
 def demo() -> None:
     """Run the whole pipeline on the shipped example session."""
-    not_built("demo", 8)
+
+    def body() -> None:
+        from datetime import datetime
+
+        from hgcli.batch import RunConfig, RunOptions, example_session
+        from hgcli.console import stdout_console
+        from hgcli.io.tables import demo_lines
+
+        shipped = example_session()
+        out = Path.cwd() / f"hgcli-demo-{datetime.now():%Y%m%d-%H%M%S}"
+        console = stdout_console()
+        console.print(f"hgcli demo: {shipped} (copied, never changed) → {out}",
+                      highlight=False)
+        options = RunOptions(None, RunConfig(), str(out), overwrite=False)
+        report = _run_and_report([str(shipped)], options, 1, None, False)
+        for line in demo_lines(report):
+            console.print(line, highlight=False, soft_wrap=True)
+        if not report["ok"]:
+            raise typer.Exit(code=1)
+
+    guarded(body)
 
 
 def main() -> None:

@@ -63,3 +63,104 @@ def replay_lines(result: dict[str, Any]) -> list[str]:
                  "time line")
     lines += [f"[yellow]warning:[/] {w}" for w in result["warnings"]]
     return lines
+
+
+def _stage_cell(stage: dict[str, Any] | None) -> str:
+    if stage is None:
+        return "[dim]–[/]"
+    if stage.get("skipped"):
+        return "[dim]skip[/]"
+    mark = "[green]ok[/]" if stage["ok"] else "[red]FAIL[/]"
+    return f"{mark} {stage['seconds']:.1f}s"
+
+
+def run_table(report: dict[str, Any]) -> Any:
+    """One row per input: each stage (ok, seconds), the gates, the verdict."""
+    from rich.table import Table
+
+    title = (f"hgcli run: {report['passed']} passed, {report['failed']} failed in "
+             f"{report['seconds']:.1f} s")
+    table = Table(title=title, title_justify="left")
+    table.add_column("session")
+    for stage in ("ingest", "register", "guide", "export", "replay"):
+        table.add_column(stage)
+    table.add_column("gates")
+    table.add_column("result")
+    for s in report["sessions"]:
+        passed = sum(g["ok"] for g in s["gates"])
+        failed = [g["name"] for g in s["gates"] if not g["ok"]]
+        gates = (f"[green]{passed}/{len(s['gates'])}[/]" if not failed
+                 else "[red]" + ", ".join(failed) + "[/]") if s["gates"] else ""
+        table.add_row(s["name"], *(_stage_cell(s["stages"].get(k)) for k in (
+            "ingest", "register", "guide", "export", "replay")), gates or "–",
+            "[green]pass[/]" if s["ok"] else "[red]FAIL[/]")
+    return table
+
+
+def run_errors(report: dict[str, Any]) -> list[str]:
+    """One line per failed stage: which input, which stage, the error."""
+    lines = []
+    for s in report["sessions"]:
+        for name, st in s["stages"].items():
+            if not st["ok"]:
+                lines.append(f"[red]{s['name']}[/] {name}: {st['error']}")
+        lines += [f"[red]{s['name']}[/] gate {g['name']}: {g['value']} > {g['limit']}"
+                  for g in s["gates"] if not g["ok"] and g["value"] is not None]
+    return lines
+
+
+def demo_lines(report: dict[str, Any]) -> list[str]:
+    """Where the demo's outputs are and how to open them."""
+    lines: list[str] = []
+    for s in report["sessions"]:
+        replay = s["stages"].get("replay", {})
+        if replay.get("ok") and replay["result"].get("path"):
+            rrd = replay["result"]["path"]
+            lines += ["", f"[bold]rerun replay[/]  {rrd}", f"  open:  rerun {rrd}"]
+        export = s["stages"].get("export", {})
+        for out in export.get("result", {}).get("outputs", []) if export.get("ok") else []:
+            path = out["path"]
+            how = {
+                "mcap": f"Foxglove (open the file), or: ros2 bag play {path}",
+                "rosbag2": f"ros2 bag play {path}  (with a KUKA ROS 2 driver: "
+                           "/joint_trajectory_controller/joint_trajectory)",
+                "rosbag1": f"rosbag play {path}  (with kuka_rsi_hw_interface: "
+                           "/position_trajectory_controller/command)",
+            }[out["format"]]
+            lines += [f"[bold]{out['format']}[/]  {path}", f"  open:  {how}"]
+    return lines
+
+
+class StageProgress:
+    """A rich progress bar per pipeline stage, counting inputs through it (stderr)."""
+
+    def __init__(self, names: list[str], stages: tuple[str, ...]) -> None:
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+        self.progress = Progress(TextColumn("{task.description:<9}"), BarColumn(),
+                                 MofNCompleteColumn(), TextColumn("{task.fields[now]}"),
+                                 console=Console(stderr=True), transient=False)
+        self.tasks = {s: self.progress.add_task(s, total=len(names), now="") for s in stages}
+        self.failed: dict[str, int] = {}
+
+    def __enter__(self) -> StageProgress:
+        self.progress.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.progress.stop()
+
+    def __call__(self, name: str, stage: str, state: str) -> None:
+        if stage == "all":  # a Dask batch reports whole inputs only
+            for task in self.tasks.values():
+                self.progress.advance(task)
+            return
+        if stage not in self.tasks:
+            return
+        task = self.tasks[stage]
+        if state == "running":
+            self.progress.update(task, now=name)
+        else:
+            self.progress.advance(task)
+            self.progress.update(task, now=f"{name} failed" if state == "failed" else "")
