@@ -12,7 +12,8 @@ with:
   time, so the motion follows the target direction), with ``c`` such that moving along
   that direction brings no link point above ``speed_margin`` times the limit. Every new
   plan is then **verified**: its commands up to the next replan are sampled and the
-  exact speed of every link's box corners computed
+  exact speed of every link's box corners computed (and on over the time a joint needs
+  to stop accelerating, as the next plan cannot bend the speed sooner)
   (:func:`hgcli.guidance.speed.max_point_speeds`); while any exceeds ``HARD_SHARE`` of
   the limit, ``c`` is lowered by the excess and the plan remade (then the generator
   brakes). Since the generator replans at least every ``REPLAN_S`` while moving, every
@@ -42,7 +43,7 @@ from hgcli.robot.model import F64, RobotModel
 REPLAN_S = 0.02       # s; replan this often while moving (the Jacobian changes with q)
 LIMIT_TOL = 1e-9      # rad (m); numerical slack on position limits
 MIN_SPEED_SCALE = 1e-3
-HARD_SHARE = 0.98     # verified plans keep every link point below this share of the limit
+HARD_SHARE = 0.95     # verified plans keep every link point below this share of the limit
 RETRIES = 4
 
 
@@ -95,6 +96,10 @@ class CommandGenerator:
         self._dirty = False
         self._since = 0
         self._replan_every = max(1, round(REPLAN_S / self.dt))
+        settle = int(np.ceil(float(np.max(self.amax / self.jmax)) / self.dt))
+        near = np.arange(1, self._replan_every + 1)
+        far = np.arange(self._replan_every + 3, self._replan_every + settle + 3, 3)
+        self._window = np.concatenate([near, far]) * self.dt
         self.replans = 0
         self.rejected = 0
 
@@ -177,14 +182,16 @@ class CommandGenerator:
         self.speed_factor = float(min(1.0, c * float(np.max(np.abs(delta) / vlim))))
         return np.maximum(out, 1e-9)
 
-    def _window_speed(self, traj: Any) -> float:
-        """The fastest link point over the plan's commands up to the next replan."""
-        k = self._replan_every
-        qs = np.empty((k, self.dof))
-        vs = np.empty((k, self.dof))
-        for i in range(k):
-            tau = min((i + 1) * self.dt, float(traj.duration))
-            p, v, _ = traj.at_time(tau)
+    def _window_speed(self, traj: Any, start: float = 0.0) -> float:
+        """The fastest link point over a plan's commands after ``start`` s: every cycle up to
+        the next replan, then every third cycle over the time a joint needs to stop
+        accelerating (a / j), since the next plan cannot bend the speed sooner."""
+        times = self._window
+        end = float(traj.duration)
+        qs = np.empty((len(times), self.dof))
+        vs = np.empty((len(times), self.dof))
+        for i, tau in enumerate(times):
+            p, v, _ = traj.at_time(min(start + tau, end))
             qs[i], vs[i] = p, v
         z = self._zones
         speeds = max_point_speeds(qs, vs, self._origins, self._axes, self._prismatic,
@@ -232,9 +239,13 @@ class CommandGenerator:
             inp.max_velocity = self._velocity_limits(shrink).tolist()
             try:
                 result = self._otg.calculate(inp, self._spare)
-            except RuntimeError:
-                break
-            if result != rk.Result.Working or not self._inside(self._spare):
+            except (RuntimeError, rk.RuckigError):
+                result = rk.Result.Error
+            if result != rk.Result.Working:
+                # ruckig's time synchronisation can fail numerically: plan each joint alone
+                inp.synchronization = rk.Synchronization.No
+                continue
+            if not self._inside(self._spare):
                 break
             fastest = self._window_speed(self._spare)
             if fastest <= hard:
@@ -242,28 +253,35 @@ class CommandGenerator:
                 return
             shrink *= 0.97 * hard / fastest
         self.rejected += 1
-        if self.moving and not self._plan_brake():
+        if not self.moving:
+            return
+        if self._window_speed(self._plan, self._plan_t) <= hard:
             return  # keep the previous plan: it stays inside the limits and ends at rest
+        self._plan_brake()
 
     def _plan_brake(self) -> bool:
-        """Replace the plan by the fastest stop, if that stays inside the limits."""
+        """Replace the plan by the fastest stop that stays inside the position limits and
+        under the speed limit: all joints stopping together (the velocity shrinks along its
+        direction), else each joint as fast as it can. False when neither is safe."""
         rk = self._rk
         inp = self._inp
         inp.control_interface = rk.ControlInterface.Velocity
-        inp.synchronization = rk.Synchronization.No
         inp.current_position = self.p.tolist()
         inp.current_velocity = self.v.tolist()
         inp.current_acceleration = self.a.tolist()
         inp.target_velocity = [0.0] * self.dof
         inp.target_acceleration = [0.0] * self.dof
         inp.max_velocity = np.maximum(self.vmax, np.abs(self.v)).tolist()
-        try:
-            result = self._otg.calculate(inp, self._spare)
-        except RuntimeError:
-            return False
-        if result == rk.Result.Working and self._inside(self._spare):
-            self._accept()
-            return True
+        for sync in (rk.Synchronization.Time, rk.Synchronization.No):
+            inp.synchronization = sync
+            try:
+                result = self._otg.calculate(inp, self._spare)
+            except (RuntimeError, rk.RuckigError):
+                continue
+            if (result == rk.Result.Working and self._inside(self._spare)
+                    and self._window_speed(self._spare) <= self.cart_limit):
+                self._accept()
+                return True
         return False
 
     def braking_time_bound(self) -> float:

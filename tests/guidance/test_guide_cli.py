@@ -1,0 +1,72 @@
+"""``hgcli guide`` end to end on a pushed session, and its bad-input cases."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from typer.testing import CliRunner
+
+from hgcli.cli import app
+from hgcli.robot.model import RobotModel
+from hgcli.session.artifacts import REGISTRATION, load_trajectory
+from tests.guidance.streams import push_session, write_session
+
+runner = CliRunner()
+
+
+def test_guide_follows_a_push_and_writes_the_trajectory(tmp_path: Path,
+                                                        kr5: RobotModel) -> None:
+    session, _ = push_session(tmp_path / "push", kr5, seconds=3.0)
+    out = runner.invoke(app, ["guide", str(session), "--json"])
+    assert out.exit_code == 0, out.output
+    info = json.loads(out.stdout)
+    fid = info["fidelity"]
+    assert fid["median_m"] <= 0.005 and fid["p95_m"] <= 0.015
+    assert fid["contacts"]["matched"] == 1
+    assert info["safety"]["speed_violations"] == 0
+    traj = load_trajectory(session)
+    assert traj.rate_hz == 250.0
+    assert np.all(np.diff(traj.t_ns) == 4_000_000)
+    assert traj.config["gain"] == 1.0
+
+
+def _files(d: Path) -> set[str]:
+    return {p.name for p in d.iterdir()}
+
+
+def test_session_without_registration_says_run_register(tmp_path: Path,
+                                                        kr5: RobotModel) -> None:
+    session, _ = push_session(tmp_path / "s", kr5, seconds=1.0)
+    (session / REGISTRATION).unlink()
+    before = _files(session)
+    out = runner.invoke(app, ["guide", str(session)])
+    assert out.exit_code == 1
+    assert "register" in out.output and "--base-pose" in out.output
+    assert _files(session) == before
+    ok = runner.invoke(app, ["guide", str(session), "--base-pose", "0,0,0,0", "--json"])
+    assert ok.exit_code == 0, ok.output
+
+
+def test_joint_count_mismatch_unknown_key_and_nan_gain(tmp_path: Path,
+                                                       kr5: RobotModel) -> None:
+    session, _ = push_session(tmp_path / "s", kr5, seconds=1.0)
+    hands = __import__("hgcli.session.store", fromlist=["load_session"]).load_session(
+        session).hands
+    bad = write_session(tmp_path / "bad", kr5, hands, np.zeros(5), np.eye(4),
+                        joint_names=("a", "b", "c", "d", "e"))
+    cases = [
+        (["guide", str(bad)], "5 joints"),
+        (["guide", str(session), "--gain", "nan"], "finite"),
+    ]
+    cfg = tmp_path / "cfg.toml"
+    cfg.write_text("[guide]\nno_such_key = 1\n")
+    cases.append((["guide", str(session), "--config", str(cfg)], "no_such_key"))
+    for args, words in cases:
+        before = _files(Path(args[1]))
+        out = runner.invoke(app, args)
+        assert out.exit_code == 1, (args, out.output)
+        assert words in out.output, out.output
+        assert len(out.output.strip().splitlines()) <= 2
+        assert _files(Path(args[1])) == before
