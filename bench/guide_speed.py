@@ -1,0 +1,131 @@
+"""Benchmark: per-frame solver and end-to-end guidance speed on a 10-minute 60 Hz push.
+
+Prints a table and writes bench/results/guide_speed.json. The reference is a
+straightforward per-frame numpy version of the same algorithm (the oracle: its targets
+are compared with the compiled solver's). Run: .venv/bin/python bench/guide_speed.py
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from hgcli.guidance.config import GuideConfig
+from hgcli.guidance.offline import run_offline
+from hgcli.guidance.solver import GuidanceSolver
+from hgcli.robot import load_robot
+from tests.guidance.streams import frame_times, hands_from_points, riding_point
+
+MINUTES = 10.0
+
+
+def session(robot, seconds: float):
+    n = int(seconds * 60)
+    q0 = np.radians([10.0, -80.0, 80.0, 0.0, 30.0, 0.0])
+    t = np.arange(n) / 60.0
+    wave = np.sin(2 * np.pi * t / 8.0)[:, None] * np.radians([20, -10, 15, 0, 0, 0])
+    pts = riding_point(robot, q0 + wave, "link_3", np.array([0.05, 0.02, 0.0]), np.eye(4))
+    off = (t % 30.0) > 27.0          # let go for 3 s every 30 s
+    pts[off] += np.array([0.0, 0.0, 1.0])
+    return q0, hands_from_points(frame_times(n), pts)
+
+
+def reference(robot, zones, cfg, q0, hands, count):
+    """Per frame in numpy: palm → One Euro → dead band → zone → decomposition."""
+    q = q0.copy()
+    x_hat = dx_hat = prev = raw_prev = None
+    link = -1
+    out = np.empty((count, robot.dof))
+    for i in range(count):
+        p = hands.position[i, 1, 0].astype(float)
+        if i and x_hat is not None:
+            dt = (hands.t_ns[i] - hands.t_ns[i - 1]) * 1e-9
+            a_d = 1 / (1 + 1 / (2 * np.pi * cfg.filter_d_cutoff_hz * dt))
+            dx_hat = dx_hat + a_d * ((p - raw_prev) / dt - dx_hat)
+            fc = cfg.filter_min_cutoff_hz + cfg.filter_beta * np.linalg.norm(dx_hat)
+            x_hat = x_hat + (1 / (1 + 1 / (2 * np.pi * fc * dt))) * (p - x_hat)
+            d = x_hat - point
+            if np.linalg.norm(d) > cfg.dead_band_m:
+                point = x_hat - cfg.dead_band_m * d / np.linalg.norm(d)
+        else:
+            x_hat, dx_hat, point = p.copy(), np.zeros(3), p.copy()
+        raw_prev = p
+        seg = robot.segment_frames(q)
+        if link >= 0 and zones.contains(seg, point[None], cfg.release_margin_m)[0] < 0:
+            link = -1
+        if link < 0:
+            link = int(zones.contains(seg, point[None])[0])
+            prev = point.copy()
+        else:
+            p0, p1 = prev.copy(), prev + cfg.gain * (point - prev)
+            for _ in range(cfg.passes):
+                if np.linalg.norm(p1 - p0) < 1e-6:
+                    break
+                origins, axes = robot.joint_axes_world(q)
+                for k in range(zones.segment[link] - 1, -1, -1):
+                    o, a = origins[k], axes[k]
+                    u, w = p0 - o, p1 - o
+                    u, w = u - (u @ a) * a, w - (w @ a) * a
+                    if min(np.linalg.norm(u), np.linalg.norm(w)) < 1e-4:
+                        continue
+                    step = np.arctan2(a @ np.cross(u, w), u @ w)
+                    new = np.clip(q[k] + step, robot.lower[k], robot.upper[k])
+                    step, q[k] = new - q[k], new
+                    r = p0 - o
+                    p0 = o + r * np.cos(step) + np.cross(a, r) * np.sin(step) + a * (a @ r) * (
+                        1 - np.cos(step))
+            prev = point.copy()
+        out[i] = q
+    return out
+
+
+def main() -> None:
+    robot = load_robot("kr5_arc")
+    cfg = GuideConfig()
+    q0, hands = session(robot, MINUTES * 60)
+    n = len(hands)
+    GuidanceSolver(robot, np.eye(4), cfg, q0).run(hands.t_ns[:10], hands.position[:10],
+                                                   hands.flags[:10])  # compile / load cache
+    solver_s = []
+    for _ in range(3):
+        s = GuidanceSolver(robot, np.eye(4), cfg, q0)
+        t0 = time.perf_counter()
+        batch = s.run(hands.t_ns, hands.position, hands.flags)
+        solver_s.append(time.perf_counter() - t0)
+    e2e_s = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        res = run_offline(robot, np.eye(4), cfg, hands, q0)
+        e2e_s.append(time.perf_counter() - t0)
+    ref_n = 3000
+    t0 = time.perf_counter()
+    ref = reference(robot, s.zones, cfg, q0, hands, ref_n)
+    ref_s = time.perf_counter() - t0
+    agree = float(np.max(np.abs(ref - batch.target[:ref_n])))
+    rows = {
+        "frames": n,
+        "commands": len(res.t_ns),
+        "solver_frames_per_s": n / float(np.median(solver_s)),
+        "end_to_end_frames_per_s": n / float(np.median(e2e_s)),
+        "end_to_end_s": float(np.median(e2e_s)),
+        "reference_frames_per_s": ref_n / ref_s,
+        "reference_max_target_difference_rad": agree,
+        "replans": res.replans,
+    }
+    rows["solver_vs_reference"] = rows["solver_frames_per_s"] / rows["reference_frames_per_s"]
+    rows["end_to_end_vs_reference"] = (rows["end_to_end_frames_per_s"]
+                                       / rows["reference_frames_per_s"])
+    for k, v in rows.items():
+        print(f"{k:40s} {v:,.6g}" if isinstance(v, float) else f"{k:40s} {v}")
+    out = Path(__file__).resolve().parent / "results" / "guide_speed.json"
+    out.write_text(json.dumps(rows, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
