@@ -31,7 +31,7 @@ _PACKET = np.dtype([("ticks", "<u8"), ("size", "<u4"), ("valid", "<u4"), ("head"
                     ("eye", "<f4", (6,)), ("joints", _JOINT, (2, 26))])
 
 _CHILD = """
-import json, resource, sys, time
+import json, sys, time
 from pathlib import Path
 t0 = time.perf_counter()
 from hgcli.session.ingest import IngestConfig, ingest
@@ -42,8 +42,10 @@ files, out = [Path(p) for p in sys.argv[1:-1]], Path(sys.argv[-1])
 if files:
     ingest(files, IngestConfig(), out, overwrite=True)
 t2 = time.perf_counter()
+# VmHWM: this process's own peak resident memory (getrusage can carry the parent's over fork).
+hwm = next(l for l in open("/proc/self/status") if l.startswith("VmHWM"))
 print(json.dumps({"import_s": t1 - t0, "ingest_s": t2 - t1,
-                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+                  "peak_rss_mb": int(hwm.split()[1]) / 1024}))
 """
 
 
@@ -139,6 +141,8 @@ def main() -> int:
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--work", type=Path, default=None, help="folder for the inputs")
+    parser.add_argument("--write-only", action="store_true",
+                        help="only write the recordings into --work (for docs examples)")
     args = parser.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="hgcli-ingest-bench-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -147,8 +151,12 @@ def main() -> int:
     files = {"hl2ss": work / "si.bin", "csv": work / "hands.csv"}
     write_hl2ss(files["hl2ss"], head, joints, valid)
     write_csv(files["csv"], head, joints, valid)
+    del head, joints, valid
     obj = work / "cell.obj"
     triangles = write_obj(obj)
+    if args.write_only:
+        print(f"wrote {', '.join(str(p) for p in (*files.values(), obj))}")
+        return 0
     base = [run_child([str(work / "none")]) for _ in range(args.runs)]
     cases = {
         "imports + robot only": ([], base),

@@ -52,6 +52,8 @@ from hgcli.session.store import dumps_toml, save_session, sha256_file
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 CONFIG_FILE = "ingest.toml"
+# Frames normalised at a time (bounds the float64 working copies to a few tens of MB).
+CHUNK_FRAMES = 4096
 
 
 @dataclass(frozen=True)
@@ -157,10 +159,11 @@ def _read_one(item: InputFile, cfg: IngestConfig, warnings: list[str]) -> _Read:
 
 # ---- normalisation and checks ---------------------------------------------------------
 def _check_points(path: Path, points: F64, valid: NDArray[np.bool_], where: Locator,
-                  what: str, limit: float) -> None:
+                  what: str, limit: float, first: int = 0) -> None:
     """Raise naming the first valid point that is not finite or beyond ``limit`` metres.
 
-    points (N, ..., 3), valid (N, ...); the first axis is the sample ``where`` locates.
+    points (N, ..., 3), valid (N, ...); the first axis is the sample ``where`` locates,
+    counted from sample ``first``.
     """
     with np.errstate(invalid="ignore"):
         finite = np.all(np.isfinite(points), axis=-1)
@@ -168,25 +171,25 @@ def _check_points(path: Path, points: F64, valid: NDArray[np.bool_], where: Loca
                            > limit)
     bad_nan = valid & ~finite
     if bad_nan.any():
-        i = int(np.argwhere(bad_nan)[0][0])
+        i = first + int(np.argwhere(bad_nan)[0][0])
         raise IngestError(f"{path}: {what} is NaN or infinite at {where.where(i)}")
     bad_big = valid & absurd
     if bad_big.any():
         idx = tuple(np.argwhere(bad_big)[0])
         value = float(np.max(np.abs(points[idx])))
         raise IngestError(f"{path}: {what} is {value:.4g} m from the origin, beyond "
-                          f"{limit:g} m, at {where.where(int(idx[0]))}",
+                          f"{limit:g} m, at {where.where(first + int(idx[0]))}",
                           hint="wrong units? pass --units mm or cm")
 
 
 def _unit_quaternions(path: Path, q: F64, valid: NDArray[np.bool_], where: Locator,
-                      what: str) -> F64:
+                      what: str, first: int = 0) -> F64:
     """Unit quaternions where valid (NaN elsewhere); raise on a zero or non-finite one."""
     with np.errstate(invalid="ignore"):
         norm = np.linalg.norm(q, axis=-1)
     bad = valid & ~(np.isfinite(norm) & (norm > 0.5) & (norm < 2.0))
     if bad.any():
-        i = int(np.argwhere(bad)[0][0])
+        i = first + int(np.argwhere(bad)[0][0])
         raise IngestError(f"{path}: {what} is NaN or not a unit quaternion at "
                           f"{where.where(i)}")
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -220,22 +223,32 @@ def _normalise_mesh(path: Path, mesh: RawMesh, frame: SourceFrame, units_m: floa
 
 def _normalise_hands(path: Path, hands: RawHands, frame: SourceFrame, units_m: float,
                      limit: float) -> RawHands:
-    pos_valid = (hands.flags & POSITION_VALID) != 0
-    rot_valid = (hands.flags & ORIENTATION_VALID) != 0
-    position = convert_positions(hands.position, frame, units_m)
-    _check_points(path, position, pos_valid, hands.where, "a hand joint position", limit)
-    q = convert_quaternions(hands.orientation, frame)
-    q = _unit_quaternions(path, q, rot_valid, hands.where, "a hand joint orientation")
-    position[~pos_valid] = np.nan
-    radius = np.where(pos_valid, hands.radius * units_m, 0.0)
-    bad_r = pos_valid & ~(np.isfinite(radius) & (radius >= 0) & (radius < 1.0))
-    if bad_r.any():
-        i = int(np.argwhere(bad_r)[0][0])
-        raise IngestError(f"{path}: a hand joint radius is negative, above 1 m or not a "
-                          f"number at {hands.where.where(i)}")
-    return RawHands(t_ns=hands.t_ns, position=position.astype(np.float32),
-                    orientation=q.astype(np.float32), radius=radius.astype(np.float32),
-                    flags=hands.flags.astype(np.uint8), where=hands.where)
+    """Hands in world metres, checked; in chunks of frames, so that the float64 working
+    copies stay small for long recordings."""
+    n = len(hands.t_ns)
+    position = np.empty(hands.position.shape, np.float32)
+    orientation = np.empty(hands.orientation.shape, np.float32)
+    radius = np.empty(hands.radius.shape, np.float32)
+    for first in range(0, n, CHUNK_FRAMES):
+        sl = slice(first, first + CHUNK_FRAMES)
+        flags = hands.flags[sl]
+        pos_valid = (flags & POSITION_VALID) != 0
+        rot_valid = (flags & ORIENTATION_VALID) != 0
+        p = convert_positions(hands.position[sl], frame, units_m)
+        _check_points(path, p, pos_valid, hands.where, "a hand joint position", limit, first)
+        q = convert_quaternions(hands.orientation[sl], frame)
+        q = _unit_quaternions(path, q, rot_valid, hands.where, "a hand joint orientation",
+                              first)
+        p[~pos_valid] = np.nan
+        r = np.where(pos_valid, hands.radius[sl] * units_m, 0.0)
+        bad_r = pos_valid & ~(np.isfinite(r) & (r >= 0) & (r < 1.0))
+        if bad_r.any():
+            i = first + int(np.argwhere(bad_r)[0][0])
+            raise IngestError(f"{path}: a hand joint radius is negative, above 1 m or not a "
+                              f"number at {hands.where.where(i)}")
+        position[sl], orientation[sl], radius[sl] = p, q, r
+    return RawHands(t_ns=hands.t_ns, position=position, orientation=orientation,
+                    radius=radius, flags=hands.flags.astype(np.uint8), where=hands.where)
 
 
 def _normalise_head(path: Path, head: RawHead, frame: SourceFrame, units_m: float,

@@ -14,14 +14,17 @@ A hand has all 26 OpenXR joints, or 25 without the palm (WebXR's set: the palm i
 derived). An empty cell or ``nan`` is a value not known in that row: the joint is then not
 valid, and a row with empty head cells has no head sample.
 
-The body is parsed by numpy's C reader in one call; Python only scans lines to find the
-place of an error.
+The body is streamed line by line into numpy's C reader (one call, the text is never held
+whole); only on an error is the file scanned again to name the bad line.
 """
 
 from __future__ import annotations
 
 import re
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
+from typing import NoReturn, TextIO
 
 import numpy as np
 
@@ -35,7 +38,6 @@ from hgcli.session.formats.base import (
     Recording,
     fail,
     read_text,
-    untracked_hands,
 )
 from hgcli.session.formats.joints import KNOWN_SETS, WEBXR_JOINTS, derive_palm, openxr_index
 from hgcli.session.model import (
@@ -141,23 +143,62 @@ class _Columns:
         return any(self.index[key] == PALM for key in self.index if key[0] == h)
 
 
-def _meta(path: Path, lines: list[str]) -> tuple[dict[str, str], int]:
+def _header(path: Path, fh: TextIO) -> tuple[dict[str, str], list[str], int]:
+    """The ``# key: value`` comments, the header's column names and its line number."""
     meta: dict[str, str] = {}
-    k = 0
-    while k < len(lines) and (lines[k].startswith("#") or not lines[k].strip()):
-        m = _META.match(lines[k])
-        if m:
-            meta[m.group(1).lower()] = m.group(2)
-        k += 1
-    if k == len(lines):
-        raise fail(path, "has no header row (t_s, ...)")
-    return meta, k
+    for number, line in enumerate(fh, start=1):
+        if line.startswith("#") or not line.strip():
+            m = _META.match(line)
+            if m:
+                meta[m.group(1).lower()] = m.group(2)
+            continue
+        return meta, line.rstrip("\r\n").split(","), number
+    raise fail(path, "has no header row (t_s, ...)")
+
+
+class _Rows:
+    """The data rows, streamed to numpy (the text is never held whole); remembers each
+    row's line number and, for ``t_ns``, its time cell."""
+
+    def __init__(self, fh: TextIO, header_line: int, keep_time: bool) -> None:
+        self.fh, self.header_line, self.keep_time = fh, header_line, keep_time
+        self.lines: list[int] = []
+        self.times: list[str] = []
+
+    def __iter__(self) -> Iterator[str]:
+        for number, raw in enumerate(self.fh, start=self.header_line + 1):
+            line = raw.rstrip("\r\n")
+            if not line.strip() or line.startswith("#"):
+                continue
+            self.lines.append(number)
+            if self.keep_time:
+                self.times.append(line.split(",", 1)[0])
+            yield _filled(line)
 
 
 def read(path: Path, options: ReadOptions) -> Recording:
-    lines = read_text(path).splitlines()
-    meta, header_at = _meta(path, lines)
-    warnings: list[str] = []
+    try:
+        with path.open(encoding="utf-8-sig", newline="") as fh:
+            meta, names, header_line = _header(path, fh)
+            cols, time_name = _check_header(path, names, header_line)
+            rows = _Rows(fh, header_line, keep_time=time_name == "t_ns")
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", UserWarning)  # "no data": handled below
+                    values: np.ndarray | None = np.loadtxt(rows, delimiter=",", ndmin=2,
+                                                           dtype=np.float64, comments=None)
+            except ValueError:
+                values = None
+    except UnicodeDecodeError:
+        read_text(path)  # raises the error with its byte offset
+        raise
+    except OSError as err:
+        raise fail(path, f"cannot be read ({err.strerror or err})") from None
+    if values is not None and len(values) == 0:
+        raise fail(path, "has a header but no data rows")
+    if values is None or values.shape[1] != len(names):
+        _explain(path, header_line, len(names))
+    notes: list[str] = []
     units = meta.get("units", "m")
     if units not in UNITS:
         raise fail(path, f"'# units: {units}' is not one of m, cm, mm")
@@ -165,104 +206,104 @@ def read(path: Path, options: ReadOptions) -> Recording:
     if frame_name is not None and frame_name not in FRAMES:
         raise fail(path, f"'# frame: {frame_name}' is not one of {', '.join(FRAMES)}")
     if frame_name is None and options.source_frame is None:
-        warnings.append(f"{path}: no '# frame:' line; taken as yup_rh (headset world, +y up)")
+        notes.append(f"{path}: no '# frame:' line; taken as yup_rh (headset world, +y up)")
     frame: SourceFrame = next((f for f in FRAMES if f == frame_name), "yup_rh")
-    names = lines[header_at].split(",")
-    time_name = names[0].strip()
-    if time_name not in TIME_UNITS:
-        raise fail(path, f"the first column must be the time (t_s, t_ms, t_us or t_ns), got "
-                   f"{time_name!r}", f"line {header_at + 1}")
-    cols = _Columns(path, names, header_at + 1)
-    row_at = [i for i in range(header_at + 1, len(lines))
-              if lines[i].strip() and not lines[i].startswith("#")]
-    if not row_at:
-        raise fail(path, "has a header but no data rows")
-    rows = [lines[i] for i in row_at]
-    values = _parse(path, rows, row_at, len(names))
-    t_ns = _time(path, rows, row_at, values[:, 0], TIME_UNITS[time_name])
-    where = Locator("line", np.asarray(row_at, np.int64) + 1)
+    t_ns = _time(path, rows.times, rows.lines, values[:, 0], TIME_UNITS[time_name])
+    where = Locator("line", np.asarray(rows.lines, np.int64))
     hands = _hands(values, cols, t_ns, where) if cols.joint else None
     head = _head(values, cols, t_ns, where) if cols.head else None
     if hands is None and head is None:
-        raise fail(path, "has no head or hand columns", f"line {header_at + 1}")
+        raise fail(path, "has no head or hand columns", f"line {header_line}")
     return Recording(source_frame=frame, units_m=UNITS[units], hands=hands, head=head,
-                     warnings=tuple(warnings), details={"rows": len(rows)})
+                     warnings=tuple(notes), details={"rows": len(values)})
 
 
-def _parse(path: Path, rows: list[str], row_at: list[int], width: int) -> np.ndarray:
-    body = "\n".join(rows)
-    # Empty cells mean "not known": make them nan for numpy's C parser.
-    body = body.replace(",,", ",nan,").replace(",,", ",nan,")
-    body = body.replace("\n,", "\nnan,").replace(",\n", ",nan\n")
-    if body.startswith(","):
-        body = "nan" + body
-    if body.endswith(","):
-        body += "nan"
-    try:
-        values = np.loadtxt(body.splitlines(), delimiter=",", dtype=np.float64, ndmin=2,
-                            comments=None)
-    except ValueError:
-        values = None
-    if values is None or values.shape[1] != width:
-        for k, row in enumerate(rows):
-            cells = row.split(",")
-            if len(cells) != width:
-                raise fail(path, f"row has {len(cells)} cells, the header {width}",
-                           f"line {row_at[k] + 1}") from None
-            for cell in cells:
-                try:
-                    float(cell) if cell.strip() else 0.0
-                except ValueError:
-                    raise fail(path, f"cell {cell.strip()!r} is not a number",
-                               f"line {row_at[k] + 1}") from None
-        raise fail(path, "cannot be parsed as numbers")
-    return values
+def _check_header(path: Path, names: list[str], line: int) -> tuple[_Columns, str]:
+    time_name = names[0].strip()
+    if time_name not in TIME_UNITS:
+        raise fail(path, f"the first column must be the time (t_s, t_ms, t_us or t_ns), got "
+                   f"{time_name!r}", f"line {line}")
+    return _Columns(path, names, line), time_name
 
 
-def _time(path: Path, rows: list[str], row_at: list[int], t: np.ndarray,
+def _filled(row: str) -> str:
+    """The row with empty cells ("not known") written as nan, for numpy's C parser."""
+    if ",," in row:
+        row = row.replace(",,", ",nan,").replace(",,", ",nan,")
+    if row.startswith(","):
+        row = "nan" + row
+    if row.endswith(","):
+        row += "nan"
+    return row
+
+
+def _explain(path: Path, header_line: int, width: int) -> NoReturn:
+    """Find and name the row numpy could not parse (the slow path, only on error)."""
+    lines = read_text(path).splitlines()
+    for k in range(header_line, len(lines)):
+        row = lines[k]
+        if not row.strip() or row.startswith("#"):
+            continue
+        cells = row.split(",")
+        if len(cells) != width:
+            raise fail(path, f"row has {len(cells)} cells, the header {width}", f"line {k + 1}")
+        for cell in cells:
+            try:
+                float(cell) if cell.strip() else 0.0
+            except ValueError:
+                raise fail(path, f"cell {cell.strip()!r} is not a number",
+                           f"line {k + 1}") from None
+    raise fail(path, "cannot be parsed as numbers")
+
+
+def _time(path: Path, cells: list[str], line_of: list[int], t: np.ndarray,
           per_unit: int) -> np.ndarray:
+    """int64 ns from the time column (``cells``: the raw t_ns cells, else unused)."""
     bad = ~np.isfinite(t)
     if bad.any():
         k = int(np.argmax(bad))
-        raise fail(path, "time is missing or not a number", f"line {row_at[k] + 1}")
+        raise fail(path, "time is missing or not a number", f"line {line_of[k]}")
     if per_unit == 1:
         # Nanosecond clocks exceed float64's 53-bit integers: parse them as integers.
         try:
-            return np.array([r.split(",", 1)[0] for r in rows], dtype=np.int64)
-        except ValueError:
-            k = next(i for i, r in enumerate(rows) if not r.split(",", 1)[0].strip().lstrip(
-                "-").isdigit())
-            raise fail(path, "t_ns must be a whole number", f"line {row_at[k] + 1}") from None
+            return np.array(cells, dtype=np.int64)
+        except (ValueError, OverflowError):
+            k = next(i for i, c in enumerate(cells) if not c.strip().lstrip("-").isdigit()
+                     or abs(int(c)) >= 2**63)
+            raise fail(path, "t_ns must be a whole number of 64 bits",
+                       f"line {line_of[k]}") from None
     if np.abs(t).max() * per_unit > 9.2e18:
-        raise fail(path, "time is out of range", f"line {row_at[int(np.argmax(np.abs(t)))] + 1}")
+        raise fail(path, "time is out of range", f"line {line_of[int(np.argmax(np.abs(t)))]}")
     out: np.ndarray = np.rint(t * per_unit).astype(np.int64)
     return out
 
 
+def _gather(values: np.ndarray, cols: _Columns, fields: tuple[str, ...]) -> np.ndarray:
+    """(N, 2, 26, len(fields)) float64: the named fields of every joint, NaN where absent."""
+    idx = np.full((2, N_HAND_JOINTS, len(fields)), -1, np.int64)
+    for (h, joint), where in cols.joint.items():
+        for k, name in enumerate(fields):
+            idx[h, cols.index[(h, joint)], k] = where.get(name, -1)
+    out: np.ndarray = values[:, np.maximum(idx, 0)]
+    out[:, idx < 0] = np.nan
+    return out
+
+
 def _hands(values: np.ndarray, cols: _Columns, t_ns: np.ndarray, where: Locator) -> RawHands:
-    n = len(values)
-    position, orientation, radius, flags = untracked_hands(n)
-    for (h, joint), fields in cols.joint.items():
-        j = cols.index[(h, joint)]
-        p = values[:, [fields["x"], fields["y"], fields["z"]]]
-        ok_p = np.all(np.isfinite(p), axis=1)
-        position[:, h, j] = np.where(ok_p[:, None], p, np.nan)
-        f = np.where(ok_p, POSITION_VALID | POSITION_TRACKED, 0)
-        if "qx" in fields:
-            q = values[:, [fields["qx"], fields["qy"], fields["qz"], fields["qw"]]]
-            ok_q = np.all(np.isfinite(q), axis=1) & ok_p
-            orientation[:, h, j] = np.where(ok_q[:, None], q, np.nan)
-            f = f | np.where(ok_q, ORIENTATION_VALID | ORIENTATION_TRACKED, 0)
-        if "radius" in fields:
-            r = values[:, fields["radius"]]
-            radius[:, h, j] = np.where(ok_p & np.isfinite(r), r, 0.0)
-        flags[:, h, j] = f
+    p = _gather(values, cols, ("x", "y", "z"))
+    ok_p = np.all(np.isfinite(p), axis=-1)
+    q = _gather(values, cols, ("qx", "qy", "qz", "qw"))
+    ok_q = np.all(np.isfinite(q), axis=-1) & ok_p
+    r = _gather(values, cols, ("radius",))[..., 0]
     for h, col in cols.tracked.items():
         off = ~(values[:, col] > 0.5)
-        position[off, h] = np.nan
-        orientation[off, h] = np.nan
-        radius[off, h] = 0.0
-        flags[off, h] = 0
+        ok_p[off, h] = False
+        ok_q[off, h] = False
+    position = np.where(ok_p[..., None], p, np.nan).astype(np.float32)
+    orientation = np.where(ok_q[..., None], q, np.nan).astype(np.float32)
+    radius = np.where(ok_p & np.isfinite(r), r, 0.0).astype(np.float32)
+    flags = (np.where(ok_p, POSITION_VALID | POSITION_TRACKED, 0)
+             | np.where(ok_q, ORIENTATION_VALID | ORIENTATION_TRACKED, 0)).astype(np.uint8)
     for h in (0, 1):
         if any(key[0] == h for key in cols.index) and not cols.has_palm(h):
             derive_palm(position[:, h], orientation[:, h], radius[:, h], flags[:, h])

@@ -134,3 +134,21 @@ def test_nan_in_valid_hand_is_an_error_but_not_in_invalid(tmp_path: Path,
     rec["joints"][2, 0, 2, 4] = np.nan
     with pytest.raises(IngestError, match=rf"NaN or infinite at byte {14 + 2 * 1948}"):
         ingest([write(tmp_path / "nan.bin", rec), mesh_file], IngestConfig(), tmp_path / "b")
+
+
+def test_error_place_beyond_the_first_chunk(tmp_path: Path, mesh_file: Path,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    # Normalisation works in chunks of frames: the place must still be the file's.
+    import hgcli.session.ingest as ingest_module
+
+    monkeypatch.setattr(ingest_module, "CHUNK_FRAMES", 16)
+    rec = recording(60)
+    rec["joints"][50, 1, 3, 5] = -1e5
+    src = write(tmp_path / "long.bin", rec)
+    with pytest.raises(IngestError, match=rf"beyond 100 m, at byte {14 + 50 * 1948}"):
+        ingest([src, mesh_file], IngestConfig(), tmp_path / "s")
+    rec["joints"][50, 1, 3, 5] = 0.0
+    rec["joints"][40, 0, 3, 0:4] = 0.0
+    src = write(tmp_path / "long.bin", rec)
+    with pytest.raises(IngestError, match=rf"not a unit quaternion at byte {14 + 40 * 1948}"):
+        ingest([src, mesh_file], IngestConfig(), tmp_path / "s")
