@@ -165,22 +165,22 @@ def robot_fk(
 
 
 # ---- pipeline stages (each issue replaces its stub) -----------------------------------------
-def _format_options(values: list[str] | None, files: list[Path]) -> tuple[str | None,
-                                                                         dict[Path, str]]:
-    """``--format NAME`` (every file) and ``--format FILE=NAME`` (one file)."""
-    global_format: str | None = None
+def _per_file(option: str, values: list[str] | None, files: list[Path]) -> tuple[
+        str | None, dict[Path, str]]:
+    """``--option VALUE`` (every file) and ``--option FILE=VALUE`` (one file, repeatable)."""
+    everywhere: str | None = None
     per_file: dict[Path, str] = {}
     for value in values or []:
         target, sep, name = value.rpartition("=")
         if not sep:
-            global_format = value
+            everywhere = value
             continue
         matches = [f for f in files if str(f) == target or f.name == target]
         if not matches:
-            raise typer.BadParameter(f"--format {value}: {target!r} is not one of the FILES")
+            raise typer.BadParameter(f"{option} {value}: {target!r} is not one of the FILES")
         for f in matches:
             per_file[f] = name
-    return global_format, per_file
+    return everywhere, per_file
 
 
 @app.command()
@@ -205,14 +205,16 @@ def ingest(
         "--joints", "-j", help="Robot joint values at seed time, comma-separated (rad, or "
         "degrees with --deg).")] = None,
     deg: Annotated[bool, typer.Option("--deg", help="--joints are in degrees.")] = False,
-    units: Annotated[str | None, typer.Option(
-        "--units", help="Override the files' length unit: m, cm or mm.")] = None,
-    up_axis: Annotated[str | None, typer.Option(
-        "--up-axis", help="Override the up axis of the files: y (headset, right-handed) or "
-        "z (REP-103).")] = None,
-    source_frame: Annotated[str | None, typer.Option(
+    units: Annotated[list[str] | None, typer.Option(
+        "--units", help="Override the length unit: m, cm or mm, for every file or "
+        "FILE=UNIT for one (repeatable).")] = None,
+    up_axis: Annotated[list[str] | None, typer.Option(
+        "--up-axis", help="Override the up axis: y (headset, right-handed) or z (REP-103), "
+        "for every file or FILE=AXIS for one (repeatable).")] = None,
+    source_frame: Annotated[list[str] | None, typer.Option(
         "--source-frame", help="Override the frame convention: rep103, yup_rh (HoloLens, "
-        "OpenXR, WebXR) or unity (left-handed).")] = None,
+        "OpenXR, WebXR) or unity (left-handed), for every file or FILE=FRAME for one "
+        "(repeatable).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing --out folder."
                                         )] = False,
     list_formats: Annotated[bool, typer.Option("--list-formats",
@@ -234,7 +236,10 @@ def ingest(
     if seed_values is not None and seed_file is not None:
         raise typer.BadParameter("give --seed or --seed-file, not both")
     joint_values = parse_floats(joints, "--joints") if joints is not None else None
-    global_format, per_file = _format_options(format_, files or [])
+    given = files or []
+    overrides = {key: _per_file(option, values, given) for key, option, values in (
+        ("format", "--format", format_), ("units", "--units", units),
+        ("up_axis", "--up-axis", up_axis), ("source_frame", "--source-frame", source_frame))}
 
     def body() -> None:
         from hgcli.config import load_section, replace_checked
@@ -255,10 +260,11 @@ def ingest(
             load_section(IngestConfig, config, "ingest"), "ingest",
             robot=robot, joints_at_seed=joint_values, joints_in_degrees=deg or None,
             seed=seed_values, seed_file=str(seed_file) if seed_file else None,
-            format=global_format, units=units, up_axis=up_axis, source_frame=source_frame,
+            **{key: everywhere for key, (everywhere, _) in overrides.items()},
             package_paths=[str(p) for p in package_path] if package_path else None,
         )
-        inputs = [InputFile(f, per_file.get(f)) for f in files or []]
+        inputs = [InputFile(f, **{key: one.get(f) for key, (_, one) in overrides.items()})
+                  for f in given]
         assert out is not None
         result = run_ingest(inputs, cfg, out, overwrite=force, created_by="hgcli ingest")
         if json_out:

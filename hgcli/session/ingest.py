@@ -52,16 +52,22 @@ from hgcli.session.store import dumps_toml, save_session, sha256_file
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 CONFIG_FILE = "ingest.toml"
+FRAME_NAMES: tuple[SourceFrame, ...] = ("rep103", "yup_rh", "unity")
 # Frames normalised at a time (bounds the float64 working copies to a few tens of MB).
 CHUNK_FRAMES = 4096
 
 
 @dataclass(frozen=True)
 class InputFile:
-    """A recording to ingest, optionally with its format forced (an importer name)."""
+    """A recording to ingest, optionally with its format (an importer name), length unit
+    (m, cm, mm), up axis (y, z) or frame convention (rep103, yup_rh, unity) given for this
+    file alone; None takes the configuration's value, then the file's own."""
 
     path: Path
     format: str | None = None
+    units: str | None = None
+    up_axis: str | None = None
+    source_frame: str | None = None
 
 
 @dataclass(frozen=True)
@@ -126,14 +132,20 @@ def ingest(inputs: Sequence[InputFile | Path | str], cfg: IngestConfig, out: Pat
     return IngestResult(session_dir=out_dir, manifest=manifest, summary=summary)
 
 
-def _frame_for(default: SourceFrame, cfg: IngestConfig) -> SourceFrame:
-    if cfg.source_frame:
-        return cfg.source_frame
-    if cfg.up_axis == "z":
+def _frame_for(default: SourceFrame, source_frame: str, up_axis: str) -> SourceFrame:
+    if source_frame:
+        return next(f for f in FRAME_NAMES if f == source_frame)
+    if up_axis == "z":
         return "rep103"
-    if cfg.up_axis == "y" and default == "rep103":
+    if up_axis == "y" and default == "rep103":
         return "yup_rh"
     return default
+
+
+def _choice(path: Path, what: str, value: str, allowed: tuple[str, ...]) -> str:
+    if value and value not in allowed:
+        raise IngestError(f"{path}: {what} {value!r} is not one of {', '.join(allowed)}")
+    return value
 
 
 def _read_one(item: InputFile, cfg: IngestConfig, warnings: list[str]) -> _Read:
@@ -141,13 +153,17 @@ def _read_one(item: InputFile, cfg: IngestConfig, warnings: list[str]) -> _Read:
     if not path.is_file():
         raise IngestError(f"{path}: no such file" if not path.exists() else
                           f"{path}: is not a regular file")
+    units = _choice(path, "unit", item.units or cfg.units, tuple(METRES_PER_UNIT))
+    up_axis = _choice(path, "up axis", item.up_axis or cfg.up_axis, ("y", "z"))
+    source_frame = _choice(path, "frame", item.source_frame or cfg.source_frame, FRAME_NAMES)
     name = item.format or cfg.format
     importer = get_importer(name) if name else detect(path)
-    options = ReadOptions(units_m=METRES_PER_UNIT[cfg.units] if cfg.units else None,
-                          source_frame=cfg.source_frame or None)
+    options = ReadOptions(units_m=METRES_PER_UNIT[units] if units else None,
+                          source_frame=_frame_for("rep103", source_frame, "")
+                          if source_frame else None)
     rec = importer.read(path, options)
     warnings.extend(rec.warnings)
-    frame = _frame_for(rec.source_frame, cfg)
+    frame = _frame_for(rec.source_frame, source_frame, up_axis)
     units_m = options.units_m if options.units_m is not None else rec.units_m
     source = SourceFile(path=str(path), sha256=sha256_file(path), format=importer.name)
     limit = cfg.max_coordinate_m

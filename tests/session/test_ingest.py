@@ -164,3 +164,21 @@ def test_cli_usage_errors_and_formats(tmp_path: Path, files: list[Path]) -> None
     assert res.exit_code == 0
     names = [f["name"] for f in json.loads(res.output)]
     assert names == ["hl2ss", "device-portal-obj", "webxr-iwer", "csv", "mesh"]
+
+
+def test_cli_per_file_units_and_frame(tmp_path: Path, files: list[Path]) -> None:
+    # The mesh in centimetres and z up, the hands as recorded (m, y up).
+    mesh = tmp_path / "cm.obj"
+    write_device_portal_obj(mesh, [cube(100.0, (0.0, 0.0, 50.0))])
+    out = tmp_path / "s"
+    res = runner.invoke(app, ["ingest", str(files[0]), str(mesh), "--out", str(out),
+                              "--units", "cm.obj=cm", "--up-axis", "cm.obj=z", "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.output)
+    np.testing.assert_allclose(doc["mesh"]["bounds_min"], [-0.5, -0.5, 0.0], atol=1e-9)
+    np.testing.assert_allclose(doc["mesh"]["bounds_max"], [0.5, 0.5, 1.0], atol=1e-9)
+    hands = load_session(out).hands
+    np.testing.assert_allclose(hands.position[0, 0, 0], [0.5, -0.2, 1.1], atol=1e-6)
+    res = runner.invoke(app, ["ingest", str(files[0]), str(mesh), "--out", str(out),
+                              "--units", "other.obj=cm"])
+    assert res.exit_code == 2 and "is not one of the FILES" in res.output
