@@ -82,19 +82,26 @@ def estimate_normals(cloud: Cloud, radius: float, max_nn: int) -> Cloud:
     return Cloud(cloud.points, normals, cloud.link)
 
 
-def fit_plane(points: F64, distance: float, *, iterations: int = 200,
-              seed: int = 0) -> tuple[F64, NDArray[np.bool_]]:
-    """RANSAC plane (a, b, c, d) with unit normal, and the inlier mask (N,) of ``points``."""
+def fit_plane(points: F64, distance: float, *, iterations: int = 200, seed: int = 0,
+              max_points: int = 5000) -> tuple[F64, NDArray[np.bool_]]:
+    """RANSAC plane (a, b, c, d) with unit normal, and the inlier mask (N,) of ``points``.
+
+    RANSAC runs on at most ``max_points`` random points (a plane is as well defined by a
+    few thousand as by all); the inliers are then every point within ``distance``.
+    """
     import open3d as o3d
 
     o3d.utility.random.seed(seed)
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    model, inliers = pc.segment_plane(distance_threshold=distance, ransac_n=3,
-                                      num_iterations=iterations)
+    probe = points
+    if len(points) > max_points:
+        probe = points[np.random.default_rng(seed).choice(len(points), max_points,
+                                                          replace=False)]
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(probe))
+    model, _ = pc.segment_plane(distance_threshold=distance, ransac_n=3,
+                                num_iterations=iterations)
     plane = np.asarray(model, dtype=np.float64)
     plane /= np.linalg.norm(plane[:3])
-    mask = np.zeros(len(points), dtype=bool)
-    mask[np.asarray(inliers, dtype=np.intp)] = True
+    mask: NDArray[np.bool_] = np.abs(points @ plane[:3] + plane[3]) <= distance
     return plane, mask
 
 
@@ -108,9 +115,6 @@ def find_floor(cloud: Cloud, base_z: float, distance: float, *, max_tilt_deg: fl
     low = cloud.points[cloud.points[:, 2] < base_z + 0.15]
     if len(low) < 100:
         return None
-    # a few thousand points define a plane as well as all of them, at a fraction of the cost
-    if len(low) > 4000:
-        low = low[np.random.default_rng(seed).choice(len(low), 4000, replace=False)]
     plane, mask = fit_plane(low, distance, seed=seed)
     if plane[2] < 0:
         plane = -plane

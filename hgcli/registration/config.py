@@ -60,6 +60,7 @@ class RegisterConfig:
     # seeded registration: coarse-to-fine levels (voxel sizes) and multi-start over yaw
     icp_method: IcpMethod = "point_to_plane"
     icp_backend: Backend = "open3d"  # small_gicp has no robust kernels: kernel is ignored
+    coarse_backend: Backend = "small_gicp"  # the first level's multi-start runs (many, cheap)
     kernel: Kernel = "tukey"
     kernel_scale: float = 1.0  # robust kernel width as a multiple of the level's gate
     levels_m: tuple[float, ...] = (0.04, 0.02, 0.01)
@@ -76,9 +77,9 @@ class RegisterConfig:
     plane_min_fraction: float = 0.08
     cluster_eps_m: float = 0.05
     cluster_min_points: int = 10
-    global_yaw_steps: int = 12
+    global_yaw_steps: int = 8
     ransac_iterations: int = 60000
-    ransac_hypotheses: int = 3
+    ransac_hypotheses: int = 0  # FPFH + RANSAC runs per cluster (0: upright yaw grid only)
     ambiguity_ratio: float = 0.95
     distinct_translation_m: float = 0.05
     distinct_rotation_deg: float = 10.0

@@ -24,7 +24,7 @@ from hgcli.frames import F64
 from hgcli.registration.cleaning import fit_plane, voxel_downsample
 from hgcli.registration.config import RegisterConfig
 from hgcli.registration.sampling import Cloud
-from hgcli.registration.seeded import Candidate, build_levels, distinct, refine, yaw_about
+from hgcli.registration.seeded import Candidate, build_levels, refine, yaw_about
 
 if TYPE_CHECKING:
     from hgcli.registration.pipeline import Prepared, Timer
@@ -138,16 +138,15 @@ def upright_hypotheses(model: Cloud, region: Cloud, up: F64, steps: int) -> list
 
 
 def register_global(prep: Prepared, seed_base2world: F64 | None, cfg: RegisterConfig,
-                    timer: Timer) -> tuple[Candidate, float]:
-    """The best pose from global hypotheses, and the ambiguity (best rival / best score)."""
-    with timer.step("global_segment"):
+                    timer: Timer) -> list[Candidate]:
+    """Candidates from global hypotheses on a (coarse) prepared scan, best first."""
+    with timer.step("segment"):
         coarse = voxel_downsample(prep.scene, max(cfg.global_voxel_m, prep.spacing))
         rest, _planes = remove_supporting_planes(coarse, cfg)
         # a sparse (small-density) cloud needs a wider neighbourhood to stay connected
         eps = max(cfg.cluster_eps_m, 4.0 * prep.spacing, 2.0 * cfg.global_voxel_m)
         groups = clusters(rest, eps, cfg.cluster_min_points)
-        m_ext = np.ptp(prep.model.points, axis=0)
-        m_diag = float(np.linalg.norm(m_ext))
+        m_diag = float(np.linalg.norm(np.ptp(prep.model.points, axis=0)))
         picked: list[Cloud] = []
         for idx in groups:
             c = rest.select(idx)
@@ -165,21 +164,16 @@ def register_global(prep: Prepared, seed_base2world: F64 | None, cfg: RegisterCo
     up = prep.floor[:3] if prep.floor is not None else np.array([0.0, 0.0, 1.0])
     model_c = voxel_downsample(prep.model, cfg.global_voxel_m)
     starts: list[F64] = []
-    with timer.step("global_hypotheses"):
+    with timer.step("hypotheses"):
         for region in picked:
             starts += upright_hypotheses(model_c, region, up, cfg.global_yaw_steps)
             if cfg.ransac_hypotheses > 0:
                 starts += fpfh_hypotheses(model_c, region, cfg.global_voxel_m, cfg)
     with timer.step("levels"):
-        voxels = sorted(set(cfg.levels_m), reverse=True)
+        voxels = sorted({v for v in cfg.levels_m if v > prep.spacing} | {prep.spacing},
+                        reverse=True)
         levels = build_levels(prep.scene, prep.model, voxels, cfg, fine_scene=prep.scene,
-                        spacing=prep.spacing)
+                              spacing=prep.spacing)
     with timer.step("register"):
-        cands = refine(levels, starts, cfg, first_gate=min(cfg.first_correspondence_m, 0.15),
-                       keep=max(cfg.keep_starts, 4))
-    best = cands[0]
-    rivals = [c.score for c in cands[1:] if distinct(best.pose, c.pose,
-                                                     cfg.distinct_translation_m,
-                                                     cfg.distinct_rotation_deg)]
-    amb = float(max(rivals) / best.score) if rivals and best.score > 0 else 0.0
-    return best, max(amb, 0.0)
+        return refine(levels, starts, cfg, first_gate=min(cfg.first_correspondence_m, 0.15),
+                      keep=max(cfg.keep_starts, 4))

@@ -9,6 +9,7 @@ the quality assessment.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -25,7 +26,13 @@ from hgcli.frames import F64, check_transform
 from hgcli.registration import cleaning
 from hgcli.registration.config import RegisterConfig
 from hgcli.registration.quality import assess, ground_truth_error
-from hgcli.registration.sampling import Cloud, model_cloud, robot_extent, sample_mesh
+from hgcli.registration.sampling import (
+    Cloud,
+    crop_mesh,
+    model_cloud,
+    robot_extent,
+    sample_mesh,
+)
 from hgcli.registration.seeded import Candidate, build_levels, distinct, refine, seeded_starts
 from hgcli.session.artifacts import Registration
 
@@ -171,33 +178,47 @@ def register_seeded(prep: Prepared, seed_base2world: F64, cfg: RegisterConfig,
     return cands[0], _ambiguity(cands[0], cands[1:], cfg)
 
 
-def register_prepared(prep: Prepared, robot: RobotModel, seed_base2world: F64 | None,
-                      cfg: RegisterConfig, timer: Timer) -> tuple[str, Candidate, float]:
-    """Run the configured method on a prepared scan: (method used, best, ambiguity)."""
-    method = cfg.method
-    if method in ("seeded", "auto") and seed_base2world is None:
-        if method == "seeded":
-            raise RegistrationError("seeded registration needs a seed pose",
-                                    hint="use --method global")
-        method = "global"
-    if method in ("seeded", "auto"):
-        assert seed_base2world is not None
-        best, amb = register_seeded(prep, seed_base2world, cfg, timer)
-        if method == "seeded":
-            return "seeded", best, amb
-        q = assess(prep.scene, prep.model, best.pose, robot.link_names, cfg, ambiguity=amb,
-                   spacing=prep.spacing)
-        if q.verdict["ok"]:
-            return "seeded", best, amb
+def register_global_refined(mesh: SpatialMesh, robot: RobotModel, joints: ArrayLike,
+                            seed_base2world: F64 | None, cfg: RegisterConfig,
+                            timer: Timer) -> tuple[Candidate, float, Prepared]:
+    """Global search on a coarse, wide scan; then the seeded refinement at full density.
+
+    The search needs neither the full density nor the fine normals: it runs on a cloud
+    cleaned at ``global_voxel_m`` from a quarter of the samples, over the seed's crop grown
+    by ``global_crop_margin_m`` (everything without a seed). The best and the best distinct
+    rival are then refined on the normal crop around the best; the ambiguity is their
+    score ratio there.
+    """
     from hgcli.registration.global_ import register_global
 
-    gbest, gamb = register_global(prep, seed_base2world, cfg, timer)
-    if method == "auto":
-        # keep whichever of the two is better
-        if best.score > gbest.score:
-            return "seeded", best, amb
-        return "auto-global", gbest, gamb
-    return "global", gbest, gamb
+    if seed_base2world is not None and cfg.crop:
+        # both scans below lie in this crop: cut the mesh once
+        model = model_cloud(robot, joints, cfg.model_samples, kind=cfg.model_kind,
+                            drop_down_facing=cfg.model_drop_down_facing,
+                            drop_hidden=cfg.model_drop_hidden, seed=cfg.rng_seed)
+        reach = cfg.crop_radius_m or robot_extent(model) + cfg.crop_margin_m
+        with timer.step("sample"):
+            mesh = crop_mesh(mesh, seed_base2world[:3, 3],
+                             reach + cfg.global_crop_margin_m + 0.1)
+    coarse_cfg = dataclasses.replace(
+        cfg, voxel_size_m=max(cfg.global_voxel_m, cfg.voxel_size_m), mls=False,
+        samples=max(cfg.sample_count // 4, min(cfg.sample_count, 16_000)))
+    sub = Timer()
+    coarse = prepare(mesh, robot, joints, seed_base2world, coarse_cfg, sub,
+                     extra_margin=cfg.global_crop_margin_m)
+    cands = register_global(coarse, seed_base2world, cfg, sub)
+    for key, value in sub.times.items():
+        timer.times[f"global_{key}"] = timer.times.get(f"global_{key}", 0.0) + value
+    best = cands[0]
+    rivals = [c for c in cands[1:] if distinct(best.pose, c.pose, cfg.distinct_translation_m,
+                                               cfg.distinct_rotation_deg)]
+    fine = prepare(mesh, robot, joints, best.pose, cfg, timer)
+    with timer.step("levels"):
+        levels = [lv for lv in _levels(fine, cfg) if lv.voxel <= 0.02] or _levels(fine, cfg)
+    with timer.step("register"):
+        starts = [best.pose] + [r.pose for r in rivals[:1]]
+        refined = refine(levels, starts, cfg, first_gate=0.05, keep=2)
+    return refined[0], _ambiguity(refined[0], refined[1:], cfg), fine
 
 
 def register_scan(mesh: SpatialMesh, robot: RobotModel, joints: ArrayLike,
@@ -210,15 +231,38 @@ def register_scan(mesh: SpatialMesh, robot: RobotModel, joints: ArrayLike,
     """
     timer = Timer()
     t0 = time.perf_counter()
+    c0 = time.process_time()
     seed = None if seed_base2world is None else check_transform(seed_base2world,
                                                                 "seed_base2world")
-    prep = prepare(mesh, robot, joints, seed, cfg, timer,
-                   extra_margin=cfg.global_crop_margin_m if cfg.method == "global" else 0.0)
-    method, best, amb = register_prepared(prep, robot, seed, cfg, timer)
+    method: str = cfg.method
+    if seed is None:
+        if method == "seeded":
+            raise RegistrationError("seeded registration needs a seed pose",
+                                    hint="use --method global")
+        method = "global"
+    if method == "global":
+        best, amb, prep = register_global_refined(mesh, robot, joints, seed, cfg, timer)
+    else:
+        assert seed is not None
+        prep = prepare(mesh, robot, joints, seed, cfg, timer)
+        best, amb = register_seeded(prep, seed, cfg, timer)
+        if method == "auto":
+            with timer.step("score"):
+                q = assess(prep.scene, prep.model, best.pose, robot.link_names, cfg,
+                           ambiguity=amb, spacing=prep.spacing)
+            method = "seeded"
+            if not q.verdict["ok"]:
+                # the seed was too far off: search globally, keep the better of the two
+                gbest, gamb, gprep = register_global_refined(mesh, robot, joints, seed, cfg,
+                                                             timer)
+                if gbest.score > best.score:
+                    best, amb, prep, method = gbest, gamb, gprep, "auto-global"
     with timer.step("score"):
         q = assess(prep.scene, prep.model, best.pose, robot.link_names, cfg, ambiguity=amb,
                    spacing=prep.spacing)
     timer.times["total"] = time.perf_counter() - t0
+    # CPU seconds of this process (all threads): on a shared machine a steadier cost figure
+    timer.times["cpu_total"] = time.process_time() - c0
     gt = None if true_base2world is None else ground_truth_error(
         best.pose, check_transform(true_base2world, "true_base2world"))
     verdict = dict(q.verdict)

@@ -50,19 +50,21 @@ class Cloud:
                      None if self.link is None else self.link[mask])
 
 
-def _sample_triangles(tri: F64, count: int, rng: np.random.Generator) -> tuple[F64, F64]:
-    """``count`` points area-uniformly on triangles (T, 3, 3), with the faces' unit normals."""
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    double_area = np.linalg.norm(cross, axis=1)
-    cdf = np.cumsum(double_area)
-    face = np.searchsorted(cdf, rng.random(count) * cdf[-1], side="right")
-    face = np.minimum(face, len(tri) - 1)
+def _sample_triangles(tri: NDArray[np.floating], cross: NDArray[np.floating], count: int,
+                      rng: np.random.Generator) -> tuple[F64, F64]:
+    """``count`` points area-uniformly on triangles (T, 3, 3) whose edge cross products
+    (T, 3) are given, with the faces' unit normals."""
+    double_area = np.sqrt(np.einsum("ij,ij->i", cross, cross))
+    cdf = np.cumsum(double_area, dtype=np.float64)
+    # sorted draws make the search cache-friendly; the order of points does not matter
+    draws = np.sort(rng.random(count)) * cdf[-1]
+    face = np.minimum(np.searchsorted(cdf, draws, side="right"), len(tri) - 1)
     u, v = rng.random(count), rng.random(count)
     flip = u + v > 1.0
     u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
-    t = tri[face]
+    t = tri[face].astype(np.float64)
     points = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
-    normals = cross[face] / double_area[face][:, None]
+    normals = cross[face].astype(np.float64) / double_area[face, None]
     return points, normals
 
 
@@ -91,17 +93,35 @@ def sample_mesh(mesh: SpatialMesh, count: int, *, seed: int = 0,
         with np.errstate(invalid="ignore"):
             inside = np.einsum("ij,ij->i", vertices - c, vertices - c) <= (radius + 0.1) ** 2
         faces = faces[inside[faces].any(axis=1)]
-    tri = vertices[faces]
-    tri = tri[np.all(np.isfinite(tri), axis=(1, 2))]
-    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    tri = tri[area2 > 1e-14]
+    # float32 is exact to 0.1 um at room scale and halves the memory traffic
+    tri = vertices.astype(np.float32)[faces]
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    cross = np.empty_like(e1)
+    cross[:, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
+    cross[:, 1] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
+    cross[:, 2] = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    with np.errstate(invalid="ignore"):
+        good = np.einsum("ij,ij->i", cross, cross) > 1e-20  # NaN faces fail this too
+    tri, cross = tri[good], cross[good]
     if len(tri) == 0:
         if center is not None:
             return Cloud(np.zeros((0, 3)), np.zeros((0, 3)))
         raise RegistrationError("the spatial mesh has no finite triangle with an area",
                                 hint="check the recording: its vertices are NaN or collapsed")
-    points, normals = _sample_triangles(tri, count, np.random.default_rng(seed))
+    points, normals = _sample_triangles(tri, cross, count, np.random.default_rng(seed))
     return Cloud(points, normals)
+
+
+def crop_mesh(mesh: SpatialMesh, center: ArrayLike, radius: float) -> SpatialMesh:
+    """The faces with a vertex within ``radius`` (m) of ``center`` (vertices kept as they are)."""
+    from hgcli.session.model import SpatialMesh
+
+    v = np.asarray(mesh.vertices)
+    c = np.asarray(center, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        inside = np.einsum("ij,ij->i", v - c, v - c) <= radius * radius
+    faces = np.asarray(mesh.faces)
+    return SpatialMesh(v, faces[inside[faces].any(axis=1)])
 
 
 def _hidden_mask(meshes: list[tuple[int, object]], points: F64, normals: F64,

@@ -60,11 +60,11 @@ class Level:
         key = f"sg_scene_{method}"
         if key not in self._cache:
             pc = small_gicp.PointCloud(self.scene.points)
-            tree = small_gicp.KdTree(pc, num_threads=2)
+            tree = small_gicp.KdTree(pc, num_threads=1)
             if method == "gicp":
-                small_gicp.estimate_covariances(pc, tree, num_neighbors=20, num_threads=2)
+                small_gicp.estimate_covariances(pc, tree, num_neighbors=20, num_threads=1)
             elif method == "point_to_plane":
-                small_gicp.estimate_normals(pc, tree, num_neighbors=20, num_threads=2)
+                small_gicp.estimate_normals(pc, tree, num_neighbors=20, num_threads=1)
             self._cache[key] = (pc, tree)
         return self._cache[key]  # type: ignore[no-any-return]
 
@@ -75,8 +75,8 @@ class Level:
         if key not in self._cache:
             pc = small_gicp.PointCloud(self.model.points)
             if method == "gicp":
-                tree = small_gicp.KdTree(pc, num_threads=2)
-                small_gicp.estimate_covariances(pc, tree, num_neighbors=20, num_threads=2)
+                tree = small_gicp.KdTree(pc, num_threads=1)
+                small_gicp.estimate_covariances(pc, tree, num_neighbors=20, num_threads=1)
             self._cache[key] = pc
         return self._cache[key]
 
@@ -138,7 +138,7 @@ def icp(level: Level, init: F64, *, method: IcpMethod, backend: Backend, kernel:
         result = small_gicp.align(target, level.sg_model(method), tree, init_T_target_source=init,
                                   registration_type=kind,
                                   max_correspondence_distance=max_correspondence,
-                                  num_threads=2, max_iterations=iterations)
+                                  num_threads=1, max_iterations=iterations)
         return np.asarray(result.T_target_source, dtype=np.float64)
     import open3d as o3d
 
@@ -219,7 +219,8 @@ def refine(levels: Sequence[Level], starts: Sequence[F64], cfg: RegisterConfig, 
             gate = first_gate if first_gate is not None else cfg.first_correspondence_m
         else:
             gate = cfg.max_correspondence_m or max(2.5 * level.voxel, 2.0 * level.spacing)
-        poses = [icp(level, p, method=cfg.icp_method, backend=cfg.icp_backend,
+        backend = cfg.coarse_backend if li == 0 else cfg.icp_backend
+        poses = [icp(level, p, method=cfg.icp_method, backend=backend,
                      kernel=cfg.kernel, kernel_scale=cfg.kernel_scale,
                      max_correspondence=gate, iterations=cfg.max_iterations) for p in poses]
         if li == 0 and len(poses) > keep:
