@@ -61,12 +61,14 @@ class RunConfig:
 @dataclass(frozen=True)
 class RunOptions:
     """Everything a worker needs, picklable: the config file, the run config, the output
-    folder (None: work in place) and whether to overwrite a previous copy there."""
+    folder (None: work in place), whether to overwrite a previous copy there, and how many
+    processes one input may use (export formats and the replay side by side)."""
 
     config_path: str | None
     run: RunConfig
     out_dir: str | None = None
     overwrite: bool = True
+    workers: int = 1
 
 
 @dataclass
@@ -208,14 +210,18 @@ def run_one(item: str, options: RunOptions, progress: ProgressFn | None = None
         return {"samples": len(traj.t_ns), "rate_hz": traj.rate_hz,
                 "events": len(traj.events), "summary": traj.summary}
 
-    def do_export() -> dict[str, Any]:
+    def export_options() -> dict[str, Any]:
         from hgcli.io.config import ExportConfig
-        from hgcli.io.export import CYCLES_S, export_session
+        from hgcli.io.export import CYCLES_S
 
         ecfg = section_from_mapping(ExportConfig, sections.get("export", {}), "export")
+        return {"cycle_s": CYCLES_S[cfg.rate_check], "cfg": ecfg, "storage": cfg.storage}
+
+    def do_export() -> dict[str, Any]:
+        from hgcli.io.export import export_session
+
         rep = export_session(session_dir, list(cfg.formats),  # type: ignore[arg-type]
-                             cycle_s=CYCLES_S[cfg.rate_check], cfg=ecfg,
-                             storage=cfg.storage)  # type: ignore[arg-type]
+                             **export_options())
         return rep.to_dict()
 
     def do_replay() -> dict[str, Any]:
@@ -225,13 +231,47 @@ def run_one(item: str, options: RunOptions, progress: ProgressFn | None = None
         pcfg = section_from_mapping(ReplayConfig, sections.get("replay", {}), "replay")
         return replay_session(session_dir, cfg=pcfg, require_trajectory=True).to_dict()
 
-    for name, fn in (("register", do_register), ("guide", do_guide),
-                     ("export", do_export)):
+    for name, fn in (("register", do_register), ("guide", do_guide)):
         if not _stage(name, fn, stages, progress, label):
-            break
-    if cfg.replay and stages.get("guide", {}).get("ok"):
-        _stage("replay", do_replay, stages, progress, label)
+            return _finish(report, t_start, cfg)
+    if options.workers > 1 and (cfg.replay or len(cfg.formats) > 1):
+        _export_and_replay_side_by_side(session_dir, cfg, options.workers, export_options(),
+                                        do_replay, stages, progress, label)
+    else:
+        _stage("export", do_export, stages, progress, label)
+        if cfg.replay:
+            _stage("replay", do_replay, stages, progress, label)
     return _finish(report, t_start, cfg)
+
+
+def _export_and_replay_side_by_side(session_dir: Path, cfg: RunConfig, workers: int,
+                                    export_options: dict[str, Any],
+                                    do_replay: Callable[[], dict[str, Any]],
+                                    stages: dict[str, Any], progress: ProgressFn | None,
+                                    label: str) -> None:
+    """Each export format in its own process while this process logs the replay."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from hgcli.io.export import combine_reports, submit_exports
+
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = submit_exports(pool, session_dir, list(cfg.formats),  # type: ignore[arg-type]
+                                 **export_options)
+        if progress:
+            progress(label, "export", "running")
+        if cfg.replay:
+            _stage("replay", do_replay, stages, progress, label)
+
+        def collect() -> dict[str, Any]:
+            reports = [f.result() for f in futures]
+            return combine_reports(reports, time.perf_counter() - t0).to_dict()
+
+        _stage("export", collect, stages, None, label)
+        stages["export"]["seconds"] = time.perf_counter() - t0
+        if progress:
+            progress(label, "export", "done" if stages["export"]["ok"] else "failed")
 
 
 def _finish(report: dict[str, Any], t_start: float, run: RunConfig) -> dict[str, Any]:

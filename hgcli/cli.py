@@ -541,6 +541,39 @@ def guide(
     robot: Annotated[str | None, typer.Option(
         "--robot", help="Robot (built-in name or URDF) instead of the session's.")] = None,
     package_path: PackagePathOpt = None,
+    mode: Annotated[str | None, typer.Option(
+        "--mode", help="joint (the paper's decomposition), ee (the grasped point follows "
+                       "the hand), auto (ee on the tool, joint elsewhere).")] = None,
+    orientation: Annotated[str | None, typer.Option(
+        "--orientation", help="End-effector drag: hold the tool's orientation, or follow "
+                              "the hand's rotation.")] = None,
+    collision: Annotated[bool | None, typer.Option(
+        "--collision/--no-collision", help="Slow and stop motion that would bring a link "
+        "within the margin of the scanned cell or another link.", show_default=False)] = None,
+    gain_gesture: Annotated[bool | None, typer.Option(
+        "--gain-gesture/--no-gain-gesture", help="Set the gain online with the free hand's "
+        "thumb-index pinch (docs/realtime.md).", show_default=False)] = None,
+    realtime: Annotated[bool, typer.Option(
+        "--realtime", help="Process frames as they arrive and command at the controller "
+                           "rate (paced replay of the session, or --stream).")] = False,
+    stream: Annotated[str | None, typer.Option(
+        "--stream", help="Live hand input for --realtime: stdin, udp://HOST:PORT or a file "
+                         "of CSV / JSON lines.")] = None,
+    speed: Annotated[float, typer.Option(
+        "--speed", help="Replay pace for --realtime without --stream (1 = real time).")]
+        = 1.0,
+    mcap: Annotated[Path | None, typer.Option(
+        "--mcap", help="With --realtime: write the commands to this MCAP file as they go "
+                       "out (readable while it grows).")] = None,
+    connect: Annotated[str | None, typer.Option(
+        "--connect", help="With --realtime: show the robot live in a rerun viewer, e.g. "
+                          "rerun+http://127.0.0.1:9876/proxy.")] = None,
+    duration: Annotated[float, typer.Option(
+        "--duration", help="With --realtime: stop after this many seconds (0: when the "
+                           "input ends).")] = 0.0,
+    idle_timeout: Annotated[float, typer.Option(
+        "--idle-timeout", help="With --stream: end after this many seconds without a "
+                               "line (0: never; end of input ends it).")] = 0.0,
     config: ConfigOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
@@ -550,22 +583,54 @@ def guide(
         pose = parse_floats(base_pose, "--base-pose")
         if len(pose) != 4:
             raise typer.BadParameter("--base-pose takes x,y,z,yaw (4 numbers)")
+    if stream is not None:
+        realtime = True
+    if not realtime and (mcap is not None or connect is not None or duration):
+        raise typer.BadParameter("--mcap, --connect and --duration need --realtime")
+    for value, name, choices in ((mode, "--mode", ("joint", "ee", "auto")),
+                                 (orientation, "--orientation", ("hold", "follow"))):
+        if value is not None and value not in choices:
+            raise typer.BadParameter(f"{name} takes {' or '.join(choices)}, got {value!r}")
 
     def body() -> None:
         import math
 
-        from hgcli.config import load_section, replace_checked
+        from hgcli.config import config_to_dict, load_section, replace_checked
         from hgcli.console import print_json, stdout_console
         from hgcli.frames import xyz_yaw_to_transform
         from hgcli.guidance import GuideConfig, guide_session
         from hgcli.session.artifacts import save_trajectory
 
         cfg = replace_checked(load_section(GuideConfig, config, "guide"), "guide", gain=gain,
-                              control_point=control_point, engage=engage, rate_hz=rate)
+                              control_point=control_point, engage=engage, rate_hz=rate,
+                              mode=mode)
+        nested = config_to_dict(cfg)
+        cfg = replace_checked(
+            cfg, "guide",
+            ee={**nested["ee"], "orientation": orientation} if orientation else None,
+            collision={**nested["collision"], "enabled": collision}
+            if collision is not None else None,
+            scaling={**nested["scaling"], "gesture": gain_gesture}
+            if gain_gesture is not None else None)
         b2w = None
         if pose is not None:
             b2w = xyz_yaw_to_transform(pose[0], pose[1], pose[2], math.radians(pose[3]))
         model = _load(robot, package_path, None) if robot else None
+        if realtime:
+            from hgcli.guidance.realtime import RealtimeOptions, report_lines, run_realtime
+
+            opts = RealtimeOptions(source=stream or "session", speed=speed, mcap=mcap,
+                                   connect=connect, duration_s=duration,
+                                   idle_timeout_s=idle_timeout)
+            live = run_realtime(session, cfg, opts, base2world=b2w, robot=model)
+            path = save_trajectory(session, live.trajectory)
+            if json_out:
+                print_json({"trajectory": str(path), **live.report})
+                return
+            console = stdout_console()
+            for line in report_lines(live.report, path):
+                console.print(line, highlight=False)
+            return
         traj = guide_session(session, cfg, base2world=b2w, robot=model)
         path = save_trajectory(session, traj)
         info = {"trajectory": str(path), **traj.summary}
@@ -733,8 +798,12 @@ def run(
         cfg = replace_checked(load_section(RunConfig, config, "run"), "run",
                               max_rms_m=max_rms_m, max_tracking_error_m=max_tracking_error_m,
                               replay=False if no_replay else None)
-        options = RunOptions(str(config) if config else None, cfg,
-                             str(out) if out else None)
+        import os
+
+        # one input alone may use every core: its export formats and replay side by side
+        alone = len(inputs) == 1 and scheduler is None
+        options = RunOptions(str(config) if config else None, cfg, str(out) if out else None,
+                             workers=(os.cpu_count() or 1) if alone else 1)
         report = _run_and_report([str(i) for i in inputs], options, jobs, scheduler, json_out)
         if not report["ok"]:
             raise typer.Exit(code=1)
@@ -758,7 +827,10 @@ def demo() -> None:
         console = stdout_console()
         console.print(f"hgcli demo: {shipped} (copied, never changed) → {out}",
                       highlight=False)
-        options = RunOptions(None, RunConfig(), str(out), overwrite=False)
+        import os
+
+        options = RunOptions(None, RunConfig(), str(out), overwrite=False,
+                             workers=os.cpu_count() or 1)
         report = _run_and_report([str(shipped)], options, 1, None, False)
         for line in demo_lines(report):
             console.print(line, highlight=False, soft_wrap=True)

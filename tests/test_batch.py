@@ -16,6 +16,7 @@ from hgcli.batch import RunConfig, RunOptions, run_batch
 from hgcli.cli import app
 
 DURATION_S = 0.0  # the scenario's own length
+LOOSE = ("--max-tracking-error-m", "1.0")
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +39,9 @@ def _run(*args: str) -> Any:
 
 def test_run_one_session_every_stage_and_output(sim_session: Path, tmp_path: Path) -> None:
     before = _tree_digest(sim_session)
-    res = _run("run", str(sim_session), "--out", str(tmp_path / "out"), "--json")
+    # the tracking gate is the guide stage's business; here it is wide open
+    res = _run("run", str(sim_session), "--out", str(tmp_path / "out"), "--json",
+               *LOOSE)
     assert res.exit_code == 0, res.output
     report = json.loads(res.stdout)
     assert report["ok"] and report["passed"] == 1 and report["jobs"] == 1
@@ -49,6 +52,7 @@ def test_run_one_session_every_stage_and_output(sim_session: Path, tmp_path: Pat
     gates = {g["name"]: g for g in s["gates"]}
     assert gates["registration_rms_m"]["ok"] and gates["registration_rms_m"]["value"] < 0.01
     assert gates["limit_violations"]["value"] == 0
+    assert 0.0 < gates["tracking_error_p95_m"]["value"] < 1.0  # the session has ground truth
     work = Path(s["session"])
     assert work.parent == (tmp_path / "out").resolve()
     outputs = s["stages"]["export"]["result"]["outputs"]
@@ -65,7 +69,7 @@ def test_parallel_batch_isolates_failures(sim_session: Path, tmp_path: Path) -> 
     (broken / "session.toml").write_text("schema_version = 1\nthis is not toml = = =\n")
     missing = tmp_path / "missing"
     res = _run("run", str(sim_session), str(broken), str(missing), "--jobs", "2",
-               "--no-replay", "--out", str(tmp_path / "out"), "--json")
+               "--no-replay", "--out", str(tmp_path / "out"), "--json", *LOOSE)
     assert res.exit_code == 1
     report = json.loads(res.stdout)
     assert report["jobs"] == 2 and (report["passed"], report["failed"]) == (1, 2)
@@ -88,12 +92,12 @@ def test_quality_gate_fails_the_run(sim_session: Path, tmp_path: Path) -> None:
 def test_dask_local_cluster_gives_the_same_report(sim_session: Path, tmp_path: Path) -> None:
     from distributed import LocalCluster
 
-    options = RunOptions(None, RunConfig(replay=False), str(tmp_path / "dask"))
+    run_cfg = RunConfig(replay=False, max_tracking_error_m=1.0)
+    options = RunOptions(None, run_cfg, str(tmp_path / "dask"))
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
                       dashboard_address=None) as cluster:
         report = run_batch([str(sim_session)], options, scheduler=cluster.scheduler_address)
-    local = run_batch([str(sim_session)], RunOptions(None, RunConfig(replay=False),
-                                                     str(tmp_path / "local")))
+    local = run_batch([str(sim_session)], RunOptions(None, run_cfg, str(tmp_path / "local")))
     assert report["scheduler"] == cluster.scheduler_address and report["ok"]
     got, want = report["sessions"][0], local["sessions"][0]
     assert [g["name"] for g in got["gates"]] == [g["name"] for g in want["gates"]]

@@ -7,17 +7,17 @@ costs 10-20 µs; here the typestore serializes one *template* message, and the v
 fields are written into a (count, size) byte array with numpy.
 
 Where each field lives in the bytes is asked of the typestore's own serializer, not derived
-from the CDR / ROS 1 layout rules: the template is serialized twice, with two different
-sentinel values at the field, and the bytes that differ are the field's slot. So alignment
-and packing are never re-implemented here, and a layout the library would write differently
-cannot slip through (the slot must be exactly as long as the field's data).
+from the CDR / ROS 1 layout rules: every varying field of the template is given distinct
+random values, the message is serialized once, and each field's slot is where its values'
+bytes occur (exactly once). Then the packer must reproduce that serialized message byte for
+byte from the same values, or it refuses. So alignment and packing are never re-implemented
+here, and a layout the library would write differently cannot slip through.
 """
 
 from __future__ import annotations
 
-import copy
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,50 +30,19 @@ FieldPath = tuple[str | int, ...]
 Serializer = Callable[[Any], bytes]
 U8 = NDArray[np.uint8]
 
-# Two sentinels whose every byte differs, per primitive kind (little-endian, as both
-# ROS 1 and ROS 2 CDR as written here).
-_SENTINEL_BYTES = (0x11, 0x22)
+
+def _where(path: FieldPath) -> str:
+    return ".".join(map(str, path))
 
 
-def _sentinel(dtype: np.dtype[Any], which: int) -> Any:
-    raw = bytes([_SENTINEL_BYTES[which]]) * dtype.itemsize
-    return np.frombuffer(raw, dtype=dtype)[0]
-
-
-def _leaf_dtype(value: Any) -> np.dtype[Any] | None:
-    """The numpy dtype of a primitive leaf (numbers only; strings and bools are constant)."""
-    if isinstance(value, np.ndarray):
-        return value.dtype if value.dtype.kind in "iuf" else None
-    if isinstance(value, bool):
-        return None
-    if isinstance(value, float):
-        return np.dtype("<f8")
-    return None
-
-
-def _fill(value: Any, which: int, dtypes: dict[str, np.dtype[Any]], name: str) -> Any:
-    """``value`` with every numeric leaf set to sentinel ``which`` (copies, never mutates)."""
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        changes = {f.name: _fill(getattr(value, f.name), which, dtypes, f.name)
-                   for f in dataclasses.fields(value)}
-        return dataclasses.replace(value, **changes)
-    if isinstance(value, list):
-        return [_fill(v, which, dtypes, name) for v in value]
-    if isinstance(value, np.ndarray):
-        if value.dtype.kind in "iuf":
-            return np.full_like(value, _sentinel(value.dtype, which))
-        return value
-    if isinstance(value, int) and not isinstance(value, bool):
-        dt = dtypes.get(name)
-        if dt is None:
-            raise ExportError(f"columnar field {name!r}: integer field with unknown width")
-        return int(_sentinel(dt, which))
-    if isinstance(value, float):
-        return float(_sentinel(np.dtype("<f8"), which))
-    return value
+def _get_at(msg: Any, path: FieldPath) -> Any:
+    for part in path:
+        msg = msg[part] if isinstance(part, int) else getattr(msg, part)
+    return msg
 
 
 def _replace_at(msg: Any, path: FieldPath, fn: Callable[[Any], Any]) -> Any:
+    """A copy of ``msg`` with the value at ``path`` replaced by ``fn(value)``."""
     if not path:
         return fn(msg)
     head, rest = path[0], path[1:]
@@ -84,26 +53,64 @@ def _replace_at(msg: Any, path: FieldPath, fn: Callable[[Any], Any]) -> Any:
     return dataclasses.replace(msg, **{head: _replace_at(getattr(msg, head), rest, fn)})
 
 
-def _get_at(msg: Any, path: FieldPath) -> Any:
-    for part in path:
-        msg = msg[part] if isinstance(part, int) else getattr(msg, part)
-    return msg
-
-
-def _numeric_leaves(value: Any) -> tuple[int, np.dtype[Any] | None]:
-    """Count of numeric values under ``value`` and their common dtype (None if mixed)."""
+def _leaves(value: Any, name: str, widths: dict[str, np.dtype[Any]]
+            ) -> Iterator[tuple[np.dtype[Any], int]]:
+    """The numeric leaves under ``value`` in serialization (field) order: (dtype, count)."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        parts = [_numeric_leaves(getattr(value, f.name)) for f in dataclasses.fields(value)]
+        for f in dataclasses.fields(value):
+            yield from _leaves(getattr(value, f.name), f.name, widths)
     elif isinstance(value, list):
-        parts = [_numeric_leaves(v) for v in value]
-    else:
-        dt = _leaf_dtype(value)
-        if dt is None:
-            return 0, None
-        return (int(value.size) if isinstance(value, np.ndarray) else 1), dt
-    count = sum(p[0] for p in parts)
-    kinds = {p[1] for p in parts if p[0]}
-    return count, (kinds.pop() if len(kinds) == 1 else None)
+        for v in value:
+            yield from _leaves(v, name, widths)
+    elif isinstance(value, np.ndarray):
+        if value.dtype.kind in "iuf" and value.size:
+            yield value.dtype, int(value.size)
+    elif isinstance(value, float):
+        yield np.dtype("<f8"), 1
+    elif isinstance(value, int) and not isinstance(value, bool):
+        if name not in widths:
+            raise ExportError(f"columnar field {name!r}: integer field with unknown width")
+        yield widths[name], 1
+
+
+def _assign(value: Any, name: str, vals: Iterator[Any],
+            widths: dict[str, np.dtype[Any]]) -> Any:
+    """A copy of ``value`` with its numeric leaves taken, in order, from ``vals``."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return dataclasses.replace(value, **{
+            f.name: _assign(getattr(value, f.name), f.name, vals, widths)
+            for f in dataclasses.fields(value)})
+    if isinstance(value, list):
+        return [_assign(v, name, vals, widths) for v in value]
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind in "iuf" and value.size:
+            return np.array([next(vals) for _ in range(value.size)],
+                            value.dtype).reshape(value.shape)
+        return value
+    if isinstance(value, float):
+        return float(next(vals))
+    if isinstance(value, int) and not isinstance(value, bool):
+        return int(next(vals))
+    return value
+
+
+def _probe_values(dtype: np.dtype[Any], count: int, rng: np.random.Generator) -> NDArray[Any]:
+    """``count`` random values of ``dtype`` whose bytes are unlikely to occur by chance."""
+    if dtype.kind == "f":
+        return rng.uniform(1.0, 2.0, count).astype(dtype)  # finite, mantissa bits random
+    if dtype.itemsize < 4:
+        raise ExportError(f"columnar fields of {dtype.itemsize}-byte integers are not "
+                          "supported (their values cannot be told apart)")
+    hi = 2**30 if dtype.itemsize == 4 else 2**62
+    return rng.integers(2**24, hi, count).astype(dtype)
+
+
+def _assigner(name: str, vals: NDArray[Any], widths: dict[str, np.dtype[Any]]
+              ) -> Callable[[Any], Any]:
+    def assign(value: Any) -> Any:
+        return _assign(value, name, iter(vals.tolist()), widths)
+
+    return assign
 
 
 @dataclass(frozen=True)
@@ -125,47 +132,40 @@ class ColumnPacker:
 
     def __init__(self, serialize: Serializer, template: Any, paths: Sequence[FieldPath],
                  int_widths: dict[str, str]) -> None:
-        self._widths = {k: np.dtype(v) for k, v in int_widths.items()}
+        widths = {k: np.dtype(v) for k, v in int_widths.items()}
         self.base: U8 = np.frombuffer(serialize(template), np.uint8).copy()
-        self.slots = tuple(self._discover(serialize, template, p) for p in paths)
+        rng = np.random.default_rng(0x5EED)
+        probe, blocks = template, []
+        for path in paths:
+            kinds = list(_leaves(_get_at(template, path), str(path[-1]), widths))
+            dtypes = {d for d, _ in kinds}
+            if not kinds or len(dtypes) != 1:
+                raise ExportError(f"columnar field {_where(path)}: not a block of numbers "
+                                  "of one type")
+            dtype = dtypes.pop().newbyteorder("<")
+            vals = _probe_values(dtype, sum(c for _, c in kinds), rng)
+            probe = _replace_at(probe, path, _assigner(str(path[-1]), vals, widths))
+            blocks.append((path, dtype, vals))
+        data = serialize(probe)
+        if len(data) != self.base.size:
+            raise ExportError("columnar fields change the message size")
+        slots = []
+        for path, dtype, vals in blocks:
+            pattern = vals.tobytes()
+            at = data.find(pattern)
+            if at < 0 or data.find(pattern, at + 1) >= 0:
+                raise ExportError(f"columnar field {_where(path)}: its values are not one "
+                                  "contiguous block in the serialized message")
+            slots.append(Slot(path, at, dtype, len(vals)))
+        self.slots = tuple(slots)
+        again = self.pack([vals[None, :] for _, _, vals in blocks])
+        if again.tobytes() != data:
+            raise ExportError("columnar serialization differs from the typestore's; "
+                              "refusing to write")
 
     @property
     def size(self) -> int:
         return int(self.base.size)
-
-    def _discover(self, serialize: Serializer, template: Any, path: FieldPath) -> Slot:
-        target = _get_at(template, path)
-        if isinstance(target, int) and not isinstance(target, bool):
-            name = str(path[-1])
-            if name not in self._widths:
-                raise ExportError(f"columnar field {'.'.join(map(str, path))}: "
-                                  "integer field with unknown width")
-            count, dtype = 1, self._widths[name]
-        else:
-            count, leaf = _numeric_leaves(target)
-            if count == 0 or leaf is None:
-                raise ExportError(f"columnar field {'.'.join(map(str, path))}: not a block "
-                                  "of numbers of one type")
-            dtype = leaf
-        name = str(path[-1])
-
-        def filled(which: int) -> U8:
-            def fill(value: Any) -> Any:
-                return _fill(value, which, self._widths, name)
-
-            data = serialize(_replace_at(copy.deepcopy(template), path, fill))
-            return np.frombuffer(data, np.uint8)
-
-        a, b = filled(0), filled(1)
-        if a.size != self.base.size or b.size != self.base.size:
-            raise ExportError(f"columnar field {'.'.join(map(str, path))}: changes the "
-                              "message size")
-        diff = np.flatnonzero(a != b)
-        nbytes = count * dtype.itemsize
-        if diff.size != nbytes or diff[-1] - diff[0] + 1 != nbytes:
-            raise ExportError(f"columnar field {'.'.join(map(str, path))}: its values are "
-                              "not contiguous in the serialized message")
-        return Slot(path, int(diff[0]), dtype.newbyteorder("<"), count)
 
     def pack(self, columns: Sequence[NDArray[Any]]) -> U8:
         """(M, size) bytes: one message per row; ``columns[k]`` is (M, ...) for slot k."""

@@ -383,3 +383,45 @@ def export_session(
     return ExportReport(d, report, force and not report.ok, tuple(results),
                         time.perf_counter() - t_start)
 
+
+
+def submit_exports(pool: Any, session_dir: Path | str, formats: Sequence[Format], *,
+                   out: Path | str | None = None, **options: Any) -> list[Any]:
+    """Start one export per format on ``pool`` (an Executor of processes); the writers are
+    pure Python per message, so separate processes are what makes them use every core.
+
+    ``out`` as for :func:`export_session`. Returns the futures, in ``formats`` order.
+    """
+    d = Path(session_dir)
+    futures = []
+    for fmt in formats:
+        path = None
+        if out is not None:
+            from hgcli.session.store import load_manifest
+
+            name = load_manifest(d).name
+            path = Path(out) if len(formats) == 1 else Path(out) / default_path(d, name,
+                                                                               fmt).name
+        futures.append(pool.submit(export_session, d, [fmt], out=path, **options))
+    return futures
+
+
+def combine_reports(reports: Sequence[ExportReport], seconds: float) -> ExportReport:
+    """One report from per-format exports of the same session (the same safety check)."""
+    first = reports[0]
+    return ExportReport(first.session, first.safety, first.forced,
+                        tuple(r for rep in reports for r in rep.results), seconds)
+
+
+def export_parallel(session_dir: Path | str, formats: Sequence[Format], workers: int,
+                    **options: Any) -> ExportReport:
+    """:func:`export_session` with each format written in its own process."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=min(workers, len(formats)),
+                             mp_context=mp.get_context("spawn")) as pool:
+        futures = submit_exports(pool, session_dir, formats, **options)
+        reports = [f.result() for f in futures]
+    return combine_reports(reports, time.perf_counter() - t0)
