@@ -194,12 +194,17 @@ def _cables(robot: RobotModel, q: F64, b2w: F64) -> Capsules | None:
     return Capsules(np.array(out), 0.02, ROBOT_EXTRA)
 
 
-def _robot_extent_near(robot_pts_base: F64, x_range: tuple[float, float], z_top: float) -> float:
-    """Largest base-frame y of the robot within an x range and below a height."""
-    sel = ((robot_pts_base[:, 0] >= x_range[0]) & (robot_pts_base[:, 0] <= x_range[1])
-           & (robot_pts_base[:, 2] <= z_top))
-    pts = robot_pts_base[sel] if np.any(sel) else robot_pts_base
-    return float(pts[:, 1].max())
+def _robot_extent_near(robot_pts_base: F64, x_range: tuple[float, float], height: float) -> float:
+    """Largest base-frame y of the robot within an x range at the table top's height
+    (10 cm below to 5 cm above it), else anywhere below the top: the table's gap is
+    measured where the top comes closest to the robot."""
+    in_x = (robot_pts_base[:, 0] >= x_range[0]) & (robot_pts_base[:, 0] <= x_range[1])
+    z = robot_pts_base[:, 2]
+    for sel in (in_x & (z >= height - 0.1) & (z <= height + 0.05), in_x & (z <= height + 0.05),
+                np.ones(len(z), bool)):
+        if np.any(sel):
+            return float(robot_pts_base[sel, 1].max())
+    return 0.0
 
 
 def build_cell(cfg: SimulateConfig, robot: RobotModel, joints: F64,
@@ -245,7 +250,7 @@ def build_cell(cfg: SimulateConfig, robot: RobotModel, joints: F64,
     if cfg.table:
         length, depth, height = cfg.table_size
         x_range = (-0.35, -0.35 + length)
-        y_edge = _robot_extent_near(robot_pts, x_range, height + 0.05) + cfg.table_distance_m
+        y_edge = _robot_extent_near(robot_pts, x_range, height) + cfg.table_distance_m
         top = np.eye(4)
         top[:3, 3] = [0.5 * (x_range[0] + x_range[1]), y_edge + depth / 2.0, height - 0.02]
         solids.append(Box(b2w @ top, np.array([length / 2, depth / 2, 0.02]), TABLE))

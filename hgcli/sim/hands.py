@@ -27,7 +27,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from hgcli.frames import matrix_to_quat_xyzw
 from hgcli.session.model import ALL_VALID, LEFT, N_HAND_JOINTS, PALM, RIGHT
 from hgcli.sim.config import SimulateConfig
 from hgcli.sim.motion import REST_HEIGHT_M, Plan, minjerk
@@ -107,6 +106,45 @@ def joint_rotations(pts: F64) -> F64:
 
 
 # ---- rotations --------------------------------------------------------------------------
+def quat_from_matrix(r: F64) -> F64:
+    """Unit quaternions (..., 4) x, y, z, w (w >= 0) from rotation matrices (..., 3, 3).
+
+    Shepperd's method, branch per element on the largest of w, x, y, z, vectorised.
+    """
+    m = r.reshape(-1, 3, 3)
+    tr = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
+    cand = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+    pick = np.argmax(cand, axis=1)
+    q = np.empty((len(m), 4))
+    for k in range(4):
+        sel = pick == k
+        if not np.any(sel):
+            continue
+        a = m[sel]
+        if k == 0:
+            s = 2.0 * np.sqrt(1.0 + tr[sel])
+            q[sel] = np.stack([(a[:, 2, 1] - a[:, 1, 2]) / s, (a[:, 0, 2] - a[:, 2, 0]) / s,
+                               (a[:, 1, 0] - a[:, 0, 1]) / s, 0.25 * s], axis=1)
+        elif k == 1:
+            s = 2.0 * np.sqrt(np.maximum(1.0 + a[:, 0, 0] - a[:, 1, 1] - a[:, 2, 2], 1e-12))
+            q[sel] = np.stack([0.25 * s, (a[:, 0, 1] + a[:, 1, 0]) / s,
+                               (a[:, 0, 2] + a[:, 2, 0]) / s, (a[:, 2, 1] - a[:, 1, 2]) / s],
+                              axis=1)
+        elif k == 2:
+            s = 2.0 * np.sqrt(np.maximum(1.0 + a[:, 1, 1] - a[:, 0, 0] - a[:, 2, 2], 1e-12))
+            q[sel] = np.stack([(a[:, 0, 1] + a[:, 1, 0]) / s, 0.25 * s,
+                               (a[:, 1, 2] + a[:, 2, 1]) / s, (a[:, 0, 2] - a[:, 2, 0]) / s],
+                              axis=1)
+        else:
+            s = 2.0 * np.sqrt(np.maximum(1.0 + a[:, 2, 2] - a[:, 0, 0] - a[:, 1, 1], 1e-12))
+            q[sel] = np.stack([(a[:, 0, 2] + a[:, 2, 0]) / s, (a[:, 1, 2] + a[:, 2, 1]) / s,
+                               0.25 * s, (a[:, 1, 0] - a[:, 0, 1]) / s], axis=1)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[q[:, 3] < 0] *= -1.0
+    out: F64 = q.reshape((*r.shape[:-2], 4))
+    return out
+
+
 def _slerp(r0: F64, r1: F64, a: F64) -> F64:
     """Rotation matrices (N, 3, 3) between r0 and r1 (each (N, 3, 3)) at fractions a (N,)."""
     rel = np.swapaxes(r0, -1, -2) @ r1
@@ -165,7 +203,6 @@ def rest_poses(plan: Plan, hand: int, t: F64) -> F64:
                                                                  np.cos(roll)]])
     out[:, :3, :3] = yaw @ (ry @ rx)
     out[:, :3, 3] = pos + np.einsum("nij,j->ni", yaw, local) + sway
-    out[:, 2, 3] = REST_HEIGHT_M + sway[:, 2]
     out[:, 3, 3] = 1.0
     return out
 
@@ -348,7 +385,7 @@ def record_chunk(cfg: SimulateConfig, plan: Plan, faults: Faults, drift: Drift,
             if 0 <= i < n and abs(t[i] - tg) < 1.0 / cfg.hand_rate_hz:
                 world[i] += off
         rot = np.einsum("nij,nkjl->nkil", h2w[:, :3, :3], rot_local)
-        quat = matrix_to_quat_xyzw(rot)
+        quat = quat_from_matrix(rot)
         tracked = np.ones(n, bool)
         for a, b in faults.dropouts[hand]:
             tracked[(t >= a) & (t < b)] = False
@@ -366,11 +403,12 @@ def head_chunk(cfg: SimulateConfig, plan: Plan, t_ns: NDArray[np.int64]) -> tupl
     t = t_ns / 1e9
     pos, focus = plan.person_at(t)
     head = pos.copy()
-    head[:, 2] = cfg.head_height_m + 0.01 * np.sin(1.9 * t)
+    # Bending for a low grasp lowers the head by most of what it lowers the hand.
+    head[:, 2] = cfg.head_height_m - 0.8 * (REST_HEIGHT_M - pos[:, 2]) + 0.01 * np.sin(1.9 * t)
     fwd = focus - head
     fwd /= np.maximum(np.linalg.norm(fwd, axis=1, keepdims=True), 1e-9)
     left = np.cross([0.0, 0.0, 1.0], fwd)
     left /= np.maximum(np.linalg.norm(left, axis=1, keepdims=True), 1e-9)
     up = np.cross(fwd, left)
     rot = np.stack([fwd, left, up], axis=-1)
-    return head.astype(np.float32), matrix_to_quat_xyzw(rot).astype(np.float32)
+    return head.astype(np.float32), quat_from_matrix(rot).astype(np.float32)

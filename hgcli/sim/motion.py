@@ -11,6 +11,7 @@ never needs its whole timeline in memory.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -76,34 +77,55 @@ class Plan:
     stations: list[tuple[float, float, F64, F64]]  # (start, end, position, focus)
 
     # ---- joints -----------------------------------------------------------------------
+    def _push_table(self) -> tuple[F64, F64, F64]:
+        """Move starts (G,), durations (G,) and per-joint deltas (G, n) of the pushes."""
+        key = len(self.gestures)
+        if getattr(self, "_push_key", -1) != key:
+            pushes = [pg for pg in self.gestures if pg.gesture.kind == "push"
+                      and pg.joint_index >= 0]
+            deltas = np.zeros((len(pushes), len(self.q0)))
+            for i, pg in enumerate(pushes):
+                deltas[i, pg.joint_index] = pg.delta
+            self._push_cache = (np.array([pg.gesture.move0_s for pg in pushes]),
+                                np.array([max(pg.gesture.move_s, 1e-9) for pg in pushes]),
+                                deltas)
+            self._push_key = key
+        return self._push_cache
+
     def joints_at(self, t: F64) -> F64:
         """True joint values (N, n) at times t (N,) s."""
         t = np.asarray(t, float)
         q = np.broadcast_to(self.q0, (len(t), len(self.q0))).copy()
+        m0, dur, deltas = self._push_table()
+        if len(m0):
+            q += minjerk((t[:, None] - m0[None]) / dur[None]) @ deltas
         for pg in self.gestures:
-            _add_motion(q, t, pg)
+            if pg.gesture.kind == "drag":
+                _add_motion(q, t, pg)
         return q
 
     # ---- the person ---------------------------------------------------------------------
     def person_at(self, t: F64) -> tuple[F64, F64]:
-        """Where the person stands (N, 3, floor) and what they look at (N, 3), at t (N,)."""
+        """Where the person stands (N, 3; z: the resting hand's height) and what they look
+        at (N, 3), at t (N,).
+
+        Between stations the person walks (minimum jerk, about 0.8 m/s, at least 1 s),
+        arriving as the next gesture starts.
+        """
         t = np.asarray(t, float)
-        st = self.stations
-        pos = np.empty((len(t), 3))
-        focus = np.empty((len(t), 3))
-        pos[:] = st[0][2]
-        focus[:] = st[0][3]
-        for k, (_start, end, p, f) in enumerate(st):
-            if k + 1 < len(st):
-                nxt_start, _, p2, f2 = st[k + 1]
-                walk0 = max(end, nxt_start - max(1.0, float(np.linalg.norm(p2 - p)) / 0.8))
-                walk0 = min(walk0, nxt_start)
-                dur = max(nxt_start - walk0, 1e-6)
-                a = minjerk((t - walk0) / dur)[:, None]
-                sel = t >= end
-                pos[sel] = (p + a * (p2 - p))[sel]
-                focus[sel] = (f + a * (f2 - f))[sel]
-        return pos, focus
+        starts = np.array([s[0] for s in self.stations])
+        ends = np.array([s[1] for s in self.stations])
+        pos = np.array([s[2] for s in self.stations])
+        foc = np.array([s[3] for s in self.stations])
+        k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(starts) - 1)
+        nxt = np.minimum(k + 1, len(starts) - 1)
+        dist = np.linalg.norm(pos[nxt] - pos[k], axis=1)
+        walk0 = np.clip(starts[nxt] - np.maximum(1.0, dist / 0.8), ends[k], starts[nxt])
+        dur = np.maximum(starts[nxt] - walk0, 1e-6)
+        a = np.where((nxt > k) & (t > ends[k]), minjerk((t - walk0) / dur), 0.0)[:, None]
+        out_pos: F64 = pos[k] + a * (pos[nxt] - pos[k])
+        out_foc: F64 = foc[k] + a * (foc[nxt] - foc[k])
+        return out_pos, out_foc
 
 
 def _add_motion(q: F64, t: F64, pg: PlannedGesture) -> None:
@@ -139,7 +161,7 @@ def _sample_link(robot: RobotModel, link: str) -> tuple[F64, F64]:
     keep = area > 1e-12
     tri, cross, area = tri[keep], cross[keep], area[keep]
     rng = np.random.default_rng(12345)
-    m = 3000
+    m = 1500
     face = rng.choice(len(area), m, p=area / area.sum())
     u, v = rng.random(m), rng.random(m)
     flip = u + v > 1
@@ -150,19 +172,23 @@ def _sample_link(robot: RobotModel, link: str) -> tuple[F64, F64]:
     return pts, nrm
 
 
-def _station_for(p: F64, n: F64, base_xy: F64) -> F64:
+def _stations_for(p: F64, n: F64, base_xy: F64) -> F64:
+    """Standing places (M, 3) facing surface points p (M, 3) with normals n (M, 3):
+    ``STAND_OFF_M`` out along the normal's horizontal part (or away from the base)."""
     nh = n.copy()
-    nh[2] = 0.0
-    if np.linalg.norm(nh) < 0.3:
-        nh = p - np.array([base_xy[0], base_xy[1], p[2]])
-        nh[2] = 0.0
-    nh /= max(float(np.linalg.norm(nh)), 1e-9)
-    out: F64 = np.array([p[0], p[1], 0.0]) + STAND_OFF_M * nh
+    nh[:, 2] = 0.0
+    away = p.copy()
+    away[:, :2] -= base_xy
+    away[:, 2] = 0.0
+    flat = np.linalg.norm(nh, axis=1) < 0.3
+    nh[flat] = away[flat]
+    nh /= np.maximum(np.linalg.norm(nh, axis=1, keepdims=True), 1e-9)
+    out: F64 = p * np.array([1.0, 1.0, 0.0]) + STAND_OFF_M * nh
     return out
 
 
 def _choose_grasp(plan_robot: RobotModel, cell: Cell, q: F64, g: Gesture, joint_index: int,
-                  sign: float, robot_pts_xy: F64) -> tuple[F64, F64, F64]:
+                  sign: float, robot_xy: Any) -> tuple[F64, F64, F64]:
     """Grasp point and normal in the link frame, and the person's station (world)."""
     pts_l, nrm_l = _surface_samples(plan_robot, g.link)
     b2w = cell.robot_base2world
@@ -183,13 +209,10 @@ def _choose_grasp(plan_robot: RobotModel, cell: Cell, q: F64, g: Gesture, joint_
     else:
         score = np.sqrt(np.maximum(0.0, 1.0 - n[:, 2] ** 2)) + 1e-3
     ok = (p[:, 2] >= REACH_Z[0]) & (p[:, 2] <= REACH_Z[1]) & (n[:, 2] > -0.3)
-    stations = np.array([_station_for(pi, ni, b2w[:2, 3]) for pi, ni in zip(p, n,
-                                                                          strict=True)])
+    stations = _stations_for(p, n, b2w[:2, 3])
     probe = stations + np.array([0.0, 0.0, 1.0])
     d_env, _ = cell.analytic_sdf(probe)
-    from scipy.spatial import cKDTree
-
-    d_rob, _ = cKDTree(robot_pts_xy).query(stations[:, :2])
+    d_rob, _ = robot_xy.query(stations[:, :2])
     clear = (d_env > 0.25) & (d_rob > 0.3)
     for mask in (ok & clear, ok, np.ones(len(p), bool)):
         cand = np.flatnonzero(mask & (score > 0))
@@ -232,23 +255,26 @@ def _drag_ik(robot: RobotModel, q_start: F64, link: str, point_link: F64,
     r0 = pose0[:3, :3]
     q = q_start.copy()
     out = np.empty((k, robot.dof))
+    # Position first: orientation errors weigh less, so a wrist near its singularity
+    # (A5 = 0 at the KR 5's home) does not stall the solve.
+    weight = np.array([1.0, 1.0, 1.0, 0.3, 0.3, 0.3])
     for i in range(k):
         target = p0 + offsets[i]
-        for _ in range(20):
+        err = np.zeros(6)
+        for _ in range(50):
             pose = robot.link_pose(q, link)
             p = pose[:3, :3] @ point_link + pose[:3, 3]
             rerr = r0 @ pose[:3, :3].T
             ang = np.array([rerr[2, 1] - rerr[1, 2], rerr[0, 2] - rerr[2, 0],
                             rerr[1, 0] - rerr[0, 1]]) / 2.0
-            err = np.concatenate([target - p, ang])
-            if np.linalg.norm(err[:3]) < 1e-5 and np.linalg.norm(err[3:]) < 1e-5:
+            err = np.concatenate([target - p, ang]) * weight
+            if np.linalg.norm(err[:3]) < 1e-5 and np.linalg.norm(err[3:]) < 1e-4:
                 break
-            jac = robot.jacobian(q, point_link, link)
-            lam = 1e-3
-            q = q + jac.T @ np.linalg.solve(jac @ jac.T + lam * np.eye(6), err)
+            jac = robot.jacobian(q, point_link, link) * weight[:, None]
+            q = q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), err)
         if np.linalg.norm(err[:3]) > 1e-3 or not robot.within_limits(q):
-            raise SimulationError(f"the drag at {g.start_s} s leaves the robot's reach or "
-                                  "joint limits", hint="shorten its path_m")
+            raise SimulationError(f"the drag at {g.start_s:.2f} s leaves the robot's reach "
+                                  "or joint limits", hint="shorten its path_m")
         out[i] = q
     return g.move0_s + ts, out
 
@@ -258,8 +284,10 @@ def plan_motion(cfg: SimulateConfig, robot: RobotModel, cell: Cell, script: Scri
     """Resolve every gesture of ``script`` (see module docstring)."""
     b2w = cell.robot_base2world
     plan = Plan(robot, b2w, q0, script, [], control_hand, [])
-    robot_xy = np.concatenate([np.asarray(m.vertices)[:, :2]
-                               for m in cell.robot_meshes.values()])
+    from scipy.spatial import cKDTree
+
+    robot_xy = cKDTree(np.concatenate([np.asarray(m.vertices)[:, :2]
+                                       for m in cell.robot_meshes.values()]))
     for g in sorted(script.gestures, key=lambda g: g.start_s):
         for other in plan.gestures:
             og = other.gesture
@@ -285,8 +313,14 @@ def plan_motion(cfg: SimulateConfig, robot: RobotModel, cell: Cell, script: Scri
             path = np.asarray(g.path_m, float)
             path_base = (path - path[0]) @ b2w[:3, :3]
             q_m = plan.joints_at(np.array([g.move0_s]))[0]
-            drag_t, drag_q = _drag_ik(robot, q_m, g.link, ctrl_link, path_base, g,
-                                      max(cfg.hand_rate_hz, 30.0))
+            try:
+                drag_t, drag_q = _drag_ik(robot, q_m, g.link, ctrl_link, path_base, g,
+                                          20.0)
+            except SimulationError:
+                if not script.extra.get("lenient"):
+                    raise
+                # Random scripts (stress) hold the flange instead of an impossible drag.
+                g = dataclasses.replace(g, kind="hold", path_m=())
         if j >= 0:
             q_end = plan.joints_at(np.array([g.move1_s]))[0]
             q_end[j] += delta
@@ -316,11 +350,14 @@ def _stations(plan: Plan, cell: Cell) -> list[tuple[float, float, F64, F64]]:
     for grp in groups:
         pos = np.mean([x.station for x in grp], axis=0)
         focus = np.mean([x.contact_hand2world[:3, 3] for x in grp], axis=0)
+        # A person bends for a low grasp: the resting hand (the station's z) sits 30 cm
+        # above the grasp, between 0.55 m and the standing rest height.
+        pos[2] = float(np.clip(focus[2] + 0.3, 0.55, REST_HEIGHT_M))
         out.append((min(x.gesture.start_s for x in grp), max(x.gesture.end_s for x in grp),
                     pos, focus))
     if not out:
         front = b2w[:3, :3] @ np.array([1.4, -0.3, 0.0]) + b2w[:3, 3]
-        front[2] = 0.0
+        front[2] = REST_HEIGHT_M
         out.append((0.0, plan.script.duration_s, front, centre))
     return out
 

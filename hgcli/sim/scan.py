@@ -274,9 +274,11 @@ def visible_faces(verts: F64, faces: NDArray[np.int64], viewpoints: F64, depth_r
     """
     import open3d as o3d
 
-    tri = verts[faces]
-    cen = tri.mean(axis=1)
-    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    v32 = verts.astype(np.float32)
+    a, b, c = v32[faces[:, 0]], v32[faces[:, 1]], v32[faces[:, 2]]
+    cen = (a + b + c) / 3.0
+    nrm = np.cross(b - a, c - a)
+    del a, b, c
     nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-15)
     # Groups: spatial cell plus the dominant normal direction (6 bins), so the two sides
     # of a thin part are judged apart.
@@ -295,8 +297,7 @@ def visible_faces(verts: F64, faces: NDArray[np.int64], viewpoints: F64, depth_r
     gn = np.stack([np.bincount(inverse, nrm[:, k], n_groups) for k in range(3)], 1).astype(float)
     gn /= np.maximum(np.linalg.norm(gn, axis=1, keepdims=True), 1e-15)
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(_tensor(verts.astype(np.float32)),
-                        _tensor(faces.astype(np.uint32)))
+    scene.add_triangles(_tensor(v32), _tensor(faces.astype(np.uint32)))
     seen = np.zeros(n_groups, bool)
     for vp in viewpoints:
         ray = gp - vp

@@ -254,7 +254,7 @@ def _stress(cfg: SimulateConfig, robot: RobotModel) -> Script:
         gestures.append(g)
         t = g.end_s + float(rng.uniform(0.3, 1.5))
     return Script("stress", duration, 2, tuple(gestures), fault_scale=3.0,
-                  extra={"drag_resets": True})
+                  extra={"lenient": True})
 
 
 # ---- TOML scripts ----------------------------------------------------------------------
