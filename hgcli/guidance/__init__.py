@@ -34,7 +34,7 @@ Interface for guidance beyond the paper (issue 7: ``ee_drag``, ``scaling``, ``co
     gen = CommandGenerator(robot, cfg, q0, solver.zones)
     q, dq, ddq = gen.update(target_q, speed_scale=1.0)          # one controller cycle
     #   or in pieces: gen.set_target(q), gen.set_speed_scale(s), gen.brake(), gen.step()
-    #   gen.moving, gen.braking, gen.speed_factor (the Cartesian lambda), gen.dt
+    #   gen.moving, gen.braking, gen.dt, gen.replans, gen.braking_time_bound()
 
     dog = Watchdog(cfg.watchdog_s); dog.feed(t_ns, status); dog.expired(now_ns) -> bool
 

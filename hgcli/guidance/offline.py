@@ -97,22 +97,6 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
     brake_pending = False
     while k < capacity:
         now = t0 + k * cycle
-        # Bulk fill: at rest, nothing arrives and no deadline falls before cycle ``stop_k``.
-        if not gen.moving and speed_scaler is None and not brake_pending and (
-                f >= count or int(t_f[f]) > now):
-            if f >= count and not dog.armed:
-                break
-            stop_k = capacity
-            if f < count:
-                stop_k = -(-(int(t_f[f]) - t0) // cycle)
-            if dog.armed:
-                stop_k = min(stop_k, (dog.last_ok_ns + dog.timeout_ns - t0) // cycle + 1)
-            stop_k = min(stop_k, capacity)
-            if stop_k > k:
-                pos[k:stop_k] = gen.p
-                gains[k:stop_k] = current_gain
-                k = stop_k
-                continue
         while f < count and int(t_f[f]) <= now:
             if f >= ignore_until:
                 dog.feed(int(t_f[f]), int(batch.status[f]))
@@ -131,12 +115,22 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
                     batch = _splice(batch, solver.run(t_f[f:], hands.position[f:],
                                                       hands.flags[f:],
                                                       hands.orientation[f:]), f)
+        if f >= count and not gen.moving and not brake_pending and not dog.armed:
+            break
+        # Cycles until the next thing to decide: a frame arrives or the watchdog's deadline.
+        stop_k = capacity
+        if f < count:
+            stop_k = -(-(int(t_f[f]) - t0) // cycle)
+        if dog.armed:
+            stop_k = min(stop_k, (dog.last_ok_ns + dog.timeout_ns - t0) // cycle + 1)
+        if speed_scaler is not None or brake_pending:
+            stop_k = k + 1
+        stop_k = max(k + 1, min(stop_k, capacity))
         if speed_scaler is not None:
             gen.set_speed_scale(speed_scaler(now, gen.p, gen.v))
-        p, v, a = gen.step()
-        pos[k], vel[k], acc[k] = p, v, a
-        gains[k] = current_gain
-        k += 1
+        done = gen.advance(stop_k - k, pos, vel, acc, k, until_rest=f >= count)
+        gains[k:k + done] = current_gain
+        k += done
         if brake_pending and not gen.braking:
             brake_pending = False
             solver.reset(gen.p)
@@ -147,8 +141,6 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
             if f < count:
                 batch = _splice(batch, solver.run(t_f[f:], hands.position[f:],
                                                   hands.flags[f:], hands.orientation[f:]), f)
-        if f >= count and not gen.moving and not brake_pending and not dog.armed:
-            break
     t_ns = t0 + np.arange(k, dtype=np.int64) * cycle
     all_events = sorted(batch.events + events, key=lambda e: e.t_ns)
     return OfflineResult(t_ns, pos[:k].copy(), vel[:k].copy(), acc[:k].copy(),

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from hgcli.guidance.config import GuideConfig
-from hgcli.guidance.speed import direction_speed, max_point_speeds
+from hgcli.guidance.speed import max_point_speeds, plan_limits
 from hgcli.guidance.zones import ZoneSet
 from hgcli.robot.model import F64, RobotModel
 
@@ -67,6 +67,7 @@ class CommandGenerator:
         self.vmax = robot.max_velocity * cfg.velocity_scale
         self.amax = robot.max_acceleration * cfg.acceleration_scale
         self.jmax = robot.max_jerk * cfg.jerk_scale
+        self._lo, self._hi = robot.lower, robot.upper
         self.lower = robot.lower + LIMIT_TOL
         self.upper = robot.upper - LIMIT_TOL
         self.cart_limit = cfg.cartesian_speed_limit_m_s
@@ -91,17 +92,21 @@ class CommandGenerator:
         self.a = np.zeros(self.dof)
         self.target = self.p.copy()
         self.speed_scale = 1.0
-        self.speed_factor = 1.0     # share of the joint speed limits the speed cap leaves
         self.braking = False
         self._dirty = False
         self._since = 0
         self._replan_every = max(1, round(REPLAN_S / self.dt))
         settle = int(np.ceil(float(np.max(self.amax / self.jmax)) / self.dt))
         near = np.arange(1, self._replan_every + 1)
-        far = np.arange(self._replan_every + 3, self._replan_every + settle + 3, 3)
-        self._window = np.concatenate([near, far]) * self.dt
+        far = np.arange(self._replan_every + 5, self._replan_every + settle + 5, 5)
+        self._window = (np.concatenate([near, far]) * self.dt).tolist()
+        self._wq = np.empty((len(self._window), self.dof))
+        self._wv = np.empty((len(self._window), self.dof))
         self.replans = 0
         self.rejected = 0
+        self._row_p = np.empty((1, self.dof))
+        self._row_v = np.empty((1, self.dof))
+        self._row_a = np.empty((1, self.dof))
 
     # ---- inputs --------------------------------------------------------------------------
     def set_target(self, q: ArrayLike) -> None:
@@ -142,22 +147,53 @@ class CommandGenerator:
 
     def step(self) -> tuple[F64, F64, F64]:
         """Advance one controller cycle; returns (position, velocity, acceleration) (n,)."""
-        if self._dirty or (self._has_plan and not self.braking
-                           and self._since >= self._replan_every):
-            self._replan()
-        self._since += 1
-        if self._has_plan:
-            self._plan_t += self.dt
-            if self._plan_t >= self._duration:
-                self.p = self._final.copy()
+        self.advance(1, self._row_p, self._row_v, self._row_a, 0)
+        return self.p, self.v, self.a
+
+    def advance(self, count: int, pos: F64, vel: F64, acc: F64, start: int, *,
+                until_rest: bool = False) -> int:
+        """Advance up to ``count`` cycles with no new input, writing rows ``start ..`` of
+        ``pos``, ``vel``, ``acc`` (M, n): the same as that many calls of :meth:`step`,
+        faster. With ``until_rest`` it stops after the cycle that reaches rest. Returns the
+        number of cycles advanced."""
+        i = 0
+        dt = self.dt
+        while i < count:
+            if self._dirty or (self._has_plan and not self.braking
+                               and self._since >= self._replan_every):
+                self._replan()
+            k = start + i
+            if not self._has_plan:
+                if until_rest and i > 0:
+                    return i
+                pos[k:start + count] = self.p
+                vel[k:start + count] = 0.0
+                acc[k:start + count] = 0.0
+                self._since += count - i
                 self.v = np.zeros(self.dof)
                 self.a = np.zeros(self.dof)
-                self._has_plan = False
-                self.braking = False
-            else:
-                p, v, a = self._plan.at_time(self._plan_t)
-                self.p, self.v, self.a = np.array(p), np.array(v), np.array(a)
-        return self.p, self.v, self.a
+                return count
+            m = count - i if self.braking else max(1, min(count - i,
+                                                          self._replan_every - self._since))
+            plan = self._plan
+            for _ in range(m):
+                self._plan_t += dt
+                self._since += 1
+                if self._plan_t >= self._duration:
+                    pos[k] = self._final
+                    vel[k] = 0.0
+                    acc[k] = 0.0
+                    self._has_plan = False
+                    self.braking = False
+                    k += 1
+                    break
+                pos[k], vel[k], acc[k] = plan.at_time(self._plan_t)
+                k += 1
+            i = k - start
+            self.p = pos[k - 1].copy()
+            self.v = vel[k - 1].copy()
+            self.a = acc[k - 1].copy()
+        return count
 
     def update(self, target_q: ArrayLike, speed_scale: float | None = None) -> tuple[F64, F64,
                                                                                      F64]:
@@ -169,38 +205,31 @@ class CommandGenerator:
 
     # ---- planning ------------------------------------------------------------------------
     def _velocity_limits(self, shrink: float) -> F64:
-        """Joint velocity limits (n,) toward the target; ``shrink`` in (0, 1] lowers ``c``."""
+        """Joint velocity limits (n,) toward the target; ``shrink`` in (0, 1] lowers them."""
         z = self._zones
-        delta = self.target - self.p
-        vlim = self.vmax * self.speed_scale
-        along = direction_speed(self.p, delta, self._origins, self._axes, self._prismatic,
-                                z.check_points, z.check_segment)
-        budget = self.margin * self.cart_limit * shrink
-        with np.errstate(divide="ignore", invalid="ignore"):
-            c = budget / along if along > 0.0 else np.inf
-            out = np.minimum(vlim, c * np.abs(delta))
-        self.speed_factor = float(min(1.0, c * float(np.max(np.abs(delta) / vlim))))
+        out = np.empty(self.dof)
+        plan_limits(self.p, self.target - self.p, self.vmax * self.speed_scale,
+                    self.margin * self.cart_limit * shrink, self._origins, self._axes,
+                    self._prismatic, z.check_points, z.check_segment, out)
         return np.maximum(out, 1e-9)
 
     def _window_speed(self, traj: Any, start: float = 0.0) -> float:
         """The fastest link point over a plan's commands after ``start`` s: every cycle up to
-        the next replan, then every third cycle over the time a joint needs to stop
+        the next replan, then every fifth cycle over the time a joint needs to stop
         accelerating (a / j), since the next plan cannot bend the speed sooner."""
-        times = self._window
         end = float(traj.duration)
-        qs = np.empty((len(times), self.dof))
-        vs = np.empty((len(times), self.dof))
-        for i, tau in enumerate(times):
-            p, v, _ = traj.at_time(min(start + tau, end))
-            qs[i], vs[i] = p, v
+        qs, vs = self._wq, self._wv
+        for i, tau in enumerate(self._window):
+            qs[i], vs[i], _ = traj.at_time(min(start + tau, end))
         z = self._zones
         speeds = max_point_speeds(qs, vs, self._origins, self._axes, self._prismatic,
                                   z.check_points, z.check_segment)
         return float(speeds.max())
 
     def _inside(self, traj: Any) -> bool:
+        lo, hi = self._lo, self._hi
         for k, ext in enumerate(traj.position_extrema):
-            if ext.min < self.robot.lower[k] or ext.max > self.robot.upper[k]:
+            if ext.min < lo[k] or ext.max > hi[k]:
                 return False
         return True
 
