@@ -1,0 +1,77 @@
+#!/bin/sh
+# Set up everything hgcli needs on a Debian-like machine with Python 3.11, then run a job.
+#   sh dev.sh demo    the pipeline on the shipped example session
+#   sh dev.sh test    lint, type checks and the whole test suite (what CI runs)
+#   sh dev.sh setup   only the set-up
+# Needs nothing but sh and Python 3.11+; as root it installs the system packages it lacks
+# (libusb-1.0 for open3d, python3-venv) with apt-get, otherwise it says what to install.
+set -eu
+cd "$(dirname "$0")"
+VENV=.venv
+BIN=$VENV/bin
+
+find_python() {
+    for candidate in ${PYTHON:-} python3.11 python3.12 python3.13 python3; do
+        if command -v "$candidate" >/dev/null 2>&1 &&
+            "$candidate" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else 1)' 2>/dev/null; then
+            echo "$candidate"
+            return 0
+        fi
+    done
+    return 1
+}
+
+apt_install() {
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+        echo "installing $* with apt-get"
+        apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "$@" >/dev/null
+    else
+        echo "error: hgcli needs the system package(s) $*: run 'sudo apt-get install $*', then 'sh dev.sh setup' again" >&2
+        exit 1
+    fi
+}
+
+setup() {
+    python=$(find_python) || {
+        echo "error: hgcli needs Python 3.11 or newer; install it or set PYTHON=/path/to/python3.11" >&2
+        exit 1
+    }
+    if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0' &&
+        ! [ -e /usr/lib/x86_64-linux-gnu/libusb-1.0.so.0 ] && ! [ -e /usr/lib/aarch64-linux-gnu/libusb-1.0.so.0 ]; then
+        apt_install libusb-1.0-0
+    fi
+    if ! [ -x "$BIN/python" ]; then
+        if ! "$python" -m venv "$VENV" >/dev/null 2>&1; then
+            rm -rf "$VENV"
+            apt_install python3-venv
+            "$python" -m venv "$VENV"
+        fi
+    fi
+    stamp=$VENV/.installed
+    if ! [ -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+        "$BIN/python" -m pip install -q --upgrade pip
+        "$BIN/python" -m pip install -q -e '.[dev]'
+        touch "$stamp"
+    fi
+}
+
+job=${1:-}
+case "$job" in
+    setup)
+        setup ;;
+    demo)
+        setup
+        "$BIN/hgcli" demo ;;
+    test)
+        setup
+        lint_paths=""
+        for d in hgcli tests bench robots docs; do [ -d "$d" ] && lint_paths="$lint_paths $d"; done
+        # shellcheck disable=SC2086
+        "$BIN/ruff" check $lint_paths
+        "$BIN/mypy"
+        "$BIN/python" -m pytest -q -n 2 ;;
+    *)
+        echo "usage: sh dev.sh setup|demo|test" >&2
+        exit 2 ;;
+esac
