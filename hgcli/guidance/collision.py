@@ -44,7 +44,6 @@ from numpy.typing import NDArray
 
 from hgcli.errors import ConfigError
 from hgcli.frames import invert, transform_points
-from hgcli.guidance.ee_drag import ChainKinematics
 from hgcli.robot.model import RobotModel
 
 if TYPE_CHECKING:
@@ -266,7 +265,10 @@ class CollisionChecker:
         self._k = collision_kernels
         self.robot = robot
         self.cfg = cfg or CollisionConfig()
-        self.kin = ChainKinematics(robot)
+        self._origins = np.ascontiguousarray(robot.segment_origins)
+        self._axes = np.ascontiguousarray(robot.axes)
+        self._prismatic = np.ascontiguousarray(robot.is_prismatic)
+        self._seg = np.zeros((robot.dof + 1, 4, 4))
         self.spheres = spheres or link_spheres(robot, self.cfg.sphere_spacing_m)
         sp = self.spheres
         self.threshold = self.cfg.margin_m + self.cfg.slowdown_m
@@ -323,14 +325,46 @@ class CollisionChecker:
             pb.append(np.tile(cb, len(ca)))
         self._pa, self._pb = np.concatenate(pa), np.concatenate(pb)
 
+    def _segments(self, q: F64) -> F64:
+        self._k.segments(np.ascontiguousarray(q, dtype=np.float64), self._origins, self._axes,
+                         self._prismatic, self._seg)
+        return self._seg
+
     def _self_gap(self, q: F64, seg: F64 | None = None) -> tuple[float, int, int]:
-        seg = self.kin.segments(np.asarray(q, np.float64)) if seg is None else seg
+        seg = self._segments(q) if seg is None else seg
         sp = self.spheres
         self._k.place(seg, sp.centers, sp.segment, self._x)
         self._k.place(seg, self._cl_c, self._cl_seg, self._cw)
         g, a, b = self._k.self_min(self._x, sp.radii, self._cw, self._cl_r, self._pa, self._pb,
-                            self._starts, self._order, self.threshold)
+                                   self._starts, self._order, self.threshold)
         return float(g), int(a), int(b)
+
+    def centers(self, q: F64) -> F64:
+        """Sphere centres (S, 3) in the base frame at ``q`` (n,)."""
+        out = np.zeros_like(self.spheres.centers)
+        self._k.place(self._segments(q), self.spheres.centers, self.spheres.segment, out)
+        return out
+
+    def clearance(self, q: F64) -> Clearance:
+        """The smallest gap (m) between a link and the environment or another link; exact
+        (to the spheres) below ``margin_m + slowdown_m``, a lower bound above."""
+        seg = self._segments(q)
+        sp = self.spheres
+        names = sp.names
+        best, link, other = np.inf, "", ""
+        if self.cfg.self_collision and len(self._pa):
+            g, a, b = self._self_gap(q, seg)
+            if a >= 0:
+                best, link, other = g, names[self._cl_link[a]], names[self._cl_link[b]]
+        else:
+            self._k.place(seg, sp.centers, sp.segment, self._x)
+        field = self.env
+        if field.tree is not None and len(self._env_idx):
+            g, k = self._k.env_min(self._x, sp.radii, self._env_idx, field.field, field.origin,
+                                   field.spacing, field.pad, self._lb)
+            if k >= 0 and g < best:
+                best, link, other = float(g), names[sp.link[k]], "environment"
+        return Clearance(best, link, other)
 
     @classmethod
     def for_session(cls, robot: RobotModel, mesh: SpatialMesh, base2world: F64, q_seed: F64,
@@ -340,37 +374,6 @@ class CollisionChecker:
         q = np.asarray(q_seed, np.float64)
         env = environment_points(mesh, robot, np.asarray(base2world, np.float64), q, cfg)
         return cls(robot, cfg, env, reference_q=q[None])
-
-    def centers(self, q: F64) -> F64:
-        """Sphere centres (S, 3) in the base frame at ``q`` (n,)."""
-        out = np.zeros_like(self.spheres.centers)
-        self._k.place(self.kin.segments(np.asarray(q, np.float64)), self.spheres.centers,
-               self.spheres.segment, out)
-        return out
-
-    def clearance(self, q: F64) -> Clearance:
-        """The smallest gap (m) between a link and the environment or another link; exact
-        (to the spheres) below ``margin_m + slowdown_m``, a lower bound above."""
-        seg = self.kin.segments(np.asarray(q, np.float64))
-        sp = self.spheres
-        names = sp.names
-        best, link, other = np.inf, "", ""
-        if self.cfg.self_collision and len(self._pa):
-            g, a, _b = self._self_gap(q, seg)
-            if a >= 0:
-                best, link, other = g, names[self._cl_link[a]], names[self._cl_link[_b]]
-        else:
-            self._k.place(seg, sp.centers, sp.segment, self._x)
-        field = self.env
-        if field.tree is not None and len(self._env_idx):
-            lb = self._lb
-            self._k.field_gaps(self._x, sp.radii, self._env_idx, field.field, field.origin,
-                        field.spacing, field.pad, lb)
-            i = int(np.argmin(lb))
-            if lb[i] < best:
-                best, link, other = float(lb[i]), names[sp.link[self._env_idx[i]]], \
-                    "environment"
-        return Clearance(best, link, other)
 
     def factor(self, distance: float) -> float:
         """Speed factor at a clearance: 1 above the band, linear to 0 at the margin."""

@@ -71,3 +71,52 @@ def self_min(x: F64, radii: F64, cw: F64, cl_r: F64, pa: NDArray[np.int64],
                 if g < best:
                     best, ba, bb = g, a, b
     return best, ba, bb
+
+
+@njit(cache=True)
+def segments(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_], out: F64) -> None:
+    """segment2base (n + 1, 4, 4) into ``out`` for joint values ``q`` (n,): each joint's
+    origin (n, 4, 4) then its motion about / along its axis (n, 3)."""
+    n = q.shape[0]
+    for i in range(4):
+        for j in range(4):
+            out[0, i, j] = 1.0 if i == j else 0.0
+    m = np.empty((4, 4))
+    tmp = np.empty((4, 4))
+    for k in range(n):
+        x, y, z = axes[k, 0], axes[k, 1], axes[k, 2]
+        for i in range(4):
+            for j in range(4):
+                m[i, j] = 1.0 if i == j else 0.0
+        if prismatic[k]:
+            m[0, 3], m[1, 3], m[2, 3] = x * q[k], y * q[k], z * q[k]
+        else:
+            s, c = math.sin(q[k]), math.cos(q[k])
+            t = 1.0 - c
+            m[0, 0], m[0, 1], m[0, 2] = c + x * x * t, x * y * t - z * s, x * z * t + y * s
+            m[1, 0], m[1, 1], m[1, 2] = y * x * t + z * s, c + y * y * t, y * z * t - x * s
+            m[2, 0], m[2, 1], m[2, 2] = z * x * t - y * s, z * y * t + x * s, c + z * z * t
+        for i in range(4):
+            for j in range(4):
+                acc = 0.0
+                for h in range(4):
+                    acc += origins[k, i, h] * m[h, j]
+                tmp[i, j] = acc
+        for i in range(4):
+            for j in range(4):
+                acc = 0.0
+                for h in range(4):
+                    acc += out[k, i, h] * tmp[h, j]
+                out[k + 1, i, j] = acc
+
+
+@njit(cache=True)
+def env_min(x: F64, radii: F64, idx: NDArray[np.int64], field: NDArray[np.float32],
+            origin: F64, spacing: float, pad: float, scratch: F64) -> tuple[float, int]:
+    """The smallest field gap over spheres ``idx`` and the sphere where it is."""
+    field_gaps(x, radii, idx, field, origin, spacing, pad, scratch)
+    best, where = np.inf, -1
+    for m in range(idx.shape[0]):
+        if scratch[m] < best:
+            best, where = scratch[m], idx[m]
+    return best, where

@@ -208,7 +208,7 @@ class EeDrag:
 
     def __init__(self, robot: RobotModel, cfg: EeDragConfig | None = None, *,
                  link: str | None = None, point_in_link: ArrayLike | None = None,
-                 segment: int | None = None) -> None:
+                 segment: int | None = None, kin: ChainKinematics | None = None) -> None:
         self.robot = robot
         self.cfg = cfg or EeDragConfig()
         self.link = link or robot.tip_link
@@ -220,7 +220,7 @@ class EeDrag:
         else:  # the point is given in a chain segment's frame (the solver's grasp_local)
             self._segment = int(segment)
             self._offset = np.eye(4)
-        self.kin = ChainKinematics(robot)
+        self.kin = kin or ChainKinematics(robot)
         self._axes = robot.axes
         self._prismatic = robot.is_prismatic
         self._active = np.arange(robot.dof) < self._segment
@@ -429,6 +429,7 @@ class EeDragHook:
         self.world2base_r = np.asarray(world2base, np.float64)[:3, :3]
         self.drag: EeDrag | None = None
         self.last: EeStep | None = None
+        self._kin = ChainKinematics(robot)
         self._key = (-1, -1)
         self._state = "free"
 
@@ -440,7 +441,7 @@ class EeDragHook:
         if key != self._key or self.drag is None:
             segment = self.robot.link_segment[self.zone_links[int(req.link)]]
             self.drag = EeDrag(self.robot, self.cfg, segment=segment,
-                               point_in_link=req.grasp_local)
+                               point_in_link=req.grasp_local, kin=self._kin)
             self.drag.engage(req.q, hand_r=self._palm(req.orientation))
             self._key = key
         hand_r = self._palm(req.orientation) if self.cfg.orientation == "follow" else None

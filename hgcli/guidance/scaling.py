@@ -103,6 +103,7 @@ class GainSchedule:
         times = [t for t, _ in cfg.schedule]
         self._times_ns = np.array([round(t * 1e9) for t in times], np.int64)
         self._gains = np.array([g for _, g in cfg.schedule], np.float64)
+        self.last = float(base_gain)   # the gain of the last frame served
 
     def schedule_gain(self, t_ns: NDArray[np.int64]) -> F64:
         """The schedule's gain (N,) at times ``t_ns`` (N,) (the base gain before it)."""
@@ -119,6 +120,8 @@ class GainSchedule:
         t = np.asarray(t_ns, np.int64)
         base = self.schedule_gain(t)
         if not self.cfg.gesture:
+            if len(base):
+                self.last = float(base[-1])
             return base
         h = self._hand
         tips = np.asarray(position)[:, h, [THUMB_TIP, INDEX_TIP], :].astype(np.float64)
@@ -142,4 +145,6 @@ class GainSchedule:
                 self._last_ns = int(t[i])
             factor[i] = math.exp(self._log_held) if self._log_smooth is not None else 1.0
         out: F64 = np.clip(base * factor, 0.0, 10.0)
+        if len(out):
+            self.last = float(out[-1])
         return out
