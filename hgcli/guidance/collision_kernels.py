@@ -6,13 +6,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
+
+from hgcli.guidance._jit import jit
 
 F64 = NDArray[np.float64]
 
 
-@njit(cache=True)
+@jit
 def place(seg: F64, local: F64, segment: NDArray[np.int64], out: F64) -> None:
     """Points ``local`` (k, 3) riding on chain segments ``segment`` (k,) into the base frame."""
     for k in range(local.shape[0]):
@@ -22,7 +23,7 @@ def place(seg: F64, local: F64, segment: NDArray[np.int64], out: F64) -> None:
             out[k, i] = seg[s, i, 0] * x + seg[s, i, 1] * y + seg[s, i, 2] * z + seg[s, i, 3]
 
 
-@njit(cache=True)
+@jit
 def field_gaps(x: F64, radii: F64, idx: NDArray[np.int64], field: NDArray[np.float32],
                 origin: F64, spacing: float, pad: float, out: F64) -> None:
     """Gaps ``out`` (m,) of spheres ``idx`` (m,) (centres ``x``, radii) to the points behind
@@ -47,7 +48,7 @@ def field_gaps(x: F64, radii: F64, idx: NDArray[np.int64], field: NDArray[np.flo
         out[m] = c0 * (1 - fw) + c1 * fw - radii[k]
 
 
-@njit(cache=True)
+@jit
 def self_min(x: F64, radii: F64, cw: F64, cl_r: F64, pa: NDArray[np.int64],
               pb: NDArray[np.int64], starts: NDArray[np.int64], order: NDArray[np.int64],
               threshold: float) -> tuple[float, int, int]:
@@ -73,7 +74,7 @@ def self_min(x: F64, radii: F64, cw: F64, cl_r: F64, pa: NDArray[np.int64],
     return best, ba, bb
 
 
-@njit(cache=True)
+@jit
 def segments(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_], out: F64) -> None:
     """segment2base (n + 1, 4, 4) into ``out`` for joint values ``q`` (n,): each joint's
     origin (n, 4, 4) then its motion about / along its axis (n, 3)."""
@@ -110,7 +111,7 @@ def segments(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_], out:
                 out[k + 1, i, j] = acc
 
 
-@njit(cache=True)
+@jit
 def env_min(x: F64, radii: F64, idx: NDArray[np.int64], field: NDArray[np.float32],
             origin: F64, spacing: float, pad: float, scratch: F64) -> tuple[float, int]:
     """The smallest field gap over spheres ``idx`` and the sphere where it is."""
