@@ -104,14 +104,15 @@ def ingest(inputs: Sequence[InputFile | Path | str], cfg: IngestConfig, out: Pat
     if out_dir.exists() and not overwrite:
         raise IngestError(f"{out_dir} already exists", hint="choose another --out or pass --force")
     warnings: list[str] = []
+    # The cheap checks of what the user typed first, then the recordings.
+    seed = seed_pose(cfg)
+    robot_spec, joint_names, joints = _robot(cfg, warnings)
     reads = [_read_one(f, cfg, warnings) for f in files]
     mesh, mesh_info = _merge_meshes(reads, cfg)
     hands, head, track_info = _tracks(reads, cfg, warnings)
-    seed = seed_pose(cfg)
     if not cfg.seed and not cfg.seed_file:
         warnings.append("no seed pose given (--seed or --seed-file): the seed is the world "
                         "origin, which registration uses as its first guess")
-    robot_spec, joint_names, joints = _robot(cfg, warnings)
     manifest = Manifest(
         name=cfg.name or out_dir.name,
         robot=robot_spec,
@@ -232,7 +233,7 @@ def _normalise_mesh(path: Path, mesh: RawMesh, frame: SourceFrame, units_m: floa
     area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     extent = verts.max(axis=0) - verts.min(axis=0)
     if not np.any(area2 > 1e-12) or np.count_nonzero(extent > 1e-6) < 2:
-        raise IngestError(f"{path}: the mesh is degenerate ({len(faces)} triangles, all of "
+        raise IngestError(f"{path}: the mesh is degenerate (all {len(faces)} triangle(s) of "
                           "zero area or on a line)")
     return RawMesh(vertices=verts, faces=faces, parts=mesh.parts, where=mesh.where)
 
