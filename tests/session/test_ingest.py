@@ -182,3 +182,18 @@ def test_cli_per_file_units_and_frame(tmp_path: Path, files: list[Path]) -> None
     res = runner.invoke(app, ["ingest", str(files[0]), str(mesh), "--out", str(out),
                               "--units", "other.obj=cm"])
     assert res.exit_code == 2 and "is not one of the FILES" in res.output
+
+
+def test_joint_limits_and_json_seed_file(tmp_path: Path, files: list[Path]) -> None:
+    with pytest.raises(IngestError, match=r"joint_a2 = 3\.1 is outside its limits"):
+        ingest(files, IngestConfig(joints_at_seed=(0, 3.1, 0, 0, 0, 0)), tmp_path / "s")
+    seed = tmp_path / "seed.json"
+    seed.write_text(json.dumps({"seed": {"matrix": [[0, -1, 0, 2], [1, 0, 0, 3], [0, 0, 1, 0],
+                                                    [0, 0, 0, 1]]}}))
+    m = ingest(files, IngestConfig(seed_file=str(seed)), tmp_path / "s").manifest
+    np.testing.assert_allclose(m.seed_base2world[:2, 3], [2.0, 3.0])
+    assert math.degrees(math.atan2(m.seed_base2world[1, 0], m.seed_base2world[0, 0])) == \
+        pytest.approx(90.0)
+    seed.write_text('{"position": [0, 0]}')
+    with pytest.raises(IngestError, match=r"seed\.json: seed file is malformed"):
+        ingest(files, IngestConfig(seed_file=str(seed)), tmp_path / "t")
