@@ -363,8 +363,14 @@ def simulate(
              "contact. [default: off]")] = None,
     grasp_offset_m: Annotated[float | None, typer.Option(
         help="Control point's distance off the link surface, m. [default: 0.02]")] = None,
+    zone_clearance_m: Annotated[float | None, typer.Option(
+        help="Grasp at least this far outside the convex hulls of links farther out, m "
+             "(so 'most distal link wins' picks the grasped one). [default: 0.07]")] = None,
+    approach: Annotated[str | None, typer.Option(
+        help="How the hand meets the link: side (surface across the motion, the approach "
+             "moves no joint) or push (palm against the motion). [default: side]")] = None,
     hand_noise_m: Annotated[float | None, typer.Option(
-        help="Slow hand-tracking error (drift), std per axis, m. [default: 0.008]")] = None,
+        help="Slow hand-tracking error (drift), std per axis, m. [default: 0.005]")] = None,
     hand_jitter_m: Annotated[float | None, typer.Option(
         help="Frame-to-frame joint jitter, std per axis, m. [default: 0.002]")] = None,
     hand_noise_tau_s: Annotated[float | None, typer.Option(
@@ -418,6 +424,7 @@ def simulate(
         "scan_arc_deg": scan_arc_deg, "head_height_m": head_height_m,
         "depth_range_m": depth_range_m, "hand_rate_hz": hand_rate_hz, "hands": hands,
         "control_point": control_point, "pinch": pinch, "grasp_offset_m": grasp_offset_m,
+        "zone_clearance_m": zone_clearance_m, "approach": approach,
         "hand_noise_m": hand_noise_m, "hand_jitter_m": hand_jitter_m,
         "hand_noise_tau_s": hand_noise_tau_s, "latency_ms": latency_ms,
         "dropout_rate_per_min": dropout_rate_per_min,

@@ -263,20 +263,36 @@ def build_cell(cfg: SimulateConfig, robot: RobotModel, joints: F64,
                                   TABLE))
         info["table_near_edge_y_base_m"] = y_edge
         info["table_top2world"] = b2w @ top
+    placed: list[tuple[float, float, float]] = []  # (x, y, radius) in the base frame
+    if cfg.table:
+        length, depth, _ = cfg.table_size
+        y0 = info["table_near_edge_y_base_m"]
     for i in range(cfg.clutter):
         half = rng.uniform(0.05, 0.2, 3)
-        on_table = cfg.table and i == 0
-        if on_table:
-            length, depth, height = cfg.table_size
+        if cfg.table and i == 0:
             half = np.minimum(half, [0.12, 0.1, 0.1])
-            local = xyz_yaw_to_transform(
-                rng.uniform(-0.1, length - 0.6) , info["table_near_edge_y_base_m"]
-                + depth / 2.0 + rng.uniform(0.0, depth / 4.0), height + half[2],
-                rng.uniform(-np.pi, np.pi))
-        else:
+            x, y = -0.35 + rng.uniform(0.5, length - 0.2), y0 + depth * rng.uniform(0.45, 0.7)
+            local = xyz_yaw_to_transform(x, y, cfg.table_size[2] + half[2],
+                                         rng.uniform(-np.pi, np.pi))
+            solids.append(Box(b2w @ local, half, CLUTTER))
+            continue
+        # On the floor: beyond the robot's reach, inside the walls, clear of the table and
+        # of the other boxes (a few tries; a box that finds no place is left out).
+        for _ in range(30):
             ang = rng.uniform(-np.pi, np.pi)
             dist = rng.uniform(reach * 0.8, span)
-            local = xyz_yaw_to_transform(dist * np.cos(ang), dist * np.sin(ang), half[2],
-                                         rng.uniform(-np.pi, np.pi))
-        solids.append(Box(b2w @ local, half, CLUTTER))
+            x, y = dist * np.cos(ang), dist * np.sin(ang)
+            r = float(np.linalg.norm(half[:2]))
+            inside_walls = not cfg.walls or (x - r > -cfg.wall_distance_m + 0.05
+                                             and y - r > -cfg.wall_distance_m + 0.05)
+            in_region = abs(x) + r < span and abs(y) + r < span
+            clear_table = not cfg.table or not (-0.35 - r < x < -0.35 + length + r
+                                                and y0 - r < y < y0 + depth + r)
+            clear_boxes = all(np.hypot(x - px, y - py) > r + pr + 0.1 for px, py, pr in placed)
+            yaw = rng.uniform(-np.pi, np.pi)
+            if inside_walls and in_region and clear_table and clear_boxes:
+                placed.append((x, y, r))
+                local = xyz_yaw_to_transform(x, y, half[2], yaw)
+                solids.append(Box(b2w @ local, half, CLUTTER))
+                break
     return Cell(robot, b2w, q, solids + extras, _dark_links(robot), info)

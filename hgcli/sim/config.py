@@ -16,6 +16,7 @@ from hgcli.errors import ConfigError
 
 Density = Literal["big", "small", "custom"]
 ControlPoint = Literal["palm", "index_tip", "pinch"]
+Approach = Literal["side", "push"]
 
 #: The paper's two spatial-mesh densities: (triangles per m³, samples per mesh).
 DENSITY_PRESETS: dict[str, tuple[float, int]] = {
@@ -69,7 +70,9 @@ class SimulateConfig:
     control_point: ControlPoint = "palm"  # hand point placed on the grasped surface
     pinch: bool = False               # pinch (thumb and index tips together) while in contact
     grasp_offset_m: float = 0.02      # m; control point's distance off the link surface
-    hand_noise_m: float = 0.008       # m; slow tracking error (drift), per axis std
+    zone_clearance_m: float = 0.07    # m; grasp this far outside hulls of links farther out
+    approach: Approach = "side"       # side: surface across the motion; push: palm against it
+    hand_noise_m: float = 0.005       # m; slow tracking error (drift), per axis std
     hand_jitter_m: float = 0.002      # m; frame-to-frame jitter, per axis std
     hand_noise_tau_s: float = 0.8     # s; correlation time of the slow error
     latency_ms: float = 40.0          # ms; recorded hand lags the true hand by this much
@@ -111,6 +114,7 @@ class SimulateConfig:
             (self.depth_range_m > 0.5, "depth_range_m must be > 0.5 m"),
             (self.region_margin_m >= 0.1, "region_margin_m must be >= 0.1 m"),
             (self.grasp_offset_m >= 0, "grasp_offset_m must be >= 0"),
+            (self.zone_clearance_m >= 0, "zone_clearance_m must be >= 0"),
             (self.hand_noise_m >= 0 and self.hand_jitter_m >= 0, "hand noise must be >= 0"),
             (self.hand_noise_tau_s > 0, "hand_noise_tau_s must be > 0"),
             (self.latency_ms >= 0, "latency_ms must be >= 0"),

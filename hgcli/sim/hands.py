@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from hgcli.session.model import ALL_VALID, LEFT, N_HAND_JOINTS, PALM, RIGHT
 from hgcli.sim.config import SimulateConfig
-from hgcli.sim.motion import REST_HEIGHT_M, Plan, minjerk
+from hgcli.sim.motion import APPROACH_M, REST_HEIGHT_M, Plan, minjerk
 
 F64 = NDArray[np.float64]
 
@@ -184,6 +184,16 @@ def _yaw_frames(forward: F64) -> F64:
 
 
 # ---- true poses -------------------------------------------------------------------------
+REACH_SPLIT = 0.65  # share of a reach spent getting to the approach point
+
+
+def _backed_off(hand2world: F64) -> F64:
+    """The hand pose ``APPROACH_M`` back out along its z (the grasped surface's normal)."""
+    out = hand2world.copy()
+    out[:3, 3] += APPROACH_M * hand2world[:3, 2]
+    return out
+
+
 def rest_poses(plan: Plan, hand: int, t: F64) -> F64:
     """hand2world (N, 4, 4) of a hand resting at the person's side, swaying a little."""
     pos, focus = plan.person_at(t)
@@ -232,20 +242,37 @@ def true_hand(plan: Plan, hand: int, t: F64, pinch_on: bool) -> tuple[F64, F64, 
             ctrl[touch] = l2w[:, :3, :3] @ pg.control_link + l2w[:, :3, 3]
             pinch[touch] = 1.0
         if np.any(reach):
-            a = minjerk((t[reach] - g.start_s) / g.reach_s)
+            # Reach to 12 cm off the grasp, then straight in along the surface normal.
+            pre = _backed_off(pg.contact_hand2world)
+            frac = (t[reach] - g.start_s) / g.reach_s
+            first = frac < REACH_SPLIT
             start = rest_poses(plan, hand, np.array([g.start_s]))
-            h[reach] = _blend(np.repeat(start, reach.sum(), 0),
-                              np.repeat(pg.contact_hand2world[None], reach.sum(), 0), a)
-            pinch[reach] = np.clip((a - 0.6) / 0.4, 0.0, 1.0)
+            poses = np.empty((int(reach.sum()), 4, 4))
+            a1 = minjerk(frac[first] / REACH_SPLIT)
+            poses[first] = _blend(np.repeat(start, first.sum(), 0),
+                                  np.repeat(pre[None], first.sum(), 0), a1)
+            a2 = minjerk((frac[~first] - REACH_SPLIT) / (1.0 - REACH_SPLIT))
+            poses[~first] = _blend(np.repeat(pre[None], (~first).sum(), 0),
+                                   np.repeat(pg.contact_hand2world[None], (~first).sum(), 0), a2)
+            h[reach] = poses
+            pinch[reach] = np.clip((frac - 0.5) / 0.5, 0.0, 1.0)
         if np.any(leave):
-            a = minjerk((t[leave] - g.release_s) / g.leave_s)
             q = plan.joints_at(np.array([g.release_s]))
             l2w = b2w @ plan.robot.link_pose(q, g.link)
-            released = l2w @ np.linalg.inv(pg.contact_link2world) @ pg.contact_hand2world
+            released = (l2w @ np.linalg.inv(pg.contact_link2world) @ pg.contact_hand2world)[0]
+            post = _backed_off(released)
+            frac = (t[leave] - g.release_s) / g.leave_s
+            first = frac < 1.0 - REACH_SPLIT
             end = rest_poses(plan, hand, np.array([g.end_s]))
-            h[leave] = _blend(np.repeat(released, leave.sum(), 0),
-                              np.repeat(end, leave.sum(), 0), a)
-            pinch[leave] = np.clip(1.0 - a / 0.4, 0.0, 1.0)
+            poses = np.empty((int(leave.sum()), 4, 4))
+            a1 = minjerk(frac[first] / (1.0 - REACH_SPLIT))
+            poses[first] = _blend(np.repeat(released[None], first.sum(), 0),
+                                  np.repeat(post[None], first.sum(), 0), a1)
+            a2 = minjerk((frac[~first] - (1.0 - REACH_SPLIT)) / REACH_SPLIT)
+            poses[~first] = _blend(np.repeat(post[None], (~first).sum(), 0),
+                                   np.repeat(end, (~first).sum(), 0), a2)
+            h[leave] = poses
+            pinch[leave] = np.clip(1.0 - frac / 0.5, 0.0, 1.0)
     if not pinch_on:
         pinch[:] = 0.0
     return h, pinch, ctrl

@@ -30,6 +30,7 @@ STAND_OFF_M = 0.55       # person's distance from the grasped surface (horizonta
 REST_HEIGHT_M = 1.05     # height of a resting hand
 REACH_Z = (0.3, 1.9)     # heights a standing person reaches comfortably
 UP = np.array([0.0, 0.0, 1.0])
+APPROACH_M = 0.12        # the last part of a reach runs straight in along the normal
 
 
 def minjerk(s: F64) -> F64:
@@ -187,9 +188,58 @@ def _stations_for(p: F64, n: F64, base_xy: F64) -> F64:
     return out
 
 
+_HULLS: dict[tuple[str, str], F64] = {}
+
+
+def _hull_planes(robot: RobotModel, link: str) -> F64 | None:
+    """Face planes (K, 4) of a link's convex collision hull in its frame: a·x + b ≤ 0 in."""
+    from scipy.spatial import ConvexHull
+
+    from hgcli.robot.meshes import link_mesh
+
+    key = (str(robot.urdf_path), link)
+    if key not in _HULLS:
+        mesh = link_mesh(robot, link, "collision")
+        _HULLS[key] = np.zeros((0, 4)) if mesh is None else ConvexHull(
+            np.asarray(mesh.vertices)).equations
+    planes = _HULLS[key]
+    return planes if len(planes) else None
+
+
+def hull_distance(robot: RobotModel, q: F64, base2world: F64, link: str, points: F64) -> F64:
+    """A lower bound (N,) of the distance from world points (N, 3) to a link's convex hull
+    (negative inside): the largest signed distance to its face planes."""
+    planes = _hull_planes(robot, link)
+    if planes is None:
+        return np.full(len(points), np.inf)
+    l2w = base2world @ robot.link_pose(q, link)
+    local = (points - l2w[:3, 3]) @ l2w[:3, :3]
+    out: F64 = (local @ planes[:, :3].T + planes[:, 3]).max(axis=1)
+    return out
+
+
+def _distal_clearance(robot: RobotModel, q: F64, base2world: F64, link: str,
+                      points: F64) -> F64:
+    """Distance bound (N,) from points to the hulls of every link farther out than ``link``."""
+    seg = robot.link_segment[link]
+    out = np.full(len(points), np.inf)
+    for other in robot.link_names:
+        if robot.link_segment[other] > seg:
+            out = np.minimum(out, hull_distance(robot, q, base2world, other, points))
+    return out
+
+
 def _choose_grasp(plan_robot: RobotModel, cell: Cell, q: F64, g: Gesture, joint_index: int,
-                  sign: float, robot_xy: Any) -> tuple[F64, F64, F64]:
-    """Grasp point and normal in the link frame, and the person's station (world)."""
+                  sign: float, robot_xy: Any, cfg: SimulateConfig) -> tuple[F64, F64, F64]:
+    """Grasp point and normal in the link frame, and the person's station (world).
+
+    With ``approach = "side"`` the surface faces across the motion (so the final approach
+    along its normal moves no joint), with ``"push"`` against it (the palm pushes). The
+    hand's control point must stay ``cfg.zone_clearance_m`` outside the convex hulls
+    of the links farther out, whose zones would otherwise win (most distal link wins), and
+    preferably so must the point 12 cm out along the normal where the final approach
+    starts.
+    """
     pts_l, nrm_l = _surface_samples(plan_robot, g.link)
     b2w = cell.robot_base2world
     l2w = b2w @ plan_robot.link_pose(q, g.link)
@@ -204,8 +254,11 @@ def _choose_grasp(plan_robot: RobotModel, cell: Cell, q: F64, g: Gesture, joint_
         else:
             v = sign * np.cross(a, p - o)
         speed = np.linalg.norm(v, axis=1)
-        push = np.clip(-np.einsum("ij,ij->i", n, v) / np.maximum(speed, 1e-9), 0.0, 1.0)
-        score = speed * push ** 2
+        along = np.einsum("ij,ij->i", n, v) / np.maximum(speed, 1e-9)
+        if cfg.approach == "push":
+            score = speed * np.clip(-along, 0.0, 1.0) ** 2
+        else:
+            score = speed * (1.0 - along ** 2) ** 2
     else:
         score = np.sqrt(np.maximum(0.0, 1.0 - n[:, 2] ** 2)) + 1e-3
     ok = (p[:, 2] >= REACH_Z[0]) & (p[:, 2] <= REACH_Z[1]) & (n[:, 2] > -0.3)
@@ -214,7 +267,13 @@ def _choose_grasp(plan_robot: RobotModel, cell: Cell, q: F64, g: Gesture, joint_
     d_env, _ = cell.analytic_sdf(probe)
     d_rob, _ = robot_xy.query(stations[:, :2])
     clear = (d_env > 0.25) & (d_rob > 0.3)
-    for mask in (ok & clear, ok, np.ones(len(p), bool)):
+    b2w_ = cell.robot_base2world
+    ctrl = p + cfg.grasp_offset_m * n
+    distal = _distal_clearance(plan_robot, q, b2w_, g.link, ctrl) > cfg.zone_clearance_m
+    approach = _distal_clearance(plan_robot, q, b2w_, g.link, ctrl + APPROACH_M * n) \
+        > cfg.zone_clearance_m
+    for mask in (ok & clear & distal & approach, ok & clear & distal, ok & distal,
+                 ok & clear, ok, np.ones(len(p), bool)):
         cand = np.flatnonzero(mask & (score > 0))
         if len(cand):
             best = int(cand[np.argmax(score[cand])])
@@ -301,7 +360,7 @@ def plan_motion(cfg: SimulateConfig, robot: RobotModel, cell: Cell, script: Scri
         delta = float(np.radians(g.delta_deg)) if j >= 0 and not robot.is_prismatic[j] \
             else g.delta_deg
         pt, nr, station = _choose_grasp(robot, cell, q_c, g, j, 1.0 if delta >= 0 else -1.0,
-                                        robot_xy)
+                                        robot_xy, cfg)
         l2w = b2w @ robot.link_pose(q_c, g.link)
         p = l2w[:3, :3] @ pt + l2w[:3, 3]
         n = l2w[:3, :3] @ nr
@@ -320,7 +379,7 @@ def plan_motion(cfg: SimulateConfig, robot: RobotModel, cell: Cell, script: Scri
                 if not script.extra.get("lenient"):
                     raise
                 # Random scripts (stress) hold the flange instead of an impossible drag.
-                g = dataclasses.replace(g, kind="hold", path_m=())
+                g = dataclasses.replace(g, kind="hold", path_m=())  # noqa: PLW2901
         if j >= 0:
             q_end = plan.joints_at(np.array([g.move1_s]))[0]
             q_end[j] += delta
