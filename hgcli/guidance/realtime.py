@@ -60,8 +60,9 @@ class RealtimeOptions:
     """How ``guide --realtime`` runs.
 
     ``source``: ``session`` (replay the session's hands paced by their time stamps),
-    ``stdin``, ``udp://HOST:PORT`` or a file of lines; ``speed``: replay pace (1 = real
-    time; faster is for tests and is reported); ``mcap``: live MCAP path; ``connect``: a
+    ``stdin``, ``udp://HOST:PORT`` or a file of lines (a captured stream, replayed paced by
+    its time stamps); ``speed``: pace of replays (1 = real time; faster is for tests and is
+    reported); ``mcap``: live MCAP path; ``connect``: a
     rerun viewer's gRPC URL; ``duration_s``: stop after this long (0 = when the input
     ends); ``idle_timeout_s``: a stream with no line for this long ends (0 = never, EOF
     ends it); ``settle_s``: after the input ends, keep commanding until at rest, at most
@@ -223,10 +224,13 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     dog = Watchdog(cfg.watchdog_s)
     source = None
     parser = None
+    paced_file = False
     if not replay:
         from hgcli.guidance.stream import LineSource, StreamParser
 
-        parser = StreamParser(max_rate_hz=opts.max_rate_hz)
+        # A file is a captured stream: replayed paced by its time stamps, so no flood.
+        paced_file = opts.source != "stdin" and not opts.source.startswith("udp://")
+        parser = StreamParser(max_rate_hz=0.0 if paced_file else opts.max_rate_hz)
         source = LineSource(opts.source, stdin=stdin)
     writer = None
     if opts.mcap is not None:
@@ -338,6 +342,13 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                     if "t" not in origin:
                         origin["wall"] = arrival  # the stream's first frame starts the clock
                         origin["t"] = frame.t_ns
+                    if paced_file:
+                        arrival = origin["wall"] + int((frame.t_ns - origin["t"]) / opts.speed)
+                        while (now := time.perf_counter_ns()) < arrival:
+                            if stop_flag.is_set():
+                                return
+                            time.sleep(min((arrival - now) * 1e-9, 0.05))
+                        last_line = arrival
                     process(frame.t_ns, arrival, frame.position, frame.flags,
                             frame.orientation)
         except BaseException as err:  # surfaced by the command loop
