@@ -24,13 +24,16 @@ class ExportConfig:
     """How a trajectory becomes bag topics (docs/outputs.md).
 
     Commands go out as JointTrajectory messages every ``command_chunk_s`` holding the next
-    ``command_horizon_s``; /tf is published at ``tf_rate_hz`` (joint states and forward
+    ``command_horizon_s``, stamped 0 so a JointTrajectoryController starts each as it
+    arrives (``commands_on_receipt``; false: stamped with the recording's time); /tf is
+    published at ``tf_rate_hz`` (joint states and forward
     commands always at the controller rate). The safety check allows a relative excess of
     ``limit_tolerance`` over the robot's limits (float rounding), no more.
     """
 
     command_chunk_s: float = 0.1
     command_horizon_s: float = 0.2
+    commands_on_receipt: bool = True
     tf_rate_hz: float = 50.0
     hands: bool = True
     clouds: bool = True

@@ -255,6 +255,7 @@ def build_scene(session_dir: Path, traj: Trajectory, robot: RobotModel, base2wor
         urdf=robot.urdf_path.read_text(encoding="utf-8"), clouds=tuple(clouds),
         chunk=max(1, round(cfg.command_chunk_s * rate)),
         horizon=max(1, round(cfg.command_horizon_s * rate)),
+        commands_on_receipt=cfg.commands_on_receipt,
     )
     if cfg.hands and len(hands):
         from dataclasses import replace

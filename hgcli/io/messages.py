@@ -70,8 +70,9 @@ class ExportScene:
     tf_t_ns (T,) (/tf may run slower than the commands);
     static_tf (parent, child, child2parent 4x4); clouds (topic, points (P, 3)); hands:
     hand_t_ns (H,), hand_positions (H, 2, 26, 3) float, hand_tracked (H, 2) bool,
-    control_points (H, 2, 3) the point of each hand that drives guidance. Commands are chunked into
-    JointTrajectory messages of ``chunk`` samples each holding the next ``horizon`` samples.
+    control_points (H, 2, 3) the point of each hand that drives guidance. Commands are
+    chunked into JointTrajectory messages of ``chunk`` samples each holding the next
+    ``horizon`` samples, stamped 0 (start on receipt) when ``commands_on_receipt``.
     """
 
     joint_names: tuple[str, ...]
@@ -91,6 +92,7 @@ class ExportScene:
     control_points: F64 = field(default_factory=lambda: np.zeros((0, 2, 3)))
     chunk: int = 25
     horizon: int = 50
+    commands_on_receipt: bool = True
 
 
 class MessageFactory:
@@ -232,12 +234,15 @@ def forward_commands(f: MessageFactory, t_ns: I64, position: F64) -> Stream:
 
 def trajectory_commands(f: MessageFactory, topic: str, names: Sequence[str], t_ns: I64,
                         position: F64, velocity: F64, acceleration: F64, chunk: int,
-                        horizon: int) -> Stream:
+                        horizon: int, on_receipt: bool = True) -> Stream:
     """trajectory_msgs/JointTrajectory every ``chunk`` samples, each ``horizon`` samples long.
 
-    The header stamp is the time of the message's first point, ``time_from_start`` counts
-    from it; consecutive messages overlap and agree, so a JointTrajectoryController that
-    replaces its trajectory at each new stamp follows the whole trajectory.
+    Each message is logged at the time of its first point and ``time_from_start`` counts
+    from there. With ``on_receipt`` its header stamp is 0, which a JointTrajectoryController
+    (ROS 1 and 2) reads as "start when received": played from the bag, each message starts
+    as it arrives. Otherwise the stamp is the first point's time (for analysis, or a player
+    publishing /clock to a controller on sim time). Consecutive messages overlap and agree,
+    so a controller that replaces its trajectory with each new one follows the whole.
     """
     m, n = position.shape
     if chunk < 1 or horizon < chunk:
@@ -260,6 +265,8 @@ def trajectory_commands(f: MessageFactory, topic: str, names: Sequence[str], t_n
                       ("points", j, "time_from_start", "nanosec")]
         idx = group[:, None] + np.arange(k)[None, :]
         sec, nsec = _sec_nsec(t_ns[group])
+        if on_receipt:
+            sec, nsec = np.zeros_like(sec), np.zeros_like(nsec)
         rel_sec, rel_nsec = _sec_nsec(t_ns[idx] - t_ns[group][:, None])
         cols: list[NDArray[Any]] = [sec, nsec]
         for j in range(k):
@@ -391,7 +398,7 @@ def build_streams(scene: ExportScene, ros_version: RosVersion, target: Target) -
         joint_states(f, scene.joint_names, scene.t_ns, scene.position, scene.velocity),
         trajectory_commands(f, TRAJECTORY_COMMANDS[target], scene.joint_names, scene.t_ns,
                             scene.position, scene.velocity, scene.acceleration, scene.chunk,
-                            scene.horizon),
+                            scene.horizon, scene.commands_on_receipt),
         forward_commands(f, scene.t_ns, scene.position),
         moving_tf(f, scene.moving_tf, scene.tf_t_ns, scene.moving_transforms),
     ]

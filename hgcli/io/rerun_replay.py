@@ -116,7 +116,7 @@ def _mesh(log: _Logger, session_mesh: Any) -> None:
         albedo_factor=(170, 170, 170, 255)))
 
 
-def _colour_by_distance(d: F64, full_m: float = 0.02) -> NDArray[np.uint8]:
+def colour_by_distance(d: F64, full_m: float = 0.02) -> NDArray[np.uint8]:
     """Green at 0 through yellow to red at ``full_m`` and beyond (RGB uint8)."""
     x = np.clip(d / full_m, 0.0, 1.0)
     rgb = np.stack([np.clip(2 * x, 0, 1), np.clip(2 * (1 - x), 0, 1), np.zeros_like(x)], -1)
@@ -159,7 +159,7 @@ def _registration(log: _Logger, robot: RobotModel, manifest: Any, reg: Registrat
     dist, _ = cKDTree(surface).query(near, workers=2)
     close = dist < 0.1  # farther points are the cell, not residuals of the robot
     log.static("world/registration/residuals", rr.Points3D(
-        near[close], colors=_colour_by_distance(dist[close]), radii=0.003))
+        near[close], colors=colour_by_distance(dist[close]), radii=0.003))
 
 
 def _robot(log: _Logger, robot: RobotModel, traj: Trajectory, base2world: F64, t0: int,

@@ -31,7 +31,8 @@ def export_tables(report: dict[str, Any]) -> list[Any]:
     if report["outputs"]:
         topics = Table(title="topics", title_justify="left")
         for col in ("topic", "type", "messages", "latched"):
-            topics.add_column(col, justify="right" if col == "messages" else "left")
+            topics.add_column(col, justify="right" if col == "messages" else "left",
+                              overflow="fold")
         for name, info in sorted(report["outputs"][0]["topics"].items()):
             topics.add_row(name, info["type"], str(info["count"]),
                            "yes" if info["latched"] else "")

@@ -20,6 +20,25 @@ from tests.io.scenario import BASE2WORLD, JOINTS, make_session, make_trajectory
 START = 1_765_700_000_123_456_789  # an arbitrary --start-time, ns
 
 
+def test_recorded_command_stamps(tmp_path: Path) -> None:
+    """commands_on_receipt = false: header stamps are the recording's time, and the
+    trajectory still replays through the controller."""
+    from hgcli.io.config import ExportConfig
+
+    d = make_session(tmp_path)
+    cfg = ExportConfig(commands_on_receipt=False)
+    path = export_session(d, ["mcap"], start_ns=START, cfg=cfg).results[0].path
+    msgs, _ = read_mcap(path)
+    cmds = msgs["/joint_trajectory_controller/joint_trajectory"]
+    assert [_stamp(m) for _, m in cmds] == [t for t, _ in cmds]
+    traj = load_trajectory(d)
+    robot = load_robot("kr5_arc")
+    ticks, q = run_trajectory_controller(cmds, int(traj.t_ns[0] + START),
+                                         int(traj.t_ns[-1] + START), 4_000_000, robot.lower,
+                                         robot.upper, robot.max_velocity)
+    assert np.max(np.abs(q - traj.position)) < 1e-6
+
+
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     d = make_session(tmp_path_factory.mktemp("export"))
@@ -180,8 +199,10 @@ def run_trajectory_controller(commands: list[tuple[int, Any]], t0: int, t1: int,
                               cycle_ns: int, lower: np.ndarray, upper: np.ndarray,
                               vmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A JointTrajectoryController at ``cycle_ns``: each tick samples the newest trajectory
-    (quintic between points), then the joint moves there, limited in speed and range."""
-    msgs = sorted(((_stamp(m), m) for _, m in commands), key=lambda x: x[0])
+    (quintic between points), then the joint moves there, limited in speed and range.
+    A trajectory stamped 0 starts when it is received (its log time in the bag), as in
+    ros_control."""
+    msgs = sorted(((_stamp(m) or log_t, m) for log_t, m in commands), key=lambda x: x[0])
     starts = np.array([s for s, _ in msgs])
     ticks = np.arange(t0, t1 + 1, cycle_ns)
     q = np.array(msgs[0][1].points[0].positions, float)
@@ -214,6 +235,7 @@ def test_commands_reproduce_trajectory_through_controller(exported: dict[str, An
     robot = load_robot("kr5_arc")
     topic = next(t for t in msgs if "trajectory" in t)
     t = traj.t_ns + START
+    assert all(_stamp(m) == 0 for _, m in msgs[topic])  # start on receipt (the default)
     ticks, q = run_trajectory_controller(msgs[topic], int(t[0]), int(t[-1]),
                                          cycle_ms * 1_000_000, robot.lower, robot.upper,
                                          robot.max_velocity)
