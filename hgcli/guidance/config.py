@@ -40,6 +40,8 @@ class GuideConfig:
     zone_margin_m: float = 0.04            # m; link hulls are inflated by this to make zones
     release_margin_m: float = 0.03         # m; extra margin an engaged hand may drift out
     two_hands: TwoHands = "first"          # both hands on one link: first engaged, or average
+    engage_speed_m_s: float = 0.1          # m/s; a hand engages once it moves slower than this
+    release_speed_m_s: float = 0.3         # m/s; a hand moving faster lets go
     # ---- sensitivity ------------------------------------------------------------------------
     gain: float = 1.0                      # robot motion per hand motion
     dead_band_m: float = 0.001             # m; hand motion smaller than this is tremor
@@ -71,7 +73,7 @@ class GuideConfig:
             value = getattr(self, f.name)
             if isinstance(value, float) and not math.isfinite(value):
                 raise ConfigError(f"[guide] {f.name}: expected a finite number, got {value!r}")
-        positive = ("pinch_on_m", "pinch_off_m", "glitch_speed_m_s", "watchdog_s", "rate_hz",
+        positive = ("pinch_on_m", "pinch_off_m", "engage_speed_m_s", "release_speed_m_s", "glitch_speed_m_s", "watchdog_s", "rate_hz",
                     "cartesian_speed_limit_m_s", "filter_min_cutoff_hz", "filter_d_cutoff_hz")
         for name in positive:
             if not getattr(self, name) > 0.0:

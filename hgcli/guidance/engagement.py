@@ -11,11 +11,16 @@ Per hand and frame (numba kernels over caller-owned state, see :mod:`hgcli.guida
 2. **Filter.** One Euro filter, then the dead band (:mod:`hgcli.guidance.filters`).
 3. **Engage.** ``touch``: the point is inside a zone (the most distal one wins).
    ``pinch``: inside a zone and pinching (thumb–index tip distance below ``pinch_on_m``;
-   the pinch lasts until it exceeds ``pinch_off_m``). The frame a hand engages makes no
-   motion (the paper: motion is the displacement from the previous frame).
+   the pinch lasts until it exceeds ``pinch_off_m``). Either way the filtered point must
+   have **settled** (moving slower than ``engage_speed_m_s``): a hand that sweeps into a
+   zone on its way to the surface does not drag the link on the way in (near a joint
+   axis, a short approach is a large angle). The frame a hand engages makes no motion
+   (the paper: motion is the displacement from the previous frame).
 4. **Hold and release.** ``touch``: a hand stays engaged while its point is inside its
    link's zone grown by ``release_margin_m``; ``pinch``: while it pinches (wherever it
-   goes, so a gain far from 1 does not pull the hand out of its grip).
+   goes, so a gain far from 1 does not pull the hand out of its grip). In both, a frame
+   faster than ``release_speed_m_s`` is a hand pulling away: it releases before moving
+   anything (the robot could not follow it anyway: that is above the speed limit).
 
 **Two hands.** Each hand on its own link: the hand on the more proximal link moves the
 joints up to its link (0 … s_a - 1); the other hand moves only the joints between the two
@@ -43,8 +48,8 @@ CP_PALM, CP_INDEX, CP_PINCH = 0, 1, 2
 ENGAGE_TOUCH, ENGAGE_PINCH = 0, 1
 
 # Hand state: float columns (per hand) ...
-HF_XHAT, HF_DXHAT, HF_RAW, HF_POINT, HF_PREV, HF_GRASP = 0, 3, 6, 9, 12, 15
-HF_SIZE = 18
+HF_XHAT, HF_DXHAT, HF_RAW, HF_POINT, HF_PREV, HF_GRASP, HF_SPEED = 0, 3, 6, 9, 12, 15, 18
+HF_SIZE = 19
 # ... and integer columns.
 HI_FILTER, HI_LAST_T, HI_LINK, HI_PINCH, HI_SEQ, HI_PREV_VALID = 0, 1, 2, 3, 4, 5
 HI_SIZE = 6
@@ -136,12 +141,16 @@ def gate_hand(t_ns: int, pos: NDArray[np.float32], flags: NDArray[np.uint8], hf:
             hf[HF_DXHAT + i] = 0.0
             hf[HF_POINT + i] = raw[i]
         hi[HI_FILTER] = 1
+        hf[HF_SPEED] = math.inf   # a fresh start is not a settled hand
         return outcome
     one_euro_step(hf[HF_XHAT:HF_XHAT + 3], hf[HF_DXHAT:HF_DXHAT + 3], hf[HF_RAW:HF_RAW + 3],
                   raw, dt, min_cutoff, beta, d_cutoff)
     for i in range(3):
         hf[HF_RAW + i] = raw[i]
+    x0, x1, x2 = hf[HF_POINT], hf[HF_POINT + 1], hf[HF_POINT + 2]
     dead_band_step(hf[HF_POINT:HF_POINT + 3], hf[HF_XHAT:HF_XHAT + 3], dead_band)
+    x0, x1, x2 = hf[HF_POINT] - x0, hf[HF_POINT + 1] - x1, hf[HF_POINT + 2] - x2
+    hf[HF_SPEED] = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2) / dt
     return GATE_OK
 
 

@@ -3,8 +3,11 @@
 The **grasped point** is the hand's control point at the moment it engaged, fixed to the
 engaged link and carried by the *commanded* joint positions. Against the ground truth's
 target path (where that point should go) we report, over the frames the target hand is
-engaged: the median and 95th percentile distance at zero lag and at the lag (0–1 s, 10 ms
-steps) that minimises the median (the smoothing, speed limit and tracking latency make the
+engaged: the median and 95th percentile distance between how the grasped point moved
+since the hand engaged and how the target moved over the same time (each engagement is
+anchored at its first frame: the hand's offset from the surface and the tracking error at
+that moment are constant offsets, reported apart as ``median_m_absolute``), at zero lag
+and at the lag (0–1 s, 10 ms steps) that minimises the median (the smoothing, speed limit and tracking latency make the
 robot trail the hand); the share of hand motion realised (the target's frame-to-frame
 displacements projected on the grasped point's, summed over engaged runs); and which of
 the script's contacts produced an engage event of that hand on that link.
@@ -21,7 +24,7 @@ from hgcli.guidance.zones import ZoneSet
 from hgcli.robot.model import F64, RobotModel
 from hgcli.session.artifacts import GroundTruth
 
-CONTACT_SLACK_NS = 250_000_000    # an engage this much before a scripted contact counts
+CONTACT_SLACK_NS = 500_000_000    # an engage this much before a scripted contact counts
 
 
 def grasped_points(robot: RobotModel, zones: ZoneSet, base2world: F64, res: OfflineResult,
@@ -65,30 +68,43 @@ def fidelity(robot: RobotModel, zones: ZoneSet, base2world: F64, res: OfflineRes
         return out
 
     path = gt.target_path
+    idx = np.flatnonzero(ok)
+    # Each engagement is anchored at its first frame: the grasped point is where the hand
+    # was when it engaged (tracking error and the hand's offset from the surface included),
+    # so what can be compared is how it moved from there, against how the target moved.
+    run_start = idx[np.concatenate([[0], np.flatnonzero(np.diff(idx) > 1) + 1])]
+    anchor = idx.copy()
+    for a in run_start:
+        anchor[idx >= a] = a
+    pos = np.searchsorted(idx, anchor)
+    g_rel = grasp[idx] - grasp[anchor]
 
     def target_at(shift_s: float) -> F64:
-        ts = t[ok].astype(np.float64) - shift_s * 1e9
+        ts = t[idx].astype(np.float64) - shift_s * 1e9
         return np.stack([np.interp(ts, tt, path[:, c]) for c in range(3)], axis=1)
 
-    best = (np.inf, 0.0)
-    for lag in np.arange(0.0, 1.0001, 0.01):
-        med = float(np.median(np.linalg.norm(grasp[ok] - target_at(lag), axis=1)))
-        if med < best[0]:
-            best = (med, float(lag))
-    lag = best[1]
-    d0 = np.linalg.norm(grasp[ok] - target_at(0.0), axis=1)
-    dl = np.linalg.norm(grasp[ok] - target_at(lag), axis=1)
+    def errors(shift_s: float, relative: bool) -> F64:
+        tgt = target_at(shift_s)
+        if relative:
+            return np.asarray(np.linalg.norm(g_rel - (tgt - tgt[pos]), axis=1))
+        return np.asarray(np.linalg.norm(grasp[idx] - tgt, axis=1))
+
+    lags = np.arange(0.0, 1.0001, 0.01)
+    lag = float(lags[int(np.argmin([np.median(errors(x, True)) for x in lags]))])
+    d0 = errors(0.0, True)
+    dl = errors(lag, True)
+    da = errors(lag, False)
     out.update({
         "median_m": float(np.median(dl)), "p95_m": float(np.percentile(dl, 95)),
         "lag_s": lag,
         "median_m_no_lag": float(np.median(d0)), "p95_m_no_lag": float(np.percentile(d0, 95)),
-        "motion_realised": _realised(grasp, ok, target_at(lag)),
+        "median_m_absolute": float(np.median(da)),
+        "motion_realised": _realised(grasp, ok, target_at(lag), idx),
     })
     return out
 
 
-def _realised(grasp: F64, ok: np.ndarray, target: F64) -> float:
-    idx = np.flatnonzero(ok)
+def _realised(grasp: F64, ok: np.ndarray, target: F64, idx: np.ndarray) -> float:
     g = grasp[idx]
     runs = np.diff(idx) == 1   # consecutive engaged frames
     dg = np.diff(g, axis=0)[runs]

@@ -34,6 +34,7 @@ from hgcli.guidance.engagement import (
     HF_POINT,
     HF_PREV,
     HF_SIZE,
+    HF_SPEED,
     HI_LINK,
     HI_PINCH,
     HI_SEQ,
@@ -59,8 +60,8 @@ MODE_JOINT, MODE_EE, MODE_AUTO = 0, 1, 2
 
 # Kernel parameter slots.
 (P_CP, P_ENGAGE, P_PON, P_POFF, P_MARGIN, P_RELEASE, P_TWO, P_DB, P_MINC, P_BETA, P_DC,
- P_PASSES, P_GLITCH, P_MODE, P_EEZONE) = range(15)
-N_PARAMS = 15
+ P_PASSES, P_GLITCH, P_MODE, P_EEZONE, P_ENGAGE_SPEED, P_RELEASE_SPEED) = range(17)
+N_PARAMS = 17
 # Global state slots: engage counter, clamped-joint mask, pending ee hand + 1.
 G_SEQ, G_CLAMP, G_EE = 0, 1, 2
 
@@ -182,6 +183,7 @@ def run_frames(t_ns: I64, pos: F32, flags: U8, gains: F64, world2base: F64, q: F
     passes = int(par[P_PASSES])
     mode, ee_zone = int(par[P_MODE]), int(par[P_EEZONE])
     average = int(par[P_TWO]) == 1
+    engage_speed, release_speed = par[P_ENGAGE_SPEED], par[P_RELEASE_SPEED]
     gs[G_EE] = 0
     for i in range(start, stop):
         chain_frames(q, origins, axes, prismatic, seg, joint, motion)
@@ -208,14 +210,16 @@ def run_frames(t_ns: I64, pos: F32, flags: U8, gains: F64, world2base: F64, q: F
             valid[h] = True
             point = hf[h, HF_POINT:HF_POINT + 3]
             cur = hi[h, HI_LINK]
+            speed = hf[h, HF_SPEED]
             if cur >= 0:
                 hold = (hi[h, HI_PINCH] == 1) if engage_pinch else inside_zone(
                     point, cur, seg, zsegment, normals, offsets, zstart, release)
-                if not hold:
+                if not hold or speed > release_speed:
                     _emit(ev, ev_count, i, EV_RELEASE, h, cur)
                     hi[h, HI_LINK] = -1
                     released = True
-            if hi[h, HI_LINK] < 0 and (not engage_pinch or hi[h, HI_PINCH] == 1):
+            if hi[h, HI_LINK] < 0 and (not engage_pinch or hi[h, HI_PINCH] == 1) and (
+                    speed < engage_speed):
                 z = zone_containing(point, seg, zsegment, normals, offsets, zstart, margin)
                 if z >= 0:
                     hi[h, HI_LINK] = z
@@ -303,6 +307,8 @@ def kernel_params(cfg: GuideConfig, ee_zone: int = -1) -> F64:
     par[P_GLITCH] = cfg.glitch_speed_m_s
     par[P_MODE] = {"joint": MODE_JOINT, "ee": MODE_EE, "auto": MODE_AUTO}[cfg.mode]
     par[P_EEZONE] = ee_zone
+    par[P_ENGAGE_SPEED] = cfg.engage_speed_m_s
+    par[P_RELEASE_SPEED] = cfg.release_speed_m_s
     return par
 
 

@@ -123,13 +123,15 @@ def test_solver_first_frame_makes_no_motion_then_follows(kr5: RobotModel) -> Non
     pts = riding_point(kr5, q_path, "link_3", np.array([0.05, 0.02, 0.0]), np.eye(4))
     cfg = GuideConfig(filter_min_cutoff_hz=1000.0, filter_beta=0.0, dead_band_m=0.0, passes=8)
     solver = GuidanceSolver(kr5, np.eye(4), cfg, q0)
-    first = solver.step(0, hands_from_points(np.array([0]), pts[:1]).position[0],
-                        hands_from_points(np.array([0]), pts[:1]).flags[0])
-    assert first.engaged_link[1] == solver.zones.link_names.index("link_3")
-    np.testing.assert_array_equal(first.target_q, q0)
-    assert [e.kind for e in first.events] == ["engage"]
     hands = hands_from_points(frame_times(n), pts)
-    rest = solver.run(hands.t_ns[1:], hands.position[1:], hands.flags[1:])
+    # frame 0: the hand's speed is not known yet, so it has not settled: no engagement
+    zero = solver.step(int(hands.t_ns[0]), hands.position[0], hands.flags[0])
+    assert zero.engaged_link[1] == -1
+    first = solver.step(int(hands.t_ns[1]), hands.position[1], hands.flags[1])
+    assert first.engaged_link[1] == solver.zones.link_names.index("link_3")
+    np.testing.assert_array_equal(first.target_q, q0)   # the paper: no motion yet
+    assert [e.kind for e in first.events] == ["engage"]
+    rest = solver.run(hands.t_ns[2:], hands.position[2:], hands.flags[2:])
     seg = kr5.link_segment["link_3"]
     np.testing.assert_allclose(rest.target[-1, :seg], q_path[-1, :seg], atol=2e-3)
 

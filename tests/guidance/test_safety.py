@@ -34,13 +34,15 @@ def hand_streams(draw: st.DrawFn) -> np.ndarray:
     seed = draw(st.integers(0, 2**31 - 1))
     rng = np.random.default_rng(seed)
     t = np.arange(n) / 60.0
-    kind = draw(st.sampled_from(["push", "fast", "oscillate", "walk"]))
+    kind = draw(st.sampled_from(["push", "fast", "brisk", "oscillate", "walk"]))
     direction = rng.normal(size=3)
     direction /= np.linalg.norm(direction)
     if kind == "push":
         pts = _start_point() + np.outer(t, direction * draw(st.floats(0.05, 0.6)))
     elif kind == "fast":       # hand far faster than the robot may go, into the limits
         pts = _start_point() + np.outer(t, direction * 2.5)
+    elif kind == "brisk":      # just below the release speed: the robot must lag safely
+        pts = _start_point() + np.outer(t, direction * 0.29)
     elif kind == "oscillate":  # at the filter's corner frequency
         amp = draw(st.floats(0.005, 0.1))
         pts = _start_point() + np.outer(np.sin(2 * np.pi * CFG.filter_min_cutoff_hz * t),
@@ -88,7 +90,7 @@ def test_commands_never_break_a_limit(pts: np.ndarray) -> None:
 
 def test_watchdog_stops_a_push_that_loses_tracking() -> None:
     n = 120
-    pts = _start_point() + np.outer(np.arange(n) / 60.0, [0.0, 0.3, 0.0])
+    pts = _start_point() + np.outer(np.arange(n) / 60.0, [0.0, 0.2, 0.0])
     pts[60:] = np.nan
     hands = hands_from_points(frame_times(n), pts)
     res = run_offline(ROBOT, np.eye(4), CFG, hands, Q0)
