@@ -73,8 +73,9 @@ class GuideConfig:
             value = getattr(self, f.name)
             if isinstance(value, float) and not math.isfinite(value):
                 raise ConfigError(f"[guide] {f.name}: expected a finite number, got {value!r}")
-        positive = ("pinch_on_m", "pinch_off_m", "engage_speed_m_s", "release_speed_m_s", "glitch_speed_m_s", "watchdog_s", "rate_hz",
-                    "cartesian_speed_limit_m_s", "filter_min_cutoff_hz", "filter_d_cutoff_hz")
+        positive = ("pinch_on_m", "pinch_off_m", "engage_speed_m_s", "release_speed_m_s",
+                    "glitch_speed_m_s", "watchdog_s", "rate_hz", "cartesian_speed_limit_m_s",
+                    "filter_min_cutoff_hz", "filter_d_cutoff_hz")
         for name in positive:
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"[guide] {name}: must be greater than 0, "

@@ -7,10 +7,11 @@ engaged: the median and 95th percentile distance between how the grasped point m
 since the hand engaged and how the target moved over the same time (each engagement is
 anchored at its first frame: the hand's offset from the surface and the tracking error at
 that moment are constant offsets, reported apart as ``median_m_absolute``), at zero lag
-and at the lag (0–1 s, 10 ms steps) that minimises the median (the smoothing, speed limit and tracking latency make the
-robot trail the hand); the share of hand motion realised (the target's frame-to-frame
-displacements projected on the grasped point's, summed over engaged runs); and which of
-the script's contacts produced an engage event of that hand on that link.
+and at the lag (0–1 s, 10 ms steps) that minimises the median (the smoothing, speed
+limit and tracking latency make the robot trail the hand); the share of hand motion
+realised (the target's frame-to-frame displacements projected on the grasped point's,
+summed over engaged runs); and which of the script's contacts produced an engage event
+of that hand on that link.
 """
 
 from __future__ import annotations
