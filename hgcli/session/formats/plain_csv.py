@@ -127,8 +127,8 @@ class _Columns:
                     found = openxr_index(j)
                     if found is None:
                         raise fail(path, f"unknown {side} joint name {j!r} (OpenXR names "
-                                   f"like index_tip, or WebXR names like {WEBXR_JOINTS[9]})",
-                                   f"line {line}")
+                                   f"like index_tip, WebXR like {WEBXR_JOINTS[9]}, MRTK like "
+                                   "IndexTip)", f"line {line}")
                     idx = found
                 out[(h, j)] = idx
             got = sorted(out[(h, j)] for j in names)

@@ -100,3 +100,23 @@ def test_bad_cell_and_ragged_row_name_line(tmp_path: Path, mesh_file: Path) -> N
     src.write_text("\n".join(bad))
     with pytest.raises(IngestError, match=r"row has 210 cells, the header 209 at line 5"):
         ingest([src, mesh_file], IngestConfig(), tmp_path / "s")
+
+
+MRTK_NAMES = ("Palm", "Wrist", "ThumbMetacarpalJoint", "ThumbProximalJoint", "ThumbDistalJoint",
+              "ThumbTip", *(f"{f}{p}" for f in ("Index", "Middle", "Ring", "Pinky")
+                            for p in ("Metacarpal", "Knuckle", "MiddleJoint", "DistalJoint",
+                                      "Tip")))
+
+
+def test_mrtk_names_map_to_openxr(tmp_path: Path, mesh_file: Path) -> None:
+    # MRTK_NAMES[k] is OpenXR joint k (Knuckle = proximal, MiddleJoint = intermediate);
+    # the columns are written shuffled: joints are found by name, not by position.
+    left = hand_values(3, 26)
+    left[..., [0, 1, 2, 7]] *= 1e-3
+    order = np.random.default_rng(8).permutation(26)
+    src = tmp_path / "mrtk.csv"
+    write_csv(src, np.arange(3) / 30.0, None, {"left": left[:, order]},
+              names=tuple(MRTK_NAMES[k] for k in order), frame="unity")
+    s = load_session(ingest([src, mesh_file], IngestConfig(), tmp_path / "s").session_dir)
+    np.testing.assert_allclose(s.hands.position[:, 0], left[..., 0:3] @ UNITY2WORLD.T,
+                               atol=1e-6)
