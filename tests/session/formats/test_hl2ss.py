@@ -152,3 +152,14 @@ def test_error_place_beyond_the_first_chunk(tmp_path: Path, mesh_file: Path,
     src = write(tmp_path / "long.bin", rec)
     with pytest.raises(IngestError, match=rf"not a unit quaternion at byte {14 + 40 * 1948}"):
         ingest([src, mesh_file], IngestConfig(), tmp_path / "s")
+
+
+def test_oddities_are_warnings(tmp_path: Path, mesh_file: Path) -> None:
+    rec = recording(6)
+    rec["valid"][2] |= 0x30  # bits this layout does not define
+    src = write(tmp_path / "odd.bin", rec, port=3811)
+    result = ingest([src, mesh_file], IngestConfig(), tmp_path / "s")
+    warned = " | ".join(result.manifest.warnings)
+    assert "1 packets set unknown validity bits" in warned
+    assert "header names port 3811, not spatial input (3812)" in warned
+    assert len(load_session(result.session_dir).hands) == 6
