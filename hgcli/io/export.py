@@ -388,22 +388,25 @@ def export_session(
 
 def submit_exports(pool: Any, session_dir: Path | str, formats: Sequence[Format], *,
                    out: Path | str | None = None, **options: Any) -> list[Any]:
-    """Start one export per format on ``pool`` (an Executor of processes); the writers are
-    pure Python per message, so separate processes are what makes them use every core.
+    """Start the exports on ``pool`` (an Executor of processes), one task per ROS version:
+    the writers spend their time in Python per message, so separate processes are what
+    makes them use every core, and formats of one ROS version share their serialization.
 
-    ``out`` as for :func:`export_session`. Returns the futures, in ``formats`` order.
+    ``out`` as for :func:`export_session`. Returns the futures.
     """
     d = Path(session_dir)
-    futures = []
+    groups: dict[RosVersion, list[Format]] = {}
     for fmt in formats:
-        path = None
-        if out is not None:
+        groups.setdefault(ROS_VERSION[fmt], []).append(fmt)
+    futures = []
+    for group in groups.values():
+        target = out
+        if out is not None and len(formats) > 1 and len(group) == 1:
             from hgcli.session.store import load_manifest
 
-            name = load_manifest(d).name
-            path = Path(out) if len(formats) == 1 else Path(out) / default_path(d, name,
-                                                                               fmt).name
-        futures.append(pool.submit(export_session, d, [fmt], out=path, **options))
+            # ``out`` is a folder here, but a lone format would read it as its file
+            target = Path(out) / default_path(d, load_manifest(d).name, group[0]).name
+        futures.append(pool.submit(export_session, d, group, out=target, **options))
     return futures
 
 

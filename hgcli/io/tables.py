@@ -121,14 +121,19 @@ def demo_lines(report: dict[str, Any]) -> list[str]:
         export = s["stages"].get("export", {})
         for out in export.get("result", {}).get("outputs", []) if export.get("ok") else []:
             path = out["path"]
+            command = next((t for t in out["topics"] if "trajectory" in t), "")
             how = {
-                "mcap": f"Foxglove (open the file), or: ros2 bag play {path}",
-                "rosbag2": f"ros2 bag play {path}  (with a KUKA ROS 2 driver: "
-                           "/joint_trajectory_controller/joint_trajectory)",
-                "rosbag1": f"rosbag play {path}  (with kuka_rsi_hw_interface: "
-                           "/position_trajectory_controller/command)",
+                "mcap": [f"  open:  Foxglove (open the file), or: ros2 bag play {path}"],
+                "rosbag2": [f"  open:  ros2 bag play {path}",
+                            f"  drive: ros2 bag play {path} --topics {command}  (a ROS 2 "
+                            "KUKA RSI driver's joint_trajectory_controller)"],
+                "rosbag1": [f"  open:  rosbag play {path}",
+                            f"  drive: rosbag play {path} --topics {command}  "
+                            "(kuka_rsi_hw_interface)"],
             }[out["format"]]
-            lines += [f"[bold]{out['format']}[/]  {path}", f"  open:  {how}"]
+            lines += [f"[bold]{out['format']}[/]  {path}", *how]
+    if lines:
+        lines.append("topics, frames and driver set-up: docs/outputs.md")
     return lines
 
 

@@ -360,3 +360,16 @@ def test_enospc_is_reported(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> 
     with pytest.raises(HgcliError, match="No space left on device"):
         export_session(d, ["mcap"])
     assert list((d / "exports").iterdir()) == []
+
+
+def test_export_parallel_writes_every_format(tmp_path: Path) -> None:
+    """One process per ROS version, into a chosen folder: the same outputs."""
+    from hgcli.io.export import export_parallel
+
+    d = make_session(tmp_path)
+    report = export_parallel(d, ["mcap", "rosbag2", "rosbag1"], 2, out=tmp_path / "o")
+    assert [r.format for r in report.results] == ["mcap", "rosbag2", "rosbag1"]
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["s.bag", "s.mcap",
+                                                                 "s_rosbag2"]
+    msgs, _ = read_rosbags(tmp_path / "o" / "s.bag")
+    assert len(msgs["/joint_states"]) == len(load_trajectory(d).t_ns)
