@@ -133,9 +133,15 @@ def ingest(inputs: Sequence[InputFile | Path | str], cfg: IngestConfig, out: Pat
     return IngestResult(session_dir=out_dir, manifest=manifest, summary=summary)
 
 
+def _frame_named(name: str) -> SourceFrame | None:
+    return next((f for f in FRAME_NAMES if f == name), None)
+
+
 def _frame_for(default: SourceFrame, source_frame: str, up_axis: str) -> SourceFrame:
-    if source_frame:
-        return next(f for f in FRAME_NAMES if f == source_frame)
+    """The frame a file is read in: the one named, else the up axis's, else its own."""
+    named = _frame_named(source_frame)
+    if named is not None:
+        return named
     if up_axis == "z":
         return "rep103"
     if up_axis == "y" and default == "rep103":
@@ -160,8 +166,7 @@ def _read_one(item: InputFile, cfg: IngestConfig, warnings: list[str]) -> _Read:
     name = item.format or cfg.format
     importer = get_importer(name) if name else detect(path)
     options = ReadOptions(units_m=METRES_PER_UNIT[units] if units else None,
-                          source_frame=_frame_for("rep103", source_frame, "")
-                          if source_frame else None)
+                          source_frame=_frame_named(source_frame))
     rec = importer.read(path, options)
     warnings.extend(rec.warnings)
     frame = _frame_for(rec.source_frame, source_frame, up_axis)
