@@ -71,15 +71,22 @@ METHODS: dict[str, dict[str, Any]] = {
                                  "ransac_hypotheses": 2},
     "ICP-big open3d coarse": {"density": "big", "method": "seeded", "coarse_backend": "open3d"},
 }
-GLOBAL_ONCE = {"global-big", "global-small", "global-big + FPFH/RANSAC"}  # no seed: once per cell
+# global methods: per cell one trial without a seed and GLOBAL_BAD_SEEDS with a bad one
+GLOBAL_ONCE = {"global-big", "global-small", "global-big + FPFH/RANSAC"}
+GLOBAL_BAD_SEEDS = 3
 MISMATCH = ("ICP-big", "global-big", "c2f-p2plane-big (1 start, no kernel)")
+# baselines and variants run on every n-th seeded trial (all on the same scans and seeds),
+# so that a full run fits in well under an hour on the shared machine
+EVERY = {"paper-ICP-big (p2p, 1 stage, 5 cm, MLS)": 2, "c2f-p2plane-big (1 start, no kernel)": 2,
+         "ICP-big + MLS": 3, "ICP-big small_gicp GICP fine": 4, "ICP-big open3d coarse": 4}
+ONLY_WITHOUT_SEED = {"global-big + FPFH/RANSAC"}
 
 
 def cell_config(i: int, density: str, extras: bool, rng_seed: int) -> SimulateConfig:
     """Cell i: table distance spread over 2–50 cm (global's hard case 2–10 cm first)."""
     rng = np.random.default_rng([rng_seed, i])
-    near = [0.02, 0.05, 0.10, 0.03, 0.07]
-    table = near[i] if i < len(near) else float(rng.uniform(0.02, 0.5))
+    # the first cells put the table 2–10 cm away (where the paper's global method failed)
+    table = float(rng.uniform(0.02, 0.10)) if i % 5 < 3 else float(rng.uniform(0.10, 0.5))
     joints = (rng.uniform(-60, 60), rng.uniform(-110, -50), rng.uniform(50, 120),
               rng.uniform(-40, 40), rng.uniform(-60, 60), 0.0)
     pose = (float(rng.uniform(-0.5, 0.5)), float(rng.uniform(-0.5, 0.5)), 0.0,
@@ -89,9 +96,10 @@ def cell_config(i: int, density: str, extras: bool, rng_seed: int) -> SimulateCo
                           seed_error=(0.0, 0.0))
 
 
-def draw_seed(truth: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float, float]:
-    dist = float(rng.uniform(0.0, 0.30))
-    deg = float(rng.uniform(-60.0, 60.0))
+def draw_seed(truth: np.ndarray, rng: np.random.Generator, max_dist: float = 0.30,
+              max_deg: float = 60.0, min_dist: float = 0.0) -> tuple[np.ndarray, float, float]:
+    dist = float(rng.uniform(min_dist, max_dist))
+    deg = float(rng.uniform(-max_deg, max_deg))
     seed = yaw_about(truth, deg)
     ang = rng.uniform(-np.pi, np.pi)
     seed[:2, 3] += dist * np.array([np.cos(ang), np.sin(ang)])
@@ -103,8 +111,8 @@ def run_method(name: str, spec: dict[str, Any], scan: Any, robot: Any,
     opts = {k: v for k, v in spec.items() if k != "no_seed"}
     cfg = RegisterConfig(**opts)
     try:
-        reg = register_scan(scan.mesh, robot, scan.joints, None if spec.get("no_seed") else seed,
-                            cfg, true_base2world=scan.robot_base2world)
+        reg = register_scan(scan.mesh, robot, scan.joints, seed, cfg,
+                            true_base2world=scan.robot_base2world)
     except Exception as err:  # a refusal is a result too (counted as not successful)
         return {"method": name, "error": f"{type(err).__name__}: {err}", "success": False,
                 "verdict_ok": False}
@@ -209,7 +217,8 @@ def markdown(result: dict[str, Any]) -> str:
         "",
         f"`{result['command']}` — {result['trials_per_method']['ICP-big']} seeded trials on "
         f"{result['cells']} simulated cells per density (tables 2–50 cm from the robot, seed "
-        "errors uniform up to 30 cm and 60 deg), global trials one per cell without any seed. "
+        "errors uniform up to 30 cm and 60 deg); global trials per cell: one without a seed, "
+        "three with a seed 0.3–1 m and up to 180 deg off. "
         "RMS is the paper's metric (scene points near the registered robot to its surface, "
         "in mm); success is <= 10 mm and <= 1 deg from the ground truth; 'confident wrong' "
         "counts verdicts 'ok' on a failed pose. Times are medians per registration "
@@ -257,6 +266,10 @@ def markdown(result: dict[str, Any]) -> str:
     lines += ["", "MLS on 250,000 points (noisy sphere, 4 mm): " + "; ".join(
         f"{k} {v['median_s']:.2f} s, noise {_mm(v['noise_before_m'])} → "
         f"{_mm(v['noise_after_m'])} mm" for k, v in m.items()) + "."]
+    nt = result["near_table_2_10cm"]
+    lines += ["", "With the table 2–10 cm from the robot: " + "; ".join(
+        f"{name} {100 * (row['success_rate'] or 0):.0f} % of {row['trials']}"
+        for name, row in nt.items() if row["trials"]) + "."]
     if result.get("mismatch"):
         lines += ["", "Model mismatch (a torch and cables on the real robot, not in the model):",
                   "", "| method | trials | success | t err median (mm) | rot err median (deg) |",
@@ -265,7 +278,10 @@ def markdown(result: dict[str, Any]) -> str:
             lines.append(f"| {name} | {row['trials']} | {100 * (row['success_rate'] or 0):.0f} %"
                          f" | {_mm(row['t_err_median_m'])} | "
                          f"{(row['r_err_median_deg'] or 0):.2f} |")
-    lines += ["", f"Machine: {result['machine']}. Raw numbers: "
+    load = ", ".join(f"{v:.1f}" for v in result["load_average"])
+    lines += ["", f"Machine: {result['machine']} (load average at the end {load}: other "
+              "jobs shared the 2 cores, so wall times are inflated; CPU seconds are the "
+              "steadier figure). Raw numbers: "
               "`bench/results/register_table1.json`."]
     return "\n".join(lines)
 
@@ -277,11 +293,58 @@ def write_docs(md: str, path: Path) -> None:
     path.write_text(new)
 
 
+def write_json(args: argparse.Namespace, result: dict[str, Any]) -> None:
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1, default=float))
+
+
+def build_result(args: argparse.Namespace, rows: dict[str, list[dict[str, Any]]],
+                 mismatch: dict[str, list[dict[str, Any]]], probes: list[dict[str, Any]],
+                 t_start: float, mls: dict[str, Any]) -> dict[str, Any]:
+    summary = {name: summarise(r) for name, r in rows.items()}
+    near_table = {name: summarise([r for r in rows[name] if r["table_m"] <= 0.10])
+                  for name in rows}
+    pr = probes
+    return {
+        "command": "python bench/register_table1.py" + (" --quick" if args.quick else
+                                                        f" --cells {args.cells} --trials "
+                                                        f"{args.trials}"),
+        "cells": args.cells,
+        "trials_per_method": {k: len(v) for k, v in rows.items()},
+        "summary": summary,
+        "by_seed_error": {k: by_seed_bin(v) for k, v in rows.items() if k not in GLOBAL_ONCE},
+        "near_table_2_10cm": near_table,
+        "mismatch": {name: summarise(r) for name, r in mismatch.items()},
+        "load_average": __import__("os").getloadavg(),
+        "bias_probe": {
+            "cells": len(pr),
+            "truth_ok_rate": float(np.mean([p["truth"]["ok"] for p in pr])),
+            "offset_ok_rate": float(np.mean([p["offset_10mm"]["ok"] for p in pr])),
+            "truth_bias_median_m": float(np.median([p["truth"]["bias_m"] for p in pr])),
+            "offset_bias_median_m": float(np.median([p["offset_10mm"]["bias_m"] for p in pr])),
+            "rms_change_median_m": float(np.median([p["offset_10mm"]["rms_m"]
+                                                    - p["truth"]["rms_m"] for p in pr])),
+            "fitness_change_median": float(np.median([p["offset_10mm"]["fitness"]
+                                                      - p["truth"]["fitness"] for p in pr])),
+            "per_cell": pr,
+        },
+        "mls": mls,
+        "machine": f"{platform.processor() or platform.machine()}, "
+                   f"{__import__('os').cpu_count()} cores, shared",
+        "wall_s": time.perf_counter() - t_start,
+        # per trial only the numbers (no per-stage times): keeps the file small
+        "rows": {k: [{f: r.get(f) for f in ("cell", "table_m", "seed_dist_m", "seed_deg",
+                                             "rms_m", "t_err_m", "r_err_deg", "success",
+                                             "verdict_ok", "error")} for r in v]
+                 for k, v in rows.items()},
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--cells", type=int, default=12, help="simulated cells per density")
-    ap.add_argument("--trials", type=int, default=120, help="seeded trials per method")
+    ap.add_argument("--cells", type=int, default=10, help="simulated cells per density")
+    ap.add_argument("--trials", type=int, default=100, help="seeded trials per method")
     ap.add_argument("--mismatch-cells", type=int, default=4)
     ap.add_argument("--quick", action="store_true", help="3 cells, 9 trials: a smoke run")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results"
@@ -290,7 +353,11 @@ def main() -> None:
                     help="Markdown file with the register:start/end markers")
     ap.add_argument("--no-docs", action="store_true")
     ap.add_argument("--rng", type=int, default=7)
+    ap.add_argument("--from-json", type=Path, help="only render a result file into the docs")
     args = ap.parse_args()
+    if args.from_json:
+        write_docs(markdown(json.loads(args.from_json.read_text())), args.docs)
+        return
     if args.quick:
         args.cells, args.trials, args.mismatch_cells = 3, 9, 1
     import open3d as o3d
@@ -310,19 +377,34 @@ def main() -> None:
         cfgs = {d: cell_config(i, d, False, args.rng) for d in ("big", "small")}
         scans = {d: make_scan(c, robot=robot) for d, c in cfgs.items()}
         probes.append(bias_probe(scans["big"], robot, rng))
+        truth = scans["big"].robot_base2world
         for k in range(per_cell):
-            seed, dist, deg = draw_seed(scans["big"].robot_base2world, rng)
+            seed, dist, deg = draw_seed(truth, rng)
+            # global: no seed first, then seeds 0.3–1 m and any yaw off
+            bad: tuple[np.ndarray | None, float, float] = (None, float("nan"), float("nan"))
+            if k > 0:
+                bad = draw_seed(truth, rng, max_dist=1.0, max_deg=180.0, min_dist=0.3)
             for name, spec in METHODS.items():
-                if name in GLOBAL_ONCE and k > 0:
+                if name in ONLY_WITHOUT_SEED and k > 0:
                     continue
-                row = run_method(name, spec, scans[spec["density"]], robot, seed)
-                row.update({"cell": i, "seed_dist_m": dist, "seed_deg": deg,
-                            "table_m": cfgs["big"].table_distance_m})
+                if k % EVERY.get(name, 1):
+                    continue
+                if name in GLOBAL_ONCE:
+                    if k > GLOBAL_BAD_SEEDS:
+                        continue
+                    row = run_method(name, spec, scans[spec["density"]], robot, bad[0])
+                    row.update({"seed_dist_m": bad[1], "seed_deg": bad[2],
+                                "no_seed": bad[0] is None})
+                else:
+                    row = run_method(name, spec, scans[spec["density"]], robot, seed)
+                    row.update({"seed_dist_m": dist, "seed_deg": deg})
+                row.update({"cell": i, "table_m": cfgs["big"].table_distance_m})
                 rows[name].append(row)
         elapsed = time.perf_counter() - t_start
         ok = np.mean([r["success"] for r in rows["ICP-big"]])
         print(f"cell {i + 1}/{args.cells} done, {elapsed:.0f} s, ICP-big success {ok:.2f}",
               flush=True)
+        write_json(args, build_result(args, rows, mismatch, probes, t_start, {}))
     for i in range(args.mismatch_cells):
         scan = make_scan(cell_config(100 + i, "big", True, args.rng), robot=robot)
         for _ in range(max(1, per_cell // 2)):
@@ -331,41 +413,8 @@ def main() -> None:
                 row = run_method(name, METHODS[name], scan, robot, seed)
                 row.update({"cell": 100 + i, "seed_dist_m": dist, "seed_deg": deg})
                 mismatch[name].append(row)
-    summary = {name: summarise(r) for name, r in rows.items()}
-    pr = probes
-    result = {
-        "command": "python bench/register_table1.py" + (" --quick" if args.quick else
-                                                        f" --cells {args.cells} --trials "
-                                                        f"{args.trials}"),
-        "cells": args.cells,
-        "trials_per_method": {k: len(v) for k, v in rows.items()},
-        "summary": summary,
-        "by_seed_error": {k: by_seed_bin(v) for k, v in rows.items() if k not in GLOBAL_ONCE},
-        "mismatch": {name: summarise(r) for name, r in mismatch.items()},
-        "bias_probe": {
-            "cells": len(pr),
-            "truth_ok_rate": float(np.mean([p["truth"]["ok"] for p in pr])),
-            "offset_ok_rate": float(np.mean([p["offset_10mm"]["ok"] for p in pr])),
-            "truth_bias_median_m": float(np.median([p["truth"]["bias_m"] for p in pr])),
-            "offset_bias_median_m": float(np.median([p["offset_10mm"]["bias_m"] for p in pr])),
-            "rms_change_median_m": float(np.median([p["offset_10mm"]["rms_m"]
-                                                    - p["truth"]["rms_m"] for p in pr])),
-            "fitness_change_median": float(np.median([p["offset_10mm"]["fitness"]
-                                                      - p["truth"]["fitness"] for p in pr])),
-            "per_cell": pr,
-        },
-        "mls": mls_speed(),
-        "machine": f"{platform.processor() or platform.machine()}, "
-                   f"{__import__('os').cpu_count()} cores, shared",
-        "wall_s": time.perf_counter() - t_start,
-        # per trial only the numbers (no per-stage times): keeps the file small
-        "rows": {k: [{f: r.get(f) for f in ("cell", "table_m", "seed_dist_m", "seed_deg",
-                                             "rms_m", "t_err_m", "r_err_deg", "success",
-                                             "verdict_ok", "error")} for r in v]
-                 for k, v in rows.items()},
-    }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1, default=float))
+    result = build_result(args, rows, mismatch, probes, t_start, mls_speed())
+    write_json(args, result)
     md = markdown(result)
     print(md)
     if not args.no_docs:

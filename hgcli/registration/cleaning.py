@@ -51,19 +51,50 @@ def voxel_downsample(cloud: Cloud, size: float) -> Cloud:
 
 
 def remove_statistical_outliers(cloud: Cloud, neighbors: int, std_ratio: float) -> Cloud:
-    """Drop points whose mean distance to ``neighbors`` nearest is > mean + ratio * std.
-
-    The rule of PCL's and open3d's StatisticalOutlierRemoval, on a scipy KD-tree queried
-    on both cores (faster here than open3d's single-threaded filter).
-    """
-    from scipy.spatial import cKDTree
-
+    """Drop points whose mean distance to ``neighbors`` nearest is > mean + ratio * std
+    (the rule of PCL's and open3d's StatisticalOutlierRemoval)."""
     if len(cloud) <= neighbors:
         return cloud
-    dist, _ = cKDTree(cloud.points).query(cloud.points, k=neighbors + 1, workers=2)
-    mean = dist[:, 1:].mean(axis=1)
-    keep = mean <= mean.mean() + std_ratio * mean.std()
-    return cloud.select(keep)
+    _, d2 = knn(cloud.points, neighbors + 1)
+    return cloud.select(outlier_mask(d2, neighbors, std_ratio))
+
+
+def knn(points: F64, k: int) -> tuple[NDArray[np.int64], F64]:
+    """The ``k`` nearest neighbours of every point (itself first): indices and squared
+    distances, each (N, k). small_gicp's KD-tree (nanoflann): about twice as fast here as
+    scipy's, and one query serves both the outlier filter and the normals."""
+    import small_gicp
+
+    pc = small_gicp.PointCloud(points)
+    tree = small_gicp.KdTree(pc, num_threads=1)
+    idx, d2 = tree.batch_knn_search(points, min(k, len(points)), num_threads=1)
+    return np.asarray(idx, dtype=np.int64), np.asarray(d2, dtype=np.float64)
+
+
+def outlier_mask(d2: F64, neighbors: int, std_ratio: float) -> NDArray[np.bool_]:
+    """Statistical outlier rule (PCL, open3d) from kNN squared distances (N, >= k + 1):
+    True for points whose mean distance to ``neighbors`` nearest is <= mean + ratio * std."""
+    mean = np.sqrt(d2[:, 1:neighbors + 1]).mean(axis=1)
+    keep: NDArray[np.bool_] = mean <= mean.mean() + std_ratio * mean.std()
+    return keep
+
+
+def pca_normals(points: F64, idx: NDArray[np.int64], valid: NDArray[np.bool_],
+                hint: F64 | None = None) -> F64:
+    """Unit normals (N, 3): the smallest principal axis of each point's neighbours
+    ``idx`` (N, k), skipping neighbours that are not ``valid`` (N,); oriented like ``hint``."""
+    w = valid[idx].astype(np.float64)
+    nb = points[idx]
+    count = np.maximum(w.sum(axis=1), 1.0)
+    mean = np.einsum("nk,nkj->nj", w, nb) / count[:, None]
+    d = nb - mean[:, None, :]
+    cov = np.einsum("nk,nki,nkj->nij", w, d, d) / count[:, None, None]
+    _, vecs = np.linalg.eigh(cov)
+    normals: F64 = vecs[:, :, 0]
+    if hint is not None:
+        flip = np.einsum("ij,ij->i", normals, hint) < 0
+        normals[flip] *= -1.0
+    return normals
 
 
 def estimate_normals(cloud: Cloud, radius: float, max_nn: int) -> Cloud:

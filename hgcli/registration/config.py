@@ -53,7 +53,6 @@ class RegisterConfig:
     mls_radius_m: float = 0.015
     mls_order: MlsOrder = "plane"
     mls_min_neighbors: int = 6
-    normals_radius_m: float = 0.02
     normals_max_nn: int = 24
     remove_floor: bool = True
     floor_distance_m: float = 0.012
@@ -99,7 +98,7 @@ class RegisterConfig:
         """Reject values that make no sense, naming the key."""
         positive = {
             "voxel_size_m": self.voxel_size_m, "crop_margin_m": self.crop_margin_m,
-            "mls_radius_m": self.mls_radius_m, "normals_radius_m": self.normals_radius_m,
+            "mls_radius_m": self.mls_radius_m,
             "floor_distance_m": self.floor_distance_m, "kernel_scale": self.kernel_scale,
             "first_correspondence_m": self.first_correspondence_m,
             "global_voxel_m": self.global_voxel_m, "plane_distance_m": self.plane_distance_m,

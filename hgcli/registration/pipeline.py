@@ -79,18 +79,6 @@ class Prepared:
     spacing: float
 
 
-def scene_spacing(points: F64, *, sample: int = 3000, seed: int = 0) -> float:
-    """Median distance (m) from a point to its nearest neighbour (on a subsample)."""
-    from scipy.spatial import cKDTree
-
-    if len(points) < 2:
-        return float("inf")
-    rng = np.random.default_rng(seed)
-    probe = points[rng.choice(len(points), min(sample, len(points)), replace=False)]
-    dist, _ = cKDTree(points).query(probe, k=2, workers=2)
-    return float(np.median(dist[:, 1]))
-
-
 def prepare(mesh: SpatialMesh, robot: RobotModel, joints: ArrayLike,
             seed_base2world: F64 | None, cfg: RegisterConfig, timer: Timer, *,
             extra_margin: float = 0.0) -> Prepared:
@@ -133,22 +121,29 @@ def prepare(mesh: SpatialMesh, robot: RobotModel, joints: ArrayLike,
                 scene = cleaning.remove_plane(scene, floor, cfg.floor_distance_m)
         if cfg.voxel:
             scene = cleaning.voxel_downsample(scene, cfg.voxel_size_m)
-        if cfg.outliers:
-            scene = cleaning.remove_statistical_outliers(scene, cfg.outlier_neighbors,
-                                                         cfg.outlier_std_ratio)
-    if len(scene) < 50:
-        raise RegistrationError(f"only {len(scene)} scene points are left after cleaning",
-                                hint="the mesh holds nothing but floor near the seed")
-    spacing = scene_spacing(scene.points, seed=cfg.rng_seed)
+        if len(scene) < 50:
+            raise RegistrationError(f"only {len(scene)} scene points are left after cleaning",
+                                    hint="the mesh holds nothing but floor near the seed")
+        # one neighbour query serves the outlier filter, the spacing and the normals
+        idx, d2 = cleaning.knn(scene.points, max(cfg.outlier_neighbors, cfg.normals_max_nn) + 1)
+        keep = (cleaning.outlier_mask(d2, cfg.outlier_neighbors, cfg.outlier_std_ratio)
+                if cfg.outliers else np.ones(len(scene), dtype=bool))
+        spacing = float(np.median(np.sqrt(d2[keep, 1])))
     if cfg.mls:
         from hgcli.registration.mls import mls_resample
 
         radius_mls = max(cfg.mls_radius_m, 2.0 * spacing)
-        scene = timer.run("mls", lambda: mls_resample(scene, radius_mls, order=cfg.mls_order,
+        kept = scene.select(keep)
+        scene = timer.run("mls", lambda: mls_resample(kept, radius_mls, order=cfg.mls_order,
                                                       min_neighbors=cfg.mls_min_neighbors))
-    with timer.step("normals"):
-        scene = cleaning.estimate_normals(scene, max(cfg.normals_radius_m, 3.0 * spacing),
-                                          cfg.normals_max_nn)
+    else:
+        with timer.step("normals"):
+            normals = cleaning.pca_normals(scene.points, idx[:, :cfg.normals_max_nn + 1],
+                                           keep, scene.normals)
+            scene = Cloud(scene.points, normals).select(keep)
+    if len(scene) < 50:
+        raise RegistrationError(f"only {len(scene)} scene points are left after cleaning",
+                                hint="the mesh holds nothing but floor near the seed")
     return Prepared(scene, raw, model, center, radius, floor, spacing)
 
 

@@ -104,7 +104,7 @@ def build_levels(scene: Cloud, model: Cloud, voxels: Sequence[float], cfg: Regis
             # averaging the fine normals per voxel is as good as re-estimating, and cheaper
             s = voxel_downsample(fine_scene if fine_scene is not None else scene, voxel)
             if s.normals is None:
-                s = estimate_normals(s, max(cfg.normals_radius_m, 2.5 * voxel),
+                s = estimate_normals(s, max(0.02, 2.5 * voxel),
                                      cfg.normals_max_nn)
         m = voxel_downsample(model, voxel) if voxel > 0.004 else model
         m = Cloud(m.points, m.normals)
