@@ -5,13 +5,14 @@ importer, normalise (units to metres, frame to REP-103, mirrored winding fixed, 
 int64 ns from the first sample), validate (finite, within ``max_coordinate_m``, time
 increasing, duplicates within tolerance), merge the files into one session, attach seed,
 robot and joint state, and save it atomically (nothing is left behind on any error).
+Importers live in ``formats/``, the per-track normalisation in ``normalise.py``, the seed
+pose in ``seed.py``; this module composes them and checks what spans files (clocks,
+duplicates, dropouts, one source per kind).
 """
 
 from __future__ import annotations
 
-import json
 import math
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,23 +24,12 @@ from numpy.typing import NDArray
 from hgcli import __version__
 from hgcli.config import config_to_dict
 from hgcli.errors import IngestError
-from hgcli.frames import (
-    SourceFrame,
-    axes_to_rep103,
-    convert_positions,
-    convert_quaternions,
-    is_mirror,
-    matrix_to_quat_xyzw,
-    pose_to_transform,
-    xyz_yaw_to_transform,
-)
+from hgcli.frames import SourceFrame, matrix_to_quat_xyzw
 from hgcli.session.formats import detect, get_importer
 from hgcli.session.formats.base import Importer, Locator, RawHands, RawHead, RawMesh, ReadOptions
 from hgcli.session.ingest_config import METRES_PER_UNIT, IngestConfig
 from hgcli.session.model import (
     HANDS,
-    ORIENTATION_VALID,
-    POSITION_VALID,
     HandTrack,
     HeadTrack,
     Manifest,
@@ -47,14 +37,14 @@ from hgcli.session.model import (
     SourceFile,
     SpatialMesh,
 )
+from hgcli.session.normalise import normalise_hands, normalise_head, normalise_mesh
+from hgcli.session.seed import read_seed_file, seed_pose
 from hgcli.session.store import dumps_toml, save_session, sha256_file
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 CONFIG_FILE = "ingest.toml"
 FRAME_NAMES: tuple[SourceFrame, ...] = ("rep103", "yup_rh", "unity")
-# Frames normalised at a time (bounds the float64 working copies to a few tens of MB).
-CHUNK_FRAMES = 4096
 
 
 @dataclass(frozen=True)
@@ -173,114 +163,10 @@ def _read_one(item: InputFile, cfg: IngestConfig, warnings: list[str]) -> _Read:
     units_m = options.units_m if options.units_m is not None else rec.units_m
     source = SourceFile(path=str(path), sha256=sha256_file(path), format=importer.name)
     limit = cfg.max_coordinate_m
-    mesh = _normalise_mesh(path, rec.mesh, frame, units_m, limit) if rec.mesh else None
-    hands = _normalise_hands(path, rec.hands, frame, units_m, limit) if rec.hands else None
-    head = _normalise_head(path, rec.head, frame, units_m, limit) if rec.head else None
+    mesh = normalise_mesh(path, rec.mesh, frame, units_m, limit) if rec.mesh else None
+    hands = normalise_hands(path, rec.hands, frame, units_m, limit) if rec.hands else None
+    head = normalise_head(path, rec.head, frame, units_m, limit) if rec.head else None
     return _Read(source, importer, frame, units_m, mesh, hands, head, dict(rec.details))
-
-
-# ---- normalisation and checks ---------------------------------------------------------
-def _check_points(path: Path, points: F64, valid: NDArray[np.bool_], where: Locator,
-                  what: str, limit: float, first: int = 0) -> None:
-    """Raise naming the first valid point that is not finite or beyond ``limit`` metres.
-
-    points (N, ..., 3), valid (N, ...); the first axis is the sample ``where`` locates,
-    counted from sample ``first``.
-    """
-    with np.errstate(invalid="ignore"):
-        finite = np.all(np.isfinite(points), axis=-1)
-        absurd = finite & (np.max(np.abs(np.where(finite[..., None], points, 0.0)), axis=-1)
-                           > limit)
-    bad_nan = valid & ~finite
-    if bad_nan.any():
-        i = first + int(np.argwhere(bad_nan)[0][0])
-        raise IngestError(f"{path}: {what} is NaN or infinite at {where.where(i)}")
-    bad_big = valid & absurd
-    if bad_big.any():
-        idx = tuple(np.argwhere(bad_big)[0])
-        value = float(np.max(np.abs(points[idx])))
-        raise IngestError(f"{path}: {what} is {value:.4g} m from the origin, beyond "
-                          f"{limit:g} m, at {where.where(first + int(idx[0]))}",
-                          hint="wrong units? pass --units mm or cm")
-
-
-def _unit_quaternions(path: Path, q: F64, valid: NDArray[np.bool_], where: Locator,
-                      what: str, first: int = 0) -> F64:
-    """Unit quaternions where valid (NaN elsewhere); raise on a zero or non-finite one."""
-    with np.errstate(invalid="ignore"):
-        norm = np.linalg.norm(q, axis=-1)
-    bad = valid & ~(np.isfinite(norm) & (norm > 0.5) & (norm < 2.0))
-    if bad.any():
-        i = first + int(np.argwhere(bad)[0][0])
-        raise IngestError(f"{path}: {what} is NaN or not a unit quaternion at "
-                          f"{where.where(i)}")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out: F64 = q / norm[..., None]
-    out[~valid] = np.nan
-    return out
-
-
-def _normalise_mesh(path: Path, mesh: RawMesh, frame: SourceFrame, units_m: float,
-                    limit: float) -> RawMesh:
-    if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
-        raise IngestError(f"{path}: the mesh is empty (no triangles)")
-    faces = np.asarray(mesh.faces, np.int64)
-    outside = (faces < 0).any(axis=1) | (faces >= len(mesh.vertices)).any(axis=1)
-    if outside.any():
-        raise IngestError(f"{path}: a face refers to a vertex that does not exist "
-                          f"(face {int(np.argmax(outside))})")
-    verts = convert_positions(mesh.vertices, frame, units_m)
-    _check_points(path, verts, np.ones(len(verts), bool), mesh.where, "a mesh vertex", limit)
-    if is_mirror(frame):
-        # A mirror flips handedness: reverse the winding so the faces keep facing outwards.
-        faces = faces[:, ::-1].copy()
-    tri = verts[faces]
-    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    extent = verts.max(axis=0) - verts.min(axis=0)
-    if not np.any(area2 > 1e-12) or np.count_nonzero(extent > 1e-6) < 2:
-        raise IngestError(f"{path}: the mesh is degenerate (all {len(faces)} triangle(s) of "
-                          "zero area or on a line)")
-    return RawMesh(vertices=verts, faces=faces, parts=mesh.parts, where=mesh.where)
-
-
-def _normalise_hands(path: Path, hands: RawHands, frame: SourceFrame, units_m: float,
-                     limit: float) -> RawHands:
-    """Hands in world metres, checked; in chunks of frames, so that the float64 working
-    copies stay small for long recordings."""
-    n = len(hands.t_ns)
-    position = np.empty(hands.position.shape, np.float32)
-    orientation = np.empty(hands.orientation.shape, np.float32)
-    radius = np.empty(hands.radius.shape, np.float32)
-    for first in range(0, n, CHUNK_FRAMES):
-        sl = slice(first, first + CHUNK_FRAMES)
-        flags = hands.flags[sl]
-        pos_valid = (flags & POSITION_VALID) != 0
-        rot_valid = (flags & ORIENTATION_VALID) != 0
-        p = convert_positions(hands.position[sl], frame, units_m)
-        _check_points(path, p, pos_valid, hands.where, "a hand joint position", limit, first)
-        q = convert_quaternions(hands.orientation[sl], frame)
-        q = _unit_quaternions(path, q, rot_valid, hands.where, "a hand joint orientation",
-                              first)
-        p[~pos_valid] = np.nan
-        r = np.where(pos_valid, hands.radius[sl] * units_m, 0.0)
-        bad_r = pos_valid & ~(np.isfinite(r) & (r >= 0) & (r < 1.0))
-        if bad_r.any():
-            i = first + int(np.argwhere(bad_r)[0][0])
-            raise IngestError(f"{path}: a hand joint radius is negative, above 1 m or not a "
-                              f"number at {hands.where.where(i)}")
-        position[sl], orientation[sl], radius[sl] = p, q, r
-    return RawHands(t_ns=hands.t_ns, position=position, orientation=orientation,
-                    radius=radius, flags=hands.flags.astype(np.uint8), where=hands.where)
-
-
-def _normalise_head(path: Path, head: RawHead, frame: SourceFrame, units_m: float,
-                    limit: float) -> RawHead:
-    valid = np.ones(len(head.t_ns), bool)
-    position = convert_positions(head.position, frame, units_m)
-    _check_points(path, position, valid, head.where, "the head position", limit)
-    q = _unit_quaternions(path, convert_quaternions(head.orientation, frame), valid,
-                          head.where, "the head orientation")
-    return RawHead(t_ns=head.t_ns, position=position, orientation=q, where=head.where)
 
 
 def _merge_meshes(reads: list[_Read], cfg: IngestConfig) -> tuple[SpatialMesh, dict[str, Any]]:
@@ -409,59 +295,6 @@ def _rate(t_ns: I64) -> float:
 
 
 # ---- seed and robot -------------------------------------------------------------------
-def seed_pose(cfg: IngestConfig) -> F64:
-    """seed_base2world from ``cfg.seed`` (x, y, z m, yaw deg) or ``cfg.seed_file``."""
-    if cfg.seed:
-        x, y, z, yaw = cfg.seed
-        return xyz_yaw_to_transform(x, y, z, math.radians(yaw))
-    if cfg.seed_file:
-        return read_seed_file(Path(cfg.seed_file))
-    return np.eye(4)
-
-
-def read_seed_file(path: Path) -> F64:
-    """A seed pose file (TOML or JSON; docs/ingest.md): ``position`` (m) with ``yaw_deg``,
-    ``orientation_xyzw`` or a 4x4 ``matrix``; ``frame`` names the convention it was
-    logged in (rep103 by default; yup_rh or unity for a pose the headset app logged)."""
-    try:
-        text = path.read_text(encoding="utf-8")
-        doc = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
-    except FileNotFoundError:
-        raise IngestError(f"{path}: seed file not found") from None
-    except (OSError, UnicodeDecodeError, ValueError) as err:
-        raise IngestError(f"{path}: seed file cannot be read: {err}") from None
-    seed = doc.get("seed", doc) if isinstance(doc, dict) else None
-    if not isinstance(seed, dict):
-        raise IngestError(f"{path}: seed file must hold a table with position and yaw_deg, "
-                          "orientation_xyzw or matrix")
-    try:
-        if "matrix" in seed:
-            pose = np.asarray(seed["matrix"], np.float64).reshape(4, 4)
-        else:
-            position = np.asarray(seed["position"], np.float64).reshape(3)
-            if "orientation_xyzw" in seed:
-                q = np.asarray(seed["orientation_xyzw"], np.float64).reshape(4)
-                pose = pose_to_transform(position, q)
-            else:
-                x, y, z = (float(v) for v in position)
-                pose = xyz_yaw_to_transform(x, y, z, math.radians(float(seed.get("yaw_deg", 0))))
-        frame = str(seed.get("frame", "rep103"))
-        if frame not in ("rep103", "yup_rh", "unity"):
-            raise ValueError(f"frame {frame!r} is not rep103, yup_rh or unity")
-    except (KeyError, TypeError, ValueError) as err:
-        raise IngestError(f"{path}: seed file is malformed ({err})") from None
-    if not np.all(np.isfinite(pose)):
-        raise IngestError(f"{path}: seed pose is not finite")
-    c = np.eye(4)
-    c[:3, :3] = axes_to_rep103(frame)  # type: ignore[arg-type]
-    # Both the world and the hologram's own axes follow the logged convention.
-    out: F64 = c @ pose @ np.linalg.inv(c)
-    r = out[:3, :3]
-    if not np.allclose(r @ r.T, np.eye(3), atol=1e-4) or np.linalg.det(r) < 0:
-        raise IngestError(f"{path}: seed orientation is not a rotation")
-    return out
-
-
 def _robot(cfg: IngestConfig, warnings: list[str]) -> tuple[str, tuple[str, ...],
                                                             tuple[float, ...]]:
     from hgcli.robot import BUILTIN_ROBOTS, load_robot

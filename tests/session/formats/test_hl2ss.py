@@ -139,9 +139,9 @@ def test_nan_in_valid_hand_is_an_error_but_not_in_invalid(tmp_path: Path,
 def test_error_place_beyond_the_first_chunk(tmp_path: Path, mesh_file: Path,
                                             monkeypatch: pytest.MonkeyPatch) -> None:
     # Normalisation works in chunks of frames: the place must still be the file's.
-    import hgcli.session.ingest as ingest_module
+    import hgcli.session.normalise as normalise_module
 
-    monkeypatch.setattr(ingest_module, "CHUNK_FRAMES", 16)
+    monkeypatch.setattr(normalise_module, "CHUNK_FRAMES", 16)
     rec = recording(60)
     rec["joints"][50, 1, 3, 5] = -1e5
     src = write(tmp_path / "long.bin", rec)
