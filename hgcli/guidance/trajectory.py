@@ -67,7 +67,7 @@ class CommandGenerator:
         self.vmax = robot.max_velocity * cfg.velocity_scale
         self.amax = robot.max_acceleration * cfg.acceleration_scale
         self.jmax = robot.max_jerk * cfg.jerk_scale
-        self._lo, self._hi = robot.lower, robot.upper
+        self._lo_list, self._hi_list = robot.lower.tolist(), robot.upper.tolist()
         self.lower = robot.lower + LIMIT_TOL
         self.upper = robot.upper - LIMIT_TOL
         self.cart_limit = cfg.cartesian_speed_limit_m_s
@@ -98,7 +98,7 @@ class CommandGenerator:
         self._replan_every = max(1, round(REPLAN_S / self.dt))
         settle = int(np.ceil(float(np.max(self.amax / self.jmax)) / self.dt))
         near = np.arange(1, self._replan_every + 1)
-        far = np.arange(self._replan_every + 5, self._replan_every + settle + 5, 5)
+        far = np.linspace(self._replan_every, self._replan_every + settle, 3)[1:]
         self._window = (np.concatenate([near, far]) * self.dt).tolist()
         self._wq = np.empty((len(self._window), self.dof))
         self._wv = np.empty((len(self._window), self.dof))
@@ -114,7 +114,7 @@ class CommandGenerator:
         if self.braking:
             return
         tgt = np.clip(np.asarray(q, dtype=np.float64), self.lower, self.upper)
-        if not np.array_equal(tgt, self.target):
+        if (tgt != self.target).any():
             self.target = tgt
             self._dirty = True
 
@@ -215,21 +215,22 @@ class CommandGenerator:
 
     def _window_speed(self, traj: Any, start: float = 0.0) -> float:
         """The fastest link point over a plan's commands after ``start`` s: every cycle up to
-        the next replan, then every fifth cycle over the time a joint needs to stop
-        accelerating (a / j), since the next plan cannot bend the speed sooner."""
-        end = float(traj.duration)
+        the next replan (the commands that will be sent unless a new plan comes), then at
+        two instants over the time a joint needs to stop accelerating (a / j), so that a
+        plan that would run into the limit after the window is not taken either."""
+        end = float(traj.duration) - start
         qs, vs = self._wq, self._wv
         for i, tau in enumerate(self._window):
-            qs[i], vs[i], _ = traj.at_time(min(start + tau, end))
+            qs[i], vs[i], _ = traj.at_time(start + (tau if tau < end else end))
         z = self._zones
         speeds = max_point_speeds(qs, vs, self._origins, self._axes, self._prismatic,
                                   z.check_points, z.check_segment)
         return float(speeds.max())
 
     def _inside(self, traj: Any) -> bool:
-        lo, hi = self._lo, self._hi
-        for k, ext in enumerate(traj.position_extrema):
-            if ext.min < lo[k] or ext.max > hi[k]:
+        for ext, lo, hi in zip(traj.position_extrema, self._lo_list, self._hi_list,
+                               strict=True):
+            if ext.min < lo or ext.max > hi:
                 return False
         return True
 
@@ -248,7 +249,7 @@ class CommandGenerator:
             if self.moving and not self.braking:
                 self._plan_brake()
             return
-        if np.array_equal(self.target, self.p) and not self.v.any() and not self.a.any():
+        if not ((self.target != self.p).any() or self.v.any() or self.a.any()):
             self._has_plan = False
             return
         rk = self._rk
