@@ -161,3 +161,10 @@ def test_replay_cli_bad_output_and_stale(tmp_path: Path) -> None:
     assert res.exit_code == 1 and "stale" in res.output
     assert not (tmp_path / "b.rrd").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "s"]
+
+
+def test_replay_bad_viewer_address(tmp_path: Path) -> None:
+    d = make_session(tmp_path)
+    res = CliRunner().invoke(app, ["replay", str(d), "--connect", "localhost:9876"])
+    assert res.exit_code == 1 and "invalid endpoint" in res.output
+    assert not (d / "replay.rrd").exists()
