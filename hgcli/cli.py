@@ -54,13 +54,17 @@ def fail(err: BaseException) -> NoReturn:
     """Print one line for the user and exit; the traceback only with --debug."""
     if _state["debug"]:
         raise err
+    from rich.markup import escape
+
     from hgcli.console import stderr_console
 
     console = stderr_console()
+    # Messages name config sections like [guide]: escape them so rich prints them as text.
     if isinstance(err, HgcliError):
-        console.print(f"[bold red]error:[/] {err}", highlight=False, soft_wrap=True)
+        console.print(f"[bold red]error:[/] {escape(str(err))}", highlight=False,
+                      soft_wrap=True)
         raise typer.Exit(code=err.exit_code) from None
-    console.print(f"[bold red]internal error:[/] {type(err).__name__}: {err} "
+    console.print(f"[bold red]internal error:[/] {type(err).__name__}: {escape(str(err))} "
                   "(run with --debug for the traceback, and please report it)",
                   highlight=False, soft_wrap=True)
     raise typer.Exit(code=1) from None

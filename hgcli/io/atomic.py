@@ -16,6 +16,12 @@ from pathlib import Path
 from hgcli.errors import HgcliError
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _fail(target: Path, err: OSError) -> HgcliError:
     reason = err.strerror or str(err)
     return HgcliError(f"cannot write {target}: {reason}",
@@ -30,6 +36,8 @@ def atomic_path(target: Path | str) -> Iterator[Path]:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
                                         dir=target.parent)
+        # mkstemp makes owner-only files; give the result the permissions open() would.
+        os.fchmod(fd, 0o666 & ~_umask())
         os.close(fd)
     except OSError as err:
         raise _fail(target, err) from None
@@ -69,6 +77,7 @@ def atomic_dir(target: Path | str, *, overwrite: bool = False) -> Iterator[Path]
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+        tmp.chmod(0o777 & ~_umask())  # mkdtemp is owner-only; a session is for sharing
     except OSError as err:
         raise _fail(target, err) from None
     try:

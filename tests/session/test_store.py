@@ -102,3 +102,35 @@ def test_damaged_sessions_are_refused_with_a_reason(tmp_path: Path, damage: str,
     if damage == "truncate_mesh":
         with pytest.raises(SessionError, match="corrupt PLY"):
             load_session(out, verify=False)
+
+
+def test_written_files_get_ordinary_permissions(tmp_path: Path) -> None:
+    import os
+    import stat
+
+    from hgcli.io.atomic import write_text
+
+    mask = os.umask(0o022)
+    try:
+        out = save_session(tiny_session(), tmp_path / "s")
+        write_text(tmp_path / "note.txt", "x")
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o755
+    assert stat.S_IMODE((tmp_path / "note.txt").stat().st_mode) == 0o644
+
+
+def test_config_section_names_survive_in_error_lines(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from hgcli.errors import ConfigError
+
+    code = ("import sys\nfrom hgcli.cli import fail\nfrom hgcli.errors import ConfigError\n"
+            "try:\n    fail(ConfigError(\"[guide] has no key 'gian'\"))\n"
+            "except BaseException as exit_:\n    sys.exit(getattr(exit_, 'exit_code', 99))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=False)
+    assert out.returncode == 1
+    assert "error: [guide] has no key 'gian'" in out.stderr and "Traceback" not in out.stderr
+    assert ConfigError.exit_code == 1
