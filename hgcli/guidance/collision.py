@@ -11,9 +11,9 @@ Precomputed once per session, so that the per-frame check is two compiled loops 
 - **Environment.** The registered spatial mesh is sampled on its surface (``env_spacing_m``)
   and every sample within ``robot_clearance_m`` of the robot's own surface at the seed
   configuration is removed: what is left is the table, the walls, the fixtures. The points
-  go into a :class:`DistanceField` (exact distances on a 2 cm grid near the surfaces,
-  interpolated) in the robot's base frame. The base link (fixed, standing on the table) is
-  not checked against the environment.
+  go into a :class:`DistanceField` (a distance transform on a 2 cm grid, read as a
+  rigorous lower bound) in the robot's base frame; only points within the robot's reach
+  are kept.
 - **Self-collision pairs.** Links on adjacent chain segments are never checked (they touch
   at their joint); neither are pairs already within the margin at the reference
   configurations (the seed and all-zero poses), the rule the MoveIt Setup Assistant uses
@@ -61,22 +61,32 @@ class CollisionConfig:
     ``margin_m``: the closest a link may come to the cell or another link;
     ``slowdown_m``: the band above the margin in which motion is slowed;
     ``robot_clearance_m``: mesh within this distance of the robot at the seed pose is the
-    robot itself; ``env_spacing_m``: sampling step of the spatial mesh;
+    robot itself (with the cables on it); ``tool_clearance_m``: mesh within this distance
+    of the tip at the seed pose is a tool the URDF lacks (a torch, a gripper) and is
+    removed too (better: put the tool in the URDF);
+    ``env_spacing_m``: sampling step of the spatial mesh;
     ``sphere_spacing_m``: spacing of the small spheres that cover each link's surface;
-    ``field_spacing_m``: voxel size of the distance fields.
+    ``field_spacing_m``: voxel size of the distance fields;
+    ``env_from_segment``: links on chain segments below this are not checked against the
+    environment (default 2: the base and the first link, the KR 5's turntable, which only
+    turns in place above its own footprint).
     """
 
     enabled: bool = False
     margin_m: float = 0.05
     slowdown_m: float = 0.10
-    robot_clearance_m: float = 0.04
-    env_spacing_m: float = 0.01
+    robot_clearance_m: float = 0.10
+    tool_clearance_m: float = 0.25
+    env_spacing_m: float = 0.02
     sphere_spacing_m: float = 0.03
     field_spacing_m: float = 0.02
     self_collision: bool = True
+    env_from_segment: int = 2
     bisection_steps: int = 8
 
     def validate(self) -> None:
+        if self.tool_clearance_m < 0:
+            raise ConfigError("[guide] collision.tool_clearance_m must not be negative")
         for key in ("margin_m", "slowdown_m", "robot_clearance_m", "env_spacing_m",
                     "sphere_spacing_m", "field_spacing_m"):
             value = getattr(self, key)
@@ -157,19 +167,21 @@ def link_spheres(robot: RobotModel, spacing: float = 0.03, seed: int = 0) -> Lin
 
 
 class DistanceField:
-    """Distance to a point set on a voxel grid, looked up by trilinear interpolation.
+    """A lower bound of the distance to a point set, on a voxel grid, fast to build and query.
 
-    Grid nodes (``spacing`` apart, over the points' bounds padded by ``pad``) closer than
-    ``band`` to the points hold the exact distance to the nearest point (KD-tree, at build
-    time); farther nodes hold a distance-transform lower bound. Interpolated between
-    nodes the distance is exact for a plane and within about spacing² / (8 R) of the truth
-    near a surface of curvature radius R (0.5 mm at 2 cm spacing and R = 10 cm); outside the
-    grid it is ``pad``. The per-frame lookup is a compiled loop, microseconds for
-    thousands of spheres.
+    Every point is rounded to its nearest grid node (``spacing`` apart, over the points'
+    bounds padded by ``pad``); a Euclidean distance transform gives each node its
+    distance to the nearest occupied node, and minus the rounding (√3·spacing/2) that is
+    a lower bound of its distance to the points. A query point takes the best bound its
+    cell's eight corners give (corner bound minus the distance to the corner, since a
+    distance changes no faster than the point moves): never above the true distance, and
+    below it by at most 2√3·spacing (6.9 cm at 2 cm; about half that on average, and
+    less near flat surfaces: see tests/guidance/test_collision.py).
+    Outside the grid the bound is ``pad``. Building is one distance transform (a second
+    or two for a room); a query is a compiled loop, microseconds for thousands of spheres.
     """
 
-    def __init__(self, points: F64, spacing: float = 0.02, pad: float = 0.3,
-                 band: float | None = None) -> None:
+    def __init__(self, points: F64, spacing: float = 0.02, pad: float = 0.3) -> None:
         from scipy import ndimage
         from scipy.spatial import cKDTree
 
@@ -187,23 +199,17 @@ class DistanceField:
         occupied = np.zeros(tuple(int(d) for d in dims), bool)
         idx = np.rint((pts - self.origin) / spacing).astype(np.int64)
         occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
-        # A node's distance to the nearest occupied node overestimates its distance to
-        # the nearest point by at most the half-diagonal of a voxel.
         edt = ndimage.distance_transform_edt(~occupied, sampling=spacing)
-        field = np.maximum(edt - 0.5 * np.sqrt(3.0) * spacing, 0.0)
-        near = np.argwhere(edt < (pad if band is None else band) + spacing)
-        exact, _ = self.tree.query(self.origin + near * spacing, k=1)
-        field[near[:, 0], near[:, 1], near[:, 2]] = exact
-        self.field = field.astype(np.float32)
+        self.field = np.maximum(edt - 0.5 * np.sqrt(3.0) * spacing, 0.0).astype(np.float32)
 
     def distance(self, x: F64) -> F64:
-        """Interpolated distance (k,) from each point (k, 3) to the point set."""
-        xa = np.ascontiguousarray(x, np.float64).reshape(-1, 3)
+        """The lower bound (k,) of the distance from each point (k, 3) to the point set."""
         from hgcli.guidance.collision_kernels import field_gaps
 
+        xa = np.ascontiguousarray(x, np.float64).reshape(-1, 3)
         out = np.empty(len(xa))
         field_gaps(xa, np.zeros(len(xa)), np.arange(len(xa)), self.field, self.origin,
-                    self.spacing, self.pad, out)
+                   self.spacing, self.pad, out, np.inf)
         return out
 
 
@@ -228,18 +234,41 @@ def sample_mesh(vertices: F64, faces: NDArray[np.int64], spacing: float) -> F64:
     return np.concatenate(out)
 
 
+def reach_radius(robot: RobotModel) -> float:
+    """A bound (m) on how far from the base origin any point of any link can get: the
+    chain's offsets end to end plus the farthest collision geometry from its segment."""
+    from hgcli.robot.meshes import link_meshes
+
+    chain = float(np.sum(np.linalg.norm(robot.segment_origins[:, :3, 3], axis=1)))
+    extent = 0.0
+    for name, mesh in link_meshes(robot, "collision").items():
+        off = robot.link_offset[name]
+        pts = np.asarray(mesh.vertices) @ off[:3, :3].T + off[:3, 3]
+        extent = max(extent, float(np.linalg.norm(pts, axis=1).max()))
+    return chain + extent
+
+
 def environment_points(mesh: SpatialMesh, robot: RobotModel, base2world: F64,
                        q_seed: F64, cfg: CollisionConfig) -> F64:
-    """The scanned cell without the robot: points (P, 3) in the robot's base frame."""
+    """The scanned cell without the robot: points (P, 3) in the robot's base frame, only
+    those the robot could come within the slow-down band of (the rest cannot matter)."""
     from scipy.spatial import cKDTree
 
     from hgcli.robot.meshes import sample_surface
 
-    pts_world = sample_mesh(mesh.vertices, mesh.faces, cfg.env_spacing_m)
-    pts = transform_points(invert(np.asarray(base2world, np.float64)), pts_world)
+    to_base = invert(np.asarray(base2world, np.float64))
+    reach = reach_radius(robot) + cfg.margin_m + cfg.slowdown_m + 0.05
+    verts = transform_points(to_base, mesh.vertices)
+    faces = np.asarray(mesh.faces)
+    if len(faces):
+        near = np.linalg.norm(verts, axis=1) <= reach + 0.5  # keep faces that reach in
+        faces = faces[np.any(near[faces], axis=1)]
+    pts = sample_mesh(verts, faces, cfg.env_spacing_m) if len(faces) else verts
+    pts = pts[np.linalg.norm(pts, axis=1) <= reach]
     surf, _, _ = sample_surface(robot, q_seed, 40000, kind="collision", seed=0)
-    near, _ = cKDTree(surf).query(pts, k=1, distance_upper_bound=cfg.robot_clearance_m)
-    keep = ~np.isfinite(near)
+    gap, _ = cKDTree(surf).query(pts, k=1, distance_upper_bound=cfg.robot_clearance_m)
+    tip = robot.fk(np.asarray(q_seed, np.float64))[:3, 3]
+    keep = ~np.isfinite(gap) & (np.linalg.norm(pts - tip, axis=1) > cfg.tool_clearance_m)
     return np.asarray(pts[keep], np.float64)
 
 
@@ -273,9 +302,10 @@ class CollisionChecker:
         sp = self.spheres
         self.threshold = self.cfg.margin_m + self.cfg.slowdown_m
         pts = np.zeros((0, 3)) if env_points is None else np.asarray(env_points, np.float64)
-        self.env = DistanceField(pts, self.cfg.field_spacing_m, pad=self.threshold + 0.1,
-                                 band=self.threshold + 0.06)
-        self._env_idx = np.flatnonzero(sp.segment > 0)  # the base stands on the table
+        self.env = DistanceField(pts, self.cfg.field_spacing_m, pad=self.threshold + 0.1)
+        # The base stands on the table and the first link turns in place above it: what
+        # the scan saw around them at the seed pose is their own surroundings.
+        self._env_idx = np.flatnonzero(sp.segment >= self.cfg.env_from_segment)
         self._x = np.zeros_like(sp.centers)
         self._lb = np.zeros(len(self._env_idx))
         cl_c, cl_r, cl_seg, cl_link, order, starts = [], [], [], [], [], [0]
@@ -361,7 +391,7 @@ class CollisionChecker:
         field = self.env
         if field.tree is not None and len(self._env_idx):
             g, k = self._k.env_min(self._x, sp.radii, self._env_idx, field.field, field.origin,
-                                   field.spacing, field.pad, self._lb)
+                                   field.spacing, field.pad, self._lb, self.threshold)
             if k >= 0 and g < best:
                 best, link, other = float(g), names[sp.link[k]], "environment"
         return Clearance(best, link, other)

@@ -25,9 +25,10 @@ def place(seg: F64, local: F64, segment: NDArray[np.int64], out: F64) -> None:
 
 @jit
 def field_gaps(x: F64, radii: F64, idx: NDArray[np.int64], field: NDArray[np.float32],
-                origin: F64, spacing: float, pad: float, out: F64) -> None:
-    """Gaps ``out`` (m,) of spheres ``idx`` (m,) (centres ``x``, radii) to the points behind
-    a :class:`DistanceField`, by trilinear interpolation of its grid."""
+               origin: F64, spacing: float, pad: float, out: F64, far: float = 0.0) -> None:
+    """Lower-bound gaps ``out`` (m,) of spheres ``idx`` (m,) (centres ``x``, radii) to the
+    points behind a :class:`DistanceField`: the best of the eight corner bounds minus the
+    distance to that corner (only the nearest corner's where that is already ``far``)."""
     nx, ny, nz = field.shape
     for m in range(idx.shape[0]):
         k = idx[m]
@@ -38,14 +39,18 @@ def field_gaps(x: F64, radii: F64, idx: NDArray[np.int64], field: NDArray[np.flo
         if not (0 <= i < nx - 1 and 0 <= j < ny - 1 and 0 <= c < nz - 1):
             out[m] = pad - radii[k]
             continue
-        fu, fv, fw = u - i, v - j, w - c
-        c00 = field[i, j, c] * (1 - fu) + field[i + 1, j, c] * fu
-        c10 = field[i, j + 1, c] * (1 - fu) + field[i + 1, j + 1, c] * fu
-        c01 = field[i, j, c + 1] * (1 - fu) + field[i + 1, j, c + 1] * fu
-        c11 = field[i, j + 1, c + 1] * (1 - fu) + field[i + 1, j + 1, c + 1] * fu
-        c0 = c00 * (1 - fv) + c10 * fv
-        c1 = c01 * (1 - fv) + c11 * fv
-        out[m] = c0 * (1 - fw) + c1 * fw - radii[k]
+        # The nearest corner first: enough to see a sphere is far from everything.
+        ri, rj, rc = round(u), round(v), round(w)
+        best = field[ri, rj, rc] - math.sqrt((u - ri) ** 2 + (v - rj) ** 2
+                                             + (w - rc) ** 2) * spacing
+        if best - radii[k] < far:
+            for di in range(2):
+                for dj in range(2):
+                    for dc in range(2):
+                        d = math.sqrt((u - i - di) ** 2 + (v - j - dj) ** 2
+                                      + (w - c - dc) ** 2) * spacing
+                        best = max(best, field[i + di, j + dj, c + dc] - d)
+        out[m] = best - radii[k]
 
 
 @jit
@@ -113,9 +118,11 @@ def segments(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_], out:
 
 @jit
 def env_min(x: F64, radii: F64, idx: NDArray[np.int64], field: NDArray[np.float32],
-            origin: F64, spacing: float, pad: float, scratch: F64) -> tuple[float, int]:
-    """The smallest field gap over spheres ``idx`` and the sphere where it is."""
-    field_gaps(x, radii, idx, field, origin, spacing, pad, scratch)
+            origin: F64, spacing: float, pad: float, scratch: F64, far: float
+            ) -> tuple[float, int]:
+    """The smallest field gap over spheres ``idx`` and the sphere where it is (gaps of
+    ``far`` or more are bounds only)."""
+    field_gaps(x, radii, idx, field, origin, spacing, pad, scratch, far)
     best, where = np.inf, -1
     for m in range(idx.shape[0]):
         if scratch[m] < best:

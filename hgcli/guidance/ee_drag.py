@@ -10,10 +10,11 @@ Singularity handling (thresholds in :class:`EeDragConfig`, defaults measured on 
   Jacobian falls below ``sigma_damping``: ``λ² = λ_max² (1 − (σ_min / sigma_damping)²)``
   (Nakamura & Hanafusa; Chiaverini). The joint step is bounded by ``|e| / (2 λ)`` there.
 - **Slow-down and stop** as MoveIt Servo does: the condition number ``κ = σ_max / σ_min``
-  is computed every step; when the commanded motion goes *toward* the singularity (it
-  raises ``κ`` along the last singular vector) and ``κ`` exceeds ``cond_slowdown`` the step
-  is scaled down linearly, reaching zero at ``cond_stop``. Motion away from the
-  singularity is never slowed, so the user can always back out.
+  is computed every step; when the commanded motion goes *toward* the singularity (a
+  small step along it raises ``κ``) and ``κ`` exceeds ``cond_slowdown`` the step is scaled
+  down linearly, reaching zero at ``cond_stop``. Motion away from the singularity is never
+  slowed, so the user can always back out (and a drag can start at the KR 5's singular
+  A5 = 0 wrist, where most motions lead out).
 
 Angular rows of the Jacobian are multiplied by ``characteristic_length`` (m), so that
 linear and angular errors are compared in metres and the condition number does not depend
@@ -54,8 +55,8 @@ class EeDragConfig:
     orientation: Orientation = "hold"
     damping_max: float = 0.05
     sigma_damping: float = 0.08
-    cond_slowdown: float = 40.0
-    cond_stop: float = 120.0
+    cond_slowdown: float = 60.0
+    cond_stop: float = 200.0
     characteristic_length: float = 0.5
     iterations: int = 1
     max_error_m: float = 0.05
@@ -365,21 +366,26 @@ class EeDrag:
         dq = vt.T @ (coeff * (u.T @ ew))
         toward = False
         if cond > self.cfg.cond_slowdown:
-            toward = self._toward_singularity(q, u[:, -1], vt[-1], ew, cond, mask, rows)
+            toward = self._toward_singularity(q, dq, cond, mask, rows)
         return dq, float(np.sqrt(lam2)), cond, smin, toward
 
-    def _toward_singularity(self, q: F64, u_last: F64, v_last: F64, ew: F64, cond: float,
-                            mask: NDArray[np.bool_], rows: slice) -> bool:
-        """MoveIt Servo's rule: a small joint step along the last right singular vector
-        either raises or lowers κ; the task-space direction ``±u_last`` that raises it points
-        toward the singularity, and a command with a positive component along it is slowed."""
-        if not np.isfinite(cond):
-            return True
-        _, _, jac = self.pose_jacobian(q + 0.01 * v_last)
+    def _toward_singularity(self, q: F64, dq: F64, cond: float, mask: NDArray[np.bool_],
+                            rows: slice) -> bool:
+        """Whether the step ``dq`` raises the condition number (then it is slowed).
+
+        MoveIt Servo decides by the sign of the command along the last left singular
+        vector, after probing which way along it κ grows; at an exact singularity (the
+        KR 5's A5 = 0 wrist) that vector is not defined by the motion, so here the step
+        itself is evaluated: κ after it against κ now. Same intent: slow only the motion
+        that goes deeper, never the one that leads out."""
+        step = float(np.max(np.abs(dq)))
+        if step < 1e-12:
+            return False
+        probe = dq * min(1.0, 0.01 / step)  # a small step in the same direction
+        _, _, jac = self.pose_jacobian(q + probe)
         s2 = np.linalg.svd((self._w[:, None] * jac)[rows] * mask, compute_uv=False)
         cond2 = s2[0] / s2[-1] if s2[-1] > 1e-12 else float("inf")
-        direction = u_last if cond2 > cond else -u_last
-        return bool(np.dot(direction, ew) > 0.0)
+        return bool(cond2 > cond)
 
     def _singularity_scale(self, cond: float, toward: bool) -> float:
         lo, hi = self.cfg.cond_slowdown, self.cfg.cond_stop

@@ -61,19 +61,25 @@ def test_spheres_contain_the_link_surface(spheres) -> None:  # type: ignore[no-u
         assert spheres.radii[sel][0] < 0.04  # small spheres: a tight cover
 
 
-def test_distance_field_matches_a_plane_and_a_sphere() -> None:
+def test_distance_field_is_a_tight_lower_bound_for_a_plane_and_a_sphere() -> None:
+    h = 0.02
+    slack = 2.0 * np.sqrt(3.0) * h  # the documented worst case
     plane = _plane(0.3, (-0.5, 0.5), (-0.5, 0.5))
-    field = DistanceField(plane, 0.02, pad=0.3, band=0.3)
+    field = DistanceField(plane, h, pad=0.3)
     rng = np.random.default_rng(0)
-    x = np.c_[rng.uniform(-0.3, 0.3, (200, 2)), rng.uniform(0.32, 0.55, 200)]
-    assert np.allclose(field.distance(x), x[:, 2] - 0.3, atol=2e-3)
-    u = rng.normal(size=(4000, 3))
+    x = np.c_[rng.uniform(-0.3, 0.3, (300, 2)), rng.uniform(0.32, 0.55, 300)]
+    true = x[:, 2] - 0.3
+    got = field.distance(x)
+    assert np.all(got <= true + 1e-9) and np.all(got >= true - slack)
+    u = rng.normal(size=(20000, 3))
     ball = 0.2 * u / np.linalg.norm(u, axis=1, keepdims=True)
-    field = DistanceField(ball, 0.02, pad=0.3, band=0.3)
-    y = rng.normal(size=(200, 3))
-    y *= rng.uniform(0.27, 0.4, (200, 1)) / np.linalg.norm(y, axis=1, keepdims=True)
+    field = DistanceField(ball, h, pad=0.3)
+    y = rng.normal(size=(300, 3))
+    y *= rng.uniform(0.27, 0.4, (300, 1)) / np.linalg.norm(y, axis=1, keepdims=True)
     exact, _ = cKDTree(ball).query(y, k=1)
-    assert np.allclose(field.distance(y), exact, atol=3e-3)
+    got = field.distance(y)
+    assert np.all(got <= exact + 1e-9) and np.all(got >= exact - slack)
+    assert np.mean(exact - got) < slack / 2
 
 
 def test_tool_pushed_into_a_table_slows_then_stops_at_the_margin(spheres) -> None:  # type: ignore[no-untyped-def]
@@ -110,7 +116,9 @@ def test_tool_pushed_into_a_table_slows_then_stops_at_the_margin(spheres) -> Non
     assert min(gaps) >= cfg.margin_m - 1e-9
     links = ("link_3", "link_4", "link_5", "link_6")
     true_end = _true_gap(q, table, links)
-    assert cfg.margin_m <= true_end <= cfg.margin_m + 0.035  # stopped at the margin
+    # Stopped at the margin: early by at most a sphere's reach plus the field's slack.
+    slack = spheres.radii.max() + 2.0 * np.sqrt(3.0) * cfg.field_spacing_m
+    assert cfg.margin_m <= true_end <= cfg.margin_m + slack
     # Slowed: inside the band the factor is (gap - margin) / band, and the steps shrink.
     inside = [(g, f) for g, f in zip([checker.clearance(HOME).distance, *gaps[:-1]],
                                      factors, strict=True) if f < 1.0]
@@ -170,7 +178,7 @@ def test_environment_leaves_out_the_robot_itself() -> None:
     env = environment_points(world, KR5, base2world, q_seed, cfg)
     surf = np.asarray(body.sample(20000, seed=4))
     d, _ = cKDTree(surf).query(env, k=1)
-    assert d.min() >= cfg.robot_clearance_m - 0.01
+    assert d.min() >= cfg.robot_clearance_m - 0.02
     on_table = np.abs(env[:, 2]) < 1e-9
     assert on_table.sum() > 0.9 * len(table)  # the table stays (bar the base's footprint)
     assert len(env) < len(sample_mesh(body.vertices, body.faces, cfg.env_spacing_m))
