@@ -37,38 +37,48 @@ def session(robot, seconds: float):
 
 
 def reference(robot, zones, cfg, q0, hands, count):
-    """Per frame in numpy: palm → One Euro → dead band → zone → decomposition."""
+    """The same algorithm, per frame in plain numpy (one hand, palm, touch): glitch gate →
+    One Euro → dead band → settle/release speeds → zones → the decomposition."""
     q = q0.copy()
-    x_hat = dx_hat = prev = raw_prev = None
-    link = -1
+    point = prev = raw_prev = x_hat = dx_hat = None
+    link, speed = -1, np.inf
     out = np.empty((count, robot.dof))
     for i in range(count):
-        p = hands.position[i, 1, 0].astype(float)
-        if i and x_hat is not None:
-            dt = (hands.t_ns[i] - hands.t_ns[i - 1]) * 1e-9
+        raw = hands.position[i, 1, 0].astype(float)
+        dt = (hands.t_ns[i] - hands.t_ns[i - 1]) * 1e-9 if i else 0.0
+        fresh = raw_prev is None or np.linalg.norm(raw - raw_prev) > cfg.glitch_speed_m_s * dt
+        if fresh:
+            link = -1
+            x_hat, dx_hat, point, speed = raw.copy(), np.zeros(3), raw.copy(), np.inf
+        else:
             a_d = 1 / (1 + 1 / (2 * np.pi * cfg.filter_d_cutoff_hz * dt))
-            dx_hat = dx_hat + a_d * ((p - raw_prev) / dt - dx_hat)
+            dx_hat = dx_hat + a_d * ((raw - raw_prev) / dt - dx_hat)
             fc = cfg.filter_min_cutoff_hz + cfg.filter_beta * np.linalg.norm(dx_hat)
-            x_hat = x_hat + (1 / (1 + 1 / (2 * np.pi * fc * dt))) * (p - x_hat)
+            x_hat = x_hat + (1 / (1 + 1 / (2 * np.pi * fc * dt))) * (raw - x_hat)
+            old = point.copy()
             d = x_hat - point
             if np.linalg.norm(d) > cfg.dead_band_m:
-                point = x_hat - cfg.dead_band_m * d / np.linalg.norm(d)
-        else:
-            x_hat, dx_hat, point = p.copy(), np.zeros(3), p.copy()
-        raw_prev = p
+                point = point + (np.linalg.norm(d) - cfg.dead_band_m) / np.linalg.norm(d) * d
+            speed = np.linalg.norm(point - old) / dt
+        raw_prev = raw
         seg = robot.segment_frames(q)
-        if link >= 0 and zones.contains(seg, point[None], cfg.release_margin_m)[0] < 0:
+        if link >= 0 and (speed > cfg.release_speed_m_s or not zones.inside(
+                seg, point, link, cfg.release_margin_m)):
             link = -1
-        if link < 0:
+        engaged_now = False
+        if link < 0 and speed < cfg.engage_speed_m_s:
             link = int(zones.contains(seg, point[None])[0])
+            engaged_now = link >= 0
             prev = point.copy()
-        else:
+        if link >= 0 and not engaged_now:
             p0, p1 = prev.copy(), prev + cfg.gain * (point - prev)
             for _ in range(cfg.passes):
                 if np.linalg.norm(p1 - p0) < 1e-6:
                     break
                 origins, axes = robot.joint_axes_world(q)
                 for k in range(zones.segment[link] - 1, -1, -1):
+                    if np.linalg.norm(p1 - p0) < 1e-6:
+                        break
                     o, a = origins[k], axes[k]
                     u, w = p0 - o, p1 - o
                     u, w = u - (u @ a) * a, w - (w @ a) * a
@@ -103,7 +113,7 @@ def main() -> None:
         t0 = time.perf_counter()
         res = run_offline(robot, np.eye(4), cfg, hands, q0)
         e2e_s.append(time.perf_counter() - t0)
-    ref_n = 3000
+    ref_n = 2400
     t0 = time.perf_counter()
     ref = reference(robot, s.zones, cfg, q0, hands, ref_n)
     ref_s = time.perf_counter() - t0

@@ -69,6 +69,16 @@ class ZoneSet:
         return out
 
 
+    def inside(self, seg_frames: ArrayLike, point: ArrayLike, zone: int,
+               extra: float = 0.0) -> bool:
+        """Is base-frame ``point`` (3,) in zone ``zone`` (grown by ``extra`` m)?"""
+        seg = np.asarray(seg_frames, dtype=np.float64)[self.segment[zone]]
+        local = (np.asarray(point, dtype=np.float64) - seg[:3, 3]) @ seg[:3, :3]
+        rows = slice(self.start[zone], self.start[zone + 1])
+        return bool(np.all(self.normals[rows] @ local <= self.offsets[rows] + self.margin
+                           + extra))
+
+
 def _hull_planes(vertices: F64, faces: NDArray[np.int64], normals: F64) -> tuple[F64, F64]:
     """Unique face planes (unit normal, offset) of a convex hull."""
     offsets = np.einsum("ij,ij->i", normals, vertices[faces[:, 0]])
