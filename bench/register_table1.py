@@ -8,7 +8,7 @@ method runs on the same scans in the same run:
 - ICP-big / ICP-small: hgcli's seeded registration (multi-start coarse-to-fine ICP);
 - global-big / global-small: hgcli's global registration, no seed at all;
 - baselines: the paper's kind of ICP (point-to-point, one stage, 5 cm gate, MLS first) and
-  a single-start coarse-to-fine open3d point-to-plane ICP; variants (MLS on, small_gicp
+  a single-start coarse-to-fine open3d point-to-plane ICP; variants (MLS off, small_gicp
   GICP, FPFH hypotheses off);
 - model mismatch: cells with a welding torch and cables the model lacks.
 
@@ -53,7 +53,7 @@ PAPER = {  # Table I of the paper: RMS (m) of closest-point distances
 
 PAPER_ICP = {"icp_method": "point_to_point", "levels_m": (0.01,), "first_correspondence_m": 0.05,
              "yaw_starts_deg": (0.0,), "kernel": "none", "mls": True, "max_iterations": 50}
-C2F_P2PLANE = {"yaw_starts_deg": (0.0,), "kernel": "none"}
+C2F_P2PLANE = {"yaw_starts_deg": (0.0,), "kernel": "none", "mls": False}
 
 METHODS: dict[str, dict[str, Any]] = {
     "ICP-big": {"density": "big", "method": "seeded"},
@@ -64,7 +64,7 @@ METHODS: dict[str, dict[str, Any]] = {
                                                **PAPER_ICP},
     "c2f-p2plane-big (1 start, no kernel)": {"density": "big", "method": "seeded",
                                               **C2F_P2PLANE},
-    "ICP-big + MLS": {"density": "big", "method": "seeded", "mls": True},
+    "ICP-big, MLS off": {"density": "big", "method": "seeded", "mls": False},
     "ICP-big small_gicp GICP fine": {"density": "big", "method": "seeded",
                                      "icp_backend": "small_gicp", "icp_method": "gicp"},
     "global-big + FPFH/RANSAC": {"density": "big", "method": "global", "no_seed": True,
@@ -78,7 +78,7 @@ MISMATCH = ("ICP-big", "global-big", "c2f-p2plane-big (1 start, no kernel)")
 # baselines and variants run on every n-th seeded trial (all on the same scans and seeds),
 # so that a full run fits in well under an hour on the shared machine
 EVERY = {"paper-ICP-big (p2p, 1 stage, 5 cm, MLS)": 2, "c2f-p2plane-big (1 start, no kernel)": 2,
-         "ICP-big + MLS": 3, "ICP-big small_gicp GICP fine": 4, "ICP-big open3d coarse": 4}
+         "ICP-big, MLS off": 3, "ICP-big small_gicp GICP fine": 4, "ICP-big open3d coarse": 4}
 ONLY_WITHOUT_SEED = {"global-big + FPFH/RANSAC"}
 
 

@@ -3,7 +3,7 @@
 All lengths are metres, angles degrees. The defaults are the measured best settings
 (bench/register_table1.py, docs/benchmarks.md); the paper's own pipeline is reproduced by
 ``icp_method = "point_to_point"``, ``levels_m = [0.005]``, ``max_correspondence_m = 0.05``,
-``yaw_starts_deg = [0]``, ``kernel = "none"``, ``mls = true``.
+``yaw_starts_deg = [0]``, ``kernel = "none"`` (and ``mls = true``, the default here too).
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ class RegisterConfig:
     outliers: bool = True
     outlier_neighbors: int = 12
     outlier_std_ratio: float = 2.5
-    mls: bool = False
+    mls: bool = True  # measured: better pose and less time than PCA normals (benchmarks.md)
     mls_radius_m: float = 0.015
     mls_order: MlsOrder = "plane"
     mls_min_neighbors: int = 6
@@ -68,6 +68,7 @@ class RegisterConfig:
     max_iterations: int = 30
     yaw_starts_deg: tuple[float, ...] = (0.0, -40.0, 40.0, -80.0, 80.0)
     keep_starts: int = 2
+    keep_ratio: float = 0.9  # a start goes finer only with >= this share of the best fitness
     # global registration
     global_voxel_m: float = 0.025
     global_crop_margin_m: float = 1.0  # the crop grows by this much: the seed may be far off
@@ -127,6 +128,8 @@ class RegisterConfig:
                               f"{list(self.levels_m)}")
         if not self.yaw_starts_deg:
             raise ConfigError("[register] yaw_starts_deg needs at least one start (0)")
+        if not 0 <= self.keep_ratio <= 1:
+            raise ConfigError("[register] keep_ratio must be in [0, 1]")
         if not 0 < self.ambiguity_ratio <= 1:
             raise ConfigError("[register] ambiguity_ratio must be in (0, 1]")
         if not 0 <= self.plane_min_fraction < 1:

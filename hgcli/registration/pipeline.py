@@ -125,7 +125,9 @@ def prepare(mesh: SpatialMesh, robot: RobotModel, joints: ArrayLike,
             raise RegistrationError(f"only {len(scene)} scene points are left after cleaning",
                                     hint="the mesh holds nothing but floor near the seed")
         # one neighbour query serves the outlier filter, the spacing and the normals
-        idx, d2 = cleaning.knn(scene.points, max(cfg.outlier_neighbors, cfg.normals_max_nn) + 1)
+        # (MLS brings its own normals: then only the outlier filter needs neighbours)
+        k = cfg.outlier_neighbors if cfg.mls else max(cfg.outlier_neighbors, cfg.normals_max_nn)
+        idx, d2 = cleaning.knn(scene.points, k + 1)
         keep = (cleaning.outlier_mask(d2, cfg.outlier_neighbors, cfg.outlier_std_ratio)
                 if cfg.outliers else np.ones(len(scene), dtype=bool))
         spacing = float(np.median(np.sqrt(d2[keep, 1])))

@@ -228,7 +228,9 @@ def refine(levels: Sequence[Level], starts: Sequence[F64], cfg: RegisterConfig, 
             scored = sorted(((fitness(level, p, threshold)[0], i) for i, p in
                              enumerate(poses)), reverse=True)
             chosen: list[F64] = []
-            for _, i in scored:
+            for fit, i in scored:
+                if chosen and fit < cfg.keep_ratio * scored[0][0]:
+                    break  # clearly worse than the best already at the coarse level
                 if all(distinct(poses[i], c, cfg.distinct_translation_m / 2,
                                 cfg.distinct_rotation_deg / 2) for c in chosen):
                     chosen.append(poses[i])
