@@ -478,10 +478,10 @@ def register(
                                             show_default=False)],
     method: Annotated[str | None, typer.Option(
         "--method", help="seeded (ICP from the seed hologram), global (no seed needed) or "
-                         "auto (seeded, global when that fails). [default: auto]")] = None,
+                         "auto (seeded, global when that fails; the default).")] = None,
     density: Annotated[str | None, typer.Option(
         "--density", help="Samples drawn from the spatial mesh: big (256,000) or small "
-                          "(16,000), the paper's presets. [default: big]")] = None,
+                          "(16,000), the paper's presets. Default: big.")] = None,
     samples: Annotated[int | None, typer.Option(
         "--samples", help="Explicit sample count (overrides --density).", min=1)] = None,
     robot: Annotated[str | None, typer.Option(
@@ -492,8 +492,8 @@ def register(
     max_rms: Annotated[float | None, typer.Option(
         "--max-rms", help="Fail (exit 1) when the paper's RMS metric exceeds this (m).")] = None,
     min_fitness: Annotated[float | None, typer.Option(
-        "--min-fitness", help="Fail (exit 1) when fitness is below this (0..1) "
-                              "[default: 0.5].")] = None,
+        "--min-fitness", help="Fail (exit 1) when fitness is below this (0..1; "
+                              "0.5 when not given).")] = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Find the robot in the session's spatial mesh (robot_base2world).
