@@ -146,13 +146,42 @@ class Cell:
         return [(s.label, s.mesh()) for s in self.solids]
 
 
+def _urdf_colours(robot: RobotModel) -> dict[str, list[tuple[float, ...]]]:
+    """Visual colours per link read from the URDF itself, resolving named materials that
+    are defined once at the top level (the loaded model leaves those without a colour)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(robot.urdf_path).getroot()
+    except (OSError, ET.ParseError):
+        return {}
+    named: dict[str, tuple[float, ...]] = {}
+    for mat in root.findall("material"):
+        colour = mat.find("color")
+        if colour is not None and mat.get("name"):
+            named[str(mat.get("name"))] = tuple(float(v) for v in colour.get("rgba", "").split())
+    out: dict[str, list[tuple[float, ...]]] = {}
+    for link in root.findall("link"):
+        for visual in link.findall("visual"):
+            ref = visual.find("material")
+            if ref is None:
+                continue
+            inline = ref.find("color")
+            rgba = (tuple(float(v) for v in inline.get("rgba", "").split())
+                    if inline is not None else named.get(str(ref.get("name")), ()))
+            if len(rgba) >= 3:
+                out.setdefault(str(link.get("name")), []).append(rgba)
+    return out
+
+
 def _dark_links(robot: RobotModel) -> tuple[str, ...]:
-    out = []
-    for name, geoms in robot.visuals.items():
-        colours = [g.rgba for g in geoms if g.rgba is not None]
-        if colours and float(np.mean([c[:3] for c in colours])) < DARK_LUMINANCE:
-            out.append(name)
-    return tuple(sorted(out))
+    """Links whose visual colour is dark: hand tracking loses hands near them more often."""
+    colours = {name: [g.rgba for g in geoms if g.rgba is not None]
+               for name, geoms in robot.visuals.items()}
+    if not any(colours.values()):
+        colours = _urdf_colours(robot)  # type: ignore[assignment]
+    return tuple(sorted(name for name, cs in colours.items()
+                        if cs and float(np.mean([c[:3] for c in cs])) < DARK_LUMINANCE))
 
 
 def base_pose(cfg: SimulateConfig) -> F64:

@@ -359,6 +359,18 @@ def plan_motion(cfg: SimulateConfig, robot: RobotModel, cell: Cell, script: Scri
         j = robot.joint_names.index(g.joint) if g.kind == "push" else -1
         delta = float(np.radians(g.delta_deg)) if j >= 0 and not robot.is_prismatic[j] \
             else g.delta_deg
+        if j >= 0:
+            q_end = plan.joints_at(np.array([g.move1_s]))[0]
+            if not robot.within_limits(q_end + delta * np.eye(robot.dof)[j]):
+                if not script.extra.get("lenient"):
+                    raise SimulationError(f"the push at {g.start_s} s drives {g.joint} past "
+                                          "its limits",
+                                          hint="change delta_deg or the seed joints")
+                # Random scripts (stress) push only as far as the limit (less 2°) allows.
+                room = np.radians(2.0)
+                target = np.clip(q_end[j] + delta, robot.lower[j] + room,
+                                 robot.upper[j] - room)
+                delta = float(target - q_end[j])
         pt, nr, station = _choose_grasp(robot, cell, q_c, g, j, 1.0 if delta >= 0 else -1.0,
                                         robot_xy, cfg)
         l2w = b2w @ robot.link_pose(q_c, g.link)
@@ -380,12 +392,6 @@ def plan_motion(cfg: SimulateConfig, robot: RobotModel, cell: Cell, script: Scri
                     raise
                 # Random scripts (stress) hold the flange instead of an impossible drag.
                 g = dataclasses.replace(g, kind="hold", path_m=())  # noqa: PLW2901
-        if j >= 0:
-            q_end = plan.joints_at(np.array([g.move1_s]))[0]
-            q_end[j] += delta
-            if not robot.within_limits(q_end):
-                raise SimulationError(f"the push at {g.start_s} s drives {g.joint} past its "
-                                      "limits", hint="change delta_deg or the seed joints")
         plan.gestures.append(PlannedGesture(
             gesture=g, joint_index=j, delta=delta, grasp_link=pt, normal_link=nr,
             control_link=ctrl_link, contact_hand2world=contact, contact_link2world=l2w,

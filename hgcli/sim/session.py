@@ -1,8 +1,8 @@
 """Write a simulated session: scan, plan, record the hands chunk by chunk, ground truth.
 
-Hands are generated ``CHUNK`` frames at a time into ``.npy`` files opened with
-``np.lib.format.open_memmap`` in a scratch folder beside the output, then moved into the
-session by ``save_session(prewritten=...)``: memory stays flat however long the recording.
+Hands are generated ``CHUNK`` frames at a time and appended to ``.npy`` files in a scratch
+folder beside the output, then moved into the session by ``save_session(prewritten=...)``:
+memory stays flat however long the recording.
 Every random draw comes from a stream seeded by ``seed_rng`` (and the chunk index), so the
 same configuration gives the same bytes.
 """
@@ -72,6 +72,30 @@ def command_line(cfg: SimulateConfig, out: Path | str) -> str:
     return " ".join(parts)
 
 
+class _NpyWriter:
+    """A ``.npy`` file written front to back in chunks (plain writes, no memory map, so
+    a long recording never stays resident)."""
+
+    def __init__(self, path: Path, dtype: Any, shape: tuple[int, ...]) -> None:
+        self.path = path
+        self.dtype = np.dtype(dtype)
+        self.rows = shape[0]
+        self.written = 0
+        self.fh = path.open("wb")
+        np.lib.format.write_array_header_1_0(self.fh, {
+            "descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False,
+            "shape": shape})
+
+    def append(self, block: NDArray[Any]) -> None:
+        self.fh.write(np.ascontiguousarray(block, dtype=self.dtype).tobytes())
+        self.written += len(block)
+
+    def close(self) -> None:
+        self.fh.close()
+        if self.written != self.rows:
+            raise RuntimeError(f"{self.path}: wrote {self.written} of {self.rows} rows")
+
+
 def _npy_bytes(arr: NDArray[Any]) -> bytes:
     buf = io.BytesIO()
     np.save(buf, np.ascontiguousarray(arr), allow_pickle=False)
@@ -112,24 +136,24 @@ def simulate(cfg: SimulateConfig, out: Path | str, *, overwrite: bool = False,
             "hands/flags.npy": ((n, 2, N_HAND_JOINTS), np.uint8),
         }
         paths = {rel: scratch / rel.replace("/", "_") for rel in files}
-        maps = {rel: np.lib.format.open_memmap(paths[rel], mode="w+", dtype=dt, shape=shape)
-                for rel, (shape, dt) in files.items()}
-        maps["hands/t_ns.npy"][:] = t_ns
+        writers = {rel: _NpyWriter(paths[rel], dt, shape) for rel, (shape, dt) in files.items()}
+        writers["hands/t_ns.npy"].append(t_ns)
         head_pos = np.empty((n, 3), np.float32)
         head_ori = np.empty((n, 4), np.float32)
         control = np.empty((n, 2, 3), np.float32)
         for c, start in enumerate(range(0, n, CHUNK)):
             sl = slice(start, min(n, start + CHUNK))
             chunk = record_chunk(cfg, plan, faults, drift, t_ns[sl], rng_for(cfg, 6, c))
-            maps["hands/position.npy"][sl] = chunk.position
-            maps["hands/orientation.npy"][sl] = chunk.orientation
-            maps["hands/radius.npy"][sl] = chunk.radius
-            maps["hands/flags.npy"][sl] = chunk.flags
+            writers["hands/position.npy"].append(chunk.position)
+            writers["hands/orientation.npy"].append(chunk.orientation)
+            writers["hands/radius.npy"].append(chunk.radius)
+            writers["hands/flags.npy"].append(chunk.flags)
             control[sl] = chunk.control_truth
             head_pos[sl], head_ori[sl] = head_chunk(cfg, plan, t_ns[sl])
-        for m in maps.values():
-            m.flush()
-        hands = HandTrack(**{k.split("/")[1][:-4]: v for k, v in maps.items()})
+        for w in writers.values():
+            w.close()
+        hands = HandTrack(**{k.split("/")[1][:-4]: np.load(paths[k], mmap_mode="r")
+                             for k in files})
         head = HeadTrack(t_ns=t_ns.copy(), position=head_pos, orientation=head_ori)
         joints = np.concatenate([plan.joints_at(t_ns[s:s + CHUNK] / 1e9)
                                  for s in range(0, n, CHUNK)])
@@ -149,7 +173,7 @@ def simulate(cfg: SimulateConfig, out: Path | str, *, overwrite: bool = False,
         session = Session(manifest=manifest, mesh=scan.mesh, hands=hands, head=head)
         save_session(session, out, overwrite=overwrite, extra_files=extra,
                      prewritten={rel: paths[rel] for rel in files})
-        del maps, hands, session
+        del hands, session
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     return out
