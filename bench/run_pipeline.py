@@ -65,6 +65,7 @@ def timed_run(args: list[str]) -> dict[str, float | int | dict[str, object]]:
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     report = json.loads(out)
     return {"wall_s": wall, "cpu_s": cpu, "cpu_utilisation": cpu / (wall * (os.cpu_count() or 1)),
+            "cores_busy": cpu / wall, "load_average": os.getloadavg()[0],
             "peak_tree_rss_mb": peak[0] / 1e6, "exit_code": proc.returncode, "report": report}
 
 
@@ -81,8 +82,10 @@ def main() -> None:
     ap.add_argument("--skip-long", action="store_true")
     ap.add_argument("--skip-batch", action="store_true")
     args = ap.parse_args()
-    results: dict[str, object] = {"cores": os.cpu_count(),
-                                  "load_average_at_start": os.getloadavg()}
+    out = ROOT / "bench" / "results" / "run_pipeline.json"
+    # a partial run (--skip-long / --skip-batch) keeps the other part's last numbers
+    results: dict[str, object] = json.loads(out.read_text()) if out.exists() else {}
+    results.update({"cores": os.cpu_count(), "load_average_at_start": os.getloadavg()})
     with tempfile.TemporaryDirectory(prefix="hgcli-bench-") as tmp:
         work = Path(tmp)
         if not args.skip_long:
@@ -97,6 +100,7 @@ def main() -> None:
             results["long"] = {
                 "minutes": args.minutes, "simulate_s": sim_s, "wall_s": r["wall_s"],
                 "cpu_s": r["cpu_s"], "peak_tree_rss_mb": r["peak_tree_rss_mb"],
+                "load_average": r["load_average"],
                 "exit_code": r["exit_code"], "stages_s": stage_seconds(r["report"]),  # type: ignore[arg-type]
                 "gates": sess["gates"],
                 "outputs": [{k: o[k] for k in ("format", "bytes", "seconds")}
@@ -105,7 +109,8 @@ def main() -> None:
                 if export.get("outputs") else 0,
             }
             print(f"long session ({args.minutes:g} min, big mesh): {r['wall_s']:.1f} s wall, "
-                  f"peak {r['peak_tree_rss_mb']:.0f} MB, exit {r['exit_code']}")
+                  f"{r['cpu_s']:.1f} CPU s, peak {r['peak_tree_rss_mb']:.0f} MB, exit "
+                  f"{r['exit_code']}, load average {r['load_average']:.1f}")
             print("  stages:", stage_seconds(r["report"]))  # type: ignore[arg-type]
         if not args.skip_batch:
             short = []
@@ -119,16 +124,19 @@ def main() -> None:
                 rep = r["report"]
                 runs[jobs] = {"wall_s": r["wall_s"], "cpu_s": r["cpu_s"],
                               "cpu_utilisation": r["cpu_utilisation"],
+                              "cores_busy": r["cores_busy"],
+                              "load_average": r["load_average"],
                               "peak_tree_rss_mb": r["peak_tree_rss_mb"],
                               "passed": rep["passed"], "failed": rep["failed"]}  # type: ignore[index]
                 print(f"batch of {args.sessions}, --jobs {jobs}: {r['wall_s']:.1f} s wall, "
-                      f"CPU utilisation {100 * r['cpu_utilisation']:.0f} % of "
-                      f"{os.cpu_count()} cores, {rep['passed']} passed")  # type: ignore[index]
+                      f"{r['cpu_s']:.1f} CPU s ({r['cores_busy']:.2f} cores busy, "
+                      f"{100 * r['cpu_utilisation']:.0f} % of {os.cpu_count()}), "
+                      f"{rep['passed']} passed, load average "  # type: ignore[index]
+                      f"{r['load_average']:.1f}")
             results["batch"] = {"sessions": args.sessions, "runs": runs,
                                 "speedup_jobs2": runs[1]["wall_s"] / runs[2]["wall_s"]}
             print(f"speed-up --jobs 2 vs 1: {runs[1]['wall_s'] / runs[2]['wall_s']:.2f}x")
     results["load_average_at_end"] = os.getloadavg()
-    out = ROOT / "bench" / "results" / "run_pipeline.json"
     out.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
     print(f"wrote {out}")
 

@@ -362,23 +362,23 @@ def export_session(
         raise ExportError(f"--start-time {start_ns} puts messages before 1970",
                           hint="pass a later --start-time")
     scene = build_scene(d, traj, model, base2world, start_ns, cfg)
-    streams: dict[RosVersion, list[Stream]] = {}
+    streams: dict[tuple[RosVersion, Target], list[Stream]] = {}
     results = []
     for fmt in formats:
         t0 = time.perf_counter()
         ros = ROS_VERSION[fmt]
         tgt: Target = target or DEFAULT_TARGET[fmt]
-        if ros not in streams or tgt != DEFAULT_TARGET[fmt]:
-            streams[ros] = build_streams(scene, ros, tgt)
+        if (ros, tgt) not in streams:  # mcap and rosbag2 share their serialized messages
+            streams[ros, tgt] = build_streams(scene, ros, tgt)
         if out is None:
             path = default_path(d, manifest.name, fmt)
         elif len(formats) == 1:
             path = Path(out)
         else:
             path = Path(out) / default_path(d, manifest.name, fmt).name
-        write_format(streams[ros], fmt, path, storage)
+        write_format(streams[ros, tgt], fmt, path, storage)
         topics = {s.topic: {"type": s.msgtype, "count": len(s), "latched": s.latched}
-                  for s in streams[ros]}
+                  for s in streams[ros, tgt]}
         results.append(ExportResult(fmt, path, tgt, topics, _size(path),
                                     time.perf_counter() - t0))
     return ExportReport(d, report, force and not report.ok, tuple(results),

@@ -13,19 +13,8 @@ import numpy as np
 
 from hgcli.io.atomic import atomic_path
 from hgcli.io.files import make_readable
-from hgcli.io.messages import MessageFactory, Stream
+from hgcli.io.messages import MessageFactory, Stream, time_order
 from hgcli.io.qos import offered_qos_yaml
-
-I64 = np.ndarray
-
-
-def time_order(streams: Sequence[Stream]) -> tuple[I64, I64, I64]:
-    """Stream index, message index and time of every message, sorted by time (stable)."""
-    t = np.concatenate([s.t_ns for s in streams]) if streams else np.zeros(0, np.int64)
-    which = np.concatenate([np.full(len(s), i) for i, s in enumerate(streams)])
-    index = np.concatenate([np.arange(len(s)) for s in streams])
-    order = np.argsort(t, kind="stable")
-    return which[order], index[order], t[order]
 
 
 def write_mcap(streams: Sequence[Stream], target: Path | str) -> Path:

@@ -207,6 +207,15 @@ def _stream(f: MessageFactory, topic: str, t_ns: I64, rows: NDArray[np.uint8], m
     return Stream(topic, msgtype, latched, np.asarray(t_ns, np.int64), rows_to_bytes(rows))
 
 
+def time_order(streams: Sequence[Stream]) -> tuple[I64, I64, I64]:
+    """Stream index, message index and time of every message, sorted by time (stable)."""
+    t = np.concatenate([s.t_ns for s in streams]) if streams else np.zeros(0, np.int64)
+    which = np.concatenate([np.full(len(s), i) for i, s in enumerate(streams)])
+    index = np.concatenate([np.arange(len(s)) for s in streams])
+    order = np.argsort(t, kind="stable")
+    return which[order], index[order], t[order]
+
+
 # ---- the streams ---------------------------------------------------------------------------
 def joint_states(f: MessageFactory, names: Sequence[str], t_ns: I64, position: F64,
                  velocity: F64) -> Stream:

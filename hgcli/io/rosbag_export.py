@@ -10,13 +10,12 @@ import contextlib
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from hgcli.errors import ExportError
-from hgcli.io.mcap_export import time_order
-from hgcli.io.messages import MessageFactory, Stream
+from hgcli.io.messages import MessageFactory, Stream, time_order
 from hgcli.io.qos import offered_qos
 
 Storage = Literal["sqlite3", "mcap"]
@@ -95,9 +94,9 @@ def write_rosbag1(streams: Sequence[Stream], target: Path | str) -> Path:
     return target
 
 
-def _write_sorted(write: object, conns: Sequence[object], streams: Sequence[Stream]) -> None:
+def _write_sorted(write: Callable[[Any, int, bytes], None], conns: Sequence[Any],
+                  streams: Sequence[Stream]) -> None:
+    """Every message through ``write(connection, time, data)``, in time order."""
     which, index, times = time_order(streams)
-    fn = write
-    assert callable(fn)
     for w, i, t in zip(which.tolist(), index.tolist(), times.tolist(), strict=True):
-        fn(conns[w], t, streams[w].payloads[i])
+        write(conns[w], t, streams[w].payloads[i])
