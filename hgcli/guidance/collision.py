@@ -75,7 +75,7 @@ class CollisionConfig:
     enabled: bool = False
     margin_m: float = 0.05
     slowdown_m: float = 0.10
-    robot_clearance_m: float = 0.10
+    robot_clearance_m: float = 0.12
     tool_clearance_m: float = 0.25
     env_spacing_m: float = 0.02
     sphere_spacing_m: float = 0.03

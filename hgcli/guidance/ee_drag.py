@@ -6,20 +6,24 @@ least-squares (DLS) step toward that target. Everything here is in the robot's b
 
 Singularity handling (thresholds in :class:`EeDragConfig`, defaults measured on the KR 5):
 
-- **Damping** ``λ`` grows as the smallest singular value ``σ_min`` of the (unit-scaled)
+- **Two tasks**: the grasped point's position first, the tool orientation second, in the
+  joint motions the position leaves free (task priority, Nakamura). A wrist singularity
+  (the KR 5's A5 = 0) then costs a little orientation, never the drag.
+- **Damping** ``λ`` of each task grows as the smallest singular value ``σ_min`` of its
   Jacobian falls below ``sigma_damping``: ``λ² = λ_max² (1 − (σ_min / sigma_damping)²)``
-  (Nakamura & Hanafusa; Chiaverini). The joint step is bounded by ``|e| / (2 λ)`` there.
+  (Nakamura & Hanafusa; Chiaverini). The step is bounded by ``|e| / (2 λ)`` there.
 - **Slow-down and stop** as MoveIt Servo does: the condition number ``κ = σ_max / σ_min``
-  is computed every step; when the commanded motion goes *toward* the singularity (a
-  small step along it raises ``κ``) and ``κ`` exceeds ``cond_slowdown`` the step is scaled
-  down linearly, reaching zero at ``cond_stop``. Motion away from the singularity is never
-  slowed, so the user can always back out (and a drag can start at the KR 5's singular
-  A5 = 0 wrist, where most motions lead out).
+  of the position Jacobian is computed every step; when the commanded motion goes
+  *toward* the singularity (a small step along it raises ``κ``) and ``κ`` exceeds
+  ``cond_slowdown`` (20) the step is scaled down linearly, reaching zero at ``cond_stop``
+  (60). Over random KR 5 poses κ has median 6, 95th percentile 21: the band is the edge
+  of the workspace (a stretched or folded arm). Motion away from the singularity is never
+  slowed, so the user can always back out.
 
 Angular rows of the Jacobian are multiplied by ``characteristic_length`` (m), so that
-linear and angular errors are compared in metres and the condition number does not depend
-on units. On a redundant chain (more joints than task rows) a null-space motion pushes the
-joints toward the middle of their ranges without moving the tool.
+orientation errors are in metres like position errors. On a redundant chain (more joints
+than task rows) a null-space motion pushes the joints toward the middle of their ranges
+without moving the tool.
 """
 
 from __future__ import annotations
@@ -55,8 +59,8 @@ class EeDragConfig:
     orientation: Orientation = "hold"
     damping_max: float = 0.05
     sigma_damping: float = 0.08
-    cond_slowdown: float = 60.0
-    cond_stop: float = 200.0
+    cond_slowdown: float = 20.0
+    cond_stop: float = 60.0
     characteristic_length: float = 0.5
     iterations: int = 1
     max_error_m: float = 0.05
@@ -315,33 +319,38 @@ class EeDrag:
     def solve(self, q: F64, target_p: F64, target_r: F64 | None,
               first: tuple[F64, F64, F64] | None = None) -> EeStep:
         """DLS iterations from ``q`` toward ``target_p`` (3,) and ``target_r`` (3, 3) (None:
-        position only), with damping, slow-down, null-space motion and joint limits."""
+        position only), with damping, slow-down, null-space motion and joint limits.
+
+        Two tasks in priority order: the grasped point's position first (damped least
+        squares on the 3-row position Jacobian, whose singularities (a stretched or folded
+        arm) slow and stop the drag), then the orientation within what the position task
+        leaves free (damped on its own): at a wrist singularity, where orientation loses a
+        direction, the grasped point still follows the hand and only the held orientation
+        gives a little."""
         cfg = self.cfg
         qa = q.copy()
         scale, cond, smin, lam = 1.0, 1.0, 1.0, 0.0
         limited = np.zeros(self.robot.dof, bool)
+        error_m = 0.0
         for it in range(cfg.iterations):
             p, r, jac = first if (it == 0 and first is not None) else self.pose_jacobian(qa)
-            err = np.zeros(6)
-            err[:3] = target_p - p
+            e_p = target_p - p
             if it == 0:
-                error_m = float(np.sqrt(err[0] ** 2 + err[1] ** 2 + err[2] ** 2))
-            if target_r is not None:
-                err[3:] = rotvec_from_matrix(target_r @ r.T)
-            rows = slice(None) if target_r is not None else slice(0, 3)
-            jw = (self._w[:, None] * jac)[rows]
-            ew = (self._w * err)[rows]
-            dq, lam, cond, smin, toward = self._dls(jw, ew, limited, qa, rows)
+                error_m = float(np.sqrt(e_p @ e_p))
+            e_o = (cfg.characteristic_length * rotvec_from_matrix(target_r @ r.T)
+                   if target_r is not None else None)
+            dq, lam, cond, smin, toward = self._two_tasks(jac, e_p, e_o, limited, qa)
             if it == 0:
                 scale = self._singularity_scale(cond, toward)
             dq *= scale
+            jw = self._w[:, None] * jac if e_o is not None else jac[:3]
             dq += self._nullspace(jw, qa, limited) * scale
             q_new = qa + dq
             over = (q_new < self._lower) | (q_new > self._upper)
             if np.any(over & ~limited):
                 # Hold the joint at its limit and let the rest of the chain do the motion.
                 limited |= over
-                dq, lam, cond, smin, _ = self._dls(jw, ew, limited, qa, rows)
+                dq, lam, cond, smin, _ = self._two_tasks(jac, e_p, e_o, limited, qa)
                 dq *= scale
                 q_new = qa + dq
             qa = np.clip(q_new, np.minimum(self._lower, qa), np.maximum(self._upper, qa))
@@ -350,12 +359,28 @@ class EeDrag:
         return EeStep(q=qa, scale=scale, cond=cond, sigma_min=smin, damping=lam,
                       error_m=error_m, limited=limited)
 
-    def _dls(self, jw: F64, ew: F64, frozen: NDArray[np.bool_], q: F64, rows: slice
-             ) -> tuple[F64, float, float, float, bool]:
-        """Damped least squares: dq (n,), λ, condition number, σ_min, and whether ``ew``
-        points toward the singularity (only tested where κ is above the slow-down level)."""
-        mask = (~frozen & self._active)[None, :]
-        j = jw * mask
+    def _two_tasks(self, jac: F64, e_p: F64, e_o: F64 | None, frozen: NDArray[np.bool_],
+                   q: F64) -> tuple[F64, float, float, float, bool]:
+        """Position task, then orientation in its null space: dq (n,), λ, κ, σ_min and
+        whether the step goes toward a singularity (all of the position task)."""
+        mask = (~frozen & self._active).astype(np.float64)[None, :]
+        jp = jac[:3] * mask
+        dq, lam, cond, smin, vt, rank = self._dls(jp, e_p)
+        toward = False
+        if cond > self.cfg.cond_slowdown:
+            toward = self._toward_singularity(q, dq, cond, mask)
+        if e_o is not None:
+            # Orientation through the joints the position task leaves free.
+            vr = vt[:rank]
+            jo = (jac[3:] * self.cfg.characteristic_length) * mask
+            jo_free = jo - (jo @ vr.T) @ vr
+            d_o, _, _, _, _, _ = self._dls(jo_free, e_o - jo @ dq)
+            dq = dq + d_o
+        return dq, lam, cond, smin, toward
+
+    def _dls(self, j: F64, e: F64) -> tuple[F64, float, float, float, F64, int]:
+        """Damped least squares step for ``j`` (m, n), ``e`` (m,): dq (n,), λ, κ, σ_min,
+        the right singular vectors (m, n) and the numerical rank."""
         u, s, vt = np.linalg.svd(j, full_matrices=False)
         smin, smax = float(s[-1]), float(s[0])
         cond = smax / smin if smin > 1e-12 else float("inf")
@@ -363,27 +388,24 @@ class EeDrag:
         lam2 = self.cfg.damping_max ** 2 * (1.0 - (smin / sd) ** 2) if smin < sd else 0.0
         denom = s * s + lam2
         coeff = np.divide(s, denom, out=np.zeros_like(s), where=denom > 1e-24)
-        dq = vt.T @ (coeff * (u.T @ ew))
-        toward = False
-        if cond > self.cfg.cond_slowdown:
-            toward = self._toward_singularity(q, dq, cond, mask, rows)
-        return dq, float(np.sqrt(lam2)), cond, smin, toward
+        dq = vt.T @ (coeff * (u.T @ e))
+        rank = int(np.sum(s > 1e-9 * max(smax, 1e-12)))
+        return dq, float(np.sqrt(lam2)), cond, smin, vt, rank
 
-    def _toward_singularity(self, q: F64, dq: F64, cond: float, mask: NDArray[np.bool_],
-                            rows: slice) -> bool:
-        """Whether the step ``dq`` raises the condition number (then it is slowed).
+    def _toward_singularity(self, q: F64, dq: F64, cond: float, mask: F64) -> bool:
+        """Whether the step ``dq`` raises the position Jacobian's condition number.
 
         MoveIt Servo decides by the sign of the command along the last left singular
-        vector, after probing which way along it κ grows; at an exact singularity (the
-        KR 5's A5 = 0 wrist) that vector is not defined by the motion, so here the step
-        itself is evaluated: κ after it against κ now. Same intent: slow only the motion
+        vector, after probing which way along it κ grows; that vector is not defined by
+        the motion at an exact singularity, so here the step itself is evaluated: κ after
+        a small step in its direction against κ now. Same intent: slow only the motion
         that goes deeper, never the one that leads out."""
         step = float(np.max(np.abs(dq)))
         if step < 1e-12:
             return False
-        probe = dq * min(1.0, 0.01 / step)  # a small step in the same direction
+        probe = dq * min(1.0, 0.01 / step)
         _, _, jac = self.pose_jacobian(q + probe)
-        s2 = np.linalg.svd((self._w[:, None] * jac)[rows] * mask, compute_uv=False)
+        s2 = np.linalg.svd(jac[:3] * mask, compute_uv=False)
         cond2 = s2[0] / s2[-1] if s2[-1] > 1e-12 else float("inf")
         return bool(cond2 > cond)
 
@@ -428,8 +450,10 @@ class EeDragHook:
     """
 
     def __init__(self, robot: RobotModel, cfg: EeDragConfig, zone_links: tuple[str, ...],
-                 world2base: ArrayLike) -> None:
+                 world2base: ArrayLike, checker: Any = None) -> None:
         self.robot = robot
+        self.checker = checker  # a CollisionChecker: results are cut back at the margin
+        self._clear: Any = None
         self.cfg = cfg
         self.zone_links = zone_links
         self.world2base_r = np.asarray(world2base, np.float64)[:3, :3]
@@ -454,7 +478,19 @@ class EeDragHook:
         step = self.drag.drag(req.q, np.asarray(req.current) - np.asarray(req.previous),
                               hand_r, gain=float(req.gain))
         self.last = step
+        q_out = step.q
         events = []
+        if self.checker is not None:
+            verdict = self.checker.check(np.asarray(req.q, np.float64), q_out, self._clear)
+            self._clear = verdict.clearance
+            q_out = verdict.q
+            if verdict.status == "stop" and self._state != "collision":
+                events.append(Event(int(req.t_ns), "collision_stop", int(req.hand),
+                                    verdict.clearance.link,
+                                    f"drag cut back {verdict.clearance.distance * 1e3:.0f} mm "
+                                    f"from {verdict.clearance.other}"))
+                self._state = "collision"
+                return q_out, events
         state = "stop" if step.scale == 0.0 else "slow" if step.scale < 1.0 else "free"
         if state not in (self._state, "free"):
             kind = "singularity_stop" if state == "stop" else "singularity_slowdown"
@@ -462,7 +498,7 @@ class EeDragHook:
                                 self.zone_links[int(req.link)],
                                 f"condition number {step.cond:.0f}"))
         self._state = state
-        return step.q, events
+        return q_out, events
 
     def _palm(self, orientation: Any) -> F64 | None:
         if orientation is None:

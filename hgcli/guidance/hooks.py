@@ -73,12 +73,6 @@ def attach_hooks(solver: GuidanceSolver, cfg: GuideConfig, *, mesh: SpatialMesh 
 
         hooks.gain = GainSchedule(cfg.scaling, cfg.gain, t0_ns)
         solver.gain_provider = hooks.gain
-    if cfg.mode in ("ee", "auto"):
-        from hgcli.guidance.ee_drag import EeDragHook
-
-        hooks.ee = EeDragHook(solver.robot, cfg.ee, solver.zones.link_names,
-                              solver.world2base)
-        solver.ee = hooks.ee
     if cfg.collision.enabled:
         from hgcli.guidance.collision import CollisionChecker, CollisionScaler
 
@@ -94,4 +88,10 @@ def attach_hooks(solver: GuidanceSolver, cfg: GuideConfig, *, mesh: SpatialMesh 
         hooks.scaler = CollisionScaler(hooks.checker,
                                        closing_speed_m_s=2.0 * cfg.cartesian_speed_limit_m_s)
         hooks.setup_s["collision"] = time.perf_counter() - started
+    if cfg.mode in ("ee", "auto"):
+        from hgcli.guidance.ee_drag import EeDragHook
+
+        hooks.ee = EeDragHook(solver.robot, cfg.ee, solver.zones.link_names,
+                              solver.world2base, hooks.checker)
+        solver.ee = hooks.ee
     return hooks

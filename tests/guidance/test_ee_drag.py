@@ -100,24 +100,40 @@ def test_gain_scales_the_motion() -> None:
     assert np.allclose(KR5.fk(q)[:3, 3] - p0, [0.02, 0.0, 0.0], atol=1e-5)
 
 
-def test_damping_bounds_joint_steps_at_a_wrist_singularity() -> None:
-    # A5 = 0 lines up A4 and A6: the wrist is singular. Ask for a rotation about the lost
-    # axis; undamped pseudo-inverse steps would explode, damped ones stay bounded.
-    cfg = EeDragConfig(cond_slowdown=1e5, cond_stop=1e6)  # damping alone
+def test_damping_bounds_joint_steps_near_the_elbow_singularity() -> None:
+    # Forearm nearly in line with the upper arm, wrist straight: the position Jacobian's
+    # smallest singular value is 0.017 (found by a sweep of A3). Undamped pseudo-inverse
+    # steps would be |e| / 0.017; damped ones stay within the DLS bound |e| / (2 λ).
+    cfg = EeDragConfig(cond_slowdown=1e5, cond_stop=1e6, nullspace_gain=0.0)  # damping alone
     drag = EeDrag(KR5, cfg)
     rng = np.random.default_rng(3)
     for _ in range(20):
-        q = np.radians([10.0, -80.0, 85.0, 20.0, 0.0, -30.0]) + rng.normal(0, 1e-4, 6)
-        p, r, _ = drag.pose_jacobian(q)
-        target_r = matrix_from_rotvec(rng.normal(0, 0.05, 3)) @ r
+        q = np.radians([10.0, -30.0, 8.85, 20.0, 0.0, -30.0]) + rng.normal(0, 1e-4, 6)
+        p = drag.point_at(q)
         target_p = p + rng.normal(0, 0.01, 3)
-        step = drag.solve(q, target_p, target_r)
-        err = np.concatenate([target_p - p, cfg.characteristic_length
-                              * rotvec_from_matrix(target_r @ r.T)])
-        assert step.damping > 0.5 * cfg.damping_max
-        # The DLS bound: |dq| <= |e| / (2 λ).
-        assert np.linalg.norm(step.q - q) <= np.linalg.norm(err) / (2 * step.damping) + 1e-9
-        assert np.linalg.norm(step.q - q) < 0.6
+        step = drag.solve(q, target_p, None)
+        assert step.damping > 0.9 * cfg.damping_max
+        assert np.linalg.norm(step.q - q) <= np.linalg.norm(target_p - p) / (
+            2 * step.damping) + 1e-9
+
+
+def test_the_drag_goes_on_through_the_wrist_singularity() -> None:
+    # A5 = 0 lines up A4 and A6 (the shipped sessions start so): orientation loses a
+    # direction, the position task does not; the grasped point still follows, the
+    # joint steps stay bounded and the held orientation gives only a little.
+    drag = EeDrag(KR5)
+    q = np.radians([0.0, -90.0, 90.0, 0.0, 0.0, 0.0])
+    drag.engage(q)
+    start = KR5.fk(q)
+    for k in range(1, 76):  # 15 cm forward at 2 mm per frame, then settle
+        before = q.copy()
+        q = drag.drag(q, np.array([0.002, 0.0, 0.0]) if k <= 75 else None).q
+        assert np.linalg.norm(q - before) < 0.3
+    for _ in range(20):
+        q = drag.drag(q, None).q
+    end = KR5.fk(q)
+    assert np.allclose(end[:3, 3] - start[:3, 3], [0.15, 0.0, 0.0], atol=1e-3)
+    assert np.linalg.norm(rotvec_from_matrix(end[:3, :3] @ start[:3, :3].T)) < 0.05
 
 
 def test_condition_number_slows_and_stops_toward_the_singularity_only() -> None:
