@@ -102,6 +102,12 @@ class CommandGenerator:
         self._window = (np.concatenate([near, far]) * self.dt).tolist()
         self._wq = np.empty((len(self._window), self.dof))
         self._wv = np.empty((len(self._window), self.dof))
+        self._wa = np.empty((len(self._window), self.dof))
+        # The verified samples of the current plan's first cycles, reused as its commands.
+        self._cq = np.empty((self._replan_every, self.dof))
+        self._cv = np.empty((self._replan_every, self.dof))
+        self._ca = np.empty((self._replan_every, self.dof))
+        self._cycle = 0            # cycles since the current plan started
         self.replans = 0
         self.rejected = 0
         self._row_p = np.empty((1, self.dof))
@@ -176,9 +182,11 @@ class CommandGenerator:
             m = count - i if self.braking else max(1, min(count - i,
                                                           self._replan_every - self._since))
             plan = self._plan
+            cached = self._replan_every
             for _ in range(m):
                 self._plan_t += dt
                 self._since += 1
+                self._cycle += 1
                 if self._plan_t >= self._duration:
                     pos[k] = self._final
                     vel[k] = 0.0
@@ -187,7 +195,11 @@ class CommandGenerator:
                     self.braking = False
                     k += 1
                     break
-                pos[k], vel[k], acc[k] = plan.at_time(self._plan_t)
+                c = self._cycle - 1
+                if c < cached:
+                    pos[k], vel[k], acc[k] = self._cq[c], self._cv[c], self._ca[c]
+                else:
+                    pos[k], vel[k], acc[k] = plan.at_time(self._plan_t)
                 k += 1
             i = k - start
             self.p = pos[k - 1].copy()
@@ -219,9 +231,9 @@ class CommandGenerator:
         two instants over the time a joint needs to stop accelerating (a / j), so that a
         plan that would run into the limit after the window is not taken either."""
         end = float(traj.duration) - start
-        qs, vs = self._wq, self._wv
+        qs, vs, acs = self._wq, self._wv, self._wa
         for i, tau in enumerate(self._window):
-            qs[i], vs[i], _ = traj.at_time(start + (tau if tau < end else end))
+            qs[i], vs[i], acs[i] = traj.at_time(start + (tau if tau < end else end))
         z = self._zones
         speeds = max_point_speeds(qs, vs, self._origins, self._axes, self._prismatic,
                                   z.check_points, z.check_segment)
@@ -241,6 +253,12 @@ class CommandGenerator:
         self._duration = float(self._plan.duration)
         self._final = np.array(self._plan.at_time(self._duration)[0])
         self._since = 0
+        self._cycle = 0
+        # the plan was just verified: its first samples are in the window buffers
+        r = self._replan_every
+        self._cq[:] = self._wq[:r]
+        self._cv[:] = self._wv[:r]
+        self._ca[:] = self._wa[:r]
 
     def _replan(self) -> None:
         self._dirty = False
