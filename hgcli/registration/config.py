@@ -66,7 +66,9 @@ class RegisterConfig:
     max_correspondence_m: float = 0.0  # 0: 2.5 x each level's voxel size (first: 0.2 m)
     first_correspondence_m: float = 0.2
     max_iterations: int = 30
-    yaw_starts_deg: tuple[float, ...] = (0.0, -40.0, 40.0, -80.0, 80.0)
+    # the 180 deg start is the flip check: a robot that looks alike turned round shows up in
+    # the ambiguity instead of being missed
+    yaw_starts_deg: tuple[float, ...] = (0.0, -40.0, 40.0, -80.0, 80.0, 180.0)
     keep_starts: int = 2
     keep_ratio: float = 0.9  # a start goes finer only with >= this share of the best fitness
     # global registration

@@ -71,7 +71,8 @@ def test_bias_check_flags_a_10_mm_offset_that_rms_and_fitness_miss(kr5, cell) ->
     assert any("bias" in r for r in bad.verdict["reasons"])
 
 
-def test_a_rotationally_symmetric_robot_cannot_be_decided(tmp_path) -> None:
+@pytest.mark.parametrize("method", ["global", "seeded"])
+def test_a_rotationally_symmetric_robot_cannot_be_decided(tmp_path, method) -> None:
     from hgcli.robot import load_robot
     from hgcli.robot.meshes import robot_mesh
     from hgcli.session.model import SpatialMesh
@@ -94,7 +95,8 @@ def test_a_rotationally_symmetric_robot_cannot_be_decided(tmp_path) -> None:
     scene = trimesh.util.concatenate([floor, robot_mesh(robot, [0.0], truth, kind="visual")])
     v, f = trimesh.remesh.subdivide_to_size(scene.vertices, scene.faces, max_edge=0.05)
     mesh = SpatialMesh(np.asarray(v), np.asarray(f, np.int64))
-    reg = register_scan(mesh, robot, [0.0], None, RegisterConfig(method="global", **SMALL))
+    seed = None if method == "global" else truth
+    reg = register_scan(mesh, robot, [0.0], seed, RegisterConfig(method=method, **SMALL))
     assert not reg.success
     assert reg.metrics["ambiguity"] >= 0.95
     assert any("ambiguous" in r for r in reg.verdict["reasons"])
