@@ -394,9 +394,7 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
                 rec.flush()
                 rec.disconnect()
                 size = tmp.stat().st_size
-                if size == 0:
-                    raise ReplayError(f"{target}: rerun wrote nothing",
-                                      hint="check free disk space and try again")
+                _check_rrd(tmp, target)
                 make_readable(tmp)
         else:
             if connect:
@@ -428,3 +426,21 @@ def _static_robot(log: _Logger, robot: RobotModel, q: F64, base2world: F64) -> N
                    rr.Transform3D(translation=p[:3, 3],
                                   quaternion=matrix_to_quat_xyzw(p[:3, :3])))
 
+
+def _check_rrd(path: Path, target: Path) -> None:
+    """Refuse an .rrd rerun could not finish: its file sink reports write errors (a full
+    disk) only in its log, so the file is read back (the footer makes this cheap)."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            found = RrdReader(path).recordings()
+    except (RuntimeError, OSError) as err:
+        raise ReplayError(f"cannot write {target}: rerun did not write a complete file "
+                          f"({err})", hint="check free disk space and try again") from None
+    if not found:
+        raise ReplayError(f"cannot write {target}: the file holds no recording",
+                          hint="check free disk space and try again")

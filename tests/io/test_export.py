@@ -33,7 +33,7 @@ def test_recorded_command_stamps(tmp_path: Path) -> None:
     assert [_stamp(m) for _, m in cmds] == [t for t, _ in cmds]
     traj = load_trajectory(d)
     robot = load_robot("kr5_arc")
-    ticks, q = run_trajectory_controller(cmds, int(traj.t_ns[0] + START),
+    _ticks, q = run_trajectory_controller(cmds, int(traj.t_ns[0] + START),
                                          int(traj.t_ns[-1] + START), 4_000_000, robot.lower,
                                          robot.upper, robot.max_velocity)
     assert np.max(np.abs(q - traj.position)) < 1e-6

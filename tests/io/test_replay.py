@@ -168,3 +168,25 @@ def test_replay_bad_viewer_address(tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["replay", str(d), "--connect", "localhost:9876"])
     assert res.exit_code == 1 and "invalid endpoint" in res.output
     assert not (d / "replay.rrd").exists()
+
+
+def test_replay_full_disk_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+                                         ) -> None:
+    """rerun's file sink stops writing when the disk fills (and only logs it): the file is
+    cut short. The replay notices, says so, and leaves no file."""
+    import rerun as rr
+
+    d = make_session(tmp_path)
+    original = rr.RecordingStream.disconnect
+
+    def disk_full(self: Any) -> None:
+        original(self)
+        for tmp in tmp_path.glob(".out.rrd.*.tmp"):
+            data = tmp.read_bytes()
+            tmp.write_bytes(data[: len(data) // 3])
+
+    monkeypatch.setattr(rr.RecordingStream, "disconnect", disk_full)
+    res = CliRunner().invoke(app, ["replay", str(d), "--save", str(tmp_path / "out.rrd")])
+    assert res.exit_code == 1, res.output
+    assert "did not write a complete file" in res.output and "free disk space" in res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
