@@ -118,7 +118,7 @@ def _face_colours(colour: Colour | ArrayLike, n: int) -> F64:
 def _rasterize(frag: _Fragments, px: F64, z: F64, tris: NDArray[np.int64], rgb: F64,
                w: int, h: int) -> None:
     """Every pixel centre inside each screen triangle, with interpolated depth."""
-    p = px[tris]                          # (F, 3, 2)
+    p = px[tris].astype(np.float32)       # (F, 3, 2); float32 halves the memory traffic
     zt = z[tris]
     lo = np.floor(p.min(axis=1) - 0.5).astype(np.int64) + 1
     hi = np.floor(p.max(axis=1) - 0.5).astype(np.int64)
@@ -143,9 +143,9 @@ def _rasterize(frag: _Fragments, px: F64, z: F64, tris: NDArray[np.int64], rgb: 
             x = lo[t, 0][:, None] + ox[None]
             y = lo[t, 1][:, None] + oy[None]
             inside = (x <= hi[t, 0][:, None]) & (y <= hi[t, 1][:, None])
-            cx, cy = x + 0.5, y + 0.5
+            cx, cy = (x + 0.5).astype(np.float32), (y + 0.5).astype(np.float32)
             a, bb, c = p[t, 0], p[t, 1], p[t, 2]
-            dd = d[t][:, None]
+            dd = d[t][:, None].astype(np.float32)
             w1 = ((cx - a[:, 0:1]) * (c[:, 1:2] - a[:, 1:2])
                   - (c[:, 0:1] - a[:, 0:1]) * (cy - a[:, 1:2])) / dd
             w2 = ((bb[:, 0:1] - a[:, 0:1]) * (cy - a[:, 1:2])
@@ -229,10 +229,10 @@ def render_scene(camera: Camera, meshes: Sequence[Mesh] = (), points: Sequence[P
         pix = np.concatenate(frag.pix)
         depth = np.concatenate(frag.depth)
         rgb = np.concatenate(frag.rgb)
-        order = np.lexsort((depth, pix))
-        pix_s = pix[order]
-        first = np.concatenate([[True], pix_s[1:] != pix_s[:-1]])
-        img[pix_s[first]] = rgb[order][first]
+        zbuf = np.full(h * w, np.inf)
+        np.minimum.at(zbuf, pix, depth)
+        nearest = depth <= zbuf[pix]
+        img[pix[nearest]] = rgb[nearest]
     out = (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8).reshape(h, w, 3)
     image = Image.fromarray(out, "RGB")
     if ss > 1:

@@ -176,3 +176,22 @@ def test_bad_scripts_are_refused_clearly(tmp_path: Path, body: str, message: str
     assert result.exit_code == 1, result.output
     assert message in result.output
     assert not (tmp_path / "out").exists()
+
+
+def test_any_urdf_works_a_seven_axis_arm(tmp_path: Path) -> None:
+    from hgcli.robot import load_robot
+    from tests.robot.urdfs import write_seven_axis
+
+    urdf = write_seven_axis(tmp_path)
+    out = simulate(SimulateConfig(robot=str(urdf), scenario="drag-tool",
+                                  joints_deg=(0.0, 30.0, 0.0, -60.0, 0.0, 30.0, 0.0)),
+                   tmp_path / "seven")
+    gt = load_ground_truth(out)
+    assert gt is not None and gt.target_path is not None and gt.target_t_ns is not None
+    robot = load_robot(str(urdf))
+    assert gt.target_link == "l7"
+    first = gt.target_t_ns <= gt.contacts[0].end_ns
+    path = gt.target_path[first]
+    assert np.allclose(path[-1] - path[0], [0.15, 0.15, -0.1], atol=2e-3)
+    assert robot.within_limits(gt.joint_positions).all()  # type: ignore[arg-type]
+    assert load_session(out).manifest.joint_names == robot.joint_names
