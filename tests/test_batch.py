@@ -171,3 +171,21 @@ def test_demo_runs_on_a_copy_of_the_shipped_session(tmp_path: Path,
     outs = list(tmp_path.glob("hgcli-demo-*"))
     assert len(outs) == 1 and any(outs[0].rglob("*.rrd")) and any(outs[0].rglob("*.bag"))
     assert _tree_digest(shipped) == before
+
+
+def test_progress_reaches_the_parent_from_worker_processes(sim_session: Path,
+                                                           tmp_path: Path) -> None:
+    """Workers report each stage through a queue; two broken copies fail fast at register."""
+    items = []
+    for name in ("b1", "b2"):
+        shutil.copytree(sim_session, tmp_path / name)
+        (tmp_path / name / "spatial_mesh.ply").write_bytes(b"ply\nbroken")
+        items.append(str(tmp_path / name))
+    events: list[tuple[str, str, str]] = []
+    report = run_batch(items, RunOptions(None, RunConfig(replay=False), None), jobs=2,
+                       progress=lambda *e: events.append(e))
+    assert report["failed"] == 2 and report["jobs"] == 2
+    assert sorted(events) == sorted([(n, s, st) for n in ("b1", "b2") for s, st in (
+        ("ingest", "done"), ("register", "running"), ("register", "failed"))])
+    err = report["sessions"][0]["stages"]["register"]["error"]
+    assert "spatial_mesh.ply" in err
