@@ -21,6 +21,11 @@ from hgcli.sim.config import SimulateConfig
 OUT = Path(__file__).resolve().parent / "images"
 
 
+def small(image: Image.Image) -> Image.Image:
+    """A 128-colour palette: the pictures stay small in the repository."""
+    return image.convert("P", palette=Image.Palette.ADAPTIVE, colors=128)
+
+
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         session = simulate(SimulateConfig(scenario="two-hands", seed_rng=1), Path(tmp) / "cell")
@@ -37,9 +42,9 @@ def main() -> None:
             strip.paste(f, (x, 0))
             x += f.width
         OUT.mkdir(exist_ok=True)
-        strip.save(OUT / "outputs_replay_frames.png", optimize=True)
-        render_frame(scene, engaged_times(scene, 1)[0], residuals=True, width=800,
-                     height=600).save(OUT / "outputs_residuals.png", optimize=True)
+        small(strip).save(OUT / "outputs_replay_frames.png", optimize=True)
+        small(render_frame(scene, engaged_times(scene, 1)[0], residuals=True, width=800,
+                           height=600)).save(OUT / "outputs_residuals.png", optimize=True)
     print(f"wrote {OUT / 'outputs_replay_frames.png'} and {OUT / 'outputs_residuals.png'}")
 
 
