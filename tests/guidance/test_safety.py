@@ -58,7 +58,7 @@ def hand_streams(draw: st.DrawFn) -> np.ndarray:
     return pts
 
 
-@settings(max_examples=int(__import__("os").environ.get("HG_SAFETY_EXAMPLES", "600")),
+@settings(max_examples=int(__import__("os").environ.get("HG_SAFETY_EXAMPLES", "1000")),
           deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(hand_streams())
 def test_commands_never_break_a_limit(pts: np.ndarray) -> None:
