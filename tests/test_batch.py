@@ -189,3 +189,11 @@ def test_progress_reaches_the_parent_from_worker_processes(sim_session: Path,
         ("ingest", "done"), ("register", "running"), ("register", "failed"))])
     err = report["sessions"][0]["stages"]["register"]["error"]
     assert "spatial_mesh.ply" in err
+
+
+def test_run_out_folder_not_writable(sim_session: Path, tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    res = _run("run", str(sim_session), "--out", str(blocker / "runs"))
+    assert res.exit_code == 1 and "cannot create" in res.output
+    assert "Traceback" not in res.output
