@@ -49,14 +49,9 @@ def _robot_meshes(scan_or_cell: object, q: np.ndarray | None = None) -> list[Mes
 
 
 def _env(cell: object, labels: tuple[int, ...] = tuple(range(len(LABELS)))) -> list[Mesh]:
-    """The cell's boxes, cut into triangles of at most 20 cm: the renderer drops triangles
-    that reach behind the camera, and the floor's two triangles would vanish whole."""
-    out = []
-    for label, m in cell.environment_meshes():  # type: ignore[attr-defined]
-        if label in labels:
-            small = m.subdivide_to_size(0.2)
-            out.append(Mesh(small.vertices, small.faces, LABEL_RGB[label]))
-    return out
+    """The cell's boxes (floor, walls, table, clutter, extras) with their label colours."""
+    return [Mesh(m.vertices, m.faces, LABEL_RGB[label])
+            for label, m in cell.environment_meshes() if label in labels]  # type: ignore[attr-defined]
 
 
 def truth_and_scan() -> None:

@@ -61,7 +61,11 @@ class Camera:
 
     def project(self, points: F64, scale: int = 1) -> tuple[F64, F64]:
         """Pixel coordinates (N, 2) and depth (N,) of world points (N, 3)."""
-        cam = points @ self.world2cam[:3, :3].T + self.world2cam[:3, 3]
+        return self.project_camera(points @ self.world2cam[:3, :3].T + self.world2cam[:3, 3],
+                                   scale)
+
+    def project_camera(self, cam: F64, scale: int = 1) -> tuple[F64, F64]:
+        """Pixel coordinates (N, 2) and depth (N,) of camera-frame points (N, 3)."""
         f = 0.5 * self.height * scale / np.tan(np.radians(self.fov_deg) / 2.0)
         z = cam[:, 2]
         zs = np.where(np.abs(z) < 1e-9, 1e-9, z)
@@ -158,6 +162,44 @@ def _rasterize(frag: _Fragments, px: F64, z: F64, tris: NDArray[np.int64], rgb: 
             frag.add(y[ti, k] * w + x[ti, k], depth, rgb[t[ti]])
 
 
+def _clip_near(tri: F64, near: float) -> tuple[F64, NDArray[np.int64]]:
+    """Clip camera-frame triangles (T, 3, 3) that cross the plane z = near.
+
+    Returns the visible pieces (P, 3, 3) and the index (P,) of the triangle each came
+    from: a triangle with one corner behind becomes two, one with two corners behind one.
+    """
+    behind = tri[:, :, 2] <= near
+    count = behind.sum(axis=1)
+    out: list[F64] = []
+    src: list[NDArray[np.int64]] = []
+    for k in (1, 2):
+        sel = np.flatnonzero(count == k)
+        if len(sel) == 0:
+            continue
+        # Roll each triangle so its odd corner (the one alone on its side) comes first;
+        # rolling keeps the winding.
+        odd = np.argmax(behind[sel] if k == 1 else ~behind[sel], axis=1)
+        order = (odd[:, None] + np.arange(3)[None]) % 3
+        t = np.take_along_axis(tri[sel], order[:, :, None], axis=1)
+        a, b, c = t[:, 0], t[:, 1], t[:, 2]
+
+        def cross(p: F64, q: F64) -> F64:
+            u = ((near - p[:, 2]) / (q[:, 2] - p[:, 2]))[:, None]
+            out_pt: F64 = p + u * (q - p)
+            return out_pt
+
+        ab, ac = cross(a, b), cross(a, c)
+        if k == 1:   # a behind: the quad b, c, ac, ab
+            out += [np.stack([b, c, ac], 1), np.stack([b, ac, ab], 1)]
+            src += [sel, sel]
+        else:        # b and c behind: the triangle a, ab, ac
+            out.append(np.stack([a, ab, ac], 1))
+            src.append(sel)
+    if not out:
+        return np.zeros((0, 3, 3)), np.zeros(0, np.int64)
+    return np.concatenate(out), np.concatenate(src)
+
+
 def _splats(frag: _Fragments, px: F64, z: F64, rgb: F64, radius: float, w: int,
             h: int) -> None:
     r = max(radius, 0.5)
@@ -194,8 +236,18 @@ def render_scene(camera: Camera, meshes: Sequence[Mesh] = (), points: Sequence[P
         n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-15)
         shade = ambient + (1.0 - ambient) * np.abs(n @ light)
-        front = np.all(z[f] > near, axis=1)
+        behind = z[f] <= near
+        front = ~behind.any(axis=1)
         _rasterize(frag, px, z, f[front], (col * shade[:, None])[front], w, h)
+        cut = behind.any(axis=1) & ~behind.all(axis=1)
+        if np.any(cut):
+            # Triangles reaching behind the camera are clipped at the near plane.
+            cam = v @ camera.world2cam[:3, :3].T + camera.world2cam[:3, 3]
+            pieces, src = _clip_near(cam[f[cut]], near)
+            flat = pieces.reshape(-1, 3)
+            cpx, cz = camera.project_camera(flat, ss)
+            idx = np.arange(len(flat)).reshape(-1, 3)
+            _rasterize(frag, cpx, cz, idx, (col * shade[:, None])[cut][src], w, h)
     for pts in points:
         p = np.asarray(pts.points, float).reshape(-1, 3)
         p = p[np.all(np.isfinite(p), axis=1)]

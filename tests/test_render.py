@@ -55,3 +55,15 @@ def test_lambert_shading_darkens_tilted_faces() -> None:
     flat = np.asarray(render_scene(cam, [Mesh(v, f, (1, 1, 1))], supersample=1))
     steep = np.asarray(render_scene(cam, [Mesh(tilt, f, (1, 1, 1))], supersample=1))
     assert int(steep[40, 40, 0]) < int(flat[40, 40, 0]) - 30
+
+
+def test_triangles_reaching_behind_the_camera_are_clipped_not_dropped() -> None:
+    # A floor of two huge triangles under a camera standing on it looking ahead: both
+    # reach behind the camera, yet the floor fills the lower half of the picture.
+    cam = Camera.look_at((0.0, 0.0, 1.0), (5.0, 0.0, 1.0), width=80, height=60)
+    v = np.array([[-50.0, -50.0, 0.0], [50.0, -50.0, 0.0], [50.0, 50.0, 0.0],
+                  [-50.0, 50.0, 0.0]])
+    img = np.asarray(render_scene(cam, [Mesh(v, np.array([[0, 1, 2], [0, 2, 3]]),
+                                             (0.0, 0.8, 0.0))], supersample=1, ambient=1.0))
+    assert (img[45:, :, 0] == 0).all() and (img[45:, :, 1] > 150).all()
+    assert (img[:25] == 255).all()
