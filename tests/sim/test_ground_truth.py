@@ -197,3 +197,28 @@ def test_seed_joints_and_manifest_agree_with_truth(push_a1: Path) -> None:
     assert not np.allclose(gt.robot_base2world, s.manifest.seed_base2world)
     assert s.manifest.created_by.startswith("hgcli simulate ")
     assert tuple(gt.parameters["joints_at_seed"]) == pytest.approx(s.manifest.joints_at_seed)
+
+
+def test_tracking_is_lost_more_often_on_dark_surfaces(tmp_path: Path) -> None:
+    from hgcli.sim import SimulateConfig, simulate
+
+    # One long hold on the dark flange link (link_6) and as long idle: dropouts start
+    # near_robot_factor × dark_surface_factor = 9 times more often while holding.
+    script = tmp_path / "hold.toml"
+    script.write_text("duration_s = 240.0\n[[gesture]]\nkind = 'hold'\nhand = 'right'\n"
+                      "start_s = 1.0\nlink = 'link_6'\nmove_s = 115.0\n")
+    out = simulate(SimulateConfig(script=str(script), dropout_rate_per_min=6.0,
+                                  long_dropout_rate_per_min=0.0, glitch_rate_per_min=0.0,
+                                  seed_rng=8), tmp_path / "dark")
+    gt = load_ground_truth(out)
+    assert gt is not None
+    c = gt.contacts[0]
+    assert c.link == "link_6" and "link_6" in gt.parameters["dark_links"]
+    near = [d for d in gt.dropouts if c.start_ns - 300_000_000 <= d.start_ns
+            <= c.end_ns + 300_000_000]
+    far = [d for d in gt.dropouts if d not in near]
+    span_near = (c.end_ns - c.start_ns) / 60e9 + 0.01
+    span_far = 240.0 / 60.0 - span_near
+    rate_near, rate_far = len(near) / span_near, len(far) / span_far
+    assert rate_far == pytest.approx(6.0, rel=0.6)
+    assert rate_near > 4.0 * rate_far

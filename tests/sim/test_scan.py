@@ -133,3 +133,19 @@ def test_outliers_float_off_the_surfaces(kr5: RobotModel) -> None:
     rest = scan.mesh.faces[~is_out]
     d = _distance_to_mesh(cen, scan.mesh.vertices, rest)
     assert np.median(d) > 0.04
+
+
+@pytest.mark.parametrize("extras", [True, False])
+def test_extras_the_model_lacks_are_in_the_scan(kr5: RobotModel, extras: bool) -> None:
+    cfg = SimulateConfig(tool=extras, cables=extras, outlier_fraction=0.0, seed_rng=6)
+    scan = make_scan(cfg, robot=kr5)
+    from hgcli.sim.cell import ROBOT_EXTRA
+
+    n_extra = int(np.sum(scan.face_labels == ROBOT_EXTRA))
+    assert (n_extra > 30) == extras
+    # Sampled robot-model points near the torch: with the torch present the scan has
+    # surface beyond the flange where the model has none.
+    tool0 = scan.robot_base2world @ kr5.link_pose(scan.joints, "tool0")
+    tip = tool0[:3, :3] @ np.array([0.0, 0.0, 0.12]) + tool0[:3, 3]
+    d = _distance_to_mesh(tip[None], scan.mesh.vertices, scan.mesh.faces)[0]
+    assert (d < 0.04) == extras
