@@ -195,3 +195,43 @@ def test_any_urdf_works_a_seven_axis_arm(tmp_path: Path) -> None:
     assert np.allclose(path[-1] - path[0], [0.15, 0.15, -0.1], atol=2e-3)
     assert robot.within_limits(gt.joint_positions).all()  # type: ignore[arg-type]
     assert load_session(out).manifest.joint_names == robot.joint_names
+
+
+def test_created_by_reproduces_the_session_through_the_cli(tmp_path: Path) -> None:
+    import shlex
+
+    cfg = SimulateConfig(scenario="two-hands", seed_rng=5, base_pose=(0.5, -0.3, 0.0, 15.0),
+                         seed_error=(0.2, 30.0), walls=False, clutter=1, density="custom",
+                         voxel_m=0.06, pinch=True, control_point="index_tip",
+                         latency_ms=20.0, dropout_short_s=(0.1, 0.2), hand_rate_hz=60.0)
+    first = simulate(cfg, tmp_path / "a" / "s")
+    argv = shlex.split(load_session(first).manifest.created_by)
+    assert argv[:3] == ["hgcli", "simulate", str(tmp_path / "a" / "s")]
+    second = tmp_path / "b" / "s"
+    result = runner.invoke(app, ["simulate", str(second), *argv[3:]])
+    assert result.exit_code == 0, result.output
+    da, db = _digest(first), _digest(second)
+    da.pop("session.toml")
+    db.pop("session.toml")
+    assert da == db
+
+
+def test_config_file_section_and_options_combine(tmp_path: Path) -> None:
+    conf = tmp_path / "hgcli.toml"
+    conf.write_text("[simulate]\nscenario = 'push-a3-forearm'\nseed_error = [0.2, 45.0]\n"
+                    "duration_s = 17.0\n")
+    out = tmp_path / "s"
+    result = runner.invoke(app, ["simulate", str(out), "--config", str(conf),
+                                 "--duration-s", "18", "--json"])
+    assert result.exit_code == 0, result.output
+    import json
+
+    info = json.loads(result.output)
+    assert info["scenario"] == "push-a3-forearm"
+    assert info["duration_s"] == 18.0
+    assert info["seed_error_m"] == pytest.approx(0.2)
+    assert info["seed_error_deg"] == pytest.approx(45.0)
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[simulate]\nspeed = 3\n")
+    result = runner.invoke(app, ["simulate", str(tmp_path / "t"), "--config", str(bad)])
+    assert result.exit_code == 1 and "speed" in result.output
