@@ -1,8 +1,8 @@
 """Benchmark: per-frame solver and end-to-end guidance speed on a 10-minute 60 Hz push.
 
 Prints a table and writes bench/results/guide_speed.json. The reference is a
-straightforward per-frame numpy version of the same algorithm (the oracle: its targets
-are compared with the compiled solver's). Run: .venv/bin/python bench/guide_speed.py
+straightforward per-frame numpy version of the same algorithm (tests/guidance/reference.py,
+the oracle: its targets are compared with the compiled solver's). Run: .venv/bin/python bench/guide_speed.py
 """
 
 from __future__ import annotations
@@ -34,65 +34,6 @@ def session(robot, seconds: float):
     off = (t % 30.0) > 27.0          # let go for 3 s every 30 s
     pts[off] += np.array([0.0, 0.0, 1.0])
     return q0, hands_from_points(frame_times(n), pts)
-
-
-def reference(robot, zones, cfg, q0, hands, count):
-    """The same algorithm, per frame in plain numpy (one hand, palm, touch): glitch gate →
-    One Euro → dead band → settle/release speeds → zones → the decomposition."""
-    q = q0.copy()
-    point = prev = raw_prev = x_hat = dx_hat = None
-    link, speed = -1, np.inf
-    out = np.empty((count, robot.dof))
-    for i in range(count):
-        raw = hands.position[i, 1, 0].astype(float)
-        dt = (hands.t_ns[i] - hands.t_ns[i - 1]) * 1e-9 if i else 0.0
-        fresh = raw_prev is None or np.linalg.norm(raw - raw_prev) > cfg.glitch_speed_m_s * dt
-        if fresh:
-            link = -1
-            x_hat, dx_hat, point, speed = raw.copy(), np.zeros(3), raw.copy(), np.inf
-        else:
-            a_d = 1 / (1 + 1 / (2 * np.pi * cfg.filter_d_cutoff_hz * dt))
-            dx_hat = dx_hat + a_d * ((raw - raw_prev) / dt - dx_hat)
-            fc = cfg.filter_min_cutoff_hz + cfg.filter_beta * np.linalg.norm(dx_hat)
-            x_hat = x_hat + (1 / (1 + 1 / (2 * np.pi * fc * dt))) * (raw - x_hat)
-            old = point.copy()
-            d = x_hat - point
-            if np.linalg.norm(d) > cfg.dead_band_m:
-                point = point + (np.linalg.norm(d) - cfg.dead_band_m) / np.linalg.norm(d) * d
-            speed = np.linalg.norm(point - old) / dt
-        raw_prev = raw
-        seg = robot.segment_frames(q)
-        if link >= 0 and (speed > cfg.release_speed_m_s or not zones.inside(
-                seg, point, link, cfg.release_margin_m)):
-            link = -1
-        engaged_now = False
-        if link < 0 and speed < cfg.engage_speed_m_s:
-            link = int(zones.contains(seg, point[None])[0])
-            engaged_now = link >= 0
-            prev = point.copy()
-        if link >= 0 and not engaged_now:
-            p0, p1 = prev.copy(), prev + cfg.gain * (point - prev)
-            for _ in range(cfg.passes):
-                if np.linalg.norm(p1 - p0) < 1e-6:
-                    break
-                origins, axes = robot.joint_axes_world(q)
-                for k in range(zones.segment[link] - 1, -1, -1):
-                    if np.linalg.norm(p1 - p0) < 1e-6:
-                        break
-                    o, a = origins[k], axes[k]
-                    u, w = p0 - o, p1 - o
-                    u, w = u - (u @ a) * a, w - (w @ a) * a
-                    if min(np.linalg.norm(u), np.linalg.norm(w)) < 1e-4:
-                        continue
-                    step = np.arctan2(a @ np.cross(u, w), u @ w)
-                    new = np.clip(q[k] + step, robot.lower[k], robot.upper[k])
-                    step, q[k] = new - q[k], new
-                    r = p0 - o
-                    p0 = o + r * np.cos(step) + np.cross(a, r) * np.sin(step) + a * (a @ r) * (
-                        1 - np.cos(step))
-            prev = point.copy()
-        out[i] = q
-    return out
 
 
 def main() -> None:
