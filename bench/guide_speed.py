@@ -1,8 +1,9 @@
 """Benchmark: per-frame solver and end-to-end guidance speed on a 10-minute 60 Hz push.
 
 Prints a table and writes bench/results/guide_speed.json. The reference is a
-straightforward per-frame numpy version of the same algorithm (tests/guidance/reference.py,
-the oracle: its targets are compared with the compiled solver's). Run: .venv/bin/python bench/guide_speed.py
+straightforward per-frame numpy version of the same algorithm
+(tests/guidance/reference.py, the oracle: its targets are compared with the compiled
+solver's). Run: .venv/bin/python bench/guide_speed.py
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.offline import run_offline
 from hgcli.guidance.solver import GuidanceSolver
 from hgcli.robot import load_robot
+from tests.guidance.reference import reference
 from tests.guidance.streams import frame_times, hands_from_points, riding_point
 
 MINUTES = 10.0
