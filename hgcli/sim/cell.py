@@ -176,10 +176,11 @@ def _urdf_colours(robot: RobotModel) -> dict[str, list[tuple[float, ...]]]:
 
 def _dark_links(robot: RobotModel) -> tuple[str, ...]:
     """Links whose visual colour is dark: hand tracking loses hands near them more often."""
-    colours = {name: [g.rgba for g in geoms if g.rgba is not None]
-               for name, geoms in robot.visuals.items()}
+    colours: dict[str, list[tuple[float, ...]]] = {
+        name: [tuple(g.rgba) for g in geoms if g.rgba is not None]
+        for name, geoms in robot.visuals.items()}
     if not any(colours.values()):
-        colours = _urdf_colours(robot)  # type: ignore[assignment]
+        colours = _urdf_colours(robot)
     return tuple(sorted(name for name, cs in colours.items()
                         if cs and float(np.mean([c[:3] for c in cs])) < DARK_LUMINANCE))
 

@@ -31,7 +31,7 @@ from hgcli.errors import SimulationError
 from hgcli.frames import xyz_yaw_to_transform
 from hgcli.robot import RobotModel, load_robot
 from hgcli.session.model import SpatialMesh
-from hgcli.sim.cell import LABELS, OUTLIER, ROBOT, WALL, Cell, build_cell
+from hgcli.sim.cell import FLOOR, LABELS, OUTLIER, ROBOT, WALL, Box, Cell, build_cell
 from hgcli.sim.config import SimulateConfig
 
 F64 = NDArray[np.float64]
@@ -334,8 +334,9 @@ def scan_cell(cfg: SimulateConfig, cell: Cell, rng: np.random.Generator) -> tupl
     """The spatial mesh of a cell: (mesh, face labels (F,), viewpoints (V, 3), stats)."""
     h = cfg.effective_voxel_m
     t0 = time.perf_counter()
-    floor = next(s for s in cell.solids if s.label == 0)
-    fc, fh = floor.box2world[:3, 3], floor.half  # type: ignore[union-attr]
+    floor = next(s for s in cell.solids if isinstance(s, Box) and s.label == FLOOR)
+    assert isinstance(floor, Box)
+    fc, fh = floor.box2world[:3, 3], floor.half
     top = max(float(cell.robot_bounds[1, 2]) + 0.3,
               cfg.head_height_m + 0.8 if cfg.walls else 0.0)
     lo = np.array([fc[0] - fh[0], fc[1] - fh[1], -0.06])

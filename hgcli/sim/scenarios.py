@@ -169,10 +169,11 @@ def last_link(robot: RobotModel) -> str:
     return with_geom[-1]
 
 
-def _push(hand: int, start: float, robot: RobotModel, j: int, delta: float,
-          **kw: float) -> Gesture:
+def _push(hand: int, start: float, robot: RobotModel, j: int, delta: float, *,
+          move_s: float = 3.0, reach_s: float = 1.0, dwell_s: float = 0.4,
+          leave_s: float = 1.0) -> Gesture:
     return Gesture("push", hand, start, _chain_link(robot, j), robot.joint_names[j], delta,
-                   **kw)  # type: ignore[arg-type]
+                   move_s=move_s, reach_s=reach_s, dwell_s=dwell_s, leave_s=leave_s)
 
 
 def builtin_script(name: str, cfg: SimulateConfig, robot: RobotModel) -> Script:
@@ -180,6 +181,7 @@ def builtin_script(name: str, cfg: SimulateConfig, robot: RobotModel) -> Script:
     n = robot.dof
     j3 = min(2, n - 1)
     flange = last_link(robot)
+    g: tuple[Gesture, ...]
     if name == "push-a1":
         g = (_push(RIGHT, 1.0, robot, 0, 20.0), _push(RIGHT, 9.0, robot, 0, -20.0))
         return Script(name, 16.0, 1, g)
@@ -194,7 +196,7 @@ def builtin_script(name: str, cfg: SimulateConfig, robot: RobotModel) -> Script:
                                                           (-0.15, -0.15, 0.1)), move_s=4.0))
         return Script(name, 18.0, 1, g)
     if name == "two-hands":
-        g = (_push(LEFT, 1.0, robot, 0, 15.0),  # type: ignore[assignment]
+        g = (_push(LEFT, 1.0, robot, 0, 15.0),
              _push(RIGHT, 7.0, robot, j3, -20.0),
              Gesture("hold", LEFT, 13.0, _chain_link(robot, 1), move_s=4.6),
              _push(RIGHT, 13.3, robot, j3, 20.0, reach_s=1.1, move_s=3.0))
