@@ -331,6 +331,7 @@ class CollisionChecker:
         self._order = np.array(order, np.int64)
         self._starts = np.array(starts, np.int64)
         self._cw = np.zeros_like(self._cl_c)
+        self._cl_env = np.flatnonzero(self._cl_seg >= self.cfg.env_from_segment)
         refs = [np.zeros(robot.dof)]
         if reference_q is not None:
             refs += list(np.atleast_2d(np.asarray(reference_q, np.float64)))
@@ -388,10 +389,13 @@ class CollisionChecker:
                 best, link, other = g, names[self._cl_link[a]], names[self._cl_link[b]]
         else:
             self._k.place(seg, sp.centers, sp.segment, self._x)
+            self._k.place(seg, self._cl_c, self._cl_seg, self._cw)
         field = self.env
         if field.tree is not None and len(self._env_idx):
-            g, k = self._k.env_min(self._x, sp.radii, self._env_idx, field.field, field.origin,
-                                   field.spacing, field.pad, self._lb, self.threshold)
+            g, k = self._k.env_min_clustered(
+                self._x, sp.radii, self._cw, self._cl_r, self._cl_env, self._starts,
+                self._order, field.field, field.origin, field.spacing, field.pad,
+                self.threshold)
             if k >= 0 and g < best:
                 best, link, other = float(g), names[sp.link[k]], "environment"
         return Clearance(best, link, other)
@@ -436,23 +440,22 @@ class CollisionChecker:
 class CollisionScaler:
     """The ``speed_scaler`` hook of the command generator: ``(t_ns, q, dq) -> factor``.
 
-    ``lookahead_s``: the commanded velocity is extrapolated this far to tell whether the
-    motion closes in. ``closing_speed_m_s``: the fastest any gap can shrink (two links each
+    Whether the motion closes in is told by the gap against the last cycle's (one
+    clearance per cycle). ``closing_speed_m_s``: the fastest any gap can shrink (two links each
     at the Cartesian limit); far from everything the check is skipped until the gap could
     have reached the band. ``events`` collects ``collision_slowdown`` and
     ``collision_stop`` (one per episode); ``min_clearance`` the smallest gap seen.
     """
 
-    def __init__(self, checker: CollisionChecker, *, closing_speed_m_s: float = 0.5,
-                 lookahead_s: float = 0.1) -> None:
+    def __init__(self, checker: CollisionChecker, *, closing_speed_m_s: float = 0.5) -> None:
         self.checker = checker
         self.closing = closing_speed_m_s
-        self.lookahead = lookahead_s
         self.events: list[Event] = []
         self.min_clearance = np.inf
         self.where = ("", "")
         self.checks = 0
         self._skip_until = -1
+        self._previous = np.inf
         self._state: Status = "free"
 
     def __call__(self, t_ns: int, q: F64, dq: F64) -> float:
@@ -464,16 +467,15 @@ class CollisionScaler:
         if now.distance < self.min_clearance:
             self.min_clearance, self.where = now.distance, (now.link, now.other)
         if now.distance >= ch.threshold:
+            self._previous = now.distance
             spare = now.distance - ch.threshold
             self._skip_until = t_ns + int(spare / self.closing * 1e9)
             self._set(t_ns, "free", now)
             return 1.0
         dqa = np.asarray(dq, np.float64)
-        if not np.any(dqa):
-            self._set(t_ns, "free", now)
-            return 1.0
-        ahead = ch.clearance(np.asarray(q, np.float64) + dqa * self.lookahead)
-        if ahead.distance >= now.distance:
+        previous, self._previous = self._previous, now.distance
+        if not np.any(dqa) or now.distance >= previous:
+            # At rest, or the gap opened since the last cycle: not closing in.
             self._set(t_ns, "free", now)
             return 1.0
         f = ch.factor(now.distance)

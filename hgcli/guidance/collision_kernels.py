@@ -55,19 +55,25 @@ def field_gaps(x: F64, radii: F64, idx: NDArray[np.int64], field: NDArray[np.flo
 
 @jit
 def self_min(x: F64, radii: F64, cw: F64, cl_r: F64, pa: NDArray[np.int64],
-              pb: NDArray[np.int64], starts: NDArray[np.int64], order: NDArray[np.int64],
-              threshold: float) -> tuple[float, int, int]:
+             pb: NDArray[np.int64], starts: NDArray[np.int64], order: NDArray[np.int64],
+             threshold: float) -> tuple[float, int, int]:
     """Smallest gap between the spheres of cluster pairs (``pa``, ``pb``); a pair whose
-    bounding spheres are ``threshold`` apart or more counts with that bound."""
+    bounding spheres are ``threshold`` apart or more counts with that bound. Close pairs
+    are opened nearest first, and one whose bound cannot beat the best gap so far is not
+    opened at all (branch and bound)."""
+    count = pa.shape[0]
+    coarse = np.empty(count)
     best, ba, bb = np.inf, -1, -1
-    for p in range(pa.shape[0]):
+    for p in range(count):
         a, b = pa[p], pb[p]
-        d = math.sqrt((cw[a, 0] - cw[b, 0]) ** 2 + (cw[a, 1] - cw[b, 1]) ** 2
-                      + (cw[a, 2] - cw[b, 2]) ** 2) - cl_r[a] - cl_r[b]
-        if d >= threshold:
-            if d < best:
-                best, ba, bb = d, a, b
-            continue
+        coarse[p] = math.sqrt((cw[a, 0] - cw[b, 0]) ** 2 + (cw[a, 1] - cw[b, 1]) ** 2
+                              + (cw[a, 2] - cw[b, 2]) ** 2) - cl_r[a] - cl_r[b]
+        if coarse[p] >= threshold and coarse[p] < best:
+            best, ba, bb = coarse[p], a, b
+    for p in np.argsort(coarse):
+        if coarse[p] >= threshold or coarse[p] >= best:
+            break
+        a, b = pa[p], pb[p]
         for ia in range(starts[a], starts[a + 1]):
             ka = order[ia]
             for ib in range(starts[b], starts[b + 1]):
@@ -77,6 +83,40 @@ def self_min(x: F64, radii: F64, cw: F64, cl_r: F64, pa: NDArray[np.int64],
                 if g < best:
                     best, ba, bb = g, a, b
     return best, ba, bb
+
+
+@jit
+def env_min_clustered(x: F64, radii: F64, cw: F64, cl_r: F64, clusters: NDArray[np.int64],
+                      starts: NDArray[np.int64], order: NDArray[np.int64],
+                      field: NDArray[np.float32], origin: F64, spacing: float, pad: float,
+                      threshold: float) -> tuple[float, int]:
+    """Smallest sphere-to-environment gap: each cluster's bounding sphere first, then the
+    spheres of clusters that could hold a gap below ``threshold`` and below the best so
+    far, nearest first. Returns the gap and the sphere (-1 when none)."""
+    m = clusters.shape[0]
+    one = np.zeros(1, np.int64)
+    scratch = np.empty(1)
+    coarse = np.empty(m)
+    no_radius = np.zeros(cw.shape[0])
+    for k in range(m):
+        one[0] = clusters[k]
+        field_gaps(cw, no_radius, one, field, origin, spacing, pad, scratch, np.inf)
+        coarse[k] = scratch[0] - cl_r[clusters[k]]
+    best, where = np.inf, -1
+    for k in np.argsort(coarse):
+        c = clusters[k]
+        if coarse[k] >= threshold:
+            if coarse[k] < best:
+                best, where = coarse[k], order[starts[c]]
+            break
+        if coarse[k] >= best:
+            break
+        for i in range(starts[c], starts[c + 1]):
+            one[0] = order[i]
+            field_gaps(x, radii, one, field, origin, spacing, pad, scratch, np.inf)
+            if scratch[0] < best:
+                best, where = scratch[0], order[i]
+    return best, where
 
 
 @jit
