@@ -80,6 +80,10 @@ class CommandGenerator:
         self._inp = ruckig.InputParameter(self.dof)
         self._inp.max_acceleration = self.amax.tolist()
         self._inp.max_jerk = self.jmax.tolist()
+        self._inp.target_velocity = [0.0] * self.dof       # every plan ends at rest
+        self._inp.target_acceleration = [0.0] * self.dof
+        self._inp.control_interface = ruckig.ControlInterface.Position
+        self._position_mode = True
         self._plan: Any = ruckig.Trajectory(self.dof)
         self._spare: Any = ruckig.Trajectory(self.dof)
         self._has_plan = False
@@ -272,14 +276,14 @@ class CommandGenerator:
             return
         rk = self._rk
         inp = self._inp
-        inp.control_interface = rk.ControlInterface.Position
+        if not self._position_mode:   # the brake left the input in velocity control
+            inp.control_interface = rk.ControlInterface.Position
+            self._position_mode = True
         inp.synchronization = rk.Synchronization.Time
         inp.current_position = self.p.tolist()
         inp.current_velocity = self.v.tolist()
         inp.current_acceleration = self.a.tolist()
         inp.target_position = self.target.tolist()
-        inp.target_velocity = [0.0] * self.dof
-        inp.target_acceleration = [0.0] * self.dof
         self.replans += 1
         hard = HARD_SHARE * self.cart_limit
         shrink = 1.0
@@ -314,11 +318,10 @@ class CommandGenerator:
         rk = self._rk
         inp = self._inp
         inp.control_interface = rk.ControlInterface.Velocity
+        self._position_mode = False
         inp.current_position = self.p.tolist()
         inp.current_velocity = self.v.tolist()
         inp.current_acceleration = self.a.tolist()
-        inp.target_velocity = [0.0] * self.dof
-        inp.target_acceleration = [0.0] * self.dof
         inp.max_velocity = np.maximum(self.vmax, np.abs(self.v)).tolist()
         for sync in (rk.Synchronization.Time, rk.Synchronization.No):
             inp.synchronization = sync
