@@ -382,6 +382,9 @@ def simulate(
     latency_ms: Annotated[float | None, typer.Option(
         help="Tracking latency: frame t shows the hand at t − latency, ms. "
              "[default: 40]")] = None,
+    time_jitter_ms: Annotated[float | None, typer.Option(
+        help="Frame time stamps move by up to ± this much (uniform), ms. "
+             "[default: 0]")] = None,
     dropout_rate_per_min: Annotated[float | None, typer.Option(
         help="Short dropouts per minute (away from the robot). [default: 2]")] = None,
     dropout_short_s: Annotated[str | None, typer.Option(
@@ -431,6 +434,7 @@ def simulate(
         "zone_clearance_m": zone_clearance_m, "approach": approach,
         "hand_noise_m": hand_noise_m, "hand_jitter_m": hand_jitter_m,
         "hand_noise_tau_s": hand_noise_tau_s, "latency_ms": latency_ms,
+        "time_jitter_ms": time_jitter_ms,
         "dropout_rate_per_min": dropout_rate_per_min,
         "long_dropout_rate_per_min": long_dropout_rate_per_min,
         "near_robot_factor": near_robot_factor, "dark_surface_factor": dark_surface_factor,

@@ -76,6 +76,7 @@ class SimulateConfig:
     hand_jitter_m: float = 0.002      # m; frame-to-frame jitter, per axis std
     hand_noise_tau_s: float = 0.8     # s; correlation time of the slow error
     latency_ms: float = 40.0          # ms; recorded hand lags the true hand by this much
+    time_jitter_ms: float = 0.0       # ms; frame time stamps move by up to ± this much
     dropout_rate_per_min: float = 2.0  # short dropouts per minute, far from the robot
     dropout_short_s: tuple[float, float] = (0.05, 0.25)  # s; range of short dropouts
     long_dropout_rate_per_min: float = 0.3  # long dropouts per minute
@@ -118,6 +119,8 @@ class SimulateConfig:
             (self.hand_noise_m >= 0 and self.hand_jitter_m >= 0, "hand noise must be >= 0"),
             (self.hand_noise_tau_s > 0, "hand_noise_tau_s must be > 0"),
             (self.latency_ms >= 0, "latency_ms must be >= 0"),
+            (0 <= self.time_jitter_ms < 450.0 / max(self.hand_rate_hz, 1e-9),
+             "time_jitter_ms must be >= 0 and under 45 % of a frame period"),
             (self.dropout_rate_per_min >= 0 and self.long_dropout_rate_per_min >= 0,
              "dropout rates must be >= 0"),
             (0 < self.dropout_short_s[0] <= self.dropout_short_s[1],

@@ -365,10 +365,17 @@ class Drift:
 
 
 # ---- the recorded chunk -------------------------------------------------------------------
-def frame_times_ns(duration_s: float, rate_hz: float) -> NDArray[np.int64]:
-    """Frame time stamps (N,) int64 ns from 0, at ``rate_hz``, spanning ``duration_s``."""
+def frame_times_ns(duration_s: float, rate_hz: float, jitter_ms: float = 0.0,
+                   rng: np.random.Generator | None = None) -> NDArray[np.int64]:
+    """Frame time stamps (N,) int64 ns from 0, at ``rate_hz``, spanning ``duration_s``;
+    every stamp after the first moved by up to ±``jitter_ms`` (uniform), as a headset's
+    clock delivers them."""
     n = int(np.floor(duration_s * rate_hz)) + 1
-    out: NDArray[np.int64] = np.rint(np.arange(n) * (1e9 / rate_hz)).astype(np.int64)
+    t = np.arange(n) * (1e9 / rate_hz)
+    if jitter_ms > 0 and rng is not None and n > 1:
+        t[1:] += rng.uniform(-jitter_ms, jitter_ms, n - 1) * 1e6
+        t[-1] = min(t[-1], duration_s * 1e9)
+    out: NDArray[np.int64] = np.rint(t).astype(np.int64)
     return out
 
 

@@ -122,7 +122,8 @@ def simulate(cfg: SimulateConfig, out: Path | str, *, overwrite: bool = False,
     plan = plan_motion(cfg, robot, scan.cell, script, scan.joints, ctrl)
     faults = make_faults(cfg, plan, rng_for(cfg, 4))
     drift = Drift.make(cfg, rng_for(cfg, 5))
-    t_ns = frame_times_ns(script.duration_s, cfg.hand_rate_hz)
+    t_ns = frame_times_ns(script.duration_s, cfg.hand_rate_hz, cfg.time_jitter_ms,
+                          rng_for(cfg, 8))
     n = len(t_ns)
 
     out.parent.mkdir(parents=True, exist_ok=True)

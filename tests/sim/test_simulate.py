@@ -235,3 +235,13 @@ def test_config_file_section_and_options_combine(tmp_path: Path) -> None:
     bad.write_text("[simulate]\nspeed = 3\n")
     result = runner.invoke(app, ["simulate", str(tmp_path / "t"), "--config", str(bad)])
     assert result.exit_code == 1 and "speed" in result.output
+
+
+def test_time_stamps_jitter_but_keep_increasing(tmp_path: Path) -> None:
+    out = simulate(SimulateConfig(time_jitter_ms=5.0, seed_rng=3), tmp_path / "j")
+    t = load_session(out).hands.t_ns
+    dt = np.diff(t) / 1e6
+    assert (dt > 0).all()
+    assert dt.min() < 33.3 - 5.0 and dt.max() > 33.3 + 5.0 and dt.max() < 33.4 + 10.0
+    offsets = t[1:] / 1e6 - np.arange(1, len(t)) * 1000.0 / 30.0
+    assert np.abs(offsets).max() <= 5.0 + 1e-3
