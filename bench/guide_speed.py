@@ -52,10 +52,12 @@ def main() -> None:
         batch = s.run(hands.t_ns, hands.position, hands.flags)
         solver_s.append(time.perf_counter() - t0)
     e2e_s = []
+    e2e_cpu = []
     for _ in range(3):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = run_offline(robot, np.eye(4), cfg, hands, q0)
         e2e_s.append(time.perf_counter() - t0)
+        e2e_cpu.append(time.process_time() - c0)
     ref_n = 2400
     t0 = time.perf_counter()
     ref = reference(robot, s.zones, cfg, q0, hands, ref_n)
@@ -67,6 +69,8 @@ def main() -> None:
         "solver_frames_per_s": n / float(np.median(solver_s)),
         "end_to_end_frames_per_s": n / float(np.median(e2e_s)),
         "end_to_end_s": float(np.median(e2e_s)),
+        "end_to_end_cpu_s": float(np.median(e2e_cpu)),
+        "end_to_end_frames_per_cpu_s": n / float(np.median(e2e_cpu)),
         "reference_frames_per_s": ref_n / ref_s,
         "reference_max_target_difference_rad": agree,
         "replans": res.replans,
