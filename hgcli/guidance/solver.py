@@ -425,7 +425,12 @@ class GuidanceSolver:
     def _ee_frame(self, i: int, t: I64, pos: F32, flg: U8, orientation: ArrayLike | None,
                   gains: F64, target: F64, link: NDArray[np.int16], st: NDArray[np.int8],
                   grasp: F64) -> list[tuple[int, Event]]:
-        assert self.ee is not None, "mode ee/auto needs an end-effector hook"
+        if self.ee is None:
+            from hgcli.errors import GuidanceError
+
+            raise GuidanceError(f"[guide] mode {self.cfg.mode!r} needs the end-effector drag "
+                                "hook, and this solver has none",
+                                hint="use guide_session, or set GuidanceSolver.ee")
         h = int(self._gs[G_EE]) - 1
         ori = None if orientation is None else np.asarray(orientation, np.float32)[i, h]
         req = EeRequest(
