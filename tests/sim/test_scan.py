@@ -149,3 +149,19 @@ def test_extras_the_model_lacks_are_in_the_scan(kr5: RobotModel, extras: bool) -
     tip = tool0[:3, :3] @ np.array([0.0, 0.0, 0.12]) + tool0[:3, 3]
     d = _distance_to_mesh(tip[None], scan.mesh.vertices, scan.mesh.faces)[0]
     assert (d < 0.04) == extras
+
+
+def test_with_occlusion_the_seen_robot_surface_stays_within_noise(kr5: RobotModel) -> None:
+    cfg = SimulateConfig(voxel_m=0.015, vertex_noise_m=0.003, outlier_fraction=0.0,
+                         walls=False, clutter=0, table=False, seed_rng=7)
+    scan = make_scan(cfg, robot=kr5)
+    pts, _, _ = sample_surface(kr5, scan.joints, 4000, base2world=scan.robot_base2world,
+                               seed=3, drop_down_facing=True)
+    robot_faces = scan.mesh.faces[scan.face_labels == ROBOT]
+    d = _distance_to_mesh(pts, scan.mesh.vertices, robot_faces)
+    hole = d > 0.03
+    # Some of the robot was never seen from the scan path (its back, under the arm) ...
+    assert 0.03 < hole.mean() < 0.6
+    # ... and what was seen is where the robot truly is.
+    assert np.median(d[~hole]) < 0.004
+    assert np.quantile(d[~hole], 0.8) < 0.008
