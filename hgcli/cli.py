@@ -285,127 +285,127 @@ def ingest(
 def simulate(
     out: Annotated[Path, typer.Argument(help="Session directory to write.", show_default=False)],
     robot: Annotated[str | None, typer.Option(
-        help="Built-in robot name or URDF path. [default: kr5_arc]")] = None,
+        help="Built-in robot name or URDF path. (default: kr5_arc)")] = None,
     scenario: Annotated[str | None, typer.Option(
         help="Built-in scenario: push-a1, push-a3-forearm, drag-tool, two-hands, dropouts, "
-             "stress. [default: push-a1]")] = None,
+             "stress. (default: push-a1)")] = None,
     script: Annotated[Path | None, typer.Option(
         help="TOML gesture script (docs/simulate.md); replaces --scenario.")] = None,
     duration_s: Annotated[float | None, typer.Option(
-        help="Recording length, s (0 = the scenario's own). [default: 0]")] = None,
+        help="Recording length, s (0 = the scenario's own). (default: 0)")] = None,
     seed_rng: Annotated[int | None, typer.Option(
-        help="Seed of every random draw (same seed, same bytes). [default: 0]")] = None,
+        help="Seed of every random draw (same seed, same bytes). (default: 0)")] = None,
     base_pose: Annotated[str | None, typer.Option(
-        help="True robot base pose 'x,y,z,yaw': m, m, m, deg. [default: 0,0,0,0]")] = None,
+        help="True robot base pose 'x,y,z,yaw': m, m, m, deg. (default: 0,0,0,0)")] = None,
     joints_deg: Annotated[str | None, typer.Option(
         help="Joint state at seed time, comma-separated, deg (m for prismatic). "
-             "[default: KUKA home 0,-90,90,0,0,0]")] = None,
+             "(default: KUKA home 0,-90,90,0,0,0)")] = None,
     seed_error: Annotated[str | None, typer.Option(
         help="Seed hologram error 'metres,degrees': offset in a random horizontal "
-             "direction, m, and yaw, deg. [default: 0.05,10]")] = None,
+             "direction, m, and yaw, deg. (default: 0.05,10)")] = None,
     table: Annotated[bool | None, typer.Option(
-        "--table/--no-table", help="A table beside the robot. [default: on]")] = None,
+        "--table/--no-table", help="A table beside the robot. (default: on)")] = None,
     table_distance_m: Annotated[float | None, typer.Option(
-        help="Gap between robot and table edge, m. [default: 0.3]")] = None,
+        help="Gap between robot and table edge, m. (default: 0.3)")] = None,
     table_size: Annotated[str | None, typer.Option(
-        help="Table 'length,depth,height', m. [default: 1.2,0.7,0.75]")] = None,
+        help="Table 'length,depth,height', m. (default: 1.2,0.7,0.75)")] = None,
     walls: Annotated[bool | None, typer.Option(
         "--walls/--no-walls", help="Two walls behind and right of the robot. "
-             "[default: on]")] = None,
+             "(default: on)")] = None,
     wall_distance_m: Annotated[float | None, typer.Option(
-        help="Distance from the robot base to each wall, m. [default: 1.6]")] = None,
+        help="Distance from the robot base to each wall, m. (default: 1.6)")] = None,
     clutter: Annotated[int | None, typer.Option(
-        help="Count of boxes on the floor and the table (count). [default: 3]")] = None,
+        help="Count of boxes on the floor and the table (count). (default: 3)")] = None,
     tool: Annotated[bool | None, typer.Option(
         "--tool/--no-tool", help="A welding torch on the flange that the robot model "
-             "lacks. [default: on]")] = None,
+             "lacks. (default: on)")] = None,
     cables: Annotated[bool | None, typer.Option(
         "--cables/--no-cables", help="A cable bundle along the arm that the model lacks. "
-             "[default: on]")] = None,
+             "(default: on)")] = None,
     density: Annotated[str | None, typer.Option(
         help="Spatial mesh density: big (1,240,000 triangles/m³, 256,000 samples), small "
-             "(1,000 triangles/m³, 16,000 samples) or custom. [default: small]")] = None,
+             "(1,000 triangles/m³, 16,000 samples) or custom. (default: small)")] = None,
     triangles_per_m3: Annotated[float | None, typer.Option(
         help="Requested triangles per m³ (HoloLens level of detail; 0 = preset). "
-             "[default: 0]")] = None,
+             "(default: 0)")] = None,
     samples: Annotated[int | None, typer.Option(
-        help="Points per mesh for registration, count (0 = preset). [default: 0]")] = None,
+        help="Points per mesh for registration, count (0 = preset). (default: 0)")] = None,
     voxel_m: Annotated[float | None, typer.Option(
-        help="Re-meshing grid spacing, m (0 = from the density). [default: 0]")] = None,
+        help="Re-meshing grid spacing, m (0 = from the density). (default: 0)")] = None,
     min_voxel_m: Annotated[float | None, typer.Option(
-        help="Finest grid a headset resolves, m (clamps big). [default: 0.01]")] = None,
+        help="Finest grid a headset resolves, m (clamps big). (default: 0.01)")] = None,
     region_margin_m: Annotated[float | None, typer.Option(
-        help="Meshed space beyond the robot's reach, m. [default: 0.6]")] = None,
+        help="Meshed space beyond the robot's reach, m. (default: 0.6)")] = None,
     vertex_noise_m: Annotated[float | None, typer.Option(
-        help="Vertex noise, standard deviation per axis, m. [default: 0.004]")] = None,
+        help="Vertex noise, standard deviation per axis, m. (default: 0.004)")] = None,
     outlier_fraction: Annotated[float | None, typer.Option(
         help="Floating outlier triangles, fraction of the triangle count (0–0.5). "
-             "[default: 0.01]")] = None,
+             "(default: 0.01)")] = None,
     occlusion: Annotated[bool | None, typer.Option(
         "--occlusion/--no-occlusion", help="Holes where no scan viewpoint saw the "
-             "surface. [default: on]")] = None,
+             "surface. (default: on)")] = None,
     scan_viewpoints: Annotated[int | None, typer.Option(
-        help="Head positions the cell was scanned from, count. [default: 12]")] = None,
+        help="Head positions the cell was scanned from, count. (default: 12)")] = None,
     scan_radius_m: Annotated[float | None, typer.Option(
-        help="Distance of the scan path from the robot base, m. [default: 2.0]")] = None,
+        help="Distance of the scan path from the robot base, m. (default: 2.0)")] = None,
     scan_arc_deg: Annotated[float | None, typer.Option(
-        help="Arc of the scan path around the robot's front, deg. [default: 220]")] = None,
+        help="Arc of the scan path around the robot's front, deg. (default: 220)")] = None,
     head_height_m: Annotated[float | None, typer.Option(
-        help="Headset height above the floor, m. [default: 1.65]")] = None,
+        help="Headset height above the floor, m. (default: 1.65)")] = None,
     depth_range_m: Annotated[float | None, typer.Option(
-        help="Farthest surface the depth camera meshes, m. [default: 3.5]")] = None,
+        help="Farthest surface the depth camera meshes, m. (default: 3.5)")] = None,
     hand_rate_hz: Annotated[float | None, typer.Option(
-        help="Hand and head tracking rate, Hz (30 or 60). [default: 30]")] = None,
+        help="Hand and head tracking rate, Hz (30 or 60). (default: 30)")] = None,
     hands: Annotated[int | None, typer.Option(
         help="Tracked hands, count: 1 (right) or 2 (0 = the scenario's own). "
-             "[default: 0]")] = None,
+             "(default: 0)")] = None,
     control_point: Annotated[str | None, typer.Option(
         help="Hand point placed on the grasped surface: palm, index_tip or pinch. "
-             "[default: palm]")] = None,
+             "(default: palm)")] = None,
     pinch: Annotated[bool | None, typer.Option(
         "--pinch/--no-pinch", help="Pinch (thumb and index tips together) while in "
-             "contact. [default: off]")] = None,
+             "contact. (default: off)")] = None,
     grasp_offset_m: Annotated[float | None, typer.Option(
-        help="Control point's distance off the link surface, m. [default: 0.02]")] = None,
+        help="Control point's distance off the link surface, m. (default: 0.02)")] = None,
     zone_clearance_m: Annotated[float | None, typer.Option(
         help="Grasp at least this far outside the convex hulls of links farther out, m "
-             "(so 'most distal link wins' picks the grasped one). [default: 0.07]")] = None,
+             "(so 'most distal link wins' picks the grasped one). (default: 0.07)")] = None,
     approach: Annotated[str | None, typer.Option(
         help="How the hand meets the link: side (surface across the motion, the approach "
-             "moves no joint) or push (palm against the motion). [default: side]")] = None,
+             "moves no joint) or push (palm against the motion). (default: side)")] = None,
     hand_noise_m: Annotated[float | None, typer.Option(
-        help="Slow hand-tracking error (drift), std per axis, m. [default: 0.005]")] = None,
+        help="Slow hand-tracking error (drift), std per axis, m. (default: 0.005)")] = None,
     hand_jitter_m: Annotated[float | None, typer.Option(
-        help="Frame-to-frame joint jitter, std per axis, m. [default: 0.002]")] = None,
+        help="Frame-to-frame joint jitter, std per axis, m. (default: 0.002)")] = None,
     hand_noise_tau_s: Annotated[float | None, typer.Option(
-        help="Correlation time of the slow error, s. [default: 0.8]")] = None,
+        help="Correlation time of the slow error, s. (default: 0.8)")] = None,
     latency_ms: Annotated[float | None, typer.Option(
         help="Tracking latency: frame t shows the hand at t − latency, ms. "
-             "[default: 40]")] = None,
+             "(default: 40)")] = None,
     time_jitter_ms: Annotated[float | None, typer.Option(
         help="Frame time stamps move by up to ± this much (uniform), ms. "
-             "[default: 0]")] = None,
+             "(default: 0)")] = None,
     dropout_rate_per_min: Annotated[float | None, typer.Option(
-        help="Short dropouts per minute (away from the robot). [default: 2]")] = None,
+        help="Short dropouts per minute (away from the robot). (default: 2)")] = None,
     dropout_short_s: Annotated[str | None, typer.Option(
-        help="Short dropout length range 'min,max', s. [default: 0.05,0.25]")] = None,
+        help="Short dropout length range 'min,max', s. (default: 0.05,0.25)")] = None,
     long_dropout_rate_per_min: Annotated[float | None, typer.Option(
-        help="Long dropouts per minute. [default: 0.3]")] = None,
+        help="Long dropouts per minute. (default: 0.3)")] = None,
     dropout_long_s: Annotated[str | None, typer.Option(
-        help="Long dropout length range 'min,max', s. [default: 0.5,2]")] = None,
+        help="Long dropout length range 'min,max', s. (default: 0.5,2)")] = None,
     near_robot_factor: Annotated[float | None, typer.Option(
         help="Dropout rate factor while a hand touches the robot (ratio). "
-             "[default: 3]")] = None,
+             "(default: 3)")] = None,
     dark_surface_factor: Annotated[float | None, typer.Option(
         help="Further dropout factor on dark links: base, flange, tool (ratio). "
-             "[default: 3]")] = None,
+             "(default: 3)")] = None,
     glitch_rate_per_min: Annotated[float | None, typer.Option(
-        help="Glitch frames (the hand jumps) per minute. [default: 1]")] = None,
+        help="Glitch frames (the hand jumps) per minute. (default: 1)")] = None,
     glitch_size_m: Annotated[float | None, typer.Option(
-        help="Typical glitch jump, m. [default: 0.15]")] = None,
+        help="Typical glitch jump, m. (default: 0.15)")] = None,
     invalid_joint_fraction: Annotated[float | None, typer.Option(
         help="Share of single joints flagged invalid in tracked frames (fraction). "
-             "[default: 0.002]")] = None,
+             "(default: 0.002)")] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace OUT if it exists.")] = False,
     config: ConfigOpt = None,
     json_out: JsonOpt = False,
@@ -416,7 +416,7 @@ def simulate(
     a torch and cables the model lacks), OpenXR hands doing the scenario's gestures with
     noise, latency, dropouts and glitches, and ground_truth.toml with the true base
     pose, contacts, dropouts, joint trajectory and target path. Every parameter is also
-    a key of the [simulate] config section.
+    a key of the 'simulate' section of a --config file.
     """
     given: dict[str, Any] = {
         "robot": robot, "scenario": scenario, "script": str(script) if script else None,

@@ -69,6 +69,9 @@ def test_help_documents_every_parameter_with_units() -> None:
         start = text.index(opt)
         chunk = text[start:start + 260]
         assert units.search(chunk), f"{opt}: no unit in {chunk!r}"
+        if f.name != "script":
+            assert "(default:" in chunk, f"{opt}: no default shown"
+    assert text.count("(default:") >= len(dataclasses.fields(SimulateConfig)) - 1
 
 
 def test_cli_writes_a_session_with_its_command(tmp_path: Path) -> None:
