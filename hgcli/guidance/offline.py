@@ -95,13 +95,16 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
     current_gain = float(cfg.gain)
     ignore_until = -1           # frames before this index are ignored (braking)
     brake_pending = False
+    times: list[int] = t_f.tolist()
+    statuses: list[int] = batch.status.tolist()
+    gains_f: list[float] = batch.gain.tolist()
     while k < capacity:
         now = t0 + k * cycle
-        while f < count and int(t_f[f]) <= now:
+        while f < count and times[f] <= now:
             if f >= ignore_until:
-                dog.feed(int(t_f[f]), int(batch.status[f]))
+                dog.feed(times[f], statuses[f])
                 gen.set_target(batch.target[f])
-                current_gain = float(batch.gain[f])
+                current_gain = gains_f[f]
             f += 1
         if dog.expired(now):
             duration = gen.brake()
@@ -115,12 +118,13 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
                     batch = _splice(batch, solver.run(t_f[f:], hands.position[f:],
                                                       hands.flags[f:],
                                                       hands.orientation[f:]), f)
+                    statuses, gains_f = batch.status.tolist(), batch.gain.tolist()
         if f >= count and not gen.moving and not brake_pending and not dog.armed:
             break
         # Cycles until the next thing to decide: a frame arrives or the watchdog's deadline.
         stop_k = capacity
         if f < count:
-            stop_k = -(-(int(t_f[f]) - t0) // cycle)
+            stop_k = -(-(times[f] - t0) // cycle)
         if dog.armed:
             stop_k = min(stop_k, (dog.last_ok_ns + dog.timeout_ns - t0) // cycle + 1)
         if speed_scaler is not None or brake_pending:
@@ -135,12 +139,13 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
             brake_pending = False
             solver.reset(gen.p)
             # Frames up to now arrived while braking: ignore them.
-            while f < count and int(t_f[f]) <= now + cycle:
+            while f < count and times[f] <= now + cycle:
                 f += 1
             ignore_until = f
             if f < count:
                 batch = _splice(batch, solver.run(t_f[f:], hands.position[f:],
                                                   hands.flags[f:], hands.orientation[f:]), f)
+                statuses, gains_f = batch.status.tolist(), batch.gain.tolist()
     t_ns = t0 + np.arange(k, dtype=np.int64) * cycle
     all_events = sorted(batch.events + events, key=lambda e: e.t_ns)
     return OfflineResult(t_ns, pos[:k].copy(), vel[:k].copy(), acc[:k].copy(),

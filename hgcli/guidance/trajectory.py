@@ -123,7 +123,7 @@ class CommandGenerator:
         """A new raw target (n,); clamped into the joint ranges. Ignored while braking."""
         if self.braking:
             return
-        tgt = np.clip(np.asarray(q, dtype=np.float64), self.lower, self.upper)
+        tgt = np.minimum(np.maximum(q, self.lower), self.upper)
         if (tgt != self.target).any():
             self.target = tgt
             self._dirty = True
