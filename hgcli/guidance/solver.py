@@ -30,6 +30,7 @@ from hgcli.guidance.engagement import (
     ENGAGE_TOUCH,
     GATE_GLITCH,
     GATE_INVALID,
+    GATE_RESTART,
     HF_GRASP,
     HF_POINT,
     HF_PREV,
@@ -202,7 +203,8 @@ def run_frames(t_ns: I64, pos: F32, flags: U8, gains: F64, world2base: F64, q: F
                     hi[h, HI_LINK] = -1
                     fault = True
                 continue
-            if g == GATE_GLITCH:
+            if g == GATE_GLITCH or (g == GATE_RESTART and was >= 0):
+                # a restart while engaged only comes from a repeated or backward timestamp
                 _emit(ev, ev_count, i, EV_GLITCH, h, was)
                 if was >= 0:
                     hi[h, HI_LINK] = -1

@@ -141,3 +141,18 @@ def test_gain_provider_and_end_effector_hook(kr5: RobotModel) -> None:
     np.testing.assert_allclose(ee.target[-1, 5], Q0[5] + 0.001 * moving)
     np.testing.assert_array_equal(ee.target[-1, :5], Q0[:5])
     assert sum(e.kind == "ee_step" for e in ee.events) == moving
+
+
+def test_a_repeated_timestamp_releases_instead_of_jumping(kr5: RobotModel) -> None:
+    n = 30
+    q_path = Q0 + np.linspace(0, 1, n)[:, None] * np.radians([0, 0, 5, 0, 0, 0])
+    pts = riding_point(kr5, q_path, "link_3", np.array([0.1, 0.0, 0.05]), np.eye(4))
+    hands = hands_from_points(frame_times(n), pts)
+    solver = GuidanceSolver(kr5, np.eye(4), GuideConfig(), Q0)
+    for i in range(10):
+        solver.step(int(hands.t_ns[i]), hands.position[i], hands.flags[i])
+    before = solver.q.copy()
+    res = solver.step(int(hands.t_ns[9]), hands.position[20], hands.flags[20])
+    assert [e.kind for e in res.events] == ["glitch"]
+    assert res.engaged_link[1] == -1
+    np.testing.assert_array_equal(res.target_q, before)
