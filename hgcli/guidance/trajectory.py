@@ -291,7 +291,7 @@ class CommandGenerator:
             inp.max_velocity = self._velocity_limits(shrink).tolist()
             try:
                 result = self._otg.calculate(inp, self._spare)
-            except (RuntimeError, rk.RuckigError):
+            except (RuntimeError, ValueError, rk.RuckigError):  # unknown result codes too
                 result = rk.Result.Error
             if result != rk.Result.Working:
                 # ruckig's time synchronisation can fail numerically: plan each joint alone
@@ -327,7 +327,7 @@ class CommandGenerator:
             inp.synchronization = sync
             try:
                 result = self._otg.calculate(inp, self._spare)
-            except (RuntimeError, rk.RuckigError):
+            except (RuntimeError, ValueError, rk.RuckigError):  # unknown result codes too
                 continue
             if (result == rk.Result.Working and self._inside(self._spare)
                     and self._window_speed(self._spare) <= self.cart_limit):
