@@ -176,8 +176,13 @@ class ColumnPacker:
         out = np.empty((m, self.size), np.uint8)
         out[:] = self.base
         for slot, col in zip(self.slots, columns, strict=True):
-            values = np.ascontiguousarray(np.asarray(col).reshape(m, slot.count),
-                                          dtype=slot.dtype)
+            raw = np.asarray(col).reshape(m, slot.count)
+            if slot.dtype.kind in "iu" and raw.size:
+                info = np.iinfo(slot.dtype)
+                if raw.min() < info.min or raw.max() > info.max:
+                    raise ExportError(f"columnar field {_where(slot.path)}: a value does not "
+                                      f"fit in {slot.dtype.name} ({raw.min()} … {raw.max()})")
+            values = np.ascontiguousarray(raw, dtype=slot.dtype)
             out[:, slot.offset:slot.offset + slot.count * slot.dtype.itemsize] = (
                 values.view(np.uint8).reshape(m, -1))
         return out

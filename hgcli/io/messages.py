@@ -141,8 +141,8 @@ class MessageFactory:
         return []
 
     def stamp(self, t_ns: int) -> Any:
-        sec, nsec = divmod(int(t_ns), 1_000_000_000)
-        return self.default("builtin_interfaces/msg/Time", sec=sec, nanosec=nsec)
+        sec, nsec = _sec_nsec(np.array([t_ns], np.int64))
+        return self.default("builtin_interfaces/msg/Time", sec=int(sec[0]), nanosec=int(nsec[0]))
 
     def header(self, t_ns: int, frame_id: str = "") -> Any:
         return self.default("std_msgs/msg/Header", stamp=self.stamp(t_ns), frame_id=frame_id)
@@ -199,6 +199,9 @@ def _sec_nsec(t_ns: I64) -> tuple[I64, I64]:
         raise ExportError("a message time is before 1970 (negative)",
                           hint="pass a later --start-time")
     sec, nsec = np.divmod(t_ns.astype(np.int64), 1_000_000_000)
+    if sec.size and int(sec.max()) > 2**31 - 1:
+        raise ExportError("a message time is after 2038-01-19 03:14:07 UTC, beyond ROS "
+                          "time's 32-bit seconds", hint="pass an earlier --start-time")
     return sec, nsec
 
 

@@ -8,8 +8,11 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hgcli.errors import ExportError, HgcliError
+from hgcli.frames import matrix_to_quat_xyzw
 from hgcli.io import messages as msgs_mod
 from hgcli.io.export import check_trajectory, export_session, parse_start_time
 from hgcli.robot import load_robot
@@ -373,3 +376,57 @@ def test_export_parallel_writes_every_format(tmp_path: Path) -> None:
                                                                  "s_rosbag2"]
     msgs, _ = read_rosbags(tmp_path / "o" / "s.bag")
     assert len(msgs["/joint_states"]) == len(load_trajectory(d).t_ns)
+
+
+@settings(max_examples=25, deadline=None)
+@given(ros=st.sampled_from([1, 2]), n=st.integers(1, 9), m=st.integers(1, 6),
+       seed=st.integers(0, 2**32 - 1), frame=st.text(max_size=7))
+def test_columnar_is_the_typestore_property(ros: int, n: int, m: int, seed: int,
+                                            frame: str) -> None:
+    """Any joint count, any values and stamps, any frame name: each column-wise message is
+    byte for byte what the typestore writes for it (property)."""
+    f = msgs_mod.MessageFactory(ros)  # type: ignore[arg-type]
+    rng = np.random.default_rng(seed)
+    t = np.sort(rng.integers(0, 2**31 * 1_000_000_000, m))  # ROS time: 32-bit seconds
+    names = [f"j{i}" for i in range(n)]
+    pos, vel = rng.normal(size=(m, n)) * 1e3, rng.normal(size=(m, n))
+    stream = msgs_mod.joint_states(f, names, t, pos, vel)
+    frames = np.tile(np.eye(4), (m, 2, 1, 1))
+    frames[..., :3, 3] = rng.normal(size=(m, 2, 3))
+    tf = msgs_mod.moving_tf(f, [(frame, "a"), ("a", frame + "b")], t, frames)
+    quat = matrix_to_quat_xyzw(frames[..., :3, :3])
+    for i in range(m):
+        sec, nsec = divmod(int(t[i]), 1_000_000_000)
+        stamp = f.default("builtin_interfaces/msg/Time", sec=sec, nanosec=nsec)
+        header = f.default("std_msgs/msg/Header", stamp=stamp)
+        if ros == 1:
+            header = f.ts.types["std_msgs/msg/Header"](seq=i, stamp=stamp, frame_id="")
+        js = f.default("sensor_msgs/msg/JointState", header=header, name=names,
+                       position=pos[i], velocity=vel[i])
+        assert stream.payloads[i] == f.serialize(js)
+        transforms = []
+        for k, (parent, child) in enumerate([(frame, "a"), ("a", frame + "b")]):
+            x, y, z = frames[i, k, :3, 3]
+            qx, qy, qz, qw = quat[i, k]
+            transforms.append(f.default(
+                "geometry_msgs/msg/TransformStamped",
+                header=f.default("std_msgs/msg/Header", stamp=stamp, frame_id=parent),
+                child_frame_id=child,
+                transform=f.default(
+                    "geometry_msgs/msg/Transform",
+                    translation=f.default("geometry_msgs/msg/Vector3", x=x, y=y, z=z),
+                    rotation=f.default("geometry_msgs/msg/Quaternion", x=qx, y=qy, z=qz,
+                                       w=qw))))
+        msg = f.default("tf2_msgs/msg/TFMessage", transforms=transforms)
+        assert tf.payloads[i] == f.serialize(msg)
+
+
+def test_times_beyond_ros_time_are_refused(tmp_path: Path) -> None:
+    d = make_session(tmp_path)
+    with pytest.raises(ExportError, match="2038"):
+        export_session(d, ["rosbag1"], start_ns=2**31 * 1_000_000_000)
+    assert _leftovers_none(d)
+
+
+def _leftovers_none(d: Path) -> bool:
+    return not (d / "exports").exists() or not any((d / "exports").iterdir())
