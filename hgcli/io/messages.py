@@ -205,7 +205,7 @@ def _sec_nsec(t_ns: I64) -> tuple[I64, I64]:
     return sec, nsec
 
 
-def _stream(f: MessageFactory, topic: str, t_ns: I64, rows: NDArray[np.uint8], msgtype: str,
+def _stream(topic: str, t_ns: I64, rows: NDArray[np.uint8], msgtype: str,
             latched: bool = False) -> Stream:
     return Stream(topic, msgtype, latched, np.asarray(t_ns, np.int64), rows_to_bytes(rows))
 
@@ -234,14 +234,14 @@ def joint_states(f: MessageFactory, names: Sequence[str], t_ns: I64, position: F
         paths.append(("header", "seq"))
         cols.append(np.arange(len(t_ns)))
     rows = f.packer(tpl, paths).pack(cols)
-    return _stream(f, JOINT_STATES, t_ns, rows, "sensor_msgs/msg/JointState")
+    return _stream(JOINT_STATES, t_ns, rows, "sensor_msgs/msg/JointState")
 
 
 def forward_commands(f: MessageFactory, t_ns: I64, position: F64) -> Stream:
     """std_msgs/Float64MultiArray per sample: the forward_position_controller's input."""
     tpl = f.default("std_msgs/msg/Float64MultiArray", data=np.zeros(position.shape[1]))
     rows = f.packer(tpl, [("data",)]).pack([position])
-    return _stream(f, FORWARD_COMMANDS, t_ns, rows, "std_msgs/msg/Float64MultiArray")
+    return _stream(FORWARD_COMMANDS, t_ns, rows, "std_msgs/msg/Float64MultiArray")
 
 
 def trajectory_commands(f: MessageFactory, topic: str, names: Sequence[str], t_ns: I64,
@@ -320,7 +320,7 @@ def moving_tf(f: MessageFactory, pairs: Sequence[tuple[str, str]], t_ns: I64,
                   ("transforms", k, "transform", "rotation")]
         cols += [sec, nsec, child2parent[:, k, :3, 3], quat[:, k]]
     rows = f.packer(tpl, paths).pack(cols)
-    return _stream(f, TF, t_ns, rows, "tf2_msgs/msg/TFMessage")
+    return _stream(TF, t_ns, rows, "tf2_msgs/msg/TFMessage")
 
 
 def static_tf(f: MessageFactory, transforms: Sequence[tuple[str, str, F64]],
@@ -397,7 +397,7 @@ def hand_markers(f: MessageFactory, t_ns: I64, positions: F64, tracked: NDArray[
         cols += [pos[:, hand], pos[:, hand][:, BONE_INDEX.reshape(-1)],
                  np.nan_to_num(control_points[:, hand], nan=0.0)]
     rows = f.packer(tpl, paths).pack(cols)
-    return _stream(f, HAND_MARKERS, t_ns, rows, "visualization_msgs/msg/MarkerArray")
+    return _stream(HAND_MARKERS, t_ns, rows, "visualization_msgs/msg/MarkerArray")
 
 
 def build_streams(scene: ExportScene, ros_version: RosVersion, target: Target) -> list[Stream]:

@@ -63,7 +63,7 @@ def _since(t_ns: I64, t0: int) -> I64:
     return out
 
 
-def blueprint(joint_names: tuple[str, ...]) -> Any:
+def blueprint() -> Any:
     """The 3D scene on the left; joint angles, velocities and the event log on the right."""
     import rerun.blueprint as rrb
 
@@ -378,7 +378,7 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
         timings["hands"] = time.perf_counter() - step
         return log.rows
 
-    bp = blueprint(model.joint_names)
+    bp = blueprint()
     size = 0
     try:
         if save is not None:
