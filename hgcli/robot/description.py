@@ -122,7 +122,8 @@ def _origin(value: Any) -> F64:
 
 
 def _geometries(
-    elements: Sequence[Any], urdf_dir: Path, roots: Sequence[Path], link: str
+    elements: Sequence[Any], urdf_dir: Path, roots: Sequence[Path], link: str,
+    named_colors: dict[str, tuple[float, ...]] | None = None,
 ) -> tuple[Geometry, ...]:
     out: list[Geometry] = []
     for element in elements:
@@ -132,6 +133,9 @@ def _geometries(
         material = getattr(element, "material", None)
         if material is not None and material.color is not None:
             rgba = tuple(float(v) for v in material.color.rgba)
+        elif material is not None and material.name in (named_colors or {}):
+            # A visual may name a material whose colour is defined once at the robot level.
+            rgba = (named_colors or {})[material.name]
         if geom is None:
             raise RobotError(f"link {link!r} has a visual or collision with no geometry")
         if geom.mesh is not None:
@@ -309,7 +313,10 @@ def _load_cached(path: Path, package_paths: tuple[Path, ...], _env: str, tip_lin
         link_offset[name] = link_offset[cur] @ offset
 
     urdf_dir = path.parent
-    visuals = {n: _geometries(lk.visuals, urdf_dir, roots, n) for n, lk in links.items()}
+    named_colors = {m.name: tuple(float(v) for v in m.color.rgba)
+                    for m in robot.materials if m.name and m.color is not None}
+    visuals = {n: _geometries(lk.visuals, urdf_dir, roots, n, named_colors)
+               for n, lk in links.items()}
     collisions = {n: _geometries(lk.collisions, urdf_dir, roots, n) for n, lk in links.items()}
     return RobotModel(
         name=str(robot.name),

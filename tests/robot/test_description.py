@@ -138,3 +138,10 @@ def test_default_tip_is_end_of_longest_chain(tmp_path: Path) -> None:
     np.testing.assert_allclose(robot.link_pose([0.5, 0, 0], "cam")[:3, 3],
                                [0.1 * np.cos(0.5), 0.1 * np.sin(0.5), 0.0], atol=1e-12)
     assert load_robot(urdf, tip_link="b1").dof == 2
+
+
+def test_named_materials_defined_at_robot_level_give_colours() -> None:
+    robot = load_robot("kr5_arc")
+    # kr5_arc.urdf defines kuka_orange and kuka_black once and names them in each visual.
+    assert robot.visuals["base_link"][0].rgba == pytest.approx((0.05, 0.05, 0.05, 1.0))
+    assert robot.visuals["link_2"][0].rgba == pytest.approx((0.96, 0.47, 0.0, 1.0))
