@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 
 from hgcli.io.atomic import atomic_path
-from hgcli.io.files import make_readable
 from hgcli.io.messages import MessageFactory, Stream, time_order
 from hgcli.io.qos import offered_qos_yaml
 
@@ -45,6 +44,5 @@ def write_mcap(streams: Sequence[Stream], target: Path | str) -> Path:
             add(channels[w], log_time=t, data=streams[w].payloads[i], publish_time=t,
                 sequence=int(seq[w]))
         writer.finish()
-        make_readable(tmp)
     return target
 

@@ -307,7 +307,6 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
     import rerun as rr
 
     from hgcli.io.atomic import atomic_path
-    from hgcli.io.files import make_readable
     from hgcli.robot import load_robot
     from hgcli.session.artifacts import (
         load_ground_truth,
@@ -395,7 +394,6 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
                 rec.disconnect()
                 size = tmp.stat().st_size
                 _check_rrd(tmp, target)
-                make_readable(tmp)
         else:
             if connect:
                 rec.set_sinks(rr.GrpcSink(connect), default_blueprint=bp)
