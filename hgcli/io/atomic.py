@@ -23,6 +23,10 @@ def _umask() -> int:
 
 
 def _fail(target: Path, err: OSError) -> HgcliError:
+    blocking = next((p for p in target.parents if p.is_file()), None)
+    if blocking is not None:  # mkdir's own words ("File exists") would mislead here
+        return HgcliError(f"cannot write {target}: {blocking} is a file, not a folder",
+                          hint="choose another output path")
     reason = err.strerror or str(err)
     return HgcliError(f"cannot write {target}: {reason}",
                       hint="check that the folder exists, is writable and has free space")

@@ -134,3 +134,14 @@ def test_config_section_names_survive_in_error_lines(tmp_path: Path) -> None:
     assert out.returncode == 1
     assert "error: [guide] has no key 'gian'" in out.stderr and "Traceback" not in out.stderr
     assert ConfigError.exit_code == 1
+
+
+def test_output_under_a_file_names_the_file(tmp_path: Path) -> None:
+    from hgcli.errors import HgcliError
+    from hgcli.io.atomic import write_text
+
+    (tmp_path / "plain").write_text("x")
+    with pytest.raises(HgcliError, match="plain is a file, not a folder"):
+        write_text(tmp_path / "plain" / "sub" / "out.txt", "y")
+    with pytest.raises(HgcliError, match="plain is a file, not a folder"):
+        save_session(tiny_session(), tmp_path / "plain" / "s")
