@@ -240,6 +240,18 @@ def markdown(result: dict[str, Any]) -> str:
             f"{(row['r_err_median_deg'] or 0):.2f} / {(row['r_err_p95_deg'] or 0):.2f} | "
             f"{100 * (row['success_rate'] or 0):.0f} % | {row['confident_wrong']} | "
             f"{tm.get('total', float('nan')):.2f} ({tm.get('cpu_total', float('nan')):.2f}) |")
+    ours, paper_icp = s["ICP-big"], s.get("paper-ICP-big (p2p, 1 stage, 5 cm, MLS)", {})
+    off = s.get("ICP-big, MLS off", {})
+    lines += ["", "Reading it: the paper's RMS metric stays at 4–5 mm (big) and 7–8 mm "
+              "(small) for every good pose, because it measures the headset scan's own "
+              "re-meshing error (4 mm vertex noise, a 1 cm or 4.5 cm grid, holes) as much "
+              "as the pose; the paper's smaller figures came from a different "
+              "scan. The ground-truth columns are what matters: hgcli's seeded ICP is at "
+              f"{_mm(ours['t_err_median_m'])} mm / {ours['r_err_median_deg']:.2f} deg "
+              f"median, the paper's kind of ICP succeeds in "
+              f"{100 * (paper_icp.get('success_rate') or 0):.0f} % (all failures from the "
+              "larger seed errors), and MLS (on by default) halves the error against the "
+              f"same pipeline without it ({_mm(off.get('t_err_median_m'))} mm)."]
     lines += ["", "Success by seed error (seeded methods):", "",
               "| method | <= 5 cm / 10 deg | <= 15 cm / 30 deg | <= 30 cm / 60 deg |",
               "|---|---|---|---|"]
@@ -293,9 +305,22 @@ def write_docs(md: str, path: Path) -> None:
     path.write_text(new)
 
 
+def _rounded(value: Any) -> Any:
+    """Floats to 4 significant digits, recursively: the result file stays small."""
+    if isinstance(value, float):
+        return float(f"{value:.4g}") if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_rounded(v) for v in value]
+    if isinstance(value, np.generic):
+        return _rounded(value.item())
+    return value
+
+
 def write_json(args: argparse.Namespace, result: dict[str, Any]) -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1, default=float))
+    args.out.write_text(json.dumps(_rounded(result), separators=(",", ":")) + "\n")
 
 
 def build_result(args: argparse.Namespace, rows: dict[str, list[dict[str, Any]]],
