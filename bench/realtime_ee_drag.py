@@ -48,10 +48,17 @@ def main() -> None:
             # stop it, by design; the hand moves on, so the tool ends up off the path)
             "no dropouts": {"dropout_rate_per_min": 0.0, "long_dropout_rate_per_min": 0.0,
                             "glitch_rate_per_min": 0.0},
+            # and without the tracking error (5 mm slow drift, 2 mm jitter per axis): the
+            # drag can only follow the hand it is given, so this is the drag's own error
+            # (the 40 ms latency stays, and the lag is reported)
+            "no dropouts, no noise": {"dropout_rate_per_min": 0.0,
+                                      "long_dropout_rate_per_min": 0.0,
+                                      "glitch_rate_per_min": 0.0, "hand_noise_m": 0.0,
+                                      "hand_jitter_m": 0.0, "invalid_joint_fraction": 0.0},
         }
         for (variant, extra), seed in [(v, s) for v in variants.items()
                                        for s in range(args.seeds)]:
-            out = Path(tmp) / f"drag{seed}_{len(extra)}"
+            out = Path(tmp) / f"drag{seed}_{len(extra)}_{len(variant)}"
             simulate(replace(SimulateConfig(), scenario="drag-tool", seed_rng=seed, **extra),
                      out)
             gt = load_ground_truth(out)

@@ -440,14 +440,18 @@ class CollisionChecker:
 class CollisionScaler:
     """The ``speed_scaler`` hook of the command generator: ``(t_ns, q, dq) -> factor``.
 
-    Whether the motion closes in is told by the gap against the last cycle's (one
-    clearance per cycle). ``closing_speed_m_s``: the fastest any gap can shrink (two links each
+    Whether the motion closes in is told by the gap against the last check's. Inside the
+    band the clearance is computed every ``recheck_s`` (12 ms, three cycles at 250 Hz);
+    cycles in between use the worst case since (the last gap minus the closing speed times
+    the time), so the factor is never higher than a check would give.
+    ``closing_speed_m_s``: the fastest any gap can shrink (two links each
     at the Cartesian limit); far from everything the check is skipped until the gap could
     have reached the band. ``events`` collects ``collision_slowdown`` and
     ``collision_stop`` (one per episode); ``min_clearance`` the smallest gap seen.
     """
 
-    def __init__(self, checker: CollisionChecker, *, closing_speed_m_s: float = 0.5) -> None:
+    def __init__(self, checker: CollisionChecker, *, closing_speed_m_s: float = 0.5,
+                 recheck_s: float = 0.012) -> None:
         self.checker = checker
         self.closing = closing_speed_m_s
         self.events: list[Event] = []
@@ -455,15 +459,26 @@ class CollisionScaler:
         self.where = ("", "")
         self.checks = 0
         self._skip_until = -1
+        self.recheck_ns = int(recheck_s * 1e9)
+        self._recheck_ns = -1
+        self._checked_ns = 0
+        self._last_factor = 1.0
         self._previous = np.inf
         self._state: Status = "free"
 
     def __call__(self, t_ns: int, q: F64, dq: F64) -> float:
         if t_ns < self._skip_until:
             return 1.0
-        self.checks += 1
         ch = self.checker
+        if t_ns < self._recheck_ns and self._last_factor > 0.0:
+            # Between checks, the gap can have shrunk at most at the closing speed: use
+            # that worst case (never a higher factor than the truth allows).
+            worst = self._previous - self.closing * (t_ns - self._checked_ns) * 1e-9
+            return min(self._last_factor, ch.factor(worst))
+        self.checks += 1
         now = ch.clearance(q)
+        self._checked_ns = t_ns
+        self._recheck_ns = t_ns + self.recheck_ns
         if now.distance < self.min_clearance:
             self.min_clearance, self.where = now.distance, (now.link, now.other)
         if now.distance >= ch.threshold:
@@ -477,9 +492,11 @@ class CollisionScaler:
         if not np.any(dqa) or now.distance >= previous:
             # At rest, or the gap opened since the last cycle: not closing in.
             self._set(t_ns, "free", now)
+            self._last_factor = 1.0
             return 1.0
         f = ch.factor(now.distance)
         self._set(t_ns, "stop" if f == 0.0 else "slow", now)
+        self._last_factor = f
         return f
 
     def _set(self, t_ns: int, state: Status, cl: Clearance) -> None:

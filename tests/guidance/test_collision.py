@@ -87,7 +87,7 @@ def test_tool_pushed_into_a_table_slows_then_stops_at_the_margin(spheres) -> Non
     table = _plane(table_z, (0.45, 1.5), (-0.5, 0.5))
     cfg = CollisionConfig(margin_m=0.05, slowdown_m=0.10)
     checker = CollisionChecker(KR5, cfg, table, spheres=spheres)
-    scaler = CollisionScaler(checker)
+    scaler = CollisionScaler(checker, recheck_s=0.0)  # check every call: the factor law
     drag = EeDrag(KR5)
     q = HOME.copy()
     p0, r0, _ = drag.pose_jacobian(q)
