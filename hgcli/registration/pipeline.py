@@ -244,8 +244,10 @@ def register_scan(mesh: SpatialMesh, robot: RobotModel, joints: ArrayLike,
         prep = prepare(mesh, robot, joints, seed, cfg, timer)
         best, amb = register_seeded(prep, seed, cfg, timer)
         if method == "auto":
+            # the caller's gates do not send the search elsewhere: only a pose in doubt does
+            ungated = dataclasses.replace(cfg, max_rms_m=None, min_fitness=None)
             with timer.step("score"):
-                q = assess(prep.scene, prep.model, best.pose, robot.link_names, cfg,
+                q = assess(prep.scene, prep.model, best.pose, robot.link_names, ungated,
                            ambiguity=amb, spacing=prep.spacing)
             method = "seeded"
             if not q.verdict["ok"]:
