@@ -109,3 +109,16 @@ def test_nans_in_the_mesh_are_a_clear_error(tmp_path, session) -> None:
     assert result.exit_code == 1
     assert "error:" in result.stderr and "Traceback" not in result.output
     assert "non-finite" in result.stderr
+
+
+def test_config_file_settings_are_used_and_bad_keys_named(tmp_path, session) -> None:
+    cfg = tmp_path / "hgcli.toml"
+    cfg.write_text("[register]\nmls = false\nlevels_m = [0.04, 0.01]\nsamples = 40000\n")
+    result = _run(str(session), "--config", str(cfg))
+    assert result.exit_code == 0, result.output
+    written = load_registration(session).config
+    assert written["mls"] is False and written["levels_m"] == [0.04, 0.01]
+    assert written["samples"] == 40000
+    cfg.write_text("[register]\nicp_speed = 3\n")
+    bad = _run(str(session), "--config", str(cfg))
+    assert bad.exit_code == 1 and "icp_speed" in bad.stderr
