@@ -589,6 +589,10 @@ def guide(
     idle_timeout: Annotated[float, typer.Option(
         "--idle-timeout", help="With --stream: end after this many seconds without a "
                                "line (0: never; end of input ends it).")] = 0.0,
+    priority: Annotated[int, typer.Option(
+        "--priority", help="With --realtime: run under Linux SCHED_FIFO at this priority "
+                           "(1-99, as robot drivers do; needs the right to). 0: normal.")]
+        = 0,
     config: ConfigOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
@@ -600,8 +604,9 @@ def guide(
             raise typer.BadParameter("--base-pose takes x,y,z,yaw (4 numbers)")
     if stream is not None:
         realtime = True
-    if not realtime and (mcap is not None or connect is not None or duration):
-        raise typer.BadParameter("--mcap, --connect and --duration need --realtime")
+    if not realtime and (mcap is not None or connect is not None or duration or priority):
+        raise typer.BadParameter("--mcap, --connect, --duration and --priority need "
+                                 "--realtime")
     for value, name, choices in ((mode, "--mode", ("joint", "ee", "auto")),
                                  (orientation, "--orientation", ("hold", "follow"))):
         if value is not None and value not in choices:
@@ -636,7 +641,7 @@ def guide(
 
             opts = RealtimeOptions(source=stream or "session", speed=speed, mcap=mcap,
                                    connect=connect, duration_s=duration,
-                                   idle_timeout_s=idle_timeout)
+                                   idle_timeout_s=idle_timeout, priority=priority)
             live = run_realtime(session, cfg, opts, base2world=b2w, robot=model)
             path = save_trajectory(session, live.trajectory)
             if json_out:
