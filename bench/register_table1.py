@@ -290,6 +290,23 @@ def markdown(result: dict[str, Any]) -> str:
             lines.append(f"| {name} | {row['trials']} | {100 * (row['success_rate'] or 0):.0f} %"
                          f" | {_mm(row['t_err_median_m'])} | "
                          f"{(row['r_err_median_deg'] or 0):.2f} |")
+    approx = ROOT / "bench" / "results" / "register_approx_model.json"
+    if approx.is_file():
+        a = json.loads(approx.read_text())
+        lines += ["", "An approximate model (`" + a["command"] + "`): the scan is of the "
+                  "built-in robot, the model the same URDF with every mesh scaled by 2 % or 3 % "
+                  "about its link frame (surfaces up to about 1.3 and 2 cm off). The verdict "
+                  "stays ok, the per-link spread (about 1 mm with the right model) flags the "
+                  "mismatch and lowers the confidence:", "",
+                  "| model scale | method | trials | success | t err median (mm) | rot err "
+                  "median (deg) | verdict ok | median confidence | median link spread (mm) |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for row in a["summary"]:
+            lines.append(
+                f"| {row['scale']:.2f} | {row['method']} | {row['trials']} | "
+                f"{100 * row['success_rate']:.0f} % | {_mm(row['t_err_median_m'])} | "
+                f"{row['r_err_median_deg']:.2f} | {100 * row['verdict_ok_rate']:.0f} % | "
+                f"{row['confidence_median']:.2f} | {_mm(row['link_spread_median_m'])} |")
     load = ", ".join(f"{v:.1f}" for v in result["load_average"])
     lines += ["", f"Machine: {result['machine']} (load average at the end {load}: other "
               "jobs shared the 2 cores, so wall times are inflated; CPU seconds are the "

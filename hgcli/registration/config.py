@@ -89,6 +89,7 @@ class RegisterConfig:
     fitness_threshold_m: float = 0.02
     tight_threshold_m: float = 0.006
     max_bias_m: float = 0.005
+    max_link_spread_m: float = 0.008  # per-link offsets this far apart halve the confidence
     max_rms_m: float | None = None
     min_fitness: float | None = None
 
@@ -107,6 +108,7 @@ class RegisterConfig:
             "global_voxel_m": self.global_voxel_m, "plane_distance_m": self.plane_distance_m,
             "cluster_eps_m": self.cluster_eps_m, "fitness_threshold_m": self.fitness_threshold_m,
             "tight_threshold_m": self.tight_threshold_m, "max_bias_m": self.max_bias_m,
+            "max_link_spread_m": self.max_link_spread_m,
             "outlier_std_ratio": self.outlier_std_ratio,
         }
         for key, value in positive.items():

@@ -187,8 +187,20 @@ def judge(metrics: dict[str, float], cfg: RegisterConfig) -> dict[str, Any]:
         else 0.0
     f_amb = float(np.clip((1.0 - amb) / (1.0 - 0.8), 0.0, 1.0))
     f_tight = float(np.clip(metrics["tight_fitness"] / 0.4, 0.0, 1.0))
-    confidence = round(f_fit * f_bias * f_amb * (0.5 + 0.5 * f_tight), 3)
-    return {"ok": not reasons, "confidence": confidence, "reasons": reasons}
+    # links that each want to move differently: the model's shape is not the robot's (or
+    # the joints at seed time are off); the pose is then only as good as the model
+    warnings: list[str] = []
+    spread = metrics.get("link_spread_m", float("nan"))
+    f_spread = 1.0
+    if np.isfinite(spread):
+        f_spread = float(np.clip(1.5 - spread / cfg.max_link_spread_m, 0.0, 1.0))
+        if spread > 0.5 * cfg.max_link_spread_m:
+            warnings.append(f"links disagree by {1000 * spread:.1f} mm: the model may not "
+                            "match the robot (tool, cables, approximate meshes) or the "
+                            "joints at seed time")
+    confidence = round(f_fit * f_bias * f_amb * f_spread * (0.5 + 0.5 * f_tight), 3)
+    return {"ok": not reasons, "confidence": confidence, "reasons": reasons,
+            "warnings": warnings}
 
 
 def ground_truth_error(base2world: F64, true_base2world: F64) -> dict[str, float]:

@@ -53,6 +53,8 @@ def registration_table(reg: Registration, *, path: Path | None = None) -> Any:
     table.add_row("confidence", f"{v.get('confidence', 0.0):.2f}")
     for reason in v.get("reasons", []):
         table.add_row("[red]problem[/]", str(reason))
+    for warning in v.get("warnings", []):
+        table.add_row("[yellow]warning[/]", str(warning))
     if reg.ground_truth_error is not None:
         g = reg.ground_truth_error
         table.add_row("error vs ground truth", f"{_mm(g['translation_m'])}, "
