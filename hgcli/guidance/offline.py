@@ -98,12 +98,15 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
     times: list[int] = t_f.tolist()
     statuses: list[int] = batch.status.tolist()
     gains_f: list[float] = batch.gain.tolist()
+    # every frame's target clamped into the joint ranges at once (what set_target does
+    # per frame, elementwise the same)
+    targets = np.minimum(np.maximum(batch.target, gen.lower), gen.upper)
     while k < capacity:
         now = t0 + k * cycle
         while f < count and times[f] <= now:
             if f >= ignore_until:
                 dog.feed(times[f], statuses[f])
-                gen.set_target(batch.target[f])
+                gen.set_clamped_target(targets[f])
                 current_gain = gains_f[f]
             f += 1
         if dog.expired(now):
@@ -119,6 +122,7 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
                                                       hands.flags[f:],
                                                       hands.orientation[f:]), f)
                     statuses, gains_f = batch.status.tolist(), batch.gain.tolist()
+                    targets = np.minimum(np.maximum(batch.target, gen.lower), gen.upper)
         if f >= count and not gen.moving and not brake_pending and not dog.armed:
             break
         # Cycles until the next thing to decide: a frame arrives or the watchdog's deadline.
@@ -146,6 +150,7 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
                 batch = _splice(batch, solver.run(t_f[f:], hands.position[f:],
                                                   hands.flags[f:], hands.orientation[f:]), f)
                 statuses, gains_f = batch.status.tolist(), batch.gain.tolist()
+                targets = np.minimum(np.maximum(batch.target, gen.lower), gen.upper)
     t_ns = t0 + np.arange(k, dtype=np.int64) * cycle
     all_events = sorted(batch.events + events, key=lambda e: e.t_ns)
     return OfflineResult(t_ns, pos[:k].copy(), vel[:k].copy(), acc[:k].copy(),

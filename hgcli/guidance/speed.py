@@ -96,21 +96,136 @@ def max_point_speeds(q: F64, dq: F64, origins: F64, axes: F64, prismatic: NDArra
 
 
 @jit
-def plan_limits(q: F64, delta: F64, vlim: F64, budget: float, origins: F64, axes: F64,
+def plan_limits(q: F64, target: F64, vlim: F64, budget: float, origins: F64, axes: F64,
                 prismatic: NDArray[np.bool_], points: F64, point_seg: I64, out: F64) -> None:
-    """Joint velocity limits ``out`` (n,) for a plan from ``q`` toward ``q + delta`` (n,).
+    """Joint velocity limits ``out`` (n,) for a plan from ``q`` toward ``target`` (n,).
 
-    ``out_j = min(vlim_j, c |delta_j|)``: the joints share one cruise time, so the motion
-    follows ``delta``; ``c`` makes the fastest check point move at ``budget`` m/s along it.
+    ``out_j = max(min(vlim_j, c |delta_j|), 1e-9)`` with ``delta = target - q``: the joints
+    share one cruise time, so the motion follows ``delta``; ``c`` makes the fastest check
+    point move at ``budget`` m/s along it. The floor keeps ruckig's limits positive for
+    joints that do not move.
     """
     n = q.shape[0]
-    seg = np.empty((n + 1, 4, 4))
-    joint = np.empty((n, 4, 4))
-    motion = np.empty((4, 4))
-    w = np.empty((n + 1, 3))
-    b = np.empty((n + 1, 3))
-    _segment_twists(q, delta, origins, axes, prismatic, seg, joint, motion, w, b)
-    along = _fastest(seg, w, b, points, point_seg)
+    delta = np.empty(n)
+    for j in range(n):
+        delta[j] = target[j] - q[j]
+    along = _sample_speed(q, delta, origins, axes, prismatic, points, point_seg,
+                          np.empty((n + 1, 12)), np.empty((n + 1, 6)))
     c = budget / along if along > 0.0 else math.inf
     for j in range(n):
-        out[j] = min(vlim[j], c * abs(delta[j]))
+        out[j] = max(min(vlim[j], c * abs(delta[j])), 1e-9)
+
+
+@jit
+def _sample_speed(q: F64, dq: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_],
+                  points: F64, point_seg: I64, frames: F64, twists: F64) -> float:
+    """The fastest check point's speed (m/s) at joint values ``q``, velocities ``dq`` (n,).
+
+    The same quantity as :func:`max_point_speeds` (whose chain uses 4x4 products and is
+    the independent check in :mod:`hgcli.guidance.safety`), computed for the generator's
+    per-plan verification with the chain in scalars: each segment's rotation and
+    translation go into ``frames`` (n + 1, 12) (row-major R, then t) and its twist
+    ``v(p) = w x p + b`` into ``twists`` (n + 1, 6), then every check point is visited.
+    """
+    n = q.shape[0]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+    t0, t1, t2 = 0.0, 0.0, 0.0
+    w0, w1, w2, b0, b1, b2 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    for c in range(12):
+        frames[0, c] = 0.0
+    frames[0, 0] = frames[0, 4] = frames[0, 8] = 1.0
+    for c in range(6):
+        twists[0, c] = 0.0
+    for k in range(n):
+        o = origins[k]
+        # the joint's frame: segment frame times the fixed joint origin
+        j00 = r00 * o[0, 0] + r01 * o[1, 0] + r02 * o[2, 0]
+        j01 = r00 * o[0, 1] + r01 * o[1, 1] + r02 * o[2, 1]
+        j02 = r00 * o[0, 2] + r01 * o[1, 2] + r02 * o[2, 2]
+        j10 = r10 * o[0, 0] + r11 * o[1, 0] + r12 * o[2, 0]
+        j11 = r10 * o[0, 1] + r11 * o[1, 1] + r12 * o[2, 1]
+        j12 = r10 * o[0, 2] + r11 * o[1, 2] + r12 * o[2, 2]
+        j20 = r20 * o[0, 0] + r21 * o[1, 0] + r22 * o[2, 0]
+        j21 = r20 * o[0, 1] + r21 * o[1, 1] + r22 * o[2, 1]
+        j22 = r20 * o[0, 2] + r21 * o[1, 2] + r22 * o[2, 2]
+        u0 = r00 * o[0, 3] + r01 * o[1, 3] + r02 * o[2, 3] + t0
+        u1 = r10 * o[0, 3] + r11 * o[1, 3] + r12 * o[2, 3] + t1
+        u2 = r20 * o[0, 3] + r21 * o[1, 3] + r22 * o[2, 3] + t2
+        x, y, z = axes[k, 0], axes[k, 1], axes[k, 2]
+        a0 = j00 * x + j01 * y + j02 * z          # the axis in the base frame
+        a1 = j10 * x + j11 * y + j12 * z
+        a2 = j20 * x + j21 * y + j22 * z
+        d = dq[k]
+        if prismatic[k]:
+            b0 += d * a0
+            b1 += d * a1
+            b2 += d * a2
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = j00, j01, j02, j10, j11, j12, \
+                j20, j21, j22
+            t0, t1, t2 = u0 + a0 * q[k], u1 + a1 * q[k], u2 + a2 * q[k]
+        else:
+            w0 += d * a0
+            w1 += d * a1
+            w2 += d * a2
+            b0 -= d * (a1 * u2 - a2 * u1)         # - d a x o
+            b1 -= d * (a2 * u0 - a0 * u2)
+            b2 -= d * (a0 * u1 - a1 * u0)
+            sn, cs = math.sin(q[k]), math.cos(q[k])
+            vc = 1.0 - cs
+            m00, m01, m02 = cs + x * x * vc, x * y * vc - z * sn, x * z * vc + y * sn
+            m10, m11, m12 = y * x * vc + z * sn, cs + y * y * vc, y * z * vc - x * sn
+            m20, m21, m22 = z * x * vc - y * sn, z * y * vc + x * sn, cs + z * z * vc
+            r00 = j00 * m00 + j01 * m10 + j02 * m20
+            r01 = j00 * m01 + j01 * m11 + j02 * m21
+            r02 = j00 * m02 + j01 * m12 + j02 * m22
+            r10 = j10 * m00 + j11 * m10 + j12 * m20
+            r11 = j10 * m01 + j11 * m11 + j12 * m21
+            r12 = j10 * m02 + j11 * m12 + j12 * m22
+            r20 = j20 * m00 + j21 * m10 + j22 * m20
+            r21 = j20 * m01 + j21 * m11 + j22 * m21
+            r22 = j20 * m02 + j21 * m12 + j22 * m22
+            t0, t1, t2 = u0, u1, u2
+        f = frames[k + 1]
+        f[0], f[1], f[2], f[3], f[4], f[5] = r00, r01, r02, r10, r11, r12
+        f[6], f[7], f[8], f[9], f[10], f[11] = r20, r21, r22, t0, t1, t2
+        tw = twists[k + 1]
+        tw[0], tw[1], tw[2], tw[3], tw[4], tw[5] = w0, w1, w2, b0, b1, b2
+    best = 0.0
+    for i in range(points.shape[0]):
+        sg = point_seg[i]
+        f = frames[sg]
+        tw = twists[sg]
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        px = f[0] * x + f[1] * y + f[2] * z + f[9]
+        py = f[3] * x + f[4] * y + f[5] * z + f[10]
+        pz = f[6] * x + f[7] * y + f[8] * z + f[11]
+        v0 = tw[1] * pz - tw[2] * py + tw[3]
+        v1 = tw[2] * px - tw[0] * pz + tw[4]
+        v2 = tw[0] * py - tw[1] * px + tw[5]
+        best = max(best, v0 * v0 + v1 * v1 + v2 * v2)
+    return math.sqrt(best)
+
+
+@jit
+def window_speed(samples: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_],
+                 points: F64, point_seg: I64) -> float:
+    """The fastest check point over sampled commands ``samples`` (M, 3, n) (rows of
+    position, velocity, acceleration, as a plan's ``at_time`` gives them), m/s.
+
+    For the generator's verification: one compiled call on the buffer the samples were
+    written into (no per-row copies), the chain in scalars (:func:`_sample_speed`).
+    """
+    m = samples.shape[0]
+    n = samples.shape[2]
+    frames = np.empty((n + 1, 12))
+    twists = np.empty((n + 1, 6))
+    best = 0.0
+    for t in range(m):
+        moving = False
+        for j in range(n):
+            if samples[t, 1, j] != 0.0:
+                moving = True
+        if moving:
+            best = max(best, _sample_speed(samples[t, 0], samples[t, 1], origins, axes,
+                                           prismatic, points, point_seg, frames, twists))
+    return best

@@ -30,13 +30,14 @@ with:
 
 from __future__ import annotations
 
+from bisect import bisect_left
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from hgcli.guidance.config import GuideConfig
-from hgcli.guidance.speed import max_point_speeds, plan_limits
+from hgcli.guidance.speed import plan_limits, window_speed
 from hgcli.guidance.zones import ZoneSet
 from hgcli.robot.model import F64, RobotModel
 
@@ -95,6 +96,9 @@ class CommandGenerator:
         self.v = np.zeros(self.dof)
         self.a = np.zeros(self.dof)
         self.target = self.p.copy()
+        # The target as a list too: comparing lists is several times cheaper than numpy's
+        # elementwise compare + any() on (n,) arrays, and ruckig takes lists.
+        self._target_list: list[float] = self.target.tolist()
         self.speed_scale = 1.0
         self.braking = False
         self._dirty = False
@@ -104,14 +108,26 @@ class CommandGenerator:
         near = np.arange(1, self._replan_every + 1)
         far = np.linspace(self._replan_every, self._replan_every + settle, 3)[1:]
         self._window = (np.concatenate([near, far]) * self.dt).tolist()
-        self._wq = np.empty((len(self._window), self.dof))
-        self._wv = np.empty((len(self._window), self.dof))
-        self._wa = np.empty((len(self._window), self.dof))
-        # The verified samples of the current plan's first cycles, reused as its commands.
-        self._cq = np.empty((self._replan_every, self.dof))
-        self._cv = np.empty((self._replan_every, self.dof))
-        self._ca = np.empty((self._replan_every, self.dof))
+        # Samples (W, 3, n) of (position, velocity, acceleration) at the window's instants,
+        # written through a flat view in one assignment (row-by-row copies of ruckig's lists
+        # cost more than the samples). The accepted plan's buffer is swapped in as the
+        # cache: its first replan_every rows are the plan's verified commands.
+        self._wbuf = np.empty((len(self._window), 3, self.dof))
+        self._cbuf = np.empty_like(self._wbuf)
+        self._wflat = self._wbuf.reshape(-1)
+        self._cflat = self._cbuf.reshape(-1)
+        # The plan time after c cycles, accumulated as the per-cycle loop accumulates it,
+        # so the cached cycles end a plan at exactly the cycle the loop would.
+        acc_t: list[float] = []
+        t = 0.0
+        for _ in range(self._replan_every):
+            t += self.dt
+            acc_t.append(t)
+        self._acc_t = acc_t
+        self._end_cycle = self._replan_every + 1   # the cached cycle that ends the plan
         self._cycle = 0            # cycles since the current plan started
+        self._vlim = self.vmax * self.speed_scale
+        self._vel_limits = np.empty(self.dof)
         self.replans = 0
         self.rejected = 0
         self._row_p = np.empty((1, self.dof))
@@ -123,9 +139,18 @@ class CommandGenerator:
         """A new raw target (n,); clamped into the joint ranges. Ignored while braking."""
         if self.braking:
             return
-        tgt = np.minimum(np.maximum(q, self.lower), self.upper)
-        if (tgt != self.target).any():
+        self.set_clamped_target(np.minimum(np.maximum(q, self.lower), self.upper))
+
+    def set_clamped_target(self, tgt: F64) -> None:
+        """A new raw target (n,) already inside ``[lower, upper]`` (as
+        ``minimum(maximum(q, lower), upper)`` gives it: the offline driver clamps all
+        frames at once). Ignored while braking."""
+        if self.braking:
+            return
+        tl = tgt.tolist()
+        if tl != self._target_list:
             self.target = tgt
+            self._target_list = tl
             self._dirty = True
 
     def set_speed_scale(self, scale: float) -> None:
@@ -133,6 +158,7 @@ class CommandGenerator:
         s = float(np.clip(scale, 0.0, 1.0)) if np.isfinite(scale) else 0.0
         if s != self.speed_scale:
             self.speed_scale = s
+            self._vlim = self.vmax * s
             self._dirty = True
 
     def brake(self) -> float:
@@ -145,9 +171,11 @@ class CommandGenerator:
             return 0.0
         if self._plan_brake():
             self.target = self._final.copy()
+            self._target_list = self.target.tolist()
             return self._duration
         # The brake would leave the limits: the current plan stops inside them.
         self.target = self._final.copy()
+        self._target_list = self.target.tolist()
         return self._duration - self._plan_t
 
     # ---- the cycle -----------------------------------------------------------------------
@@ -185,8 +213,34 @@ class CommandGenerator:
                 return count
             m = count - i if self.braking else max(1, min(count - i,
                                                           self._replan_every - self._since))
+            # Cycles within the plan's verified samples are copied in bulk: the same
+            # values, times and plan end as the per-cycle loop below would give.
+            c = self._cycle
+            hi = min(c + m, self._replan_every)
+            if hi > c:
+                end = self._end_cycle
+                last = min(hi, end - 1)          # the last cycle served from the cache
+                if last > c:
+                    buf = self._cbuf
+                    e = k + last - c
+                    pos[k:e] = buf[c:last, 0]
+                    vel[k:e] = buf[c:last, 1]
+                    acc[k:e] = buf[c:last, 2]
+                    k = e
+                stop = min(hi, end)
+                self._plan_t = self._acc_t[stop - 1]
+                self._since += stop - c
+                self._cycle = stop
+                m -= stop - c
+                if end <= hi:                   # the plan ends in this chunk: at rest
+                    pos[k] = self._final
+                    vel[k] = 0.0
+                    acc[k] = 0.0
+                    self._has_plan = False
+                    self.braking = False
+                    k += 1
+                    m = 0
             plan = self._plan
-            cached = self._replan_every
             for _ in range(m):
                 self._plan_t += dt
                 self._since += 1
@@ -199,11 +253,7 @@ class CommandGenerator:
                     self.braking = False
                     k += 1
                     break
-                c = self._cycle - 1
-                if c < cached:
-                    pos[k], vel[k], acc[k] = self._cq[c], self._cv[c], self._ca[c]
-                else:
-                    pos[k], vel[k], acc[k] = plan.at_time(self._plan_t)
+                pos[k], vel[k], acc[k] = plan.at_time(self._plan_t)
                 k += 1
             i = k - start
             self.p = pos[k - 1].copy()
@@ -223,11 +273,11 @@ class CommandGenerator:
     def _velocity_limits(self, shrink: float) -> F64:
         """Joint velocity limits (n,) toward the target; ``shrink`` in (0, 1] lowers them."""
         z = self._zones
-        out = np.empty(self.dof)
-        plan_limits(self.p, self.target - self.p, self.vmax * self.speed_scale,
-                    self.margin * self.cart_limit * shrink, self._origins, self._axes,
-                    self._prismatic, z.check_points, z.check_segment, out)
-        return np.maximum(out, 1e-9)
+        out = self._vel_limits
+        plan_limits(self.p, self.target, self._vlim, self.margin * self.cart_limit * shrink,
+                    self._origins, self._axes, self._prismatic, z.check_points,
+                    z.check_segment, out)
+        return out
 
     def _window_speed(self, traj: Any, start: float = 0.0) -> float:
         """The fastest link point over a plan's commands after ``start`` s: every cycle up to
@@ -235,13 +285,17 @@ class CommandGenerator:
         two instants over the time a joint needs to stop accelerating (a / j), so that a
         plan that would run into the limit after the window is not taken either."""
         end = float(traj.duration) - start
-        qs, vs, acs = self._wq, self._wv, self._wa
-        for i, tau in enumerate(self._window):
-            qs[i], vs[i], acs[i] = traj.at_time(start + (tau if tau < end else end))
+        at = traj.at_time
+        flat: list[float] = []
+        for tau in self._window:
+            q, v, a = at(start + (tau if tau < end else end))
+            flat += q
+            flat += v
+            flat += a
+        self._wflat[:] = flat
         z = self._zones
-        speeds = max_point_speeds(qs, vs, self._origins, self._axes, self._prismatic,
-                                  z.check_points, z.check_segment)
-        return float(speeds.max())
+        return window_speed(self._wbuf, self._origins, self._axes, self._prismatic,
+                            z.check_points, z.check_segment)
 
     def _inside(self, traj: Any) -> bool:
         for ext, lo, hi in zip(traj.position_extrema, self._lo_list, self._hi_list,
@@ -258,11 +312,11 @@ class CommandGenerator:
         self._final = np.array(self._plan.at_time(self._duration)[0])
         self._since = 0
         self._cycle = 0
-        # the plan was just verified: its first samples are in the window buffers
-        r = self._replan_every
-        self._cq[:] = self._wq[:r]
-        self._cv[:] = self._wv[:r]
-        self._ca[:] = self._wa[:r]
+        # the plan was just verified: its first samples are in the window buffer, which
+        # becomes the cache (the next verification writes into the other one)
+        self._cbuf, self._wbuf = self._wbuf, self._cbuf
+        self._cflat, self._wflat = self._wflat, self._cflat
+        self._end_cycle = bisect_left(self._acc_t, self._duration) + 1
 
     def _replan(self) -> None:
         self._dirty = False
@@ -271,7 +325,9 @@ class CommandGenerator:
             if self.moving and not self.braking:
                 self._plan_brake()
             return
-        if not ((self.target != self.p).any() or self.v.any() or self.a.any()):
+        p, v, a = self.p.tolist(), self.v.tolist(), self.a.tolist()
+        target = self._target_list
+        if not (target != p or any(v) or any(a)):
             self._has_plan = False
             return
         rk = self._rk
@@ -280,10 +336,10 @@ class CommandGenerator:
             inp.control_interface = rk.ControlInterface.Position
             self._position_mode = True
         inp.synchronization = rk.Synchronization.Time
-        inp.current_position = self.p.tolist()
-        inp.current_velocity = self.v.tolist()
-        inp.current_acceleration = self.a.tolist()
-        inp.target_position = self.target.tolist()
+        inp.current_position = p
+        inp.current_velocity = v
+        inp.current_acceleration = a
+        inp.target_position = target
         self.replans += 1
         hard = HARD_SHARE * self.cart_limit
         shrink = 1.0
