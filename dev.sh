@@ -4,7 +4,8 @@
 #   sh dev.sh test    lint, type checks and the whole test suite (what CI runs)
 #   sh dev.sh setup   only the set-up
 # Needs nothing but sh and Python 3.11+; as root it installs the system packages it lacks
-# (libusb-1.0 for open3d, python3-venv) with apt-get, otherwise it says what to install.
+# (libusb-1.0, EGL, GL and X11 libraries for open3d; python3-venv) with apt-get, otherwise it
+# says what to install.
 set -eu
 cd "$(dirname "$0")"
 VENV=.venv
@@ -37,9 +38,18 @@ setup() {
         echo "error: hgcli needs Python 3.11 or newer; install it or set PYTHON=/path/to/python3.11" >&2
         exit 1
     }
-    if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0' &&
-        ! [ -e /usr/lib/x86_64-linux-gnu/libusb-1.0.so.0 ] && ! [ -e /usr/lib/aarch64-linux-gnu/libusb-1.0.so.0 ]; then
-        apt_install libusb-1.0-0
+    # open3d's wheel links against these system libraries (a bare Debian lacks them all).
+    missing=""
+    for pair in libusb-1.0.so.0:libusb-1.0-0 libEGL.so.1:libegl1 libGL.so.1:libgl1 \
+        libX11.so.6:libx11-6 libgomp.so.1:libgomp1; do
+        soname=${pair%%:*}
+        if ! ldconfig -p 2>/dev/null | grep -q "$soname"; then
+            missing="$missing ${pair#*:}"
+        fi
+    done
+    if [ -n "$missing" ]; then
+        # shellcheck disable=SC2086
+        apt_install $missing
     fi
     if ! [ -x "$BIN/python" ]; then
         if ! "$python" -m venv "$VENV" >/dev/null 2>&1; then
