@@ -51,7 +51,12 @@ def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
         b2w = reg.robot_base2world
         reg_sha = registration_sha256(d) or ""
         if not reg.success:
-            warnings.append("the registration reports failure; the base pose may be wrong")
+            # Guiding from a pose the registration itself rejected would move a real robot
+            # by a hand that is not where the robot thinks it is.
+            reasons = "; ".join(str(r) for r in reg.verdict.get("reasons", [])) or "no reason"
+            raise GuidanceError(
+                f"{d}: the registration failed ({reasons}), so the robot's place is unknown",
+                hint="run 'hgcli register' again (e.g. --method global), or pass --base-pose")
     else:
         b2w = check_transform(base2world, "the base pose")
         reg_sha = ""

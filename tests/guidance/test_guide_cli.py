@@ -70,3 +70,21 @@ def test_joint_count_mismatch_unknown_key_and_nan_gain(tmp_path: Path,
         assert words in out.output, out.output
         assert len(out.output.strip().splitlines()) <= 2
         assert _files(Path(args[1])) == before
+
+
+def test_failed_registration_is_refused_unless_a_base_pose_is_given(tmp_path: Path,
+                                                                    kr5: RobotModel) -> None:
+    from hgcli.session.artifacts import load_registration, save_registration
+
+    session, _ = push_session(tmp_path / "s", kr5, seconds=1.0)
+    reg = load_registration(session)
+    failed = type(reg)(robot_base2world=reg.robot_base2world, method=reg.method, success=False,
+                       verdict={"ok": False, "reasons": ["two hypotheses score alike"]})
+    save_registration(session, failed)
+    before = _files(session)
+    out = runner.invoke(app, ["guide", str(session)])
+    assert out.exit_code == 1
+    assert "registration failed (two hypotheses score alike)" in out.output
+    assert _files(session) == before
+    ok = runner.invoke(app, ["guide", str(session), "--base-pose", "0,0,0,0", "--json"])
+    assert ok.exit_code == 0, ok.output
