@@ -1,11 +1,14 @@
 """The offline driver: a whole recording through the solver and the command generator.
 
-The solver runs over all frames in one compiled pass; then the controller clock runs from
-the first frame to rest after the last, feeding each cycle the newest target, the watchdog
-every frame's status, and the speed-scaling hook (issue 7) every cycle. A watchdog stop is
-the one place the two stages talk back: after the robot has braked to rest, the solver is
-reset to where it stopped and re-run from the next frame (frames that arrive while it
-brakes are ignored). Cycles at rest with nothing new to do are filled in bulk.
+The solver runs over the frames in compiled passes of ``SOLVE_BLOCK`` frames, ahead of
+the controller clock, which runs from the first frame to rest after the last, feeding each
+cycle the newest target, the watchdog every frame's status, and the speed-scaling hook
+(issue 7) every cycle. A watchdog stop is the one place the two stages talk back: after the
+robot has braked to rest, the solver is reset to where it stopped and re-run from the next
+frame (frames that arrive while it brakes are ignored). Solving in blocks keeps that
+linear: only the rest of the current block is solved twice (re-solving the whole remaining
+recording at every stop made a long session with a stop every 30 s quadratic). Cycles at
+rest with nothing new to do are filled in bulk.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from hgcli.session.model import HandTrack
 
 I64 = NDArray[np.int64]
 SETTLE_LIMIT_S = 30.0   # s; the longest the clock runs after the last frame to reach rest
+SOLVE_BLOCK = 1024      # frames per solver pass (~17 s at 60 Hz; a pass costs ~4 ms)
 
 
 class SpeedScaler(Protocol):
@@ -54,18 +58,67 @@ class OfflineResult:
     braking_time_bound_s: float
 
 
-def _splice(batch: FrameBatch, tail: FrameBatch, start: int) -> FrameBatch:
-    """``batch`` with frames from ``start`` on replaced by ``tail``."""
-    keep = [e for e in batch.events if e.t_ns < int(batch.t_ns[start])]
-    return FrameBatch(
-        batch.t_ns,
-        np.concatenate([batch.target[:start], tail.target]),
-        np.concatenate([batch.link[:start], tail.link]),
-        np.concatenate([batch.status[:start], tail.status]),
-        np.concatenate([batch.grasp_local[:start], tail.grasp_local]),
-        np.concatenate([batch.gain[:start], tail.gain]),
-        keep + tail.events,
-    )
+class _Blocks:
+    """The solver's results for the frames, solved a block ahead of the clock.
+
+    What it keeps is what solving the whole recording once, and again from the next frame
+    after each solver reset, gives: the frames before a restart from the solve in force
+    then, the rest from the new one. ``statuses``, ``gains`` (lists) and ``targets`` (clamped
+    into ``[lower, upper]``, (B, n)) are the current block's, frames ``start .. end - 1``.
+    """
+
+    def __init__(self, solver: GuidanceSolver, hands: HandTrack, lower: F64,
+                 upper: F64) -> None:
+        self.solver = solver
+        self.hands = hands
+        self.count = len(hands.t_ns)
+        self.lower, self.upper = lower, upper
+        self.done: list[FrameBatch] = []
+        self._solve(0)
+
+    def _solve(self, start: int) -> None:
+        stop = min(start + SOLVE_BLOCK, self.count)
+        h = self.hands
+        b = self.solver.run(h.t_ns[start:stop], h.position[start:stop], h.flags[start:stop],
+                            h.orientation[start:stop])
+        self.batch, self.start, self.end = b, start, stop
+        self.statuses: list[int] = b.status.tolist()
+        self.gains: list[float] = b.gain.tolist()
+        # every frame's target clamped at once (what set_target does per frame, the same)
+        self.targets: F64 = np.minimum(np.maximum(b.target, self.lower), self.upper)
+
+    def ensure(self, f: int) -> None:
+        """Solve on, with the solver's current state, until frame ``f`` is solved."""
+        while self.end <= f and self.end < self.count:
+            self.done.append(self.batch)
+            self._solve(self.end)
+
+    def restart(self, f: int, q: F64) -> None:
+        """Reset the solver at joint values ``q`` (n,) and solve again from frame ``f``."""
+        self.ensure(f - 1)           # frames before f keep the results of the old state
+        self.solver.reset(q)
+        if f >= self.count:
+            return
+        b, keep = self.batch, f - self.start
+        cut = int(self.hands.t_ns[f])
+        self.done.append(FrameBatch(b.t_ns[:keep], b.target[:keep], b.link[:keep],
+                                    b.status[:keep], b.grasp_local[:keep], b.gain[:keep],
+                                    [e for e in b.events if e.t_ns < cut]))
+        self._solve(f)
+
+    def finish(self) -> FrameBatch:
+        """All frames' results as one batch (frames not reached are solved now)."""
+        self.ensure(self.count - 1)
+        parts = [*self.done, self.batch]
+        return FrameBatch(
+            np.concatenate([p.t_ns for p in parts]),
+            np.concatenate([p.target for p in parts]),
+            np.concatenate([p.link for p in parts]),
+            np.concatenate([p.status for p in parts]),
+            np.concatenate([p.grasp_local for p in parts]),
+            np.concatenate([p.gain for p in parts]),
+            [e for p in parts for e in p.events],
+        )
 
 
 def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hands: HandTrack,
@@ -78,7 +131,7 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
     dog = Watchdog(cfg.watchdog_s)
     t_f = hands.t_ns
     count = len(t_f)
-    batch = solver.run(t_f, hands.position, hands.flags, hands.orientation)
+    blocks = _Blocks(solver, hands, gen.lower, gen.upper)
     n = robot.dof
     cycle = cfg.cycle_ns
     t0 = int(t_f[0]) if count else 0
@@ -96,18 +149,16 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
     ignore_until = -1           # frames before this index are ignored (braking)
     brake_pending = False
     times: list[int] = t_f.tolist()
-    statuses: list[int] = batch.status.tolist()
-    gains_f: list[float] = batch.gain.tolist()
-    # every frame's target clamped into the joint ranges at once (what set_target does
-    # per frame, elementwise the same)
-    targets = np.minimum(np.maximum(batch.target, gen.lower), gen.upper)
     while k < capacity:
         now = t0 + k * cycle
         while f < count and times[f] <= now:
             if f >= ignore_until:
-                dog.feed(times[f], statuses[f])
-                gen.set_clamped_target(targets[f])
-                current_gain = gains_f[f]
+                if f >= blocks.end:
+                    blocks.ensure(f)
+                i = f - blocks.start
+                dog.feed(times[f], blocks.statuses[i])
+                gen.set_clamped_target(blocks.targets[i])
+                current_gain = blocks.gains[i]
             f += 1
         if dog.expired(now):
             duration = gen.brake()
@@ -116,13 +167,7 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
                                 f"braking {duration * 1e3:.0f} ms"))
             brake_pending = gen.braking
             if not brake_pending:
-                solver.reset(gen.p)
-                if f < count:
-                    batch = _splice(batch, solver.run(t_f[f:], hands.position[f:],
-                                                      hands.flags[f:],
-                                                      hands.orientation[f:]), f)
-                    statuses, gains_f = batch.status.tolist(), batch.gain.tolist()
-                    targets = np.minimum(np.maximum(batch.target, gen.lower), gen.upper)
+                blocks.restart(f, gen.p)
         if f >= count and not gen.moving and not brake_pending and not dog.armed:
             break
         # Cycles until the next thing to decide: a frame arrives or the watchdog's deadline.
@@ -141,17 +186,13 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
         k += done
         if brake_pending and not gen.braking:
             brake_pending = False
-            solver.reset(gen.p)
             # Frames up to now arrived while braking: ignore them.
             while f < count and times[f] <= now + cycle:
                 f += 1
             ignore_until = f
-            if f < count:
-                batch = _splice(batch, solver.run(t_f[f:], hands.position[f:],
-                                                  hands.flags[f:], hands.orientation[f:]), f)
-                statuses, gains_f = batch.status.tolist(), batch.gain.tolist()
-                targets = np.minimum(np.maximum(batch.target, gen.lower), gen.upper)
+            blocks.restart(f, gen.p)
     t_ns = t0 + np.arange(k, dtype=np.int64) * cycle
+    batch = blocks.finish()
     all_events = sorted(batch.events + events, key=lambda e: e.t_ns)
     return OfflineResult(t_ns, pos[:k].copy(), vel[:k].copy(), acc[:k].copy(),
                          gains[:k].copy(), batch, all_events, stops, gen.replans,
