@@ -90,7 +90,7 @@ class CommandGenerator:
         self._has_plan = False
         self._plan_t = 0.0
         self._duration = 0.0
-        self._final = np.zeros(self.dof)
+        self._final: F64 | None = np.zeros(self.dof)   # None: not computed yet
         q = robot.check_joints(q0, what="start joint values")
         self.p = np.clip(np.asarray(q, dtype=np.float64), robot.lower, robot.upper)
         self.v = np.zeros(self.dof)
@@ -170,11 +170,11 @@ class CommandGenerator:
             self.braking = False
             return 0.0
         if self._plan_brake():
-            self.target = self._final.copy()
+            self.target = self._final_position().copy()
             self._target_list = self.target.tolist()
             return self._duration
         # The brake would leave the limits: the current plan stops inside them.
-        self.target = self._final.copy()
+        self.target = self._final_position().copy()
         self._target_list = self.target.tolist()
         return self._duration - self._plan_t
 
@@ -233,7 +233,7 @@ class CommandGenerator:
                 self._cycle = stop
                 m -= stop - c
                 if end <= hi:                   # the plan ends in this chunk: at rest
-                    pos[k] = self._final
+                    pos[k] = self._final_position()
                     vel[k] = 0.0
                     acc[k] = 0.0
                     self._has_plan = False
@@ -246,7 +246,7 @@ class CommandGenerator:
                 self._since += 1
                 self._cycle += 1
                 if self._plan_t >= self._duration:
-                    pos[k] = self._final
+                    pos[k] = self._final_position()
                     vel[k] = 0.0
                     acc[k] = 0.0
                     self._has_plan = False
@@ -298,18 +298,25 @@ class CommandGenerator:
                             z.check_points, z.check_segment)
 
     def _inside(self, traj: Any) -> bool:
-        for ext, lo, hi in zip(traj.position_extrema, self._lo_list, self._hi_list,
-                               strict=True):
-            if ext.min < lo or ext.max > hi:
+        """Whether a plan's position extrema (over its whole duration) lie in the limits."""
+        lo, hi = self._lo_list, self._hi_list
+        for j, ext in enumerate(traj.position_extrema):   # one per joint
+            if ext.min < lo[j] or ext.max > hi[j]:
                 return False
         return True
+
+    def _final_position(self) -> F64:
+        """Where the current plan comes to rest (n,)."""
+        if self._final is None:
+            self._final = np.array(self._plan.at_time(self._duration)[0])
+        return self._final
 
     def _accept(self) -> None:
         self._plan, self._spare = self._spare, self._plan
         self._has_plan = True
         self._plan_t = 0.0
         self._duration = float(self._plan.duration)
-        self._final = np.array(self._plan.at_time(self._duration)[0])
+        self._final = None    # most plans are replaced before they end: only on demand
         self._since = 0
         self._cycle = 0
         # the plan was just verified: its first samples are in the window buffer, which
