@@ -76,11 +76,14 @@ def main() -> None:
     ap.add_argument("--priority", type=int, default=10)
     ap.add_argument("--pace", type=float, default=1.0)
     ap.add_argument("--name", default="realtime_latency")
+    ap.add_argument("--no-collision", action="store_true",
+                    help="leave collision awareness off (to see what it costs)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         session = long_session(Path(tmp) / "long", args.minutes)
         base = GuideConfig(mode=args.mode)
-        cfg = replace(base, collision=replace(base.collision, enabled=True))
+        cfg = replace(base, collision=replace(base.collision,
+                                              enabled=not args.no_collision))
         opts = RealtimeOptions(speed=args.pace, mcap=Path(tmp) / "live.mcap",
                                priority=args.priority)
         started = time.perf_counter()
@@ -88,9 +91,11 @@ def main() -> None:
         wall = time.perf_counter() - started
     rep = res.report
     out = {"minutes": args.minutes, "mode": args.mode, "pace": args.pace,
+           "collision_check": not args.no_collision,
            "priority": args.priority, "wall_s_including_setup": wall,
            **{k: rep[k] for k in ("scheduling", "wall_s", "frames", "commands", "rate_hz",
-                                  "frame_latency", "frame_to_command_latency",
+                                  "frame_latency", "frame_wait", "frame_compute",
+                                  "frame_to_command_latency",
                                   "cycle_compute", "late_cycles", "late_share",
                                   "watchdog_stops", "mcap_messages", "safety")},
            "collision": rep.get("collision")}
@@ -98,6 +103,8 @@ def main() -> None:
     print("| measure | median | p99 | p99.9 | max |")
     print("|---|---|---|---|---|")
     for name, d in (("frame latency, arrival to target (us)", fl),
+                    ("  of which waiting to start (us)", rep["frame_wait"]),
+                    ("  of which computing (us)", rep["frame_compute"]),
                     ("arrival to first command (us)", fc),
                     ("command cycle compute (us)", cc)):
         print(f"| {name} | {d['median_us']:.0f} | {d['p99_us']:.0f} | {d['p999_us']:.0f} | "

@@ -24,8 +24,8 @@ Per step, :meth:`CollisionChecker.check` takes the current and the next joint ta
 clearance (smallest sphere-to-environment or sphere-to-sphere gap) decides: free above
 ``margin_m + slowdown_m``; inside the band and closing in, a speed factor falls linearly
 from 1 to 0 across the band (``slow``); a step that would end below the margin is cut back
-(bisection) to end at the margin (``stop``). Motion that opens the gap is never slowed,
-so the user can always back out.
+(the secant of the gap, halved until it holds) to end at the margin (``stop``). Motion
+that opens the gap is never slowed, so the user can always back out.
 
 :class:`CollisionScaler` is the command generator's ``speed_scaler`` hook: every controller
 cycle it multiplies the velocity limits by that factor when the commanded motion closes
@@ -82,7 +82,7 @@ class CollisionConfig:
     field_spacing_m: float = 0.02
     self_collision: bool = True
     env_from_segment: int = 2
-    bisection_steps: int = 8
+    bisection_steps: int = 6
 
     def validate(self) -> None:
         if self.tool_clearance_m < 0:
@@ -400,6 +400,19 @@ class CollisionChecker:
                 best, link, other = float(g), names[sp.link[k]], "environment"
         return Clearance(best, link, other)
 
+    def fork(self) -> CollisionChecker:
+        """The same checker with its own scratch buffers, for another thread (the frame
+        worker and the command loop each check at once; the compiled loops release the
+        interpreter lock)."""
+        import copy
+
+        twin = copy.copy(self)
+        twin._x = np.zeros_like(self._x)
+        twin._cw = np.zeros_like(self._cw)
+        twin._seg = np.zeros_like(self._seg)
+        twin._lb = np.zeros_like(self._lb)
+        return twin
+
     @classmethod
     def for_session(cls, robot: RobotModel, mesh: SpatialMesh, base2world: F64, q_seed: F64,
                     cfg: CollisionConfig | None = None) -> CollisionChecker:
@@ -425,15 +438,16 @@ class CollisionChecker:
             return Verdict(qx, self.factor(nxt.distance), "slow", nxt)
         if now.distance < m:
             return Verdict(qn.copy(), 0.0, "stop", now)
-        lo, hi = 0.0, 1.0  # lo always ends at or above the margin
-        best = now
+        # The gap along the step is close to linear over one frame: aim at the margin by
+        # the secant, then back off by halves until the check holds (usually at once).
+        s_try = (now.distance - m) / max(now.distance - nxt.distance, 1e-12)
+        lo, best = 0.0, now
         for _ in range(self.cfg.bisection_steps):
-            mid = 0.5 * (lo + hi)
-            cl = self.clearance(qn + mid * (qx - qn))
+            cl = self.clearance(qn + s_try * (qx - qn))
             if cl.distance >= m:
-                lo, best = mid, cl
-            else:
-                hi = mid
+                lo, best = s_try, cl
+                break
+            s_try *= 0.5
         return Verdict(qn + lo * (qx - qn), 0.0, "stop", best)
 
 

@@ -1,16 +1,28 @@
 """Compiled loops of the collision check (numba): kept apart so that importing
-:mod:`hgcli.guidance.collision` (and its config) stays light."""
+:mod:`hgcli.guidance.collision` (and its config) stays light.
+
+They release the interpreter lock (``nogil``): in ``guide --realtime`` the frame worker's
+check and the command loop's speed scaler then run on both cores instead of taking
+turns."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
-from hgcli.guidance._jit import jit
-
 F64 = NDArray[np.float64]
+Fn = TypeVar("Fn", bound=Callable[..., Any])
+
+
+def jit(fn: Fn) -> Fn:
+    """numba's ``njit(cache=True, nogil=True)``, the function's type kept for mypy."""
+    from numba import njit
+
+    return cast(Fn, njit(cache=True, nogil=True)(fn))
 
 
 @jit

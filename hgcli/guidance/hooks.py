@@ -85,7 +85,8 @@ def attach_hooks(solver: GuidanceSolver, cfg: GuideConfig, *, mesh: SpatialMesh 
         else:
             hooks.checker = CollisionChecker(solver.robot, cfg.collision, None,
                                              reference_q=q_ref[None])
-        hooks.scaler = CollisionScaler(hooks.checker,
+        # The scaler runs on the controller clock, the frame checks elsewhere: own buffers.
+        hooks.scaler = CollisionScaler(hooks.checker.fork(),
                                        closing_speed_m_s=2.0 * cfg.cartesian_speed_limit_m_s)
         hooks.setup_s["collision"] = time.perf_counter() - started
     if cfg.mode in ("ee", "auto"):

@@ -255,7 +255,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     shared = _Shared()
     n = model.dof
     frames_rec = _Grow(2 + n + 2, np.float64)       # t, arrival, target, links
-    latency = _Grow(1, np.int64)                    # arrival -> target handed over
+    latency = _Grow(2, np.int64)                    # arrival -> handed over, -> started
     to_command: list[int] = []                      # arrival -> first command toward it
     events: list[Event] = []
     ev_lock = threading.Lock()
@@ -273,6 +273,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
 
     def process(t_ns: int, arrival: int, pos: Any, flags: Any, ori: Any) -> None:
         nonlocal last_target, last_clear
+        began = time.perf_counter_ns()
         if shared.reset_q is not None:
             solver.reset(shared.reset_q)
             last_target = shared.reset_q.copy()
@@ -301,7 +302,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
         shared.latest = (seq, last_target, gain, arrival)
         handed = time.perf_counter_ns()
         frames_rec.add([t_ns, arrival, *last_target, res.engaged_link[0], res.engaged_link[1]])
-        latency.add([handed - arrival])
+        latency.add([handed - arrival, began - arrival])
         if res.events:
             with ev_lock:
                 events.extend(res.events)
@@ -523,6 +524,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
         "commands": len(rows),
         "rate_hz": 1e9 / cycle,
         "frame_latency": _percentiles(lat[:, 0]),
+        "frame_wait": _percentiles(lat[:, 1]),
+        "frame_compute": _percentiles(lat[:, 0] - lat[:, 1]),
         "slowest_frames_s": sorted(((fr[lat[:, 0].argsort()[-5:], 1] - origin["wall"])
                                     * 1e-9).round(3).tolist()) if len(lat) else [],
         "frame_to_command_latency": _percentiles(np.asarray(to_command, np.int64)),
