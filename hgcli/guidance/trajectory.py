@@ -12,12 +12,16 @@ with:
   time, so the motion follows the target direction), with ``c`` such that moving along
   that direction brings no link point above ``speed_margin`` times the limit. Every new
   plan is then **verified**: its commands up to the next replan are sampled and the
-  exact speed of every link's box corners computed (and on over the time a joint needs
-  to stop accelerating, as the next plan cannot bend the speed sooner)
-  (:func:`hgcli.guidance.speed.max_point_speeds`); while any exceeds ``HARD_SHARE`` of
-  the limit, ``c`` is lowered by the excess and the plan remade (then the generator
-  brakes). Since the generator replans at least every ``REPLAN_S`` while moving, every
-  command it emits lies in a verified window;
+  exact speed of every link's box corners computed, and on at 3 and 6 cycles after that
+  and over the time a joint needs to stop accelerating, as the next plan cannot bend the
+  speed sooner (:func:`hgcli.guidance.speed.window_speed`); while any exceeds
+  ``HARD_SHARE`` of the limit, ``c`` is lowered by the excess and the plan remade. When
+  no new plan passes, the generator keeps its plan only if it is under ``HARD_SHARE`` at
+  every remaining cycle, else brakes, a brake being verified at every cycle to rest.
+  Since the generator replans at least every ``REPLAN_S`` while moving, every command it
+  emits lies in a verified window, except when no candidate verifies (a plan
+  accelerating so hard that neither it nor a brake stays under the limit: then it keeps
+  its plan; ``tests/guidance/test_trajectory_speed.py`` holds such a stream);
 - a speed scale 0..1 from outside (issue 7's collision awareness) multiplying the velocity
   limits; 0 brakes to rest;
 - **position limits by construction**: targets are clamped into the joint ranges, and a
@@ -106,7 +110,11 @@ class CommandGenerator:
         self._replan_every = max(1, round(REPLAN_S / self.dt))
         settle = int(np.ceil(float(np.max(self.amax / self.jmax)) / self.dt))
         near = np.arange(1, self._replan_every + 1)
-        far = np.linspace(self._replan_every, self._replan_every + settle, 3)[1:]
+        # After the window: 3 and 6 cycles on, where a plan's speed still rises with the
+        # acceleration its joints have (the hypothesis safety test found plans peaking
+        # there, unseen), then over the time a joint needs to stop accelerating (a / j).
+        r = self._replan_every
+        far = np.array([r + 3.0, r + 6.0, r + settle / 2.0, r + settle])
         self._window = (np.concatenate([near, far]) * self.dt).tolist()
         # Samples (W, 3, n) of (position, velocity, acceleration) at the window's instants,
         # written through a flat view in one assignment (row-by-row copies of ruckig's lists
@@ -370,7 +378,10 @@ class CommandGenerator:
         self.rejected += 1
         if not self.moving:
             return
-        if self._window_speed(self._plan, self._plan_t) <= hard:
+        # No new plan: a fallback that is verified at every cycle to its end, since the
+        # window of the next replan may not be met either (the speed can keep rising
+        # after a window, with the acceleration a joint still has).
+        if self._full_speed(self._plan, self._plan_t) <= hard:
             return  # keep the previous plan: it stays inside the limits and ends at rest
         self._plan_brake()
 
@@ -392,11 +403,34 @@ class CommandGenerator:
                 result = self._otg.calculate(inp, self._spare)
             except (RuntimeError, ValueError, rk.RuckigError):  # unknown result codes too
                 continue
+            # a brake is followed without replans: verified at every cycle to rest (the
+            # window first: its samples become the cached commands)
             if (result == rk.Result.Working and self._inside(self._spare)
-                    and self._window_speed(self._spare) <= self.cart_limit):
+                    and self._window_speed(self._spare) <= self.cart_limit
+                    and self._full_speed(self._spare) <= self.cart_limit):
                 self._accept()
                 return True
         return False
+
+    def _full_speed(self, traj: Any, start: float = 0.0) -> float:
+        """The fastest link point at every cycle of a plan after ``start`` s up to its
+        end (at the times the cycle loop samples it: ``start`` plus ``dt`` per cycle)."""
+        dt = self.dt
+        end = float(traj.duration)
+        at = traj.at_time
+        flat: list[float] = []
+        t = start + dt
+        while t < end:
+            q, v, a = at(t)
+            flat += q
+            flat += v
+            flat += a
+            t += dt
+        if not flat:
+            return 0.0
+        z = self._zones
+        return window_speed(np.array(flat).reshape(-1, 3, self.dof), self._origins,
+                            self._axes, self._prismatic, z.check_points, z.check_segment)
 
     def braking_time_bound(self) -> float:
         """An upper bound (s) on any stop from within the limits: v/a + 2 a/j, worst joint."""
