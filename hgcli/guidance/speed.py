@@ -123,19 +123,17 @@ def _sample_speed(q: F64, dq: F64, origins: F64, axes: F64, prismatic: NDArray[n
 
     The same quantity as :func:`max_point_speeds` (whose chain uses 4x4 products and is
     the independent check in :mod:`hgcli.guidance.safety`), computed for the generator's
-    per-plan verification with the chain in scalars: each segment's rotation and
-    translation go into ``frames`` (n + 1, 12) (row-major R, then t) and its twist
-    ``v(p) = w x p + b`` into ``twists`` (n + 1, 6), then every check point is visited.
+    per-plan verification with the chain in scalars. A point ``c`` of segment s (in its
+    frame) moves at ``w x (R c + t) + b = A c + d`` with ``A = [w]x R``, ``d = w x t + b``:
+    ``frames`` (n + 1, 12) gets each segment's A (row-major) and d, so a check point costs
+    one 3x3 product. ``twists`` is unused scratch, kept for the signature.
     """
     n = q.shape[0]
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
     t0, t1, t2 = 0.0, 0.0, 0.0
     w0, w1, w2, b0, b1, b2 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     for c in range(12):
-        frames[0, c] = 0.0
-    frames[0, 0] = frames[0, 4] = frames[0, 8] = 1.0
-    for c in range(6):
-        twists[0, c] = 0.0
+        frames[0, c] = 0.0            # the base does not move: A = 0, d = 0
     for k in range(n):
         o = origins[k]
         # the joint's frame: segment frame times the fixed joint origin
@@ -186,22 +184,25 @@ def _sample_speed(q: F64, dq: F64, origins: F64, axes: F64, prismatic: NDArray[n
             r22 = j20 * m02 + j21 * m12 + j22 * m22
             t0, t1, t2 = u0, u1, u2
         f = frames[k + 1]
-        f[0], f[1], f[2], f[3], f[4], f[5] = r00, r01, r02, r10, r11, r12
-        f[6], f[7], f[8], f[9], f[10], f[11] = r20, r21, r22, t0, t1, t2
-        tw = twists[k + 1]
-        tw[0], tw[1], tw[2], tw[3], tw[4], tw[5] = w0, w1, w2, b0, b1, b2
+        f[0] = w1 * r20 - w2 * r10        # A = [w]x R
+        f[1] = w1 * r21 - w2 * r11
+        f[2] = w1 * r22 - w2 * r12
+        f[3] = w2 * r00 - w0 * r20
+        f[4] = w2 * r01 - w0 * r21
+        f[5] = w2 * r02 - w0 * r22
+        f[6] = w0 * r10 - w1 * r00
+        f[7] = w0 * r11 - w1 * r01
+        f[8] = w0 * r12 - w1 * r02
+        f[9] = w1 * t2 - w2 * t1 + b0     # d = w x t + b
+        f[10] = w2 * t0 - w0 * t2 + b1
+        f[11] = w0 * t1 - w1 * t0 + b2
     best = 0.0
     for i in range(points.shape[0]):
-        sg = point_seg[i]
-        f = frames[sg]
-        tw = twists[sg]
+        f = frames[point_seg[i]]
         x, y, z = points[i, 0], points[i, 1], points[i, 2]
-        px = f[0] * x + f[1] * y + f[2] * z + f[9]
-        py = f[3] * x + f[4] * y + f[5] * z + f[10]
-        pz = f[6] * x + f[7] * y + f[8] * z + f[11]
-        v0 = tw[1] * pz - tw[2] * py + tw[3]
-        v1 = tw[2] * px - tw[0] * pz + tw[4]
-        v2 = tw[0] * py - tw[1] * px + tw[5]
+        v0 = f[0] * x + f[1] * y + f[2] * z + f[9]
+        v1 = f[3] * x + f[4] * y + f[5] * z + f[10]
+        v2 = f[6] * x + f[7] * y + f[8] * z + f[11]
         best = max(best, v0 * v0 + v1 * v1 + v2 * v2)
     return math.sqrt(best)
 
