@@ -3,12 +3,14 @@
 Prints a table and writes bench/results/guide_speed.json. The reference is a
 straightforward per-frame numpy version of the same algorithm
 (tests/guidance/reference.py, the oracle: its targets are compared with the compiled
-solver's). Run: .venv/bin/python bench/guide_speed.py
+solver's). End to end is wall and CPU time (the machine is shared: the 1-minute load
+average before and after is reported). Run: .venv/bin/python bench/guide_speed.py
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -43,6 +45,7 @@ def main() -> None:
     cfg = GuideConfig()
     q0, hands = session(robot, MINUTES * 60)
     n = len(hands)
+    load_before = os.getloadavg()[0]
     GuidanceSolver(robot, np.eye(4), cfg, q0).run(hands.t_ns[:10], hands.position[:10],
                                                    hands.flags[:10])  # compile / load cache
     solver_s = []
@@ -74,6 +77,10 @@ def main() -> None:
         "reference_frames_per_s": ref_n / ref_s,
         "reference_max_target_difference_rad": agree,
         "replans": res.replans,
+        "rejected_plans": res.rejected_plans,
+        "watchdog_stops": res.watchdog_stops,
+        "load_average_1m_before": load_before,
+        "load_average_1m_after": os.getloadavg()[0],
     }
     rows["solver_vs_reference"] = rows["solver_frames_per_s"] / rows["reference_frames_per_s"]
     rows["end_to_end_vs_reference"] = (rows["end_to_end_frames_per_s"]

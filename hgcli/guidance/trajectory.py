@@ -295,8 +295,11 @@ class CommandGenerator:
         end = float(traj.duration) - start
         at = traj.at_time
         flat: list[float] = []
-        for tau in self._window:
-            q, v, a = at(start + (tau if tau < end else end))
+        times = self._window
+        if start != 0.0 or end <= times[-1]:   # (a fresh plan longer than the window: as is)
+            times = [start + (tau if tau < end else end) for tau in times]
+        for t in times:
+            q, v, a = at(t)
             flat += q
             flat += v
             flat += a
