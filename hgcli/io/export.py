@@ -312,13 +312,25 @@ def _size(path: Path) -> int:
 
 
 def write_format(streams: Sequence[Stream], fmt: Format, path: Path,
-                 storage: Literal["sqlite3", "mcap"] = "sqlite3") -> Path:
-    """Write already-serialized streams in one format (ROS 2 streams for mcap/rosbag2)."""
-    from hgcli.io.mcap_export import write_mcap
+                 storage: Literal["sqlite3", "mcap"] = "sqlite3",
+                 session_dir: Path | None = None) -> Path:
+    """Write already-serialized streams in one format (ROS 2 streams for mcap/rosbag2).
+
+    With ``session_dir`` an MCAP also carries the canonical session as attachments.
+    """
+    from hgcli.io.mcap_export import SESSION_PREFIX, session_attachments, write_mcap
     from hgcli.io.rosbag_export import write_rosbag1, write_rosbag2
 
     if fmt == "mcap":
-        return write_mcap(streams, path)
+        if session_dir is None:
+            return write_mcap(streams, path)
+        from hgcli import __version__
+        from hgcli.session.model import SCHEMA_VERSION
+
+        meta = {"session_schema_version": str(SCHEMA_VERSION), "hgcli_version": __version__,
+                "session_prefix": SESSION_PREFIX}
+        return write_mcap(streams, path, attachments=session_attachments(session_dir),
+                          metadata=meta)
     if fmt == "rosbag2":
         return write_rosbag2(streams, path, storage)
     return write_rosbag1(streams, path)
@@ -376,7 +388,7 @@ def export_session(
             path = Path(out)
         else:
             path = Path(out) / default_path(d, manifest.name, fmt).name
-        write_format(streams[ros, tgt], fmt, path, storage)
+        write_format(streams[ros, tgt], fmt, path, storage, session_dir=d)
         topics = {s.topic: {"type": s.msgtype, "count": len(s), "latched": s.latched}
                   for s in streams[ros, tgt]}
         results.append(ExportResult(fmt, path, tgt, topics, _size(path),

@@ -2,11 +2,14 @@
 
 Schemas are ``ros2msg`` text from the rosbags typestore (what mcap-ros2-support decodes);
 latched topics carry their transient-local QoS in the channel metadata, as rosbag2 does.
+The canonical session itself rides along as attachments (``hgcli-session/<relative path>``:
+``session.toml``, the mesh, the track arrays, the ground truth when present) with an
+``hgcli`` metadata record, so ``hgcli ingest`` can rebuild the session from the MCAP alone.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -15,9 +18,42 @@ from hgcli.io.atomic import atomic_path
 from hgcli.io.messages import MessageFactory, Stream, time_order
 from hgcli.io.qos import offered_qos_yaml
 
+#: Attachment names of the embedded session start with this, then the relative path.
+SESSION_PREFIX = "hgcli-session/"
+#: The name of the metadata record describing the embedded session.
+METADATA_NAME = "hgcli"
 
-def write_mcap(streams: Sequence[Stream], target: Path | str) -> Path:
-    """Write ``streams`` (ROS 2 serialized) to ``target`` atomically; returns the path."""
+
+def session_attachments(session_dir: Path | str) -> list[tuple[str, bytes]]:
+    """The canonical session's files as (relative path, bytes), manifest first.
+
+    The manifest's ``[files]`` (mesh and track arrays, with their SHA-256), then the
+    ground truth (``ground_truth.toml`` and ``ground_truth/*.npy``) when the session has one;
+    the stage outputs (registration, trajectory, exports) are not part of the session.
+    """
+    import tomllib
+
+    d = Path(session_dir)
+    manifest = (d / "session.toml").read_bytes()
+    files = tomllib.loads(manifest.decode()).get("files", {})
+    out = [("session.toml", manifest)]
+    out += [(str(e["path"]), (d / str(e["path"])).read_bytes()) for e in files.values()]
+    if (d / "ground_truth.toml").is_file():
+        out.append(("ground_truth.toml", (d / "ground_truth.toml").read_bytes()))
+        out += [(f"ground_truth/{p.name}", p.read_bytes())
+                for p in sorted((d / "ground_truth").glob("*.npy"))]
+    return out
+
+
+def write_mcap(streams: Sequence[Stream], target: Path | str, *,
+               attachments: Sequence[tuple[str, bytes]] = (),
+               metadata: Mapping[str, str] | None = None) -> Path:
+    """Write ``streams`` (ROS 2 serialized) to ``target`` atomically; returns the path.
+
+    ``attachments`` (relative path, bytes) are stored as ``hgcli-session/<path>``
+    attachments and ``metadata`` as the ``hgcli`` metadata record (see
+    :func:`session_attachments`).
+    """
     from mcap.writer import CompressionType, Writer
 
     target = Path(target)
@@ -43,6 +79,12 @@ def write_mcap(streams: Sequence[Stream], target: Path | str) -> Path:
             seq[w] += 1
             add(channels[w], log_time=t, data=streams[w].payloads[i], publish_time=t,
                 sequence=int(seq[w]))
+        for rel, data in attachments:
+            media = "application/toml" if rel.endswith(".toml") else "application/octet-stream"
+            writer.add_attachment(create_time=0, log_time=0, name=SESSION_PREFIX + rel,
+                                  media_type=media, data=data)
+        if metadata is not None:
+            writer.add_metadata(METADATA_NAME, dict(metadata))
         writer.finish()
     return target
 

@@ -26,7 +26,15 @@ from hgcli.config import config_to_dict
 from hgcli.errors import IngestError
 from hgcli.frames import SourceFrame, matrix_to_quat_xyzw
 from hgcli.session.formats import detect, get_importer
-from hgcli.session.formats.base import Importer, Locator, RawHands, RawHead, RawMesh, ReadOptions
+from hgcli.session.formats.base import (
+    EmbeddedSession,
+    Importer,
+    Locator,
+    RawHands,
+    RawHead,
+    RawMesh,
+    ReadOptions,
+)
 from hgcli.session.ingest_config import METRES_PER_UNIT, IngestConfig
 from hgcli.session.model import (
     HANDS,
@@ -81,6 +89,7 @@ class _Read:
     hands: RawHands | None
     head: RawHead | None
     details: dict[str, object]
+    embedded: EmbeddedSession | None = None
 
 
 # ---- the pipeline ---------------------------------------------------------------------
@@ -94,23 +103,43 @@ def ingest(inputs: Sequence[InputFile | Path | str], cfg: IngestConfig, out: Pat
     if out_dir.exists() and not overwrite:
         raise IngestError(f"{out_dir} already exists", hint="choose another --out or pass --force")
     warnings: list[str] = []
+    robot_warnings: list[str] = []
     # The cheap checks of what the user typed first, then the recordings.
     seed = seed_pose(cfg)
-    robot_spec, joint_names, joints = _robot(cfg, warnings)
+    robot_spec, joint_names, joints = _robot(cfg, robot_warnings)
     reads = [_read_one(f, cfg, warnings) for f in files]
     mesh, mesh_info = _merge_meshes(reads, cfg)
     hands, head, track_info = _tracks(reads, cfg, warnings)
-    if not cfg.seed and not cfg.seed_file:
+    hand_rate, head_rate = _rate(hands.t_ns), _rate(head.t_ns)
+    name = cfg.name or out_dir.name
+    extra_files: dict[str, bytes] = {}
+    embedded = _embedded(reads)
+    if embedded is not None:
+        # A session carried whole (an hgcli MCAP): its own seed, robot state, rates and
+        # warnings stand unless the user gave them anew.
+        m = embedded.manifest
+        if not cfg.seed and not cfg.seed_file:
+            seed = m.seed_base2world
+        if cfg.robot == IngestConfig.robot and not cfg.joints_at_seed:
+            robot_spec, joint_names, joints = m.robot, m.joint_names, m.joints_at_seed
+            robot_warnings = []
+        if len(reads) == 1:
+            hand_rate, head_rate = m.hand_rate_hz, m.head_rate_hz
+        name = cfg.name or m.name
+        warnings = [*m.warnings, *warnings]
+        extra_files = dict(embedded.extra_files)
+    elif not cfg.seed and not cfg.seed_file:
         warnings.append("no seed pose given (--seed or --seed-file): the seed is the world "
                         "origin, which registration uses as its first guess")
+    warnings = [*robot_warnings, *warnings]
     manifest = Manifest(
-        name=cfg.name or out_dir.name,
+        name=name,
         robot=robot_spec,
         joint_names=joint_names,
         joints_at_seed=joints,
         seed_base2world=seed,
-        hand_rate_hz=_rate(hands.t_ns),
-        head_rate_hz=_rate(head.t_ns),
+        hand_rate_hz=hand_rate,
+        head_rate_hz=head_rate,
         created_by=created_by,
         hgcli_version=__version__,
         sources=tuple(r.source for r in reads),
@@ -118,9 +147,20 @@ def ingest(inputs: Sequence[InputFile | Path | str], cfg: IngestConfig, out: Pat
     )
     session = Session(manifest=manifest, mesh=mesh, hands=hands, head=head)
     config_doc = dumps_toml({"ingest": config_to_dict(cfg)}).encode()
-    save_session(session, out_dir, overwrite=overwrite, extra_files={CONFIG_FILE: config_doc})
+    save_session(session, out_dir, overwrite=overwrite,
+                 extra_files={**extra_files, CONFIG_FILE: config_doc})
     summary = _summary(out_dir, reads, manifest, mesh_info, track_info, hands, head)
     return IngestResult(session_dir=out_dir, manifest=manifest, summary=summary)
+
+
+def _embedded(reads: list[_Read]) -> EmbeddedSession | None:
+    """The one session carried whole among the inputs, if any."""
+    having = [r for r in reads if r.embedded is not None]
+    if len(having) > 1:
+        names = ", ".join(r.source.path for r in having)
+        raise IngestError(f"more than one input carries a whole hgcli session: {names}",
+                          hint="ingest one exported MCAP at a time")
+    return having[0].embedded if having else None
 
 
 def _frame_named(name: str) -> SourceFrame | None:
@@ -166,7 +206,12 @@ def _read_one(item: InputFile, cfg: IngestConfig, warnings: list[str]) -> _Read:
     mesh = normalise_mesh(path, rec.mesh, frame, units_m, limit) if rec.mesh else None
     hands = normalise_hands(path, rec.hands, frame, units_m, limit) if rec.hands else None
     head = normalise_head(path, rec.head, frame, units_m, limit) if rec.head else None
-    return _Read(source, importer, frame, units_m, mesh, hands, head, dict(rec.details))
+    if rec.embedded is not None and frame == "rep103" and units_m == 1.0:
+        # A canonical session needs no conversion: keep its arrays bit for bit (the
+        # normalisation above still checked them) rather than the float64 round trip.
+        mesh, hands, head = rec.mesh, rec.hands, rec.head
+    return _Read(source, importer, frame, units_m, mesh, hands, head, dict(rec.details),
+                 rec.embedded)
 
 
 def _merge_meshes(reads: list[_Read], cfg: IngestConfig) -> tuple[SpatialMesh, dict[str, Any]]:

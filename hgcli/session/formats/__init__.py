@@ -12,12 +12,13 @@ from pathlib import Path
 from types import MappingProxyType
 
 from hgcli.errors import IngestError
-from hgcli.session.formats import device_portal, hl2ss, mesh, plain_csv, webxr
+from hgcli.session.formats import device_portal, hl2ss, mcap_session, mesh, plain_csv, webxr
 from hgcli.session.formats.base import SNIFF_BYTES, Importer
 
 IMPORTERS: Mapping[str, Importer] = MappingProxyType({
     imp.name: imp
     for imp in (
+        mcap_session.IMPORTER,
         hl2ss.IMPORTER,
         device_portal.IMPORTER,
         webxr.IMPORTER,

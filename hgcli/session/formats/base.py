@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from hgcli.errors import IngestError
 from hgcli.frames import SourceFrame
+from hgcli.session.model import Manifest
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -93,6 +94,20 @@ class RawHead:
 
 
 @dataclass(frozen=True)
+class EmbeddedSession:
+    """A canonical hgcli session carried inside a file (an exported MCAP).
+
+    ``manifest`` is its ``session.toml``; ``extra_files`` (relative path -> bytes) are the
+    files that go with it unlisted (the ground truth). Ingest takes its seed, robot, joints
+    and rates unless the user gives them, and keeps its tracks bit for bit when no unit or
+    frame conversion is asked.
+    """
+
+    manifest: Manifest
+    extra_files: dict[str, bytes] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class Recording:
     """Everything one file holds, in its own frame convention and units.
 
@@ -107,6 +122,7 @@ class Recording:
     head: RawHead | None = None
     warnings: tuple[str, ...] = ()
     details: dict[str, object] = field(default_factory=dict)
+    embedded: EmbeddedSession | None = None
 
 
 @dataclass(frozen=True)
