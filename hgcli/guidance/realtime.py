@@ -204,7 +204,10 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     else:
         b2w = check_transform(base2world, "the base pose")
         reg_sha = ""
-    session = load_session(d)
+    # In memory, not memory-mapped: numba types read-only (mapped) arrays apart from
+    # writable ones, so mapped frames would compile a second kernel in the first engaged
+    # frame (seconds on a cold cache), after the warm-up below and inside the clock.
+    session = load_session(d, mmap=False)
     man = session.manifest
     model = robot or load_robot(man.robot)
     if len(man.joint_names) != model.dof:
