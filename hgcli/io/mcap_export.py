@@ -72,13 +72,14 @@ def write_mcap(streams: Sequence[Stream], target: Path | str, *,
             channels.append(writer.register_channel(topic=s.topic, message_encoding="cdr",
                                                     schema_id=schemas[s.msgtype],
                                                     metadata=meta))
-        which, index, times = time_order(streams)
-        seq = np.zeros(len(streams), np.int64)
-        add = writer.add_message
-        for w, i, t in zip(which.tolist(), index.tolist(), times.tolist(), strict=True):
-            seq[w] += 1
-            add(channels[w], log_time=t, data=streams[w].payloads[i], publish_time=t,
-                sequence=int(seq[w]))
+        if streams:  # an MCAP of attachments alone is valid too
+            which, index, times = time_order(streams)
+            seq = np.zeros(len(streams), np.int64)
+            add = writer.add_message
+            for w, i, t in zip(which.tolist(), index.tolist(), times.tolist(), strict=True):
+                seq[w] += 1
+                add(channels[w], log_time=t, data=streams[w].payloads[i], publish_time=t,
+                    sequence=int(seq[w]))
         for rel, data in attachments:
             media = "application/toml" if rel.endswith(".toml") else "application/octet-stream"
             writer.add_attachment(create_time=0, log_time=0, name=SESSION_PREFIX + rel,

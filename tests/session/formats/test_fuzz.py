@@ -77,6 +77,16 @@ def make_csv(path: Path) -> None:
     write_csv(path, np.arange(n) / 30.0, head, hands)
 
 
+def make_mcap_session(path: Path) -> None:
+    """A tiny session carried whole in an MCAP (attachments only, as export embeds it)."""
+    from hgcli.io.mcap_export import session_attachments, write_mcap
+    from hgcli.session.store import save_session
+    from tests.session.factory import tiny_session
+
+    d = save_session(tiny_session(n=6, seed=2), path.parent / f"{path.stem}_session")
+    write_mcap([], path, attachments=session_attachments(d))
+
+
 def make_ply(path: Path) -> None:
     v, f = cube(1.0, (1.0, 0.0, 0.5))
     path.write_bytes(ply_bytes(v, f))
@@ -92,8 +102,8 @@ def make_glb(path: Path) -> None:
     trimesh.Trimesh(v, f, process=False).export(str(path), file_type="glb")
 
 
-MAKERS: dict[str, tuple[str, Callable[[Path], None], bool]] = {
-    # name: (file name, writer, whether it is the hand file)
+MAKERS: dict[str, tuple[str, Callable[[Path], None], bool | None]] = {
+    # name: (file name, writer, whether it is the hand file; None: a whole session alone)
     "hl2ss": ("si.bin", make_hl2ss, True),
     "device-portal-obj": ("cell.obj", make_device_portal, False),
     "webxr-iwer": ("capture.json", make_webxr, True),
@@ -101,6 +111,7 @@ MAKERS: dict[str, tuple[str, Callable[[Path], None], bool]] = {
     "mesh-ply": ("cell.ply", make_ply, False),
     "mesh-stl": ("cell.stl", make_stl, False),
     "mesh-glb": ("cell.glb", make_glb, False),
+    "mcap-session": ("session.mcap", make_mcap_session, None),
 }
 
 
@@ -157,10 +168,12 @@ def test_corrupted_inputs_fail_cleanly(tmp_path: Path, name: str) -> None:
     file_name, make, is_hands = MAKERS[name]
     good = tmp_path / f"good_{file_name}"
     make(good)
-    partner = tmp_path / ("partner.obj" if is_hands else "partner.bin")
-    (make_device_portal if is_hands else make_hl2ss)(partner)
+    partners: list[Path] = []
+    if is_hands is not None:
+        partners.append(tmp_path / ("partner.obj" if is_hands else "partner.bin"))
+        (make_device_portal if is_hands else make_hl2ss)(partners[0])
     # The pristine file ingests.
-    load_session(ingest([good, partner], IngestConfig(), tmp_path / "pristine").session_dir)
+    load_session(ingest([good, *partners], IngestConfig(), tmp_path / "pristine").session_dir)
     rng = np.random.default_rng(zlib.crc32(name.encode()))
     outcomes = {"error": 0, "session": 0}
     work = tmp_path / "work"
@@ -170,7 +183,7 @@ def test_corrupted_inputs_fail_cleanly(tmp_path: Path, name: str) -> None:
         src.write_bytes(data)
         out = work / f"out{k}"
         try:
-            result = ingest([src, partner], IngestConfig(), out)
+            result = ingest([src, *partners], IngestConfig(), out)
         except HgcliError as err:
             message = str(err)
             assert "\n" not in message and message, label
