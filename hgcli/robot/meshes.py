@@ -127,18 +127,24 @@ def sample_surface(
             tri = tri[normals[:, 2] > -0.7]
         tris.append(tri)
         owner.append(np.full(len(tri), names.index(name), np.int32))
-    tri_all = np.concatenate(tris)
-    owner_all = np.concatenate(owner)
-    cross = np.cross(tri_all[:, 1] - tri_all[:, 0], tri_all[:, 2] - tri_all[:, 0])
+    points, normals, face = sample_triangles(np.concatenate(tris), count,
+                                             np.random.default_rng(seed))
+    return points, normals, np.concatenate(owner)[face]
+
+
+def sample_triangles(tri: NDArray[np.floating], count: int, rng: np.random.Generator, *,
+                     min_area: float = 0.0) -> tuple[F64, F64, NDArray[np.intp]]:
+    """``count`` points spread by area over triangles (T, 3, 3) with area above
+    ``min_area`` (m²): points and the faces' unit normals (count, 3), and the index of each
+    point's triangle in ``tri`` (count,)."""
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     area = 0.5 * np.linalg.norm(cross, axis=1)
-    keep = area > 0
-    tri_all, owner_all, cross, area = tri_all[keep], owner_all[keep], cross[keep], area[keep]
-    rng = np.random.default_rng(seed)
-    face = rng.choice(len(area), size=count, p=area / area.sum())
+    kept = np.flatnonzero(area > min_area)
+    face = kept[rng.choice(len(kept), size=count, p=area[kept] / area[kept].sum())]
     u, v = rng.random(count), rng.random(count)
     flip = u + v > 1.0
     u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
-    t = tri_all[face]
+    t = tri[face]
     points = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
     normals = cross[face] / (2.0 * area[face][:, None])
-    return points, normals, owner_all[face]
+    return points, normals, face

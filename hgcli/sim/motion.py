@@ -151,25 +151,13 @@ def _surface_samples(robot: RobotModel, link: str) -> tuple[F64, F64]:
 
 
 def _sample_link(robot: RobotModel, link: str) -> tuple[F64, F64]:
-    from hgcli.robot.meshes import link_mesh
+    from hgcli.robot.meshes import link_mesh, sample_triangles
 
     mesh = link_mesh(robot, link, "visual")
     if mesh is None:
         raise SimulationError(f"link {link!r} of robot {robot.name!r} has no geometry to grasp")
-    tri = np.asarray(mesh.triangles)
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    area = 0.5 * np.linalg.norm(cross, axis=1)
-    keep = area > 1e-12
-    tri, cross, area = tri[keep], cross[keep], area[keep]
-    rng = np.random.default_rng(12345)
-    m = 1500
-    face = rng.choice(len(area), m, p=area / area.sum())
-    u, v = rng.random(m), rng.random(m)
-    flip = u + v > 1
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    t = tri[face]
-    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
-    nrm = cross[face] / (2.0 * area[face][:, None])
+    pts, nrm, _face = sample_triangles(np.asarray(mesh.triangles), 1500,
+                                       np.random.default_rng(12345), min_area=1e-12)
     return pts, nrm
 
 
