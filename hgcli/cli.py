@@ -15,7 +15,7 @@ from typing import Annotated, Any, NoReturn, TypeVar
 import typer
 
 from hgcli import __version__
-from hgcli.errors import HgcliError, NotBuiltError
+from hgcli.errors import HgcliError
 
 app = typer.Typer(
     name="hgcli",
@@ -86,10 +86,6 @@ def parse_floats(text: str, what: str) -> list[float]:
         return [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise typer.BadParameter(f"{what} takes comma-separated numbers, got {text!r}") from None
-
-
-def not_built(command: str, issue: int) -> NoReturn:
-    fail(NotBuiltError(f"'hgcli {command}' is not built yet (issue #{issue})"))
 
 
 def _version(value: bool) -> None:

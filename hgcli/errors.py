@@ -55,11 +55,3 @@ class ExportError(HgcliError):
 
 class ReplayError(HgcliError):
     """A replay recording cannot be made."""
-
-
-class QualityGateError(HgcliError):
-    """A result was computed but failed a quality gate the user asked for."""
-
-
-class NotBuiltError(HgcliError):
-    """A command exists in the CLI but its stage is not implemented yet."""

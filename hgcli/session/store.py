@@ -20,7 +20,7 @@ import tomli_w
 from hgcli import __version__
 from hgcli.errors import SessionError
 from hgcli.frames import matrix_to_quat_xyzw, pose_to_transform
-from hgcli.io.atomic import atomic_dir, write_text
+from hgcli.io.atomic import atomic_dir
 from hgcli.session.model import (
     N_HAND_JOINTS,
     SCHEMA_VERSION,
@@ -301,8 +301,3 @@ def load_session(session_dir: Path | str, *, verify: bool = True, mmap: bool = T
                         for k in HEAD_ARRAYS})
     validate_tracks(hands, head, d)
     return Session(manifest=manifest, mesh=mesh, hands=hands, head=head)
-
-
-def write_toml(path: Path, data: dict[str, Any]) -> None:
-    """Write plain data as TOML, atomically."""
-    write_text(path, dumps_toml(data))
