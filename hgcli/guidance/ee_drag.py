@@ -43,6 +43,8 @@ if TYPE_CHECKING:
 
 F64 = NDArray[np.float64]
 Orientation = Literal["hold", "follow"]
+# Frame durations (s) the hook assumes for the orientation's speed budget.
+FIRST_FRAME_S, MIN_FRAME_S, MAX_FRAME_S = 1.0 / 60.0, 1.0 / 240.0, 0.05
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,9 @@ class EeDragConfig:
     ``max_error_m`` / ``max_error_rad``: how far the target may run ahead of the tool; beyond
     that the grasp "slips" (the target is pulled back), so an unreachable target never
     winds up an offset that would jump when it becomes reachable again.
+    ``orientation_speed_share``: the orientation task may move no point of any link faster
+    than this share of the Cartesian speed the commands are planned for (given to
+    :class:`EeDrag` as ``speed_budget_m_s``), on top of what the position task needs.
     """
 
     orientation: Orientation = "hold"
@@ -67,6 +72,7 @@ class EeDragConfig:
     max_error_rad: float = 0.3
     nullspace_gain: float = 0.5
     limit_margin_rad: float = 0.01
+    orientation_speed_share: float = 0.8
 
     def validate(self) -> None:
         positive = {"damping_max": self.damping_max, "sigma_damping": self.sigma_damping,
@@ -80,6 +86,9 @@ class EeDragConfig:
                               f"ee.cond_stop, got {self.cond_slowdown} and {self.cond_stop}")
         if self.iterations < 1:
             raise ConfigError(f"[guide] ee.iterations must be at least 1, got {self.iterations}")
+        if not 0.0 <= self.orientation_speed_share <= 1.0:
+            raise ConfigError("[guide] ee.orientation_speed_share must be in [0, 1], got "
+                              f"{self.orientation_speed_share}")
         if self.nullspace_gain < 0 or self.limit_margin_rad < 0:
             raise ConfigError("[guide] ee.nullspace_gain and ee.limit_margin_rad must not be "
                               "negative")
@@ -213,7 +222,9 @@ class EeDrag:
 
     def __init__(self, robot: RobotModel, cfg: EeDragConfig | None = None, *,
                  link: str | None = None, point_in_link: ArrayLike | None = None,
-                 segment: int | None = None, kin: ChainKinematics | None = None) -> None:
+                 segment: int | None = None, kin: ChainKinematics | None = None,
+                 speed_points: tuple[ArrayLike, ArrayLike] | None = None,
+                 speed_budget_m_s: float | None = None) -> None:
         self.robot = robot
         self.cfg = cfg or EeDragConfig()
         self.link = link or robot.tip_link
@@ -236,15 +247,27 @@ class EeDrag:
         self._mid = 0.5 * (robot.lower + robot.upper)
         self._range = np.maximum(robot.upper - robot.lower, 1e-6)
         self._w = np.array([1.0, 1.0, 1.0] + [self.cfg.characteristic_length] * 3)
+        # Points whose speed bounds every link point's (ZoneSet.check_points (P, 3) in their
+        # segments' frames, check_segment (P,)), and the Cartesian speed the commands are
+        # planned for: the orientation task is kept within a share of it (see solve).
+        self._speed_pts: F64 | None = None
+        self._speed_seg = np.zeros(0, np.int64)
+        self.speed_budget_m_s = speed_budget_m_s
+        if speed_points is not None:
+            pts = np.ascontiguousarray(speed_points[0], np.float64).reshape(-1, 3)
+            self._speed_pts = pts
+            self._speed_seg = np.ascontiguousarray(speed_points[1], np.int64).reshape(len(pts))
         self.target_p: F64 | None = None
         self.target_r: F64 | None = None
         self._hand_p: F64 | None = None
         self._hand_r: F64 | None = None
+        self.frames: tuple[F64, F64, F64] = self.kin.frames(np.zeros(robot.dof))
 
     # ---- kinematics in one pass --------------------------------------------------------
     def pose_jacobian(self, q: F64) -> tuple[F64, F64, F64]:
         """Grasped point (3,), link rotation (3, 3) and Jacobian (6, n) at ``q`` (n,)."""
         seg, origins, dirs = self.kin.frames(q)
+        self.frames = (seg, origins, dirs)   # of the last call, for the speed budget
         pose = seg[self._segment] @ self._offset
         rot = pose[:3, :3]
         p = rot @ self.point + pose[:3, 3]
@@ -297,27 +320,30 @@ class EeDrag:
             self.target_r = matrix_from_rotvec(rot_lead * (self.cfg.max_error_rad / ang)) @ r_now
 
     def step(self, q: ArrayLike, hand_p: ArrayLike | None = None,
-             hand_r: ArrayLike | None = None, *, gain: float = 1.0) -> EeStep:
+             hand_r: ArrayLike | None = None, *, gain: float = 1.0,
+             dt_s: float | None = None) -> EeStep:
         """One hand frame: move the target with the hand (if given), then step toward it."""
         delta = None
         if hand_p is not None and self._hand_p is not None:
             hp = np.asarray(hand_p, np.float64)
             delta = hp - self._hand_p
             self._hand_p = hp.copy()
-        return self.drag(q, delta, hand_r, gain=gain)
+        return self.drag(q, delta, hand_r, gain=gain, dt_s=dt_s)
 
     def drag(self, q: ArrayLike, delta_p: ArrayLike | None, hand_r: ArrayLike | None = None,
-             *, gain: float = 1.0) -> EeStep:
+             *, gain: float = 1.0, dt_s: float | None = None) -> EeStep:
         """One hand frame given the hand's displacement ``delta_p`` (3,) since the last one
-        (None: the hand did not move) and its orientation ``hand_r`` (3, 3) or None."""
+        (None: the hand did not move) and its orientation ``hand_r`` (3, 3) or None;
+        ``dt_s`` the time since the last frame (for the orientation's speed budget)."""
         qa = np.asarray(q, np.float64).copy()
         p, r, jac = self.pose_jacobian(qa)
         assert self.target_p is not None and self.target_r is not None, "engage() first"
         self.move_target(np.zeros(3) if delta_p is None else delta_p, hand_r, gain, p, r)
-        return self.solve(qa, self.target_p, self.target_r, first=(p, r, jac))
+        return self.solve(qa, self.target_p, self.target_r, first=(p, r, jac), dt_s=dt_s)
 
     def solve(self, q: F64, target_p: F64, target_r: F64 | None,
-              first: tuple[F64, F64, F64] | None = None) -> EeStep:
+              first: tuple[F64, F64, F64] | None = None,
+              dt_s: float | None = None) -> EeStep:
         """DLS iterations from ``q`` toward ``target_p`` (3,) and ``target_r`` (3, 3) (None:
         position only), with damping, slow-down, null-space motion and joint limits.
 
@@ -326,20 +352,34 @@ class EeDrag:
         arm) slow and stop the drag), then the orientation within what the position task
         leaves free (damped on its own): at a wrist singularity, where orientation loses a
         direction, the grasped point still follows the hand and only the held orientation
-        gives a little."""
+        gives a little.
+
+        With ``dt_s`` (s, the frame's duration), ``speed_budget_m_s`` and the speed points
+        given, the orientation part is also scaled down so that no link point moves
+        faster than ``orientation_speed_share`` of the budget: near the KR 5's A5 = 0
+        wrist, holding the orientation while the arm turns asks for a wrist flip (A4 and
+        A6 counter-rotating at 150 °/s), and the command generator's Cartesian speed limit
+        would then slow the *whole* motion, position included (measured: the tool 5 cm
+        behind the hand). Priority holds for speed too: the orientation catches up later."""
         cfg = self.cfg
         qa = q.copy()
         scale, cond, smin, lam = 1.0, 1.0, 1.0, 0.0
         limited = np.zeros(self.robot.dof, bool)
         error_m = 0.0
         for it in range(cfg.iterations):
-            p, r, jac = first if (it == 0 and first is not None) else self.pose_jacobian(qa)
+            if it == 0 and first is not None:
+                p, r, jac = first        # pose_jacobian(q) was the last kinematics call
+            else:
+                p, r, jac = self.pose_jacobian(qa)
+            frames = self.frames
             e_p = target_p - p
             if it == 0:
                 error_m = float(np.sqrt(e_p @ e_p))
             e_o = (cfg.characteristic_length * rotvec_from_matrix(target_r @ r.T)
                    if target_r is not None else None)
-            dq, lam, cond, smin, toward = self._two_tasks(jac, e_p, e_o, limited, qa)
+            budget = self._step_budget(dt_s)
+            dq, lam, cond, smin, toward = self._two_tasks(jac, e_p, e_o, limited, qa, budget,
+                                                          frames)
             if it == 0:
                 scale = self._singularity_scale(cond, toward)
             dq *= scale
@@ -350,7 +390,7 @@ class EeDrag:
             if np.any(over & ~limited):
                 # Hold the joint at its limit and let the rest of the chain do the motion.
                 limited |= over
-                dq, lam, cond, smin, _ = self._two_tasks(jac, e_p, e_o, limited, qa)
+                dq, lam, cond, smin, _ = self._two_tasks(jac, e_p, e_o, limited, qa, budget, frames)
                 dq *= scale
                 q_new = qa + dq
             qa = np.clip(q_new, np.minimum(self._lower, qa), np.maximum(self._upper, qa))
@@ -359,10 +399,33 @@ class EeDrag:
         return EeStep(q=qa, scale=scale, cond=cond, sigma_min=smin, damping=lam,
                       error_m=error_m, limited=limited)
 
+    def _step_budget(self, dt_s: float | None) -> float | None:
+        """How far (m) the orientation task may move a link point in one DLS iteration."""
+        if (dt_s is None or self.speed_budget_m_s is None or self._speed_pts is None
+                or not dt_s > 0):
+            return None
+        return (self.cfg.orientation_speed_share * self.speed_budget_m_s * float(dt_s)
+                / self.cfg.iterations)
+
+    def _speed_share(self, frames: tuple[F64, F64, F64], dq_p: F64, d_o: F64,
+                     budget: float) -> float:
+        """The largest α in [0, 1] such that ``dq_p + α d_o`` moves no speed point farther
+        than ``budget`` (m); 0 when ``dq_p`` alone already does
+        (:func:`hgcli.guidance.ee_kernels.orientation_share`)."""
+        from hgcli.guidance.ee_kernels import orientation_share
+
+        assert self._speed_pts is not None
+        seg, origins, dirs = frames
+        return float(orientation_share(seg, origins, dirs, self._prismatic, self._speed_pts,
+                                       self._speed_seg, dq_p, d_o, budget))
+
     def _two_tasks(self, jac: F64, e_p: F64, e_o: F64 | None, frozen: NDArray[np.bool_],
-                   q: F64) -> tuple[F64, float, float, float, bool]:
-        """Position task, then orientation in its null space: dq (n,), λ, κ, σ_min and
-        whether the step goes toward a singularity (all of the position task)."""
+                   q: F64, budget: float | None = None,
+                   frames: tuple[F64, F64, F64] | None = None
+                   ) -> tuple[F64, float, float, float, bool]:
+        """Position task, then orientation in its null space (within the speed ``budget``,
+        m per step, if given): dq (n,), λ, κ, σ_min and whether the step goes toward a
+        singularity (all of the position task)."""
         mask = (~frozen & self._active).astype(np.float64)[None, :]
         jp = jac[:3] * mask
         dq, lam, cond, smin, vt, rank = self._dls(jp, e_p)
@@ -375,6 +438,8 @@ class EeDrag:
             jo = (jac[3:] * self.cfg.characteristic_length) * mask
             jo_free = jo - (jo @ vr.T) @ vr
             d_o, _, _, _, _, _ = self._dls(jo_free, e_o - jo @ dq)
+            if budget is not None and frames is not None:
+                d_o = d_o * self._speed_share(frames, dq, d_o, budget)
             dq = dq + d_o
         return dq, lam, cond, smin, toward
 
@@ -450,8 +515,20 @@ class EeDragHook:
     """
 
     def __init__(self, robot: RobotModel, cfg: EeDragConfig, zone_links: tuple[str, ...],
-                 world2base: ArrayLike, checker: Any = None) -> None:
+                 world2base: ArrayLike, checker: Any = None, *,
+                 speed_points: tuple[ArrayLike, ArrayLike] | None = None,
+                 speed_budget_m_s: float | None = None) -> None:
         self.robot = robot
+        # ZoneSet.check_points / check_segment and speed_margin × the Cartesian limit: the
+        # orientation task's speed budget (EeDrag.solve); None: no budget.
+        self.speed_points = speed_points
+        self.speed_budget_m_s = speed_budget_m_s
+        self._t_prev: int | None = None
+        if speed_points is not None:
+            # Load (or compile) the kernel now, not in the first frame of a live drag.
+            warm = EeDrag(robot, cfg, speed_points=speed_points, speed_budget_m_s=1.0)
+            warm.solve(np.zeros(robot.dof), warm.point_at(np.zeros(robot.dof)),
+                       np.eye(3), dt_s=MIN_FRAME_S)
         self.checker = checker  # a CollisionChecker: results are cut back at the margin
         self._clear: Any = None
         self.cfg = cfg
@@ -471,12 +548,21 @@ class EeDragHook:
         if key != self._key or self.drag is None:
             segment = self.robot.link_segment[self.zone_links[int(req.link)]]
             self.drag = EeDrag(self.robot, self.cfg, segment=segment,
-                               point_in_link=req.grasp_local, kin=self._kin)
+                               point_in_link=req.grasp_local, kin=self._kin,
+                               speed_points=self.speed_points,
+                               speed_budget_m_s=self.speed_budget_m_s)
             self.drag.engage(req.q, hand_r=self._palm(req.orientation))
             self._key = key
+            self._t_prev = None
         hand_r = self._palm(req.orientation) if self.cfg.orientation == "follow" else None
+        # The frame's duration for the speed budget: the first moving frame of a grasp
+        # follows the engage frame, which the hook does not see; assume 60 Hz (the
+        # smaller step, so the budget errs on the slow side), and never more than 50 ms.
+        dt = FIRST_FRAME_S if self._t_prev is None else (int(req.t_ns) - self._t_prev) * 1e-9
+        self._t_prev = int(req.t_ns)
         step = self.drag.drag(req.q, np.asarray(req.current) - np.asarray(req.previous),
-                              hand_r, gain=float(req.gain))
+                              hand_r, gain=float(req.gain),
+                              dt_s=min(max(dt, MIN_FRAME_S), MAX_FRAME_S))
         self.last = step
         q_out = step.q
         events = []

@@ -92,7 +92,9 @@ def attach_hooks(solver: GuidanceSolver, cfg: GuideConfig, *, mesh: SpatialMesh 
     if cfg.mode in ("ee", "auto"):
         from hgcli.guidance.ee_drag import EeDragHook
 
-        hooks.ee = EeDragHook(solver.robot, cfg.ee, solver.zones.link_names,
-                              solver.world2base, hooks.checker)
+        z = solver.zones
+        hooks.ee = EeDragHook(solver.robot, cfg.ee, z.link_names, solver.world2base,
+                              hooks.checker, speed_points=(z.check_points, z.check_segment),
+                              speed_budget_m_s=cfg.speed_margin * cfg.cartesian_speed_limit_m_s)
         solver.ee = hooks.ee
     return hooks

@@ -7,15 +7,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.ee_drag import (
     EeDrag,
     EeDragConfig,
     matrix_from_rotvec,
     rotvec_from_matrix,
 )
+from hgcli.guidance.pipeline import guide_session
+from hgcli.guidance.zones import build_zones
 from hgcli.robot import load_robot
+from hgcli.session.artifacts import load_ground_truth
+from hgcli.sim import SimulateConfig, simulate
 
 KR5 = load_robot("kr5_arc")
+ZONES = build_zones(KR5, 0.04)
 HOME = np.radians([0.0, -90.0, 90.0, 0.0, 45.0, 0.0])
 
 
@@ -224,3 +230,102 @@ def test_joint_at_its_limit_is_held_and_the_rest_of_the_chain_moves() -> None:
         q = step.q
         assert KR5.within_limits(q)
     assert q[0] <= KR5.upper[0] - drag.cfg.limit_margin_rad + 1e-12
+
+
+def _speed_oracle(q: np.ndarray, dq: np.ndarray) -> float:
+    """The fastest point of any link for joint motion ``dq`` (n,) at ``q`` (n,): the
+    command generator's own check (speed.max_point_speeds over the zones' box corners)."""
+    from hgcli.guidance.speed import max_point_speeds
+
+    z = ZONES
+    return float(max_point_speeds(q[None], dq[None], KR5.segment_origins, KR5.axes,
+                                  KR5.is_prismatic, z.check_points, z.check_segment)[0])
+
+
+def test_orientation_share_is_the_largest_step_within_the_budget() -> None:
+    drag = EeDrag(KR5, speed_points=(ZONES.check_points, ZONES.check_segment),
+                  speed_budget_m_s=1.0)
+    rng = np.random.default_rng(4)
+    seen = {"partial": 0, "full": 0, "none": 0}
+    for _ in range(200):
+        q = rng.uniform(KR5.lower, KR5.upper)
+        dq_p = rng.normal(0.0, 0.003, KR5.dof)
+        d_o = rng.normal(0.0, 0.02, KR5.dof)
+        budget = float(rng.uniform(0.002, 0.02))
+        drag.pose_jacobian(q)
+        alpha = drag._speed_share(drag.frames, dq_p, d_o, budget)
+        if _speed_oracle(q, dq_p) >= budget:
+            assert alpha == 0.0
+            seen["none"] += 1
+            continue
+        assert 0.0 <= alpha <= 1.0
+        assert _speed_oracle(q, dq_p + alpha * d_o) <= budget * (1 + 1e-9)
+        if alpha < 1.0:  # the largest such step: the fastest point sits at the budget
+            assert _speed_oracle(q, dq_p + alpha * d_o) == pytest.approx(budget, rel=1e-9)
+            seen["partial"] += 1
+        else:
+            seen["full"] += 1
+    assert min(seen.values()) > 10
+
+
+def _sideways_drag(budget: float | None) -> tuple[float, float, np.ndarray]:
+    """The drag-tool scenario's second leg, 15 cm to the side at 150 mm/s (30 Hz), from the
+    KR 5's home (A5 = 0: holding the tool's orientation while A1 turns needs a wrist flip).
+    Returns the fastest link point (m/s) and the largest tool error (m) over the frames,
+    and the final joint values."""
+    drag = EeDrag(KR5, speed_points=(ZONES.check_points, ZONES.check_segment),
+                  speed_budget_m_s=budget)
+    q = np.radians([0.0, -90.0, 90.0, 0.0, 0.0, 0.0])
+    drag.engage(q)
+    p0 = drag.point_at(q)
+    dt = 1.0 / 30.0
+    fastest, worst = 0.0, 0.0
+    for k in range(60):
+        before = q.copy()
+        q = drag.drag(q, np.array([0.0, 0.005, 0.0]) if k < 30 else None, dt_s=dt).q
+        fastest = max(fastest, _speed_oracle(before, (q - before) / dt))
+        if k < 30:
+            worst = max(worst, float(np.linalg.norm(drag.point_at(q) - drag.target_p)))
+    assert np.allclose(drag.point_at(q) - p0, [0.0, 0.15, 0.0], atol=1e-3)
+    return fastest, worst, q
+
+
+def test_orientation_never_asks_for_more_link_speed_than_its_budget() -> None:
+    # Without a budget the wrist flip moves link corners far faster than the 250 mm/s
+    # limit, and the command generator then slows the whole motion: measured on the
+    # drag-tool sessions, the tool 5 cm behind the hand (bench/realtime_ee_drag.py).
+    unbudgeted, _, _ = _sideways_drag(None)
+    assert unbudgeted > 0.25
+    planned = 0.9 * 0.25
+    fastest, worst, q = _sideways_drag(planned)
+    share = EeDragConfig().orientation_speed_share
+    assert fastest <= share * planned * 1.02   # first order: the exact motion differs a hair
+    assert worst < 1e-3                          # the grasped point keeps up all the while
+    # and the held orientation catches up once the hand stops
+    start = KR5.fk(np.radians([0.0, -90.0, 90.0, 0.0, 0.0, 0.0]))
+    drag = EeDrag(KR5)
+    drag.engage(q)
+    drag.target_r = start[:3, :3]
+    for _ in range(200):
+        q = drag.solve(q, drag.target_p, drag.target_r).q  # type: ignore[arg-type]
+    assert np.linalg.norm(rotvec_from_matrix(KR5.fk(q)[:3, :3] @ start[:3, :3].T)) < 1e-3
+
+
+def test_drag_tool_session_without_tracking_error_meets_the_fidelity_targets(
+        tmp_path: Path) -> None:
+    # The simulator's ground truth: no tracking noise or faults (the 40 ms latency stays),
+    # so what is left is the drag's own error; the issue's targets are median <= 5 mm and
+    # p95 <= 15 mm. Before the orientation's speed budget: 2.1 / 37.7 mm.
+    out = simulate(SimulateConfig(scenario="drag-tool", seed_rng=1, hand_noise_m=0.0,
+                                  hand_jitter_m=0.0, invalid_joint_fraction=0.0,
+                                  dropout_rate_per_min=0.0, long_dropout_rate_per_min=0.0,
+                                  glitch_rate_per_min=0.0), tmp_path / "drag")
+    gt = load_ground_truth(out)
+    assert gt is not None
+    traj = guide_session(out, GuideConfig(mode="ee"), base2world=gt.robot_base2world)
+    fid = traj.summary["fidelity"]
+    assert fid["engaged_frames"] > 200
+    assert fid["median_m"] <= 0.005, fid
+    assert fid["p95_m"] <= 0.015, fid
+    assert 0.9 <= fid["motion_realised"] <= 1.1, fid
+    assert all(v == 0 for k, v in traj.summary["safety"].items() if k.endswith("violations"))
