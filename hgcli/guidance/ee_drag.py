@@ -19,6 +19,11 @@ Singularity handling (thresholds in :class:`EeDragConfig`, defaults measured on 
   (60). Over random KR 5 poses κ has median 6, 95th percentile 21: the band is the edge
   of the workspace (a stretched or folded arm). Motion away from the singularity is never
   slowed, so the user can always back out.
+- **A speed budget for the orientation** (with the zones' check points and the planned
+  Cartesian speed given): the orientation step is scaled so that no link point moves
+  faster than ``orientation_speed_share`` of that speed. At the KR 5's A5 = 0 wrist a held
+  orientation otherwise asks for a wrist flip that the command generator's speed limit
+  pays for by slowing the whole motion, the grasped point included.
 
 Angular rows of the Jacobian are multiplied by ``characteristic_length`` (m), so that
 orientation errors are in metres like position errors. On a redundant chain (more joints
