@@ -109,8 +109,8 @@ def plan_limits(q: F64, target: F64, vlim: F64, budget: float, origins: F64, axe
     delta = np.empty(n)
     for j in range(n):
         delta[j] = target[j] - q[j]
-    along = _sample_speed(q, delta, origins, axes, prismatic, points, point_seg,
-                          np.empty((n + 1, 12)), np.empty((n + 1, 6)))
+    along = _sample_speed(q, delta.reshape(1, n), origins, axes, prismatic, points,
+                          point_seg, np.empty((1, n + 1, 12)), np.empty((1, 6)))
     c = budget / along if along > 0.0 else math.inf
     for j in range(n):
         out[j] = max(min(vlim[j], c * abs(delta[j])), 1e-9)
@@ -119,21 +119,26 @@ def plan_limits(q: F64, target: F64, vlim: F64, budget: float, origins: F64, axe
 @jit
 def _sample_speed(q: F64, dq: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_],
                   points: F64, point_seg: I64, frames: F64, twists: F64) -> float:
-    """The fastest check point's speed (m/s) at joint values ``q``, velocities ``dq`` (n,).
+    """The fastest check point's speed (m/s) at joint values ``q`` (n,) over the joint
+    velocity rows ``dq`` (K, n): the chain is computed once for all rows.
 
     The same quantity as :func:`max_point_speeds` (whose chain uses 4x4 products and is
     the independent check in :mod:`hgcli.guidance.safety`), computed for the generator's
     per-plan verification with the chain in scalars. A point ``c`` of segment s (in its
     frame) moves at ``w x (R c + t) + b = A c + d`` with ``A = [w]x R``, ``d = w x t + b``:
-    ``frames`` (n + 1, 12) gets each segment's A (row-major) and d, so a check point costs
-    one 3x3 product. ``twists`` is unused scratch, kept for the signature.
+    ``frames`` (K, n + 1, 12) gets each segment's A (row-major) and d per row, so a check
+    point costs one 3x3 product per row. ``twists`` (K, 6) holds each row's running
+    (w, b).
     """
     n = q.shape[0]
+    rows = dq.shape[0]
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
     t0, t1, t2 = 0.0, 0.0, 0.0
-    w0, w1, w2, b0, b1, b2 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    for c in range(12):
-        frames[0, c] = 0.0            # the base does not move: A = 0, d = 0
+    for r in range(rows):
+        for c in range(6):
+            twists[r, c] = 0.0
+        for c in range(12):
+            frames[r, 0, c] = 0.0     # the base does not move: A = 0, d = 0
     for k in range(n):
         o = origins[k]
         # the joint's frame: segment frame times the fixed joint origin
@@ -153,21 +158,27 @@ def _sample_speed(q: F64, dq: F64, origins: F64, axes: F64, prismatic: NDArray[n
         a0 = j00 * x + j01 * y + j02 * z          # the axis in the base frame
         a1 = j10 * x + j11 * y + j12 * z
         a2 = j20 * x + j21 * y + j22 * z
-        d = dq[k]
         if prismatic[k]:
-            b0 += d * a0
-            b1 += d * a1
-            b2 += d * a2
+            for r in range(rows):
+                d = dq[r, k]
+                twists[r, 3] += d * a0
+                twists[r, 4] += d * a1
+                twists[r, 5] += d * a2
             r00, r01, r02, r10, r11, r12, r20, r21, r22 = j00, j01, j02, j10, j11, j12, \
                 j20, j21, j22
             t0, t1, t2 = u0 + a0 * q[k], u1 + a1 * q[k], u2 + a2 * q[k]
         else:
-            w0 += d * a0
-            w1 += d * a1
-            w2 += d * a2
-            b0 -= d * (a1 * u2 - a2 * u1)         # - d a x o
-            b1 -= d * (a2 * u0 - a0 * u2)
-            b2 -= d * (a0 * u1 - a1 * u0)
+            m0 = a1 * u2 - a2 * u1                # a x o
+            m1 = a2 * u0 - a0 * u2
+            m2 = a0 * u1 - a1 * u0
+            for r in range(rows):
+                d = dq[r, k]
+                twists[r, 0] += d * a0
+                twists[r, 1] += d * a1
+                twists[r, 2] += d * a2
+                twists[r, 3] -= d * m0            # - d a x o
+                twists[r, 4] -= d * m1
+                twists[r, 5] -= d * m2
             sn, cs = math.sin(q[k]), math.cos(q[k])
             vc = 1.0 - cs
             m00, m01, m02 = cs + x * x * vc, x * y * vc - z * sn, x * z * vc + y * sn
@@ -183,50 +194,72 @@ def _sample_speed(q: F64, dq: F64, origins: F64, axes: F64, prismatic: NDArray[n
             r21 = j20 * m01 + j21 * m11 + j22 * m21
             r22 = j20 * m02 + j21 * m12 + j22 * m22
             t0, t1, t2 = u0, u1, u2
-        f = frames[k + 1]
-        f[0] = w1 * r20 - w2 * r10        # A = [w]x R
-        f[1] = w1 * r21 - w2 * r11
-        f[2] = w1 * r22 - w2 * r12
-        f[3] = w2 * r00 - w0 * r20
-        f[4] = w2 * r01 - w0 * r21
-        f[5] = w2 * r02 - w0 * r22
-        f[6] = w0 * r10 - w1 * r00
-        f[7] = w0 * r11 - w1 * r01
-        f[8] = w0 * r12 - w1 * r02
-        f[9] = w1 * t2 - w2 * t1 + b0     # d = w x t + b
-        f[10] = w2 * t0 - w0 * t2 + b1
-        f[11] = w0 * t1 - w1 * t0 + b2
+        for r in range(rows):
+            w0, w1, w2 = twists[r, 0], twists[r, 1], twists[r, 2]
+            f = frames[r, k + 1]
+            f[0] = w1 * r20 - w2 * r10        # A = [w]x R
+            f[1] = w1 * r21 - w2 * r11
+            f[2] = w1 * r22 - w2 * r12
+            f[3] = w2 * r00 - w0 * r20
+            f[4] = w2 * r01 - w0 * r21
+            f[5] = w2 * r02 - w0 * r22
+            f[6] = w0 * r10 - w1 * r00
+            f[7] = w0 * r11 - w1 * r01
+            f[8] = w0 * r12 - w1 * r02
+            f[9] = w1 * t2 - w2 * t1 + twists[r, 3]     # d = w x t + b
+            f[10] = w2 * t0 - w0 * t2 + twists[r, 4]
+            f[11] = w0 * t1 - w1 * t0 + twists[r, 5]
     best = 0.0
-    for i in range(points.shape[0]):
-        f = frames[point_seg[i]]
-        x, y, z = points[i, 0], points[i, 1], points[i, 2]
-        v0 = f[0] * x + f[1] * y + f[2] * z + f[9]
-        v1 = f[3] * x + f[4] * y + f[5] * z + f[10]
-        v2 = f[6] * x + f[7] * y + f[8] * z + f[11]
-        best = max(best, v0 * v0 + v1 * v1 + v2 * v2)
+    for r in range(rows):
+        for i in range(points.shape[0]):
+            f = frames[r, point_seg[i]]
+            x, y, z = points[i, 0], points[i, 1], points[i, 2]
+            v0 = f[0] * x + f[1] * y + f[2] * z + f[9]
+            v1 = f[3] * x + f[4] * y + f[5] * z + f[10]
+            v2 = f[6] * x + f[7] * y + f[8] * z + f[11]
+            best = max(best, v0 * v0 + v1 * v1 + v2 * v2)
     return math.sqrt(best)
 
 
 @jit
 def window_speed(samples: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_],
-                 points: F64, point_seg: I64) -> float:
+                 points: F64, point_seg: I64, inv_jerk: F64) -> float:
     """The fastest check point over sampled commands ``samples`` (M, 3, n) (rows of
-    position, velocity, acceleration, as a plan's ``at_time`` gives them), m/s.
+    position, velocity, acceleration, as a plan's ``at_time`` gives them) **and over the
+    stop that can follow each of them**, m/s.
 
-    For the generator's verification: one compiled call on the buffer the samples were
-    written into (no per-row copies), the chain in scalars (:func:`_sample_speed`).
+    A stop from ``(v, a)`` cannot avoid the rise in velocity that the acceleration still
+    carries (jerk is limited). :func:`hgcli.guidance.stop.collinear_stop` ramps every
+    joint's acceleration to zero in the same time ``T = max_j |a_j| / j_j`` (``inv_jerk``
+    (n,) holds ``1 / j_j``; zeros leave the stop out), so the joint velocities move on the
+    segment from ``v`` to ``v + a T / 2`` and then shrink along it to zero. The link speed
+    being convex in the joint velocities, the stop is never faster than the larger of the
+    two ends at the state's joint values: both are checked. For the generator's
+    verification: one compiled call on the buffer the samples were written into (no
+    per-row copies), the chain in scalars (:func:`_sample_speed`).
     """
     m = samples.shape[0]
     n = samples.shape[2]
-    frames = np.empty((n + 1, 12))
-    twists = np.empty((n + 1, 6))
+    frames = np.empty((2, n + 1, 12))
+    twists = np.empty((2, 6))
+    rows = np.empty((2, n))
     best = 0.0
     for t in range(m):
         moving = False
+        ramp = 0.0
         for j in range(n):
             if samples[t, 1, j] != 0.0:
                 moving = True
-        if moving:
-            best = max(best, _sample_speed(samples[t, 0], samples[t, 1], origins, axes,
-                                           prismatic, points, point_seg, frames, twists))
+            ramp = max(ramp, abs(samples[t, 2, j]) * inv_jerk[j])
+        if not moving and ramp == 0.0:
+            continue
+        k = 1
+        for j in range(n):
+            rows[0, j] = samples[t, 1, j]
+        if ramp > 0.0:
+            k = 2
+            for j in range(n):
+                rows[1, j] = samples[t, 1, j] + 0.5 * ramp * samples[t, 2, j]
+        best = max(best, _sample_speed(samples[t, 0], rows[:k], origins, axes, prismatic,
+                                       points, point_seg, frames, twists))
     return best

@@ -15,13 +15,15 @@ with:
   exact speed of every link's box corners computed, and on at 3 and 6 cycles after that
   and over the time a joint needs to stop accelerating, as the next plan cannot bend the
   speed sooner (:func:`hgcli.guidance.speed.window_speed`); while any exceeds
-  ``HARD_SHARE`` of the limit, ``c`` is lowered by the excess and the plan remade. When
-  no new plan passes, the generator keeps its plan only if it is under ``HARD_SHARE`` at
-  every remaining cycle, else brakes, a brake being verified at every cycle to rest.
-  Since the generator replans at least every ``REPLAN_S`` while moving, every command it
-  emits lies in a verified window, except when no candidate verifies (a plan
-  accelerating so hard that neither it nor a brake stays under the limit: then it keeps
-  its plan; ``tests/guidance/test_trajectory_speed.py`` holds such a stream);
+  ``HARD_SHARE`` of the limit, ``c`` is lowered by the excess and the plan remade. The
+  verification also covers, at every sampled command, the **stop that can follow it**
+  (:class:`hgcli.guidance.stop.CollinearStop`, whose link speeds are bounded by its two
+  ends), so a brake from any command sent stays under the limit: the acceleration a
+  joint carries cannot push the speed over while it stops (jerk is limited). When no new
+  plan passes, the generator keeps its plan only if it (and the stops from it) is under
+  ``HARD_SHARE`` at every remaining cycle, else brakes, a brake being verified at every
+  cycle to rest. Since the generator replans at least every ``REPLAN_S`` while moving,
+  every command it emits lies in a verified window, brakes included;
 - a speed scale 0..1 from outside (issue 7's collision awareness) multiplying the velocity
   limits; 0 brakes to rest;
 - **position limits by construction**: targets are clamped into the joint ranges, and a
@@ -29,7 +31,8 @@ with:
   generator brakes (if the brake stays inside) or keeps following its previous plan, which
   was inside and ends at rest. So the commanded positions never leave the limits.
 
-``brake()`` (the watchdog) plans the fastest jerk-limited stop per joint.
+``brake()`` (the watchdog) plans the collinear stop, else ruckig's fastest jerk-limited
+stop, whichever stays inside the position limits and under the speed limit at every cycle.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ from numpy.typing import ArrayLike
 
 from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.speed import plan_limits, window_speed
+from hgcli.guidance.stop import CollinearStop
 from hgcli.guidance.zones import ZoneSet
 from hgcli.robot.model import F64, RobotModel
 
@@ -89,8 +93,13 @@ class CommandGenerator:
         self._inp.target_acceleration = [0.0] * self.dof
         self._inp.control_interface = ruckig.ControlInterface.Position
         self._position_mode = True
-        self._plan: Any = ruckig.Trajectory(self.dof)
-        self._spare: Any = ruckig.Trajectory(self.dof)
+        # Two ruckig trajectories take turns as the plan and the spare a new plan is
+        # computed into; the plan may also be a CollinearStop (a brake).
+        self._pair = (ruckig.Trajectory(self.dof), ruckig.Trajectory(self.dof))
+        self._plan: Any = self._pair[0]
+        self._spare: Any = self._pair[1]
+        self._inv_jerk = 1.0 / self.jmax
+        self._no_stop = np.zeros(self.dof)   # brakes are followed to rest: no stop after
         self._has_plan = False
         self._plan_t = 0.0
         self._duration = 0.0
@@ -162,12 +171,15 @@ class CommandGenerator:
             self._dirty = True
 
     def set_speed_scale(self, scale: float) -> None:
-        """Scale the velocity limits by ``scale`` in [0, 1] (collision awareness)."""
+        """Scale the velocity limits by ``scale`` in [0, 1] (collision awareness). A brake
+        under way is not replanned (it is the fastest stop there is); the scale holds for
+        the plans after it."""
         s = float(np.clip(scale, 0.0, 1.0)) if np.isfinite(scale) else 0.0
         if s != self.speed_scale:
             self.speed_scale = s
             self._vlim = self.vmax * s
-            self._dirty = True
+            if not self.braking:
+                self._dirty = True
 
     def brake(self) -> float:
         """Stop as fast as the limits allow; the target becomes where it stops. Returns
@@ -287,11 +299,13 @@ class CommandGenerator:
                     z.check_segment, out)
         return out
 
-    def _window_speed(self, traj: Any, start: float = 0.0) -> float:
+    def _window_speed(self, traj: Any, start: float = 0.0, *, stops: bool = True) -> float:
         """The fastest link point over a plan's commands after ``start`` s: every cycle up to
         the next replan (the commands that will be sent unless a new plan comes), then at
         two instants over the time a joint needs to stop accelerating (a / j), so that a
-        plan that would run into the limit after the window is not taken either."""
+        plan that would run into the limit after the window is not taken either. With
+        ``stops``, also over the collinear stop from each of these commands (so that a
+        watchdog brake from any command sent stays under the limit)."""
         end = float(traj.duration) - start
         at = traj.at_time
         flat: list[float] = []
@@ -306,7 +320,8 @@ class CommandGenerator:
         self._wflat[:] = flat
         z = self._zones
         return window_speed(self._wbuf, self._origins, self._axes, self._prismatic,
-                            z.check_points, z.check_segment)
+                            z.check_points, z.check_segment,
+                            self._inv_jerk if stops else self._no_stop)
 
     def _inside(self, traj: Any) -> bool:
         """Whether a plan's position extrema (over its whole duration) lie in the limits."""
@@ -322,8 +337,12 @@ class CommandGenerator:
             self._final = np.array(self._plan.at_time(self._duration)[0])
         return self._final
 
-    def _accept(self) -> None:
-        self._plan, self._spare = self._spare, self._plan
+    def _accept(self, plan: Any = None) -> None:
+        """Make ``plan`` (default: the spare ruckig trajectory) the plan followed."""
+        if plan is None:
+            plan = self._spare
+            self._spare = self._pair[0] if plan is self._pair[1] else self._pair[1]
+        self._plan = plan
         self._has_plan = True
         self._plan_t = 0.0
         self._duration = float(self._plan.duration)
@@ -384,14 +403,22 @@ class CommandGenerator:
         # No new plan: a fallback that is verified at every cycle to its end, since the
         # window of the next replan may not be met either (the speed can keep rising
         # after a window, with the acceleration a joint still has).
-        if self._full_speed(self._plan, self._plan_t) <= hard:
+        if self._full_speed(self._plan, self._plan_t, stops=True) <= hard:
             return  # keep the previous plan: it stays inside the limits and ends at rest
         self._plan_brake()
 
     def _plan_brake(self) -> bool:
-        """Replace the plan by the fastest stop that stays inside the position limits and
-        under the speed limit: all joints stopping together (the velocity shrinks along its
-        direction), else each joint as fast as it can. False when neither is safe."""
+        """Replace the plan by a stop that stays inside the position limits and under the
+        speed limit, verified at every cycle to rest: the collinear stop
+        (:mod:`hgcli.guidance.stop`, which the plans' verification keeps under the limit),
+        else ruckig's time-synchronised stop, else each joint as fast as it can. False
+        when none is safe."""
+        stop = CollinearStop(self.p, self.v, self.a, self.vmax, self.amax, self.jmax)
+        if (stop.within_velocity and self._inside(stop)
+                and self._window_speed(stop, stops=False) <= self.cart_limit
+                and self._full_speed(stop) <= self.cart_limit):
+            self._accept(stop)
+            return True
         rk = self._rk
         inp = self._inp
         inp.control_interface = rk.ControlInterface.Velocity
@@ -409,15 +436,16 @@ class CommandGenerator:
             # a brake is followed without replans: verified at every cycle to rest (the
             # window first: its samples become the cached commands)
             if (result == rk.Result.Working and self._inside(self._spare)
-                    and self._window_speed(self._spare) <= self.cart_limit
+                    and self._window_speed(self._spare, stops=False) <= self.cart_limit
                     and self._full_speed(self._spare) <= self.cart_limit):
                 self._accept()
                 return True
         return False
 
-    def _full_speed(self, traj: Any, start: float = 0.0) -> float:
+    def _full_speed(self, traj: Any, start: float = 0.0, *, stops: bool = False) -> float:
         """The fastest link point at every cycle of a plan after ``start`` s up to its
-        end (at the times the cycle loop samples it: ``start`` plus ``dt`` per cycle)."""
+        end (at the times the cycle loop samples it: ``start`` plus ``dt`` per cycle), and
+        with ``stops`` over the collinear stop from each of these cycles."""
         dt = self.dt
         end = float(traj.duration)
         at = traj.at_time
@@ -433,8 +461,11 @@ class CommandGenerator:
             return 0.0
         z = self._zones
         return window_speed(np.array(flat).reshape(-1, 3, self.dof), self._origins,
-                            self._axes, self._prismatic, z.check_points, z.check_segment)
+                            self._axes, self._prismatic, z.check_points, z.check_segment,
+                            self._inv_jerk if stops else self._no_stop)
 
     def braking_time_bound(self) -> float:
-        """An upper bound (s) on any stop from within the limits: v/a + 2 a/j, worst joint."""
-        return float(np.max(self.vmax / self.amax + 2.0 * self.amax / self.jmax))
+        """An upper bound (s) on any stop from within the limits: ``max v/a + 2 max a/j``
+        over the joints (the collinear stop's ramp takes at most ``max a/j``, its stop at
+        most ``max v/a + max a/j``; a ruckig stop per joint less)."""
+        return float(np.max(self.vmax / self.amax) + 2.0 * np.max(self.amax / self.jmax))

@@ -50,7 +50,7 @@ def test_window_kernel_is_the_exact_speed(seed: int, m: int) -> None:
     dq = rng.normal(0.0, 0.5, (m, ROBOT.dof)) * (rng.random((m, ROBOT.dof)) < 0.8)
     samples = np.stack([q, dq, np.zeros_like(q)], axis=1)          # (m, 3, n)
     fast = window_speed(samples, ORIGINS, AXES, PRISMATIC, ZONES.check_points,
-                        ZONES.check_segment)
+                        ZONES.check_segment, 1.0 / ROBOT.max_jerk)   # at rest: no stop
     ref = max_point_speeds(q, dq, ORIGINS, AXES, PRISMATIC, ZONES.check_points,
                            ZONES.check_segment)
     assert fast == pytest.approx(float(ref.max()), rel=1e-12, abs=1e-15)
@@ -113,10 +113,9 @@ PEAK_AFTER_WINDOW = (
     "ELC6PuMe0b3jWoE/AcS/Pk2k8b27b34/JnPBPuBl373TxXc/"
 )
 
-# Still open: the plan accepted before the watchdog fires is accelerating so hard that
-# neither it nor any brake stays under the limit (0.25002 m/s for one cycle). A fix needs
-# every accepted plan to keep a verified stop (recursive feasibility), or acceleration
-# limits that leave room to stop rising within the margin.
+# The plan accepted before the watchdog fires was accelerating so hard that neither it nor
+# ruckig's brakes stayed under the limit (0.25002 m/s for one cycle). Now every command
+# sent is verified with the collinear stop that can follow it (hgcli.guidance.stop).
 ACCELERATING_INTO_STOP = (
     "ZynGPjUkj7yeqn0/l9HDPqomi7zNSX0/yHnBPh8ph7z96Hw/+SG/PpQrg7wsiHw/Kcq8PhFcfrxcJ3w//tzCPiQF"
     "+jw/7Z8/L4XAPrAC/jzXvJ8/Xy2+Ph0AAT1ujJ8/kNW7PuP+Aj0GXJ8/wH25Pqn9BD2eK58/8SW3Pm78Bj02+54/"
@@ -139,7 +138,6 @@ def test_found_streams_stay_under_the_speed_limit(b64: str, rows: int) -> None:
         + report["acceleration_violations"] == 0, report
 
 
-@pytest.mark.xfail(strict=True, reason="known: no verified stop from a hard acceleration")
 def test_accelerating_into_a_watchdog_stop() -> None:
     report = _violations(_stream(ACCELERATING_INTO_STOP, 54))
     assert report["speed_violations"] == 0, report
