@@ -9,6 +9,11 @@ collision awareness off and on. Reported per run: the guide stage's fidelity num
 anchored at its first frame, lag-compensated median and p95), the limit checks of every
 command, and, with collision on, the smallest clearance over the commanded trajectory.
 
+A fourth kind of session, **random paths** (no noise or faults): the same two drags with
+random 2- or 3-leg paths (8 to 15 cm legs, peak hand speed 0.18 m/s) drawn per seed, so
+the drag is also measured on paths it was not developed on (drag-tool's script is fixed:
+without noise its seeds are one and the same session).
+
 Two references in the same run:
 
 - **the tracking floor**: the tracked control point itself (the palm as the headset
@@ -25,6 +30,7 @@ Two references in the same run:
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import tempfile
@@ -61,7 +67,51 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # latency stays, and the lag is reported)
     "no dropouts, no noise": {**FAULTS_OFF, "hand_noise_m": 0.0, "hand_jitter_m": 0.0,
                               "invalid_joint_fraction": 0.0},
+    # other drag paths than drag-tool's (held out: the drag was developed on drag-tool),
+    # without noise or faults: does the drag's own error stay small elsewhere?
+    "random paths, no noise": {**FAULTS_OFF, "hand_noise_m": 0.0, "hand_jitter_m": 0.0,
+                               "invalid_joint_fraction": 0.0},
 }
+RANDOM_PATHS = "random paths, no noise"
+
+
+def simulate_random(seed: int, tmp: Path, out: Path, extra: dict[str, Any]) -> None:
+    """Simulate a random drag script for ``seed``, drawing again while a path leaves the
+    robot's reach or limits (the simulator refuses those)."""
+    from hgcli.errors import SimulationError
+
+    rng = np.random.default_rng([seed, 77])
+    for attempt in range(50):
+        script = random_drag_script(rng, tmp / f"script{seed}_{attempt}.toml")
+        try:
+            simulate(replace(SimulateConfig(), script=str(script), seed_rng=seed, **extra),
+                     out, overwrite=True)
+            return
+        except SimulationError:
+            continue
+    raise RuntimeError(f"no reachable random drag script for seed {seed}")
+
+
+def random_drag_script(rng: np.random.Generator, path: Path) -> Path:
+    """A gesture script like drag-tool's (two drags of the flange by the right hand, at
+    1 s and 10 s) with random paths: 2 or 3 legs of 8 to 15 cm in random directions,
+    timed for a peak hand speed of 0.18 m/s (minimum jerk), no random faults."""
+    lines = ["duration_s = 18.0", "hands = 1", "random_faults = false"]
+    for start in (1.0, 10.0):
+        legs = int(rng.integers(2, 4))
+        pts = [np.zeros(3)]
+        for _ in range(legs):
+            d = rng.normal(size=3)
+            pts.append(pts[-1] + d / np.linalg.norm(d) * rng.uniform(0.08, 0.15))
+        length = sum(float(np.linalg.norm(b - a)) for a, b in itertools.pairwise(pts))
+        move = max(2.0, 1.875 * length / 0.18)
+        if start + 1.0 + 0.4 + move + 0.4 + 1.0 > (10.0 if start < 10.0 else 18.0):
+            move = (10.0 if start < 10.0 else 18.0) - start - 2.9
+        path_m = ", ".join(f"[{x:.4f}, {y:.4f}, {z:.4f}]" for x, y, z in pts)
+        lines += ["", "[[gesture]]", 'kind = "drag"', 'hand = "right"', f"start_s = {start}",
+                  f"move_s = {move:.3f}", f"path_m = [{path_m}]"]
+    path.write_text("\n".join(lines) + "\n")
+    return path
 
 
 def relative_errors(points: np.ndarray, ok: np.ndarray, t_ns: np.ndarray,
@@ -171,8 +221,11 @@ def main() -> None:
         for (variant, extra), seed in [(v, s) for v in VARIANTS.items()
                                        for s in range(args.seeds)]:
             out = Path(tmp) / f"drag{seed}_{list(VARIANTS).index(variant)}"
-            simulate(replace(SimulateConfig(), scenario="drag-tool", seed_rng=seed, **extra),
-                     out)
+            if variant == RANDOM_PATHS:
+                simulate_random(seed, Path(tmp), out, extra)
+            else:
+                simulate(replace(SimulateConfig(), scenario="drag-tool", seed_rng=seed,
+                                 **extra), out)
             gt = load_ground_truth(out)
             assert gt is not None
             runs = [(c, False) for c in (False, True)
