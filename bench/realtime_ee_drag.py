@@ -192,8 +192,10 @@ def run(out: Path, gt: GroundTruth, variant: str, seed: int, collision: bool,
         "events": s["events"],
         "wall_s": wall,
     }
-    if "drift_floor" in fid:   # the guide stage's own drift floor, where it has one
-        row["drift_floor_mm"] = {k: 1e3 * v for k, v in fid["drift_floor"].items()}
+    for key in ("drift_floor", "tracked"):   # the guide stage's own, where it has them
+        if key in fid:
+            row[f"{key}_mm"] = {k: (1e3 * v if k.endswith("_m") else v)
+                                for k, v in fid[key].items()}
     if not collision and not before:
         floor = tracking_floor(out, traj, gt)
         row["floor_median_mm"] = 1e3 * floor["median_m"]

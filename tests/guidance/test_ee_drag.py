@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.ee_drag import (
@@ -14,11 +17,16 @@ from hgcli.guidance.ee_drag import (
     matrix_from_rotvec,
     rotvec_from_matrix,
 )
+from hgcli.guidance.hooks import attach_hooks
+from hgcli.guidance.offline import run_offline
 from hgcli.guidance.pipeline import guide_session
+from hgcli.guidance.safety import check_commands
+from hgcli.guidance.solver import GuidanceSolver
 from hgcli.guidance.zones import build_zones
 from hgcli.robot import load_robot
 from hgcli.session.artifacts import load_ground_truth
 from hgcli.sim import SimulateConfig, simulate
+from tests.guidance.streams import frame_times, hands_from_points
 
 KR5 = load_robot("kr5_arc")
 ZONES = build_zones(KR5, 0.04)
@@ -329,3 +337,53 @@ def test_drag_tool_session_without_tracking_error_meets_the_fidelity_targets(
     assert fid["p95_m"] <= 0.015, fid
     assert 0.9 <= fid["motion_realised"] <= 1.1, fid
     assert all(v == 0 for k, v in traj.summary["safety"].items() if k.endswith("violations"))
+
+
+SAFETY_STARTS = (np.radians([10.0, -80.0, 80.0, 0.0, 30.0, 0.0]),
+                 np.radians([0.0, -90.0, 90.0, 0.0, 0.0, 0.0]))   # A5 = 0: the wrist flip
+
+
+@st.composite
+def tool_streams(draw: st.DrawFn) -> tuple[int, np.ndarray]:
+    """A start configuration and a hand that starts on the wrist and then pushes, darts,
+    sways across, or walks, with teleports and dropouts."""
+    start = draw(st.integers(0, len(SAFETY_STARTS) - 1))
+    n = draw(st.integers(30, 120))
+    rng = np.random.default_rng(draw(st.integers(0, 2**31 - 1)))
+    t = np.arange(n) / 60.0
+    p0 = KR5.link_pose(SAFETY_STARTS[start], "link_6")[:3, 3]
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    kind = draw(st.sampled_from(["push", "fast", "brisk", "sway", "walk"]))
+    if kind == "push":
+        pts = p0 + np.outer(t, direction * draw(st.floats(0.05, 0.3)))
+    elif kind == "fast":      # far faster than the robot may go
+        pts = p0 + np.outer(t, direction * 2.5)
+    elif kind == "brisk":     # just below the release speed
+        pts = p0 + np.outer(t, direction * 0.29)
+    elif kind == "sway":      # sideways and back: A1 turns, the held wrist has to flip
+        pts = p0 + np.outer(np.sin(2 * np.pi * 0.7 * t), [0.0, 0.12, 0.0])
+    else:
+        pts = p0 + np.cumsum(rng.normal(0, 0.008, (n, 3)), axis=0)
+    for _ in range(draw(st.integers(0, 2))):   # teleports
+        pts[int(rng.integers(1, n)):] += rng.normal(0, 0.3, 3)
+    for _ in range(draw(st.integers(0, 2))):   # dropouts
+        i = int(rng.integers(1, n))
+        pts[i:i + int(rng.integers(1, 20))] = np.nan
+    return start, pts
+
+
+@settings(max_examples=int(os.environ.get("HG_EE_SAFETY_EXAMPLES", "150")), deadline=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(tool_streams())
+def test_drag_commands_never_break_a_limit(case: tuple[int, np.ndarray]) -> None:
+    start, pts = case
+    q0 = SAFETY_STARTS[start]
+    cfg = GuideConfig(mode="ee")
+    solver = GuidanceSolver(KR5, np.eye(4), cfg, q0)
+    attach_hooks(solver, cfg)
+    res = run_offline(KR5, np.eye(4), cfg, hands_from_points(frame_times(len(pts)), pts), q0,
+                      solver=solver)
+    report = check_commands(KR5, solver.zones, cfg, res.position.copy(), res.velocity,
+                            res.acceleration)
+    assert report.ok, report.to_dict()
