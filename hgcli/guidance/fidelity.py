@@ -8,10 +8,16 @@ since the hand engaged and how the target moved over the same time (each engagem
 anchored at its first frame: the hand's offset from the surface and the tracking error at
 that moment are constant offsets, reported apart as ``median_m_absolute``), at zero lag
 and at the lag (0–1 s, 10 ms steps) that minimises the median (the smoothing, speed
-limit and tracking latency make the robot trail the hand); the share of hand motion
+limit and tracking latency make the robot trail the hand; the lagged target starts at the
+engagement, not before it: :func:`moved_since_engage`); the share of hand motion
 realised (the target's frame-to-frame displacements projected on the grasped point's,
 summed over engaged runs); and which of the script's contacts produced an engage event
 of that hand on that link.
+
+When the ground truth knows the headset's slow tracking drift (the simulator's), the same
+distances are also reported against the hand as the headset tracked it (truth plus drift:
+``tracked``, the guidance's own error), and for the drift alone (``drift_floor``: what a
+robot following the tracked hand perfectly would score against the truth).
 """
 
 from __future__ import annotations
@@ -77,18 +83,21 @@ def fidelity(robot: RobotModel, zones: ZoneSet, base2world: F64, res: OfflineRes
     anchor = idx.copy()
     for a in run_start:
         anchor[idx >= a] = a
-    pos = np.searchsorted(idx, anchor)
     g_rel = grasp[idx] - grasp[anchor]
+    t_frames = t[idx].astype(np.float64)
+    t_anchor = t[anchor].astype(np.float64)
 
-    def target_at(shift_s: float) -> F64:
-        ts = t[idx].astype(np.float64) - shift_s * 1e9
-        return np.stack([np.interp(ts, tt, path[:, c]) for c in range(3)], axis=1)
+    def target_at(shift_s: float, along: F64 = path) -> F64:
+        ts = t_frames - shift_s * 1e9
+        return np.stack([np.interp(ts, tt, along[:, c]) for c in range(3)], axis=1)
+
+    def moved(shift_s: float, along: F64 = path) -> F64:
+        return moved_since_engage(t_frames, t_anchor, tt, along, shift_s)
 
     def errors(shift_s: float, relative: bool) -> F64:
-        tgt = target_at(shift_s)
         if relative:
-            return np.asarray(np.linalg.norm(g_rel - (tgt - tgt[pos]), axis=1))
-        return np.asarray(np.linalg.norm(grasp[idx] - tgt, axis=1))
+            return np.asarray(np.linalg.norm(g_rel - moved(shift_s), axis=1))
+        return np.asarray(np.linalg.norm(grasp[idx] - target_at(shift_s), axis=1))
 
     lags = np.arange(0.0, 1.0001, 0.01)
     lag = float(lags[int(np.argmin([np.median(errors(x, True)) for x in lags]))])
@@ -102,6 +111,67 @@ def fidelity(robot: RobotModel, zones: ZoneSet, base2world: F64, res: OfflineRes
         "median_m_absolute": float(np.median(da)),
         "motion_realised": _realised(grasp, ok, target_at(lag), idx),
     })
+    if gt.target_drift is not None and gt.target_drift.shape == path.shape:
+        # The headset's slow drift moves the hand it reports; no filter can tell it from
+        # motion. What of it the grasped point can follow is its part in the directions
+        # the engaged link's joints move that point (a link on one joint follows only the
+        # tangent): against the truth plus that part is the guidance's own error; that
+        # part alone, measured the same way, is the floor against the truth.
+        proj = _reachable(robot, zones, base2world, res, hand, idx, grasp[idx])
+        drift_path: F64 = gt.target_drift
+
+        def seen(shift_s: float) -> F64:          # the drift, relative and reachable
+            out: F64 = np.einsum("fij,fj->fi", proj, moved(shift_s, drift_path))
+            return out
+
+        def tracked_errors(shift_s: float) -> F64:
+            return np.asarray(np.linalg.norm(g_rel - moved(shift_s) - seen(shift_s),
+                                             axis=1))
+
+        lag_t = float(lags[int(np.argmin([np.median(tracked_errors(x)) for x in lags]))])
+        dt = tracked_errors(lag_t)
+        floor = np.linalg.norm(seen(0.0), axis=1)
+        out["tracked"] = {"median_m": float(np.median(dt)),
+                          "p95_m": float(np.percentile(dt, 95)), "lag_s": lag_t}
+        out["drift_floor"] = {"median_m": float(np.median(floor)),
+                              "p95_m": float(np.percentile(floor, 95))}
+    return out
+
+
+def moved_since_engage(t_ns: F64, anchor_ns: F64, path_t_ns: F64, path: F64,
+                       shift_s: float) -> F64:
+    """How ``path`` (P, 3) at times ``path_t_ns`` (P,) moved from each frame's engagement
+    anchor ``anchor_ns`` (F,) to the frame ``t_ns`` (F,), seen ``shift_s`` late: from the
+    anchor to ``max(t - shift, anchor)``, (F, 3). A robot that trails the hand by the lag
+    starts when the hand engages; what the hand did before is not expected of it (a hand
+    that engages while moving would otherwise count ``speed x lag`` as error for the rest
+    of the contact)."""
+    ts = np.maximum(t_ns - shift_s * 1e9, anchor_ns)
+    out: F64 = np.stack([np.interp(ts, path_t_ns, path[:, c])
+                         - np.interp(anchor_ns, path_t_ns, path[:, c]) for c in range(3)],
+                        axis=1)
+    return out
+
+
+def _reachable(robot: RobotModel, zones: ZoneSet, base2world: F64, res: OfflineResult,
+               hand: int, idx: np.ndarray, point_w: F64) -> F64:
+    """Per engaged frame ``idx`` (F,), the world projection (F, 3, 3) onto the directions
+    the joints below the engaged link can move the grasped point ``point_w`` (F, 3): the
+    column space of its linear Jacobian at the commanded joint values."""
+    fr = res.frames
+    tc = res.t_ns.astype(np.float64)
+    t = fr.t_ns[idx].astype(np.float64)
+    q = np.stack([np.interp(t, tc, res.position[:, j]) for j in range(robot.dof)], axis=1)
+    rot = base2world[:3, :3]
+    p = (point_w - base2world[:3, 3]) @ rot                           # base frame
+    origins, dirs = robot.joint_axes_world(q)                          # (F, n, 3)
+    seg = zones.segment[fr.link[idx, hand].astype(np.int64)]           # (F,)
+    active = np.arange(robot.dof)[None, :] < seg[:, None]              # (F, n)
+    prism = robot.is_prismatic[None, :, None]
+    lin = np.where(prism, dirs, np.cross(dirs, p[:, None, :] - origins))
+    jac = np.swapaxes(np.where(active[..., None], lin, 0.0), 1, 2)     # (F, 3, n)
+    proj_b = jac @ np.linalg.pinv(jac, rcond=1e-6)                     # (F, 3, 3)
+    out: F64 = rot @ proj_b @ rot.T
     return out
 
 

@@ -32,6 +32,12 @@ def summary_table(traj: Trajectory, path: Path) -> Any:
         table.add_row("fidelity", f"median {fid['median_m'] * 1e3:.1f} mm, p95 "
                                   f"{fid['p95_m'] * 1e3:.1f} mm at lag {fid['lag_s'] * 1e3:.0f} "
                                   f"ms; {100 * fid['motion_realised']:.0f} % of hand motion")
+    if fid and "tracked" in fid:
+        tr, fl = fid["tracked"], fid["drift_floor"]
+        table.add_row("vs tracked hand", f"median {tr['median_m'] * 1e3:.1f} mm, p95 "
+                                         f"{tr['p95_m'] * 1e3:.1f} mm (headset drift "
+                                         f"alone: median {fl['median_m'] * 1e3:.1f} mm, "
+                                         f"p95 {fl['p95_m'] * 1e3:.1f} mm)")
     if fid and "contacts" in fid:
         c = fid["contacts"]
         table.add_row("contacts", f"{c['matched']} of {c['scripted']} scripted matched, "

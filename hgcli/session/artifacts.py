@@ -60,7 +60,10 @@ class GroundTruth:
 
     ``joint_t_ns`` (K,) and ``joint_positions`` (K, n): the true joint trajectory where
     scripted; ``target_t_ns`` (P,) and ``target_path`` (P, 3): the world path the grasped
-    point should follow. ``parameters`` holds the simulator settings that made the session.
+    point should follow; ``target_drift`` (P, 3): the headset's slow tracking error of the
+    target hand at those times (the part of the tracking noise no filter can tell from
+    motion; None when not known). ``parameters`` holds the simulator settings that made
+    the session.
     """
 
     robot_base2world: F64
@@ -70,6 +73,7 @@ class GroundTruth:
     joint_positions: F64 | None = None
     target_t_ns: I64 | None = None
     target_path: F64 | None = None
+    target_drift: F64 | None = None
     target_hand: int = -1
     target_link: str = ""
     parameters: dict[str, Any] = field(default_factory=dict)
@@ -80,6 +84,7 @@ def ground_truth_files(gt: GroundTruth) -> dict[str, bytes]:
     arrays = {
         "joint_t_ns": gt.joint_t_ns, "joint_positions": gt.joint_positions,
         "target_t_ns": gt.target_t_ns, "target_path": gt.target_path,
+        "target_drift": gt.target_drift,
     }
     out: dict[str, bytes] = {}
     listed: dict[str, str] = {}

@@ -158,7 +158,7 @@ def simulate(cfg: SimulateConfig, out: Path | str, *, overwrite: bool = False,
         head = HeadTrack(t_ns=t_ns.copy(), position=head_pos, orientation=head_ori)
         joints = np.concatenate([plan.joints_at(t_ns[s:s + CHUNK] / 1e9)
                                  for s in range(0, n, CHUNK)])
-        gt = _ground_truth(cfg, scan, plan, faults, t_ns, joints, control)
+        gt = _ground_truth(cfg, scan, plan, faults, t_ns, joints, control, drift)
         manifest = Manifest(
             name=out.name, robot=cfg.robot, joint_names=robot.joint_names,
             joints_at_seed=tuple(float(v) for v in scan.joints),
@@ -182,7 +182,7 @@ def simulate(cfg: SimulateConfig, out: Path | str, *, overwrite: bool = False,
 
 def _ground_truth(cfg: SimulateConfig, scan: Any, plan: Any, faults: Any,
                   t_ns: NDArray[np.int64], joints: NDArray[np.float64],
-                  control: NDArray[np.float32]) -> GroundTruth:
+                  control: NDArray[np.float32], drift: Drift) -> GroundTruth:
     contacts = tuple(Contact(hand=pg.gesture.hand, link=pg.gesture.link,
                              start_ns=round(pg.gesture.contact_s * 1e9),
                              end_ns=round(pg.gesture.release_s * 1e9), kind=pg.gesture.kind)
@@ -192,11 +192,12 @@ def _ground_truth(cfg: SimulateConfig, scan: Any, plan: Any, faults: Any,
     movers = [pg for pg in plan.gestures if pg.gesture.kind in ("push", "drag")]
     target_hand = movers[0].gesture.hand if movers else -1
     target_link = movers[0].gesture.link if movers else ""
-    target_t = target_path = None
+    target_t = target_path = target_drift = None
     if target_hand >= 0:
         sel = np.all(np.isfinite(control[:, target_hand]), axis=1)
         target_t = t_ns[sel]
         target_path = control[sel, target_hand].astype(np.float64)
+        target_drift = drift.at(target_hand, target_t / 1e9)
     stats = {k: v for k, v in scan.stats.items() if not k.startswith("time_")}
     params: dict[str, Any] = {
         "scenario": plan.script.name,
@@ -222,6 +223,7 @@ def _ground_truth(cfg: SimulateConfig, scan: Any, plan: Any, faults: Any,
     return GroundTruth(
         robot_base2world=scan.robot_base2world, contacts=contacts, dropouts=dropouts,
         joint_t_ns=t_ns.copy(), joint_positions=joints, target_t_ns=target_t,
-        target_path=target_path, target_hand=target_hand, target_link=target_link,
+        target_path=target_path, target_drift=target_drift, target_hand=target_hand,
+        target_link=target_link,
         parameters=params,
     )
