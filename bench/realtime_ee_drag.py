@@ -194,8 +194,8 @@ def run(out: Path, gt: GroundTruth, variant: str, seed: int, collision: bool,
     }
     for key in ("drift_floor", "tracked"):   # the guide stage's own, where it has them
         if key in fid:
-            row[f"{key}_mm"] = {k: (1e3 * v if k.endswith("_m") else v)
-                                for k, v in fid[key].items()}
+            row[key] = {(k[:-2] + "_mm" if k.endswith("_m") else k):
+                        (1e3 * v if k.endswith("_m") else v) for k, v in fid[key].items()}
     if not collision and not before:
         floor = tracking_floor(out, traj, gt)
         row["floor_median_mm"] = 1e3 * floor["median_m"]
@@ -259,22 +259,31 @@ def main() -> None:
                 **({"floor_median_mm_median": med(sel, "floor_median_mm"),
                     "floor_p95_mm_median": med(sel, "floor_p95_mm")}
                    if "floor_median_mm" in sel[0] else {}),
+                **({f"{key}_{m}_median": float(np.median([r[key][m] for r in sel]))
+                    for key in ("tracked", "drift_floor") if all(key in r for r in sel)
+                    for m in ("median_mm", "p95_mm")}),
                 **({"min_clearance_mm": float(min(r["min_clearance_mm"] for r in sel))}
                    if collision else {}),
             }
-    print("\nper seed, collision off (mm; floor: the tracked hand itself, same metric)")
-    print("| sessions | seed | median | p95 | lag (s) | realised | floor median | floor p95 |"
-          + (" before: median | before: p95 |" if args.before else ""))
-    print("|---|---|---|---|---|---|---|---|" + ("---|---|" if args.before else ""))
+    def pair(r: dict[str, Any], key: str) -> str:
+        v = r.get(key)
+        return f"{v['median_mm']:.1f} / {v['p95_mm']:.1f}" if v else ""
+
+    print("\nper seed, collision off (mm, median / p95; palm floor: the tracked palm against"
+          " the truth; drift floor and vs tracked hand: the guide stage's, where reported)")
+    print("| sessions | seed | median / p95 | lag (s) | realised | palm floor | drift floor | "
+          "vs tracked hand |" + (" before |" if args.before else ""))
+    print("|---|---|---|---|---|---|---|---|" + ("---|" if args.before else ""))
     for r in rows:
         if r["collision"] or r["before"] or "floor_median_mm" not in r:
             continue
         b = [x for x in rows if x["before"] and x["variant"] == r["variant"]
              and x["seed"] == r["seed"]]
-        extra = (f" {b[0]['median_mm']:.1f} | {b[0]['p95_mm']:.1f} |" if b else "")
-        print(f"| {r['variant']} | {r['seed']} | {r['median_mm']:.1f} | {r['p95_mm']:.1f} | "
-              f"{r['lag_s']:.2f} | {r['motion_realised']:.2f} | {r['floor_median_mm']:.1f} | "
-              f"{r['floor_p95_mm']:.1f} |{extra}")
+        extra = (f" {b[0]['median_mm']:.1f} / {b[0]['p95_mm']:.1f} |" if b else "")
+        print(f"| {r['variant']} | {r['seed']} | {r['median_mm']:.1f} / {r['p95_mm']:.1f} | "
+              f"{r['lag_s']:.2f} | {r['motion_realised']:.2f} | "
+              f"{r['floor_median_mm']:.1f} / {r['floor_p95_mm']:.1f} | "
+              f"{pair(r, 'drift_floor')} | {pair(r, 'tracked')} |{extra}")
     print("\n| run | median of medians (mm) | median p95 (mm) | worst p95 (mm) | realised | "
           "limit violations | floor median / p95 (mm) | min clearance (mm) |")
     print("|---|---|---|---|---|---|---|---|")
