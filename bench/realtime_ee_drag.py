@@ -45,6 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from hgcli.guidance import ee_drag
 from hgcli.guidance.config import GuideConfig
+from hgcli.guidance.fidelity import moved_since_engage
 from hgcli.guidance.pipeline import guide_session
 from hgcli.session.artifacts import GroundTruth, Trajectory, load_ground_truth
 from hgcli.session.model import PALM
@@ -117,8 +118,9 @@ def random_drag_script(rng: np.random.Generator, path: Path) -> Path:
 def relative_errors(points: np.ndarray, ok: np.ndarray, t_ns: np.ndarray,
                     gt: GroundTruth) -> dict[str, float]:
     """The fidelity metric (hgcli.guidance.fidelity) for any point track (F, 3) over the
-    frames ``ok`` (F,): each run of consecutive frames anchored at its first, the lag
-    (0 to 1 s, 10 ms steps) that minimises the median; median and p95 in m, lag in s."""
+    frames ``ok`` (F,): each run of consecutive frames anchored at its first, the target's
+    motion since then seen late by the lag (0 to 1 s, 10 ms steps) that minimises the
+    median (fidelity.moved_since_engage); median and p95 in m, lag in s."""
     assert gt.target_t_ns is not None and gt.target_path is not None
     tt = gt.target_t_ns.astype(np.float64)
     idx = np.flatnonzero(ok)
@@ -126,13 +128,13 @@ def relative_errors(points: np.ndarray, ok: np.ndarray, t_ns: np.ndarray,
     anchor = idx.copy()
     for a in starts:
         anchor[idx >= a] = a
-    pos = np.searchsorted(idx, anchor)
     rel = points[idx] - points[anchor]
+    t_frames = t_ns[idx].astype(np.float64)
+    t_anchor = t_ns[anchor].astype(np.float64)
 
     def err(shift_s: float) -> np.ndarray:
-        ts = t_ns[idx].astype(np.float64) - shift_s * 1e9
-        tgt = np.stack([np.interp(ts, tt, gt.target_path[:, c]) for c in range(3)], axis=1)
-        return np.asarray(np.linalg.norm(rel - (tgt - tgt[pos]), axis=1))
+        moved = moved_since_engage(t_frames, t_anchor, tt, gt.target_path, shift_s)
+        return np.asarray(np.linalg.norm(rel - moved, axis=1))
 
     lags = np.arange(0.0, 1.0001, 0.01)
     lag = float(lags[int(np.argmin([np.median(err(x)) for x in lags]))])
