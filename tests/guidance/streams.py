@@ -64,13 +64,18 @@ def riding_point(robot: RobotModel, q_path: F64, link: str, local: F64,
     return transform_points(base2world, base)
 
 
+def floor_mesh(size: float = 2.0, z: float = 0.0) -> SpatialMesh:
+    """A square floor (2 triangles) of half-width ``size`` at height ``z``."""
+    v = np.array([[-size, -size, z], [size, -size, z], [size, size, z], [-size, size, z]])
+    return SpatialMesh(v, np.array([[0, 1, 2], [0, 2, 3]], np.int64))
+
+
 def write_session(out: Path, robot: RobotModel, hands: HandTrack, q0: F64, base2world: F64,
                   *, register: bool = True, gt: GroundTruth | None = None,
-                  joint_names: tuple[str, ...] | None = None) -> Path:
-    """A session directory with a tiny floor mesh, the hands, and optionally a
-    registration at ``base2world`` and a ground truth."""
-    verts = np.array([[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]], float)
-    faces = np.array([[0, 1, 2], [0, 2, 3]], np.int64)
+                  joint_names: tuple[str, ...] | None = None,
+                  mesh: SpatialMesh | None = None) -> Path:
+    """A session directory with ``mesh`` (default a 4 m floor), the hands, and optionally
+    a registration at ``base2world`` and a ground truth."""
     man = Manifest(
         name=out.name, robot=str(robot.urdf_path),
         joint_names=joint_names or robot.joint_names,
@@ -79,7 +84,7 @@ def write_session(out: Path, robot: RobotModel, hands: HandTrack, q0: F64, base2
     head = HeadTrack(hands.t_ns.copy(), np.zeros((len(hands), 3), np.float32),
                      np.tile(np.array([0, 0, 0, 1], np.float32), (len(hands), 1)))
     extra = ground_truth_files(gt) if gt is not None else None
-    save_session(Session(man, SpatialMesh(verts, faces), hands, head), out, extra_files=extra)
+    save_session(Session(man, mesh or floor_mesh(), hands, head), out, extra_files=extra)
     if register:
         save_registration(out, Registration(base2world, "test", True))
     return out
