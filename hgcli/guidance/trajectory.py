@@ -101,6 +101,7 @@ class CommandGenerator:
         self._inv_jerk = 1.0 / self.jmax
         self._no_stop = np.zeros(self.dof)   # brakes are followed to rest: no stop after
         self._has_plan = False
+        self._stopping = False     # the plan is a brake
         self._plan_t = 0.0
         self._duration = 0.0
         self._final: F64 | None = np.zeros(self.dof)   # None: not computed yet
@@ -337,12 +338,14 @@ class CommandGenerator:
             self._final = np.array(self._plan.at_time(self._duration)[0])
         return self._final
 
-    def _accept(self, plan: Any = None) -> None:
-        """Make ``plan`` (default: the spare ruckig trajectory) the plan followed."""
+    def _accept(self, plan: Any = None, *, stop: bool = False) -> None:
+        """Make ``plan`` (default: the spare ruckig trajectory) the plan followed; ``stop``
+        when it is a brake."""
         if plan is None:
             plan = self._spare
             self._spare = self._pair[0] if plan is self._pair[1] else self._pair[1]
         self._plan = plan
+        self._stopping = stop
         self._has_plan = True
         self._plan_t = 0.0
         self._duration = float(self._plan.duration)
@@ -359,7 +362,9 @@ class CommandGenerator:
         self._dirty = False
         self._since = 0
         if self.speed_scale < MIN_SPEED_SCALE:
-            if self.moving and not self.braking:
+            # brake once: a stop replanned from its own states would keep restarting its
+            # ramp (and never reach its full deceleration)
+            if self.moving and not self.braking and not self._stopping:
                 self._plan_brake()
             return
         p, v, a = self.p.tolist(), self.v.tolist(), self.a.tolist()
@@ -403,6 +408,8 @@ class CommandGenerator:
         # No new plan: a fallback that is verified at every cycle to its end, since the
         # window of the next replan may not be met either (the speed can keep rising
         # after a window, with the acceleration a joint still has).
+        if self._stopping:
+            return  # a brake, verified to rest: braking anew would restart its ramp
         if self._full_speed(self._plan, self._plan_t, stops=True) <= hard:
             return  # keep the previous plan: it stays inside the limits and ends at rest
         self._plan_brake()
@@ -417,7 +424,7 @@ class CommandGenerator:
         if (stop.within_velocity and self._inside(stop)
                 and self._window_speed(stop, stops=False) <= self.cart_limit
                 and self._full_speed(stop) <= self.cart_limit):
-            self._accept(stop)
+            self._accept(stop, stop=True)
             return True
         rk = self._rk
         inp = self._inp
@@ -438,7 +445,7 @@ class CommandGenerator:
             if (result == rk.Result.Working and self._inside(self._spare)
                     and self._window_speed(self._spare, stops=False) <= self.cart_limit
                     and self._full_speed(self._spare) <= self.cart_limit):
-                self._accept()
+                self._accept(stop=True)
                 return True
         return False
 

@@ -13,6 +13,7 @@ from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.solver import GuidanceSolver
 from hgcli.guidance.speed import max_point_speeds, window_speed
 from hgcli.guidance.stop import CollinearStop
+from hgcli.guidance.trajectory import CommandGenerator
 from hgcli.robot import load_robot
 
 ROBOT = load_robot("kr5_arc")
@@ -91,3 +92,35 @@ def test_stop_link_speed_is_within_the_checked_ends(seed: int) -> None:
     # and the check is the exact speed at the two ends (the 4x4 reference)
     ends = max_point_speeds(np.stack([p, p]), np.stack([v, stop.v1]), *ARGS).max()
     assert checked == pytest.approx(float(ends), rel=1e-12, abs=1e-15)
+
+
+def _moving_generator() -> tuple[CommandGenerator, int]:
+    """A generator 0.3 s into a long move of A1-A3 (cruising near the speed limit)."""
+    gen = CommandGenerator(ROBOT, GuideConfig(), Q0, ZONES)
+    gen.set_target(Q0 + np.radians([40.0, 20.0, -30.0, 0.0, 0.0, 0.0]))
+    steps = int(0.3 / gen.dt)
+    for _ in range(steps):
+        gen.step()
+    assert np.abs(gen.v).max() > 0.05
+    return gen, steps
+
+
+def test_speed_scale_zero_stops_as_fast_as_a_watchdog_brake() -> None:
+    """A speed scale of 0 (collision awareness) brakes once and follows that stop to rest:
+    replanning the stop from its own states every 20 ms would restart its ramp each time
+    and never reach full deceleration."""
+    gen, _ = _moving_generator()
+    expected = gen.brake()                 # the watchdog's stop from the same state
+    gen2, _ = _moving_generator()
+    gen2.set_speed_scale(0.0)
+    cycles = 0
+    rows = []
+    while gen2.moving and cycles < 2_000:
+        rows.append([*gen2.step()])
+        cycles += 1
+    assert not gen2.moving
+    assert cycles * gen2.dt <= expected + 2 * gen2.dt
+    pos, vel, acc = (np.array([r[i] for r in rows]) for i in range(3))
+    speed = max_point_speeds(pos, vel, *ARGS)
+    assert speed.max() <= GuideConfig().cartesian_speed_limit_m_s
+    assert np.all(np.abs(acc) <= AMAX * (1 + 1e-9))
