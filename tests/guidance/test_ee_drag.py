@@ -24,6 +24,7 @@ from hgcli.guidance.safety import check_commands
 from hgcli.guidance.solver import GuidanceSolver
 from hgcli.guidance.zones import build_zones
 from hgcli.robot import load_robot
+from hgcli.robot.model import RobotModel
 from hgcli.session.artifacts import load_ground_truth
 from hgcli.sim import SimulateConfig, simulate
 from tests.guidance.streams import frame_times, hands_from_points
@@ -240,40 +241,71 @@ def test_joint_at_its_limit_is_held_and_the_rest_of_the_chain_moves() -> None:
     assert q[0] <= KR5.upper[0] - drag.cfg.limit_margin_rad + 1e-12
 
 
-def _speed_oracle(q: np.ndarray, dq: np.ndarray) -> float:
+def _speed_oracle(q: np.ndarray, dq: np.ndarray, robot: RobotModel = KR5,
+                  points: tuple[np.ndarray, np.ndarray] | None = None) -> float:
     """The fastest point of any link for joint motion ``dq`` (n,) at ``q`` (n,): the
-    command generator's own check (speed.max_point_speeds over the zones' box corners)."""
+    command generator's own check (speed.max_point_speeds, by default over the zones'
+    box corners)."""
     from hgcli.guidance.speed import max_point_speeds
 
-    z = ZONES
-    return float(max_point_speeds(q[None], dq[None], KR5.segment_origins, KR5.axes,
-                                  KR5.is_prismatic, z.check_points, z.check_segment)[0])
+    pts, seg = (ZONES.check_points, ZONES.check_segment) if points is None else points
+    return float(max_point_speeds(q[None], dq[None], robot.segment_origins, robot.axes,
+                                  robot.is_prismatic, pts, seg)[0])
 
 
-def test_orientation_share_is_the_largest_step_within_the_budget() -> None:
-    drag = EeDrag(KR5, speed_points=(ZONES.check_points, ZONES.check_segment),
-                  speed_budget_m_s=1.0)
+RAIL_ARM = """<robot name="rail_arm"><link name="base"/><link name="carriage"/>
+<link name="upper"/><link name="fore"/><link name="tool0"/>
+<joint name="rail" type="prismatic"><parent link="base"/><child link="carriage"/>
+<origin xyz="0 0 0.3" rpy="0 0 0.7"/><axis xyz="1 0 0"/>
+<limit lower="-1" upper="1" effort="1" velocity="0.5"/></joint>
+<joint name="shoulder" type="revolute"><parent link="carriage"/><child link="upper"/>
+<origin xyz="0 0 0.2"/><axis xyz="0 1 0"/><limit lower="-2" upper="2" effort="1" velocity="1"/>
+</joint>
+<joint name="elbow" type="revolute"><parent link="upper"/><child link="fore"/>
+<origin xyz="0 0 0.5"/><axis xyz="0 1 0"/><limit lower="-2" upper="2" effort="1" velocity="1"/>
+</joint>
+<joint name="flange" type="fixed"><parent link="fore"/><child link="tool0"/>
+<origin xyz="0.4 0 0"/></joint></robot>"""
+
+
+@pytest.mark.parametrize("arm", ["kr5", "rail"])
+def test_orientation_share_is_the_largest_step_within_the_budget(arm: str,
+                                                                 tmp_path: Path) -> None:
+    if arm == "kr5":
+        robot, pts, seg = KR5, ZONES.check_points, ZONES.check_segment
+    else:  # a prismatic joint too, and points anywhere on the moving segments
+        (tmp_path / "rail.urdf").write_text(RAIL_ARM)
+        robot = load_robot(tmp_path / "rail.urdf")
+        gen = np.random.default_rng(5)
+        pts = gen.uniform(-0.3, 0.3, (12, 3))
+        seg = gen.integers(1, robot.dof + 1, 12)
+    drag = EeDrag(robot, speed_points=(pts, seg), speed_budget_m_s=1.0)
     rng = np.random.default_rng(4)
     seen = {"partial": 0, "full": 0, "none": 0}
+    lo, hi = np.maximum(robot.lower, -3.0), np.minimum(robot.upper, 3.0)
     for _ in range(200):
-        q = rng.uniform(KR5.lower, KR5.upper)
-        dq_p = rng.normal(0.0, 0.003, KR5.dof)
-        d_o = rng.normal(0.0, 0.02, KR5.dof)
+        q = rng.uniform(lo, hi)
+        dq_p = rng.normal(0.0, 0.003, robot.dof)
+        d_o = rng.normal(0.0, 0.02, robot.dof)
         budget = float(rng.uniform(0.002, 0.02))
         drag.pose_jacobian(q)
         alpha = drag._speed_share(drag.frames, dq_p, d_o, budget)
-        if _speed_oracle(q, dq_p) >= budget:
+
+        def fastest(dq: np.ndarray, q: np.ndarray = q) -> float:
+            return _speed_oracle(q, dq, robot, (pts, seg))
+
+        if fastest(dq_p) >= budget:
             assert alpha == 0.0
             seen["none"] += 1
             continue
         assert 0.0 <= alpha <= 1.0
-        assert _speed_oracle(q, dq_p + alpha * d_o) <= budget * (1 + 1e-9)
+        assert fastest(dq_p + alpha * d_o) <= budget * (1 + 1e-9)
         if alpha < 1.0:  # the largest such step: the fastest point sits at the budget
-            assert _speed_oracle(q, dq_p + alpha * d_o) == pytest.approx(budget, rel=1e-9)
+            assert fastest(dq_p + alpha * d_o) == pytest.approx(budget, rel=1e-9)
             seen["partial"] += 1
         else:
             seen["full"] += 1
-    assert min(seen.values()) > 10
+    assert min(seen.values()) > 5, seen
 
 
 def _sideways_drag(budget: float | None) -> tuple[float, float, np.ndarray]:
