@@ -419,3 +419,11 @@ def test_drag_commands_never_break_a_limit(case: tuple[int, np.ndarray]) -> None
     report = check_commands(KR5, solver.zones, cfg, res.position.copy(), res.velocity,
                             res.acceleration)
     assert report.ok, report.to_dict()
+
+
+@pytest.mark.parametrize("share", [-0.1, 1.5, float("nan")])
+def test_an_orientation_speed_share_outside_0_to_1_is_refused(share: float) -> None:
+    from hgcli.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="orientation_speed_share"):
+        GuideConfig(mode="ee", ee=EeDragConfig(orientation_speed_share=share)).validate()
