@@ -1,37 +1,45 @@
 """Collision awareness: keep every link a margin away from the scanned cell and each other.
 
-Precomputed once per session, so that the per-frame check is two compiled loops (about
-0.1 ms for the KR 5 on this machine):
+Precomputed once per session, so that a clearance is one compiled call (about 20 to 40 µs
+for the KR 5 on this machine, near a table):
 
 - **Link spheres.** Each link's collision surface is sampled densely and thinned to one
   sphere centre per ``sphere_spacing_m`` voxel; all spheres of a link share the radius that
-  reaches every dense sample (about 2.5 cm at 3 cm spacing). The spheres contain the
+  reaches every dense sample (about 2.8 cm at 3 cm spacing). The spheres contain the
   surface, so a gap measured from them is never larger than the true one. (Few large
   spheres per link would be cheaper but protrude up to 14 cm beyond the KR 5's boxy links.)
-- **Environment.** The registered spatial mesh is sampled on its surface (``env_spacing_m``)
-  and every sample within ``robot_clearance_m`` of the robot's own surface at the seed
-  configuration is removed: what is left is the table, the walls, the fixtures. The points
-  go into a :class:`DistanceField` (a distance transform on a 2 cm grid, read as a
-  rigorous lower bound) in the robot's base frame; only points within the robot's reach
-  are kept.
+  They are grouped twice, in clusters of about 40 and those in sub-clusters of about 8,
+  each with a bounding sphere: a level is opened only where its bounding sphere could
+  hold a gap below the band and below the best gap so far, so most spheres are never
+  placed.
+- **Environment.** The registered spatial mesh is sampled on its surface (``env_spacing_m``:
+  every surface point lies within ``env_spacing_m / √3`` of a sample, which the field
+  subtracts) and every sample within ``robot_clearance_m`` of the robot's own surface at
+  the seed configuration is removed: what is left is the table, the walls, the fixtures.
+  The points go into a :class:`DistanceField` (a distance transform on a 2 cm grid, read
+  as a rigorous lower bound) in the robot's base frame; only points within the robot's
+  reach are kept.
 - **Self-collision pairs.** Links on adjacent chain segments are never checked (they touch
   at their joint); neither are pairs already within the margin at the reference
   configurations (the seed and all-zero poses), the rule the MoveIt Setup Assistant uses
-  for its "adjacent" and "default" disabled pairs. Spheres are grouped in clusters with
-  bounding spheres; only cluster pairs within the band are compared sphere by sphere.
+  for its "adjacent" and "default" disabled pairs.
 
-Per step, :meth:`CollisionChecker.check` takes the current and the next joint target. The
-clearance (smallest sphere-to-environment or sphere-to-sphere gap) decides: free above
-``margin_m + slowdown_m``; inside the band and closing in, a speed factor falls linearly
-from 1 to 0 across the band (``slow``); a step that would end below the margin is cut back
-(the secant of the gap, halved until it holds) to end at the margin (``stop``). Motion
-that opens the gap is never slowed, so the user can always back out.
+Per frame, :meth:`CollisionChecker.check` takes the current and the next joint target: free
+above ``margin_m + slowdown_m``; inside the band and closing in, a speed factor that falls
+linearly from 1 to 0 across the band (``slow``); a step that would end below the margin is
+cut back to end at it (``stop``), with at most two clearances (the secant of the gap, then
+a step the joints' lever arms prove safe). Opening the gap is never slowed.
 
-:class:`CollisionScaler` is the command generator's ``speed_scaler`` hook: every controller
-cycle it multiplies the velocity limits by that factor when the commanded motion closes
-in (so the robot really slows, within its acceleration and jerk limits), and records
-``collision_slowdown`` / ``collision_stop`` events. Far from everything it skips cycles: a
-gap can shrink at most by twice the Cartesian speed limit per second.
+:class:`CollisionScaler` is the command generator's ``speed_scaler`` hook, and it is what
+makes the margin a property of the commands: every controller cycle it keeps a certified
+lower bound of the gap at the commanded position (a fresh clearance, or the last one minus
+how far the joints' lever arms let any sphere have moved since), and a bound on how far
+any sphere can still travel if the robot takes one more cycle and then brakes within its
+acceleration and jerk limits. When the bound minus that reach would fall below the margin
+it sets the speed scale to 0 (the generator brakes at once), so the commanded positions
+never bring a checked gap below the margin. Inside the band and closing in it scales the
+velocity limits by the gap's factor, so the robot slows before it has to brake. Events:
+``collision_slowdown`` / ``collision_stop``.
 """
 
 from __future__ import annotations
@@ -52,6 +60,9 @@ if TYPE_CHECKING:
 
 F64 = NDArray[np.float64]
 Status = Literal["free", "slow", "stop"]
+CRAWL = 0.01   # speed scale (of the joint velocity limits) when backing out from the margin
+MIN_SCALE = 1e-3   # the command generator brakes below this speed scale
+EPISODE_NS = 250_000_000   # free this long before a slow-down counts as a new episode
 
 
 @dataclass(frozen=True)
@@ -111,11 +122,14 @@ class LinkSpheres:
 @dataclass(frozen=True)
 class Clearance:
     """The smallest gap (m) at one configuration, and between what: ``link`` and ``other``
-    (another link's name, or ``environment``)."""
+    (another link's name, or ``environment``); ``environment`` and ``links`` (m) are the
+    smallest gap to the cell and between links (``inf`` where nothing is checked)."""
 
     distance: float
     link: str
     other: str
+    environment: float = float("inf")
+    links: float = float("inf")
 
 
 @dataclass(frozen=True)
@@ -177,11 +191,14 @@ class DistanceField:
     distance changes no faster than the point moves): never above the true distance, and
     below it by at most 2√3·spacing (6.9 cm at 2 cm; about half that on average, and
     less near flat surfaces: see tests/guidance/test_collision.py).
-    Outside the grid the bound is ``pad``. Building is one distance transform (a second
+    Outside the grid the bound is ``pad``. ``cover`` (m): how far a point of the surface the
+    points sample can be from the nearest point; subtracted, the bound holds for the
+    surface. Building is one distance transform (a second
     or two for a room); a query is a compiled loop, microseconds for thousands of spheres.
     """
 
-    def __init__(self, points: F64, spacing: float = 0.02, pad: float = 0.3) -> None:
+    def __init__(self, points: F64, spacing: float = 0.02, pad: float = 0.3,
+                 cover: float = 0.0) -> None:
         from scipy import ndimage
         from scipy.spatial import cKDTree
 
@@ -189,6 +206,7 @@ class DistanceField:
         self.points = pts
         self.spacing = spacing
         self.pad = pad
+        self.cover = cover
         self.tree = cKDTree(pts) if len(pts) else None
         if self.tree is None:
             self.origin = np.zeros(3)
@@ -200,7 +218,8 @@ class DistanceField:
         idx = np.rint((pts - self.origin) / spacing).astype(np.int64)
         occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
         edt = ndimage.distance_transform_edt(~occupied, sampling=spacing)
-        self.field = np.maximum(edt - 0.5 * np.sqrt(3.0) * spacing, 0.0).astype(np.float32)
+        self.field = np.maximum(edt - 0.5 * np.sqrt(3.0) * spacing - cover,
+                                0.0).astype(np.float32)
 
     def distance(self, x: F64) -> F64:
         """The lower bound (k,) of the distance from each point (k, 3) to the point set."""
@@ -214,14 +233,16 @@ class DistanceField:
 
 
 def sample_mesh(vertices: F64, faces: NDArray[np.int64], spacing: float) -> F64:
-    """Points (P, 3) on a triangle mesh about ``spacing`` apart (vertices included)."""
+    """Points (P, 3) on a triangle mesh (vertices included) such that every point of the
+    surface lies within ``spacing / √3`` of one: each triangle is cut into a regular grid
+    of similar triangles whose longest edge is at most ``spacing`` (and a triangle's
+    points are all within its longest edge / √3 of a corner)."""
     verts = np.asarray(vertices, np.float64)
     if len(faces) == 0:
         return verts.copy()
     tri = verts[np.asarray(faces)]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    # Enough samples per triangle for the spacing: a regular barycentric grid.
-    per = np.ceil(np.sqrt(2.0 * area) / spacing).astype(np.int64)
+    longest = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
+    per = np.ceil(longest / spacing).astype(np.int64)
     out = [verts]
     for m in np.unique(per[per > 1]):
         sel = tri[per == m]
@@ -275,20 +296,16 @@ def environment_points(mesh: SpatialMesh, robot: RobotModel, base2world: F64,
 class CollisionChecker:
     """Clearance of a configuration to the environment and between links.
 
-    ``env_points`` (P, 3) in the base frame (None or empty: self-collision only);
+    ``env_points`` (P, 3) in the base frame (None or empty: self-collision only), sampling a
+    surface to within ``env_cover`` (m) (0: the points are the environment);
     ``reference_q`` configurations (k, n) whose close link pairs are not checked.
-
-    The environment test runs over every sphere (a compiled field lookup, microseconds).
-    For self-collision the spheres of each link are grouped into clusters (k-means,
-    about 40 spheres each) with a bounding sphere; only cluster pairs that come within the
-    band are compared sphere by sphere.
+    ``lever`` (n,): for each joint, how far (m) any sphere centre moves at most per radian
+    (per metre, prismatic) of that joint, at any configuration.
     """
 
     def __init__(self, robot: RobotModel, cfg: CollisionConfig | None = None,
                  env_points: F64 | None = None, *, reference_q: F64 | None = None,
-                 spheres: LinkSpheres | None = None) -> None:
-        from scipy.cluster.vq import kmeans2
-
+                 spheres: LinkSpheres | None = None, env_cover: float = 0.0) -> None:
         from hgcli.guidance import collision_kernels
 
         self._k = collision_kernels
@@ -298,40 +315,15 @@ class CollisionChecker:
         self._axes = np.ascontiguousarray(robot.axes)
         self._prismatic = np.ascontiguousarray(robot.is_prismatic)
         self._seg = np.zeros((robot.dof + 1, 4, 4))
-        self.spheres = spheres or link_spheres(robot, self.cfg.sphere_spacing_m)
-        sp = self.spheres
+        self._env_big: NDArray[np.int64] = np.zeros(0, np.int64)
+        raw = spheres or link_spheres(robot, self.cfg.sphere_spacing_m)
         self.threshold = self.cfg.margin_m + self.cfg.slowdown_m
         pts = np.zeros((0, 3)) if env_points is None else np.asarray(env_points, np.float64)
-        self.env = DistanceField(pts, self.cfg.field_spacing_m, pad=self.threshold + 0.1)
-        # The base stands on the table and the first link turns in place above it: what
-        # the scan saw around them at the seed pose is their own surroundings.
-        self._env_idx = np.flatnonzero(sp.segment >= self.cfg.env_from_segment)
-        self._x = np.zeros_like(sp.centers)
-        self._lb = np.zeros(len(self._env_idx))
-        cl_c, cl_r, cl_seg, cl_link, order, starts = [], [], [], [], [], [0]
-        for li in np.unique(sp.link):
-            idx = np.flatnonzero(sp.link == li)
-            k = int(np.clip(len(idx) // 40, 1, 16))
-            label = (np.zeros(len(idx), np.int64) if k == 1
-                     else kmeans2(sp.centers[idx], k, seed=0, minit="++")[1])
-            for lab in np.unique(label):
-                sub = idx[label == lab]
-                c = sp.centers[sub].mean(axis=0)
-                cl_c.append(c)
-                cl_r.append(float(np.max(np.linalg.norm(sp.centers[sub] - c, axis=1)
-                                         + sp.radii[sub])))
-                cl_seg.append(int(sp.segment[sub[0]]))
-                cl_link.append(int(li))
-                order.extend(sub.tolist())
-                starts.append(len(order))
-        self._cl_c = np.array(cl_c)
-        self._cl_r = np.array(cl_r)
-        self._cl_seg = np.array(cl_seg, np.int64)
-        self._cl_link = np.array(cl_link, np.int64)
-        self._order = np.array(order, np.int64)
-        self._starts = np.array(starts, np.int64)
-        self._cw = np.zeros_like(self._cl_c)
-        self._cl_env = np.flatnonzero(self._cl_seg >= self.cfg.env_from_segment)
+        self.env = DistanceField(pts, self.cfg.field_spacing_m, pad=self.threshold + 0.1,
+                                 cover=env_cover)
+        self._build_hierarchy(raw)
+        sp = self.spheres
+        self.lever = self._lever_arms()
         refs = [np.zeros(robot.dof)]
         if reference_q is not None:
             refs += list(np.atleast_2d(np.asarray(reference_q, np.float64)))
@@ -339,66 +331,137 @@ class CollisionChecker:
         candidates = [(a, b) for a in seg_of for b in seg_of
                       if a < b and abs(seg_of[a] - seg_of[b]) > 1]
         self.pairs: list[tuple[int, int]] = []
+        env_big = self._env_big
+        self._env_big = np.zeros(0, np.int64)     # pair selection: links only
         for pair in candidates:
             self._use_pairs([pair])
-            if all(self._self_gap(q)[0] >= self.cfg.margin_m for q in refs):
+            if all(self._gaps(q)[2] >= self.cfg.margin_m for q in refs):
                 self.pairs.append(pair)
-        self._use_pairs(self.pairs)
+        self._env_big = env_big if self.env.tree is not None else np.zeros(0, np.int64)
+        self._use_pairs(self.pairs if self.cfg.self_collision else [])
         self.checked_pairs = [(sp.names[a], sp.names[b]) for a, b in self.pairs]
         self.clearance(np.zeros(robot.dof))  # compile the kernels now, not in a frame
+
+    def _build_hierarchy(self, raw: LinkSpheres) -> None:
+        """Clusters (k-means, ~40 spheres) per link, sub-clusters (~8) per cluster; the
+        spheres reordered so that each sub-cluster, and each cluster, is one range."""
+        from scipy.cluster.vq import kmeans2
+
+        def groups(points: F64, size: int, most: int) -> NDArray[np.int64]:
+            k = int(np.clip(len(points) // size, 1, most))
+            if k == 1:
+                return np.zeros(len(points), np.int64)
+            return np.asarray(kmeans2(points, k, seed=0, minit="++")[1], np.int64)
+
+        def bound(idx: NDArray[np.int64]) -> tuple[F64, float]:
+            c = raw.centers[idx].mean(axis=0)
+            return c, float(np.max(np.linalg.norm(raw.centers[idx] - c, axis=1)
+                                   + raw.radii[idx]))
+
+        order: list[int] = []
+        sub_c, sub_r, sub_seg, sub_start = [], [], [], [0]
+        big_c, big_r, big_seg, big_link, big_start = [], [], [], [], [0]
+        for li in np.unique(raw.link):
+            idx = np.flatnonzero(raw.link == li)
+            label = groups(raw.centers[idx], 40, 16)
+            for lab in np.unique(label):
+                members = idx[label == lab]
+                c, r = bound(members)
+                big_c.append(c)
+                big_r.append(r)
+                big_seg.append(int(raw.segment[members[0]]))
+                big_link.append(int(li))
+                sub_label = groups(raw.centers[members], 8, 8)
+                for sl in np.unique(sub_label):
+                    sub = members[sub_label == sl]
+                    c, r = bound(sub)
+                    sub_c.append(c)
+                    sub_r.append(r)
+                    sub_seg.append(int(raw.segment[sub[0]]))
+                    order.extend(sub.tolist())
+                    sub_start.append(len(order))
+                big_start.append(len(sub_c))
+        o = np.array(order, np.int64)
+        self.spheres = LinkSpheres(np.ascontiguousarray(raw.centers[o]), raw.radii[o].copy(),
+                                   raw.segment[o].copy(), raw.link[o].copy(), raw.names)
+        self._sub_c = np.array(sub_c)
+        self._sub_r = np.array(sub_r)
+        self._sub_seg = np.array(sub_seg, np.int64)
+        self._sub_start = np.array(sub_start, np.int64)
+        self._big_c = np.array(big_c)
+        self._big_r = np.array(big_r)
+        self._big_seg = np.array(big_seg, np.int64)
+        self._big_link = np.array(big_link, np.int64)
+        self._big_start = np.array(big_start, np.int64)
+        # The base stands on the table and the first link turns in place above it: what
+        # the scan saw around them at the seed pose is their own surroundings.
+        self._env_big = np.flatnonzero(self._big_seg >= self.cfg.env_from_segment)
+        self._x = np.zeros_like(self.spheres.centers)
+        self._xs = np.zeros_like(self._sub_c)
+        self._xb = np.zeros_like(self._big_c)
+        self._stamp = np.zeros(len(self._sub_c), np.int64)
+
+    def _lever_arms(self) -> F64:
+        """For each joint k, the farthest any sphere centre riding on a segment after it can
+        be from its axis: the offsets of the joints between, end to end, plus the centre's
+        distance from its own segment's origin."""
+        sp = self.spheres
+        n = self.robot.dof
+        offsets = np.linalg.norm(self._origins[:, :3, 3], axis=1)
+        local = np.linalg.norm(sp.centers, axis=1)
+        lever = np.zeros(n)
+        for k in range(n):
+            if self._prismatic[k]:
+                lever[k] = 1.0
+                continue
+            distal = sp.segment > k
+            if not np.any(distal):
+                continue
+            between = np.array([offsets[k + 1:s].sum() for s in range(n + 1)])
+            lever[k] = float(np.max(between[sp.segment[distal]] + local[distal]))
+        return lever
 
     def _use_pairs(self, pairs: list[tuple[int, int]]) -> None:
         pa, pb = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
         for la, lb in pairs:
-            ca = np.flatnonzero(self._cl_link == la)
-            cb = np.flatnonzero(self._cl_link == lb)
+            ca = np.flatnonzero(self._big_link == la)
+            cb = np.flatnonzero(self._big_link == lb)
             pa.append(np.repeat(ca, len(cb)))
             pb.append(np.tile(cb, len(ca)))
         self._pa, self._pb = np.concatenate(pa), np.concatenate(pb)
 
-    def _segments(self, q: F64) -> F64:
-        self._k.segments(np.ascontiguousarray(q, dtype=np.float64), self._origins, self._axes,
-                         self._prismatic, self._seg)
-        return self._seg
-
-    def _self_gap(self, q: F64, seg: F64 | None = None) -> tuple[float, int, int]:
-        seg = self._segments(q) if seg is None else seg
-        sp = self.spheres
-        self._k.place(seg, sp.centers, sp.segment, self._x)
-        self._k.place(seg, self._cl_c, self._cl_seg, self._cw)
-        g, a, b = self._k.self_min(self._x, sp.radii, self._cw, self._cl_r, self._pa, self._pb,
-                                   self._starts, self._order, self.threshold)
-        return float(g), int(a), int(b)
+    def _gaps(self, q: F64) -> tuple[float, int, float, int, int]:
+        """(environment gap, sphere, link gap, sphere, sphere) at ``q`` (n,); -1 for none."""
+        sp, f = self.spheres, self.env
+        return self._k.clearance_kernel(
+            np.ascontiguousarray(q, dtype=np.float64), self._origins, self._axes,
+            self._prismatic, self._seg, sp.centers, sp.radii, sp.segment,
+            self._sub_c, self._sub_r, self._sub_seg, self._sub_start,
+            self._big_c, self._big_r, self._big_seg, self._big_start,
+            self._env_big, self._pa, self._pb, f.field, f.origin, f.spacing, f.pad,
+            self.threshold, self._x, self._xs, self._xb, self._stamp)
 
     def centers(self, q: F64) -> F64:
-        """Sphere centres (S, 3) in the base frame at ``q`` (n,)."""
+        """Sphere centres (S, 3) in the base frame at ``q`` (n,), in ``spheres``' order."""
         out = np.zeros_like(self.spheres.centers)
-        self._k.place(self._segments(q), self.spheres.centers, self.spheres.segment, out)
+        self._k.segments(np.ascontiguousarray(q, dtype=np.float64), self._origins, self._axes,
+                         self._prismatic, self._seg)
+        self._k.place(self._seg, self.spheres.centers, self.spheres.segment, out)
         return out
 
     def clearance(self, q: F64) -> Clearance:
         """The smallest gap (m) between a link and the environment or another link; exact
-        (to the spheres) below ``margin_m + slowdown_m``, a lower bound above."""
-        seg = self._segments(q)
-        sp = self.spheres
-        names = sp.names
-        best, link, other = np.inf, "", ""
-        if self.cfg.self_collision and len(self._pa):
-            g, a, b = self._self_gap(q, seg)
-            if a >= 0:
-                best, link, other = g, names[self._cl_link[a]], names[self._cl_link[b]]
-        else:
-            self._k.place(seg, sp.centers, sp.segment, self._x)
-            self._k.place(seg, self._cl_c, self._cl_seg, self._cw)
-        field = self.env
-        if field.tree is not None and len(self._env_idx):
-            g, k = self._k.env_min_clustered(
-                self._x, sp.radii, self._cw, self._cl_r, self._cl_env, self._starts,
-                self._order, field.field, field.origin, field.spacing, field.pad,
-                self.threshold)
-            if k >= 0 and g < best:
-                best, link, other = float(g), names[sp.link[k]], "environment"
-        return Clearance(best, link, other)
+        (to the spheres and the field) below ``margin_m + slowdown_m``, a lower bound
+        above."""
+        env, ke, links, ka, kb = self._gaps(q)
+        names, link = self.spheres.names, self.spheres.link
+        if ka >= 0 and links < env:
+            return Clearance(float(links), names[link[ka]], names[link[kb]], float(env),
+                             float(links))
+        if ke >= 0:
+            return Clearance(float(env), names[link[ke]], "environment", float(env),
+                             float(links))
+        return Clearance(float("inf"), "", "")
 
     def fork(self) -> CollisionChecker:
         """The same checker with its own scratch buffers, for another thread (the frame
@@ -407,10 +470,8 @@ class CollisionChecker:
         import copy
 
         twin = copy.copy(self)
-        twin._x = np.zeros_like(self._x)
-        twin._cw = np.zeros_like(self._cw)
-        twin._seg = np.zeros_like(self._seg)
-        twin._lb = np.zeros_like(self._lb)
+        for name in ("_x", "_xs", "_xb", "_stamp", "_seg"):
+            setattr(twin, name, np.zeros_like(getattr(self, name)))
         return twin
 
     @classmethod
@@ -420,14 +481,24 @@ class CollisionChecker:
         cfg = cfg or CollisionConfig()
         q = np.asarray(q_seed, np.float64)
         env = environment_points(mesh, robot, np.asarray(base2world, np.float64), q, cfg)
-        return cls(robot, cfg, env, reference_q=q[None])
+        cover = cfg.env_spacing_m / np.sqrt(3.0) if len(mesh.faces) else 0.0
+        return cls(robot, cfg, env, reference_q=q[None], env_cover=float(cover))
 
     def factor(self, distance: float) -> float:
         """Speed factor at a clearance: 1 above the band, linear to 0 at the margin."""
         return float(np.clip((distance - self.cfg.margin_m) / self.cfg.slowdown_m, 0.0, 1.0))
 
+    def moved(self, q_a: F64, q_b: F64) -> float:
+        """A bound (m) on how far any sphere centre moves from ``q_a`` to ``q_b`` (n,)."""
+        return float(self.lever @ np.abs(np.asarray(q_b, np.float64)
+                                         - np.asarray(q_a, np.float64)))
+
     def check(self, q_now: F64, q_next: F64, now: Clearance | None = None) -> Verdict:
-        """Allow, slow or cut back the step from ``q_now`` to ``q_next`` (each (n,))."""
+        """Allow, slow or cut back the step from ``q_now`` to ``q_next`` (each (n,)).
+
+        At most two clearances besides ``now``'s: at ``q_next``, and when that is below the
+        margin at the secant of the gap; if that is below too, the step is cut to where the
+        lever arms prove every gap stays above the margin (no clearance needed)."""
         qn, qx = np.asarray(q_now, np.float64), np.asarray(q_next, np.float64)
         now = now or self.clearance(qn)
         nxt = self.clearance(qx)
@@ -439,89 +510,209 @@ class CollisionChecker:
         if now.distance < m:
             return Verdict(qn.copy(), 0.0, "stop", now)
         # The gap along the step is close to linear over one frame: aim at the margin by
-        # the secant, then back off by halves until the check holds (usually at once).
+        # the secant; if the field's steps make that miss, take the proven part of the step.
         s_try = (now.distance - m) / max(now.distance - nxt.distance, 1e-12)
-        lo, best = 0.0, now
-        for _ in range(self.cfg.bisection_steps):
-            cl = self.clearance(qn + s_try * (qx - qn))
-            if cl.distance >= m:
-                lo, best = s_try, cl
-                break
-            s_try *= 0.5
-        return Verdict(qn + lo * (qx - qn), 0.0, "stop", best)
+        cl = self.clearance(qn + s_try * (qx - qn))
+        if cl.distance >= m:
+            return Verdict(qn + s_try * (qx - qn), 0.0, "stop", cl)
+        # Links move at most 2 x moved() apart, or moved() against the cell.
+        spare_env = now.environment - m
+        spare_links = (now.links - m) / 2.0
+        s_safe = min(spare_env, spare_links) / max(self.moved(qn, qx), 1e-12)
+        s_safe = float(np.clip(s_safe, 0.0, s_try))
+        q_cut = qn + s_safe * (qx - qn)
+        return Verdict(q_cut, 0.0, "stop", self.clearance(q_cut) if s_safe > 0 else now)
 
 
 class CollisionScaler:
-    """The ``speed_scaler`` hook of the command generator: ``(t_ns, q, dq) -> factor``.
+    """The ``speed_scaler`` hook of the command generator:
+    ``(t_ns, q, dq, ddq=None, target=None) -> factor`` in [0, 1] for the next cycle.
 
-    Whether the motion closes in is told by the gap against the last check's. Inside the
-    band the clearance is computed every ``recheck_s`` (12 ms, three cycles at 250 Hz);
-    cycles in between use the worst case since (the last gap minus the closing speed times
-    the time), so the factor is never higher than a check would give.
-    ``closing_speed_m_s``: the fastest any gap can shrink (two links each
-    at the Cartesian limit); far from everything the check is skipped until the gap could
-    have reached the band. ``events`` collects ``collision_slowdown`` and
-    ``collision_stop`` (one per episode); ``min_clearance`` the smallest gap seen.
+    Called every controller cycle with the commanded position ``q``, velocity ``dq`` and,
+    where the driver has them, the acceleration ``ddq`` and the generator's target (all
+    (n,)). It keeps a **certified gap** at the commanded position: per kind (to the cell,
+    between links) the larger of a fresh clearance and the last certified gap minus how far
+    the lever arms let a sphere have moved since (twice that between two links). Fresh
+    clearances are taken every ``recheck_s`` inside the band, and whenever the certified
+    gap alone would stop the robot; far from everything not at all until the certified gap
+    could have reached the band.
+
+    ``reach`` (:func:`~hgcli.guidance.collision_kernels.motion_bounds`) bounds how far a
+    sphere can travel in one more cycle plus a brake from the state after it, within
+    ``max_acceleration`` and ``max_jerk`` (n,). Stop rule: when a certified gap minus that
+    reach (twice it between links) is below the margin, the factor is 0 (the generator
+    brakes); so at every commanded position every certified gap, hence every checked gap,
+    is at or above the margin (the induction: the cycle that decided not to brake proved
+    the brake after it safe). Without ``ddq`` the acceleration is bounded from the last
+    two velocities (plus the jerk limit over a cycle; the limit itself after a gap in the
+    calls).
+
+    Otherwise, closing in inside the band (the fresh gap shrank), the factor is the gap's
+    (:meth:`CollisionChecker.factor`), in steps of 1/32 so that it does not replan the
+    generator every cycle. Held at the margin, the robot may move again when the target
+    is farther from everything than where it stands (without a target: when a cycle of
+    motion from rest cannot cross the margin by more than ``tolerance_m``).
+    ``events`` collects ``collision_slowdown`` and ``collision_stop`` (one per episode);
+    ``min_clearance`` the smallest certified gap at a commanded position, ``where`` between
+    what.
     """
 
-    def __init__(self, checker: CollisionChecker, *, closing_speed_m_s: float = 0.5,
-                 recheck_s: float = 0.012) -> None:
+    def __init__(self, checker: CollisionChecker, *, max_velocity: F64,
+                 max_acceleration: F64, max_jerk: F64, cycle_s: float,
+                 cartesian_limit_m_s: float = 0.25, recheck_s: float = 0.012,
+                 tolerance_m: float = 5e-5) -> None:
         self.checker = checker
-        self.closing = closing_speed_m_s
+        self.vmax = np.asarray(max_velocity, np.float64)
+        # The slow-down scales the fastest joint-speed share the motion had (at least the
+        # share at which one joint alone could reach the Cartesian limit).
+        self._floor = float(np.clip(cartesian_limit_m_s / np.max(checker.lever * self.vmax),
+                                    CRAWL, 1.0))
+        self._ratio = self._floor
+        self.amax = np.asarray(max_acceleration, np.float64)
+        self.jmax = np.asarray(max_jerk, np.float64)
+        self.dt = float(cycle_s)
+        self.recheck_ns = int(recheck_s * 1e9)
+        self.tolerance = tolerance_m
         self.events: list[Event] = []
         self.min_clearance = np.inf
         self.where = ("", "")
         self.checks = 0
-        self._skip_until = -1
-        self.recheck_ns = int(recheck_s * 1e9)
-        self._recheck_ns = -1
-        self._checked_ns = 0
-        self._last_factor = 1.0
-        self._previous = np.inf
+        self.brakes = 0
+        self._env = -np.inf       # certified gaps at the last commanded position
+        self._links = -np.inf
+        self._where_env = ("", "environment")
+        self._where_links = ("", "")
+        self._q_prev: F64 | None = None
+        self._v_prev = np.zeros(len(self.amax))
+        self._t_prev = -1
+        self._fresh_ns = -(1 << 62)
+        self._fresh = np.inf      # the last fresh clearance
+        self._ref = np.inf
+        self._closing = False
         self._state: Status = "free"
+        self._free_ns = -(1 << 62)
+        self._target_gap: tuple[list[float], float] | None = None
 
-    def __call__(self, t_ns: int, q: F64, dq: F64) -> float:
-        if t_ns < self._skip_until:
-            return 1.0
-        ch = self.checker
-        if t_ns < self._recheck_ns and self._last_factor > 0.0:
-            # Between checks, the gap can have shrunk at most at the closing speed: use
-            # that worst case (never a higher factor than the truth allows).
-            worst = self._previous - self.closing * (t_ns - self._checked_ns) * 1e-9
-            return min(self._last_factor, ch.factor(worst))
+    @classmethod
+    def for_guide(cls, checker: CollisionChecker, robot: RobotModel, *,
+                  velocity_scale: float, acceleration_scale: float, jerk_scale: float,
+                  cycle_ns: int, cartesian_limit_m_s: float = 0.25) -> CollisionScaler:
+        """A scaler for a command generator with the robot's limits times the scales."""
+        return cls(checker, max_velocity=robot.max_velocity * velocity_scale,
+                   cartesian_limit_m_s=cartesian_limit_m_s,
+                   max_acceleration=robot.max_acceleration * acceleration_scale,
+                   max_jerk=robot.max_jerk * jerk_scale, cycle_s=cycle_ns * 1e-9)
+
+    def _refresh(self, t_ns: int, q: F64) -> None:
         self.checks += 1
-        now = ch.clearance(q)
-        self._checked_ns = t_ns
-        self._recheck_ns = t_ns + self.recheck_ns
-        if now.distance < self.min_clearance:
-            self.min_clearance, self.where = now.distance, (now.link, now.other)
-        if now.distance >= ch.threshold:
-            self._previous = now.distance
-            spare = now.distance - ch.threshold
-            self._skip_until = t_ns + int(spare / self.closing * 1e9)
-            self._set(t_ns, "free", now)
-            return 1.0
-        dqa = np.asarray(dq, np.float64)
-        previous, self._previous = self._previous, now.distance
-        if not np.any(dqa) or now.distance >= previous:
-            # At rest, or the gap opened since the last cycle: not closing in.
-            self._set(t_ns, "free", now)
-            self._last_factor = 1.0
-            return 1.0
-        f = ch.factor(now.distance)
-        self._set(t_ns, "stop" if f == 0.0 else "slow", now)
-        self._last_factor = f
-        return f
+        cl = self.checker.clearance(q)
+        # Closing in: down by more than 0.1 mm from the reference (the field's cells make a
+        # fresh gap wobble a little along a motion); opening: up from it at all.
+        if cl.distance < self._ref - 1e-4:
+            self._closing, self._ref = True, cl.distance
+        elif cl.distance > self._ref or not np.isfinite(self._ref):
+            self._closing, self._ref = False, cl.distance
+        self._fresh = cl.distance
+        self._fresh_ns = t_ns
+        if cl.environment >= self._env:
+            self._env = cl.environment
+            if cl.other == "environment":
+                self._where_env = (cl.link, cl.other)
+        if cl.links >= self._links:
+            self._links = cl.links
+            if cl.other != "environment":
+                self._where_links = (cl.link, cl.other)
 
-    def _set(self, t_ns: int, state: Status, cl: Clearance) -> None:
+    def _target_opens(self, q: F64, target: F64 | None) -> bool:
+        """Whether the target is farther from everything than ``q`` (one clearance per
+        new target)."""
+        if target is None:
+            return False
+        tl = np.asarray(target, np.float64).tolist()
+        if self._target_gap is None or self._target_gap[0] != tl:
+            self._target_gap = (tl, self.checker.clearance(np.asarray(tl)).distance)
+        return self._target_gap[1] > self._fresh + 1e-6
+
+    def __call__(self, t_ns: int, q: F64, dq: F64, ddq: F64 | None = None,
+                 target: F64 | None = None) -> float:
+        ch = self.checker
+        m = ch.cfg.margin_m
+        qa = np.asarray(q, np.float64)
+        va = np.asarray(dq, np.float64)
+        if ddq is not None:
+            acc = np.abs(np.asarray(ddq, np.float64))
+        elif self._q_prev is not None and 0 < t_ns - self._t_prev <= 1.5 * self.dt * 1e9:
+            # The acceleration now differs from the last cycle's mean by at most jerk x dt.
+            span = (t_ns - self._t_prev) * 1e-9
+            acc = np.minimum(np.abs(va - self._v_prev) / span + self.jmax * span, self.amax)
+        else:
+            acc = self.amax.copy()
+        q_prev = qa if self._q_prev is None else self._q_prev
+        moved, reach = ch._k.motion_bounds(qa, q_prev, va, acc, ch.lever, self.amax,
+                                           self.jmax, self.dt)
+        self._q_prev, self._v_prev, self._t_prev = qa.copy(), va.copy(), t_ns
+        self._env -= moved
+        self._links -= moved
+        gap = min(self._env, self._links)
+        spare = gap - reach
+        if spare < ch.threshold and (spare < m or t_ns - self._fresh_ns >= self.recheck_ns):
+            self._refresh(t_ns, qa)
+            gap = min(self._env, self._links)
+            spare = gap - reach
+        if gap < self.min_clearance:
+            self.min_clearance = gap
+            self.where = self._where_env if self._env <= self._links else self._where_links
+        if spare < m:
+            # Held at the margin: moving again is allowed when it opens the gap (the target
+            # is farther from everything; without a target, at rest or while the fresh gap
+            # grows), slowly, and only while the fresh gap stays above the margin less
+            # ``tolerance``: one cycle from rest moves far less than a micrometre.
+            at_rest = not np.any(va)
+            opening = self._fresh_ns == t_ns and self._fresh >= m - self.tolerance and (
+                self._target_opens(qa, target) if target is not None
+                else at_rest or not self._closing)
+            if opening:
+                self._set(t_ns, "slow", gap)
+                return CRAWL
+            self.brakes += 1
+            self._set(t_ns, "stop", gap)
+            return 0.0
+        ratio = float(np.max(np.abs(va) / self.vmax))
+        if gap >= ch.threshold:
+            self._ratio = max(self._floor, ratio)
+        else:
+            self._ratio = max(self._ratio, ratio)
+        closing = (not self._target_opens(qa, target) if target is not None
+                   else self._closing)
+        if gap >= ch.threshold or not closing or not np.any(va):
+            self._set(t_ns, "free", gap)
+            return 1.0
+        # The scale multiplies the joint velocity limits, which the Cartesian limit keeps far
+        # above the speeds guiding uses: scale the speed the motion had instead.
+        f = ch.factor(gap)
+        if f >= 1.0 / 32.0:
+            f = float(np.floor(f * 32.0) / 32.0)
+        scale = f * self._ratio
+        # below the generator's smallest scale it brakes: that is a stop
+        self._set(t_ns, "stop" if scale < MIN_SCALE else "slow", gap)
+        return scale
+
+    def _set(self, t_ns: int, state: Status, gap: float) -> None:
         from hgcli.session.artifacts import Event
 
         if state == self._state:
             return
+        if state == "free":
+            self._free_ns = t_ns
+        if self._state == "free" and t_ns - self._free_ns < EPISODE_NS and state == "slow":
+            self._state = state   # back in the band at once: the same episode
+            return
+        link, other = self.where if gap <= self.min_clearance else (
+            self._where_env if self._env <= self._links else self._where_links)
         if state == "slow" and self._state == "free":
-            self.events.append(Event(t_ns, "collision_slowdown", -1, cl.link,
-                                     f"{cl.distance * 1e3:.0f} mm from {cl.other}"))
+            self.events.append(Event(t_ns, "collision_slowdown", -1, link,
+                                     f"{gap * 1e3:.0f} mm from {other}"))
         elif state == "stop":
-            self.events.append(Event(t_ns, "collision_stop", -1, cl.link,
-                                     f"{cl.distance * 1e3:.0f} mm from {cl.other}"))
+            self.events.append(Event(t_ns, "collision_stop", -1, link,
+                                     f"{gap * 1e3:.0f} mm from {other}"))
         self._state = state

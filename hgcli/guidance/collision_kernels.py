@@ -3,7 +3,11 @@
 
 They release the interpreter lock (``nogil``): in ``guide --realtime`` the frame worker's
 check and the command loop's speed scaler then run on both cores instead of taking
-turns."""
+turns. A clearance is one call (:func:`clearance_kernel`): forward kinematics, the
+environment test and the self-collision test, with the link spheres placed only where a
+bounding sphere could not prove a gap (one dispatch instead of five, and most spheres are
+never placed).
+"""
 
 from __future__ import annotations
 
@@ -15,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
 Fn = TypeVar("Fn", bound=Callable[..., Any])
 
 
@@ -26,109 +31,56 @@ def jit(fn: Fn) -> Fn:
 
 
 @jit
-def place(seg: F64, local: F64, segment: NDArray[np.int64], out: F64) -> None:
+def place(seg: F64, local: F64, segment: I64, out: F64) -> None:
     """Points ``local`` (k, 3) riding on chain segments ``segment`` (k,) into the base frame."""
     for k in range(local.shape[0]):
-        s = segment[k]
-        x, y, z = local[k, 0], local[k, 1], local[k, 2]
-        for i in range(3):
-            out[k, i] = seg[s, i, 0] * x + seg[s, i, 1] * y + seg[s, i, 2] * z + seg[s, i, 3]
+        _place_one(seg, local, segment, k, out)
 
 
 @jit
-def field_gaps(x: F64, radii: F64, idx: NDArray[np.int64], field: NDArray[np.float32],
-               origin: F64, spacing: float, pad: float, out: F64, far: float = 0.0) -> None:
-    """Lower-bound gaps ``out`` (m,) of spheres ``idx`` (m,) (centres ``x``, radii) to the
-    points behind a :class:`DistanceField`: the best of the eight corner bounds minus the
-    distance to that corner (only the nearest corner's where that is already ``far``)."""
+def _place_one(seg: F64, local: F64, segment: I64, k: int, out: F64) -> None:
+    s = segment[k]
+    x, y, z = local[k, 0], local[k, 1], local[k, 2]
+    for i in range(3):
+        out[k, i] = seg[s, i, 0] * x + seg[s, i, 1] * y + seg[s, i, 2] * z + seg[s, i, 3]
+
+
+@jit
+def field_at(field: NDArray[np.float32], origin: F64, spacing: float, pad: float,
+             x0: float, x1: float, x2: float, far: float) -> float:
+    """A lower bound of the distance from point (x0, x1, x2) to the points behind a
+    :class:`~hgcli.guidance.collision.DistanceField`: the best of its cell's eight corner
+    bounds minus the distance to that corner, or only the nearest corner's when that is
+    already ``far`` or more (the others could only raise it). ``pad`` outside the grid."""
     nx, ny, nz = field.shape
+    u = (x0 - origin[0]) / spacing
+    v = (x1 - origin[1]) / spacing
+    w = (x2 - origin[2]) / spacing
+    i, j, c = math.floor(u), math.floor(v), math.floor(w)
+    if not (0 <= i < nx - 1 and 0 <= j < ny - 1 and 0 <= c < nz - 1):
+        return pad
+    ri, rj, rc = round(u), round(v), round(w)
+    best = field[ri, rj, rc] - math.sqrt((u - ri) ** 2 + (v - rj) ** 2
+                                         + (w - rc) ** 2) * spacing
+    if best < far:
+        for di in range(2):
+            for dj in range(2):
+                for dc in range(2):
+                    d = math.sqrt((u - i - di) ** 2 + (v - j - dj) ** 2
+                                  + (w - c - dc) ** 2) * spacing
+                    best = max(best, field[i + di, j + dj, c + dc] - d)
+    return float(best)
+
+
+@jit
+def field_gaps(x: F64, radii: F64, idx: I64, field: NDArray[np.float32], origin: F64,
+               spacing: float, pad: float, out: F64, far: float = 0.0) -> None:
+    """Lower-bound gaps ``out`` (m,) of spheres ``idx`` (m,) (centres ``x`` (k, 3), radii
+    (k,)) to the points behind a field (see :func:`field_at`; ``far`` applies to the gap)."""
     for m in range(idx.shape[0]):
         k = idx[m]
-        u = (x[k, 0] - origin[0]) / spacing
-        v = (x[k, 1] - origin[1]) / spacing
-        w = (x[k, 2] - origin[2]) / spacing
-        i, j, c = math.floor(u), math.floor(v), math.floor(w)
-        if not (0 <= i < nx - 1 and 0 <= j < ny - 1 and 0 <= c < nz - 1):
-            out[m] = pad - radii[k]
-            continue
-        # The nearest corner first: enough to see a sphere is far from everything.
-        ri, rj, rc = round(u), round(v), round(w)
-        best = field[ri, rj, rc] - math.sqrt((u - ri) ** 2 + (v - rj) ** 2
-                                             + (w - rc) ** 2) * spacing
-        if best - radii[k] < far:
-            for di in range(2):
-                for dj in range(2):
-                    for dc in range(2):
-                        d = math.sqrt((u - i - di) ** 2 + (v - j - dj) ** 2
-                                      + (w - c - dc) ** 2) * spacing
-                        best = max(best, field[i + di, j + dj, c + dc] - d)
-        out[m] = best - radii[k]
-
-
-@jit
-def self_min(x: F64, radii: F64, cw: F64, cl_r: F64, pa: NDArray[np.int64],
-             pb: NDArray[np.int64], starts: NDArray[np.int64], order: NDArray[np.int64],
-             threshold: float) -> tuple[float, int, int]:
-    """Smallest gap between the spheres of cluster pairs (``pa``, ``pb``); a pair whose
-    bounding spheres are ``threshold`` apart or more counts with that bound. Close pairs
-    are opened nearest first, and one whose bound cannot beat the best gap so far is not
-    opened at all (branch and bound)."""
-    count = pa.shape[0]
-    coarse = np.empty(count)
-    best, ba, bb = np.inf, -1, -1
-    for p in range(count):
-        a, b = pa[p], pb[p]
-        coarse[p] = math.sqrt((cw[a, 0] - cw[b, 0]) ** 2 + (cw[a, 1] - cw[b, 1]) ** 2
-                              + (cw[a, 2] - cw[b, 2]) ** 2) - cl_r[a] - cl_r[b]
-        if coarse[p] >= threshold and coarse[p] < best:
-            best, ba, bb = coarse[p], a, b
-    for p in np.argsort(coarse):
-        if coarse[p] >= threshold or coarse[p] >= best:
-            break
-        a, b = pa[p], pb[p]
-        for ia in range(starts[a], starts[a + 1]):
-            ka = order[ia]
-            for ib in range(starts[b], starts[b + 1]):
-                kb = order[ib]
-                g = math.sqrt((x[ka, 0] - x[kb, 0]) ** 2 + (x[ka, 1] - x[kb, 1]) ** 2
-                              + (x[ka, 2] - x[kb, 2]) ** 2) - radii[ka] - radii[kb]
-                if g < best:
-                    best, ba, bb = g, a, b
-    return best, ba, bb
-
-
-@jit
-def env_min_clustered(x: F64, radii: F64, cw: F64, cl_r: F64, clusters: NDArray[np.int64],
-                      starts: NDArray[np.int64], order: NDArray[np.int64],
-                      field: NDArray[np.float32], origin: F64, spacing: float, pad: float,
-                      threshold: float) -> tuple[float, int]:
-    """Smallest sphere-to-environment gap: each cluster's bounding sphere first, then the
-    spheres of clusters that could hold a gap below ``threshold`` and below the best so
-    far, nearest first. Returns the gap and the sphere (-1 when none)."""
-    m = clusters.shape[0]
-    one = np.zeros(1, np.int64)
-    scratch = np.empty(1)
-    coarse = np.empty(m)
-    no_radius = np.zeros(cw.shape[0])
-    for k in range(m):
-        one[0] = clusters[k]
-        field_gaps(cw, no_radius, one, field, origin, spacing, pad, scratch, np.inf)
-        coarse[k] = scratch[0] - cl_r[clusters[k]]
-    best, where = np.inf, -1
-    for k in np.argsort(coarse):
-        c = clusters[k]
-        if coarse[k] >= threshold:
-            if coarse[k] < best:
-                best, where = coarse[k], order[starts[c]]
-            break
-        if coarse[k] >= best:
-            break
-        for i in range(starts[c], starts[c + 1]):
-            one[0] = order[i]
-            field_gaps(x, radii, one, field, origin, spacing, pad, scratch, np.inf)
-            if scratch[0] < best:
-                best, where = scratch[0], order[i]
-    return best, where
+        out[m] = field_at(field, origin, spacing, pad, x[k, 0], x[k, 1], x[k, 2],
+                          far + radii[k]) - radii[k]
 
 
 @jit
@@ -169,14 +121,186 @@ def segments(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_], out:
 
 
 @jit
-def env_min(x: F64, radii: F64, idx: NDArray[np.int64], field: NDArray[np.float32],
-            origin: F64, spacing: float, pad: float, scratch: F64, far: float
-            ) -> tuple[float, int]:
-    """The smallest field gap over spheres ``idx`` and the sphere where it is (gaps of
-    ``far`` or more are bounds only)."""
-    field_gaps(x, radii, idx, field, origin, spacing, pad, scratch, far)
-    best, where = np.inf, -1
-    for m in range(idx.shape[0]):
-        if scratch[m] < best:
-            best, where = scratch[m], idx[m]
-    return best, where
+def _dist(a: F64, i: int, b: F64, k: int) -> float:
+    return math.sqrt((a[i, 0] - b[k, 0]) ** 2 + (a[i, 1] - b[k, 1]) ** 2
+                     + (a[i, 2] - b[k, 2]) ** 2)
+
+
+@jit
+def _place_sub(seg: F64, sub_c: F64, sub_seg: I64, u: int, xs: F64, stamp: I64) -> None:
+    """Sub-cluster ``u``'s centre into ``xs``, once per call (``stamp`` bit 1)."""
+    if stamp[u] & 1 == 0:
+        _place_one(seg, sub_c, sub_seg, u, xs)
+        stamp[u] |= 1
+
+
+@jit
+def _place_spheres(seg: F64, centers: F64, sph_seg: I64, sub_start: I64, u: int, x: F64,
+                   stamp: I64) -> None:
+    """The spheres of sub-cluster ``u`` into ``x``, once per call (``stamp`` bit 2)."""
+    if stamp[u] & 2 == 0:
+        for k in range(sub_start[u], sub_start[u + 1]):
+            _place_one(seg, centers, sph_seg, k, x)
+        stamp[u] |= 2
+
+
+@jit
+def _nearest_first(coarse: F64, threshold: float) -> I64:
+    """Indices of ``coarse`` below ``threshold`` in increasing order, then the index of
+    the smallest at or above it (if any): sorting only the few close ones (a full sort of
+    the ~900 cluster pairs cost more than the rest of the check)."""
+    count = 0
+    far, far_k = np.inf, -1
+    for k in range(coarse.shape[0]):
+        if coarse[k] < threshold:
+            count += 1
+        elif coarse[k] < far:
+            far, far_k = coarse[k], k
+    close = np.empty(count, np.int64)
+    count = 0
+    for k in range(coarse.shape[0]):
+        if coarse[k] < threshold:
+            close[count] = k
+            count += 1
+    close = close[np.argsort(coarse[close])]
+    if far_k < 0:
+        return close
+    out = np.empty(close.shape[0] + 1, np.int64)
+    out[:-1] = close
+    out[-1] = far_k
+    return out
+
+
+@jit
+def clearance_kernel(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_], seg: F64,
+                     centers: F64, radii: F64, sph_seg: I64,
+                     sub_c: F64, sub_r: F64, sub_seg: I64, sub_start: I64,
+                     big_c: F64, big_r: F64, big_seg: I64, big_start: I64,
+                     env_big: I64, pa: I64, pb: I64,
+                     field: NDArray[np.float32], origin: F64, spacing: float, pad: float,
+                     threshold: float, x: F64, xs: F64, xb: F64, stamp: I64
+                     ) -> tuple[float, int, float, int, int]:
+    """The smallest sphere-to-environment gap and the smallest gap between the spheres of
+    the link pairs, at joint values ``q`` (n,).
+
+    Spheres (S) are stored sorted by sub-cluster, sub-clusters (U) by cluster (C):
+    ``sub_start`` (U + 1) and ``big_start`` (C + 1) are the ranges; all centres are in their
+    segment's frame. ``env_big`` lists the clusters checked against the environment,
+    ``pa``/``pb`` the cluster pairs checked against each other. A level is opened only
+    where its bounding sphere's gap is below both ``threshold`` and the best gap so far
+    (clusters nearest first), so a gap at or above ``threshold`` is a bound only.
+    ``x`` (S, 3), ``xs`` (U, 3), ``xb`` (C, 3), ``stamp`` (U,) are scratch.
+    Returns (environment gap, its sphere, self gap, its two spheres); -1 where none.
+    """
+    segments(q, origins, axes, prismatic, seg)
+    stamp[:] = 0
+    place(seg, big_c, big_seg, xb)
+    # -- the environment
+    m = env_big.shape[0]
+    coarse = np.empty(m)
+    for k in range(m):
+        c = env_big[k]
+        coarse[k] = field_at(field, origin, spacing, pad, xb[c, 0], xb[c, 1], xb[c, 2],
+                             threshold + big_r[c]) - big_r[c]
+    env_best, env_where = np.inf, -1
+    for k in _nearest_first(coarse, threshold):
+        c = env_big[k]
+        if coarse[k] >= threshold or coarse[k] >= env_best:
+            if coarse[k] < env_best:
+                env_best, env_where = coarse[k], sub_start[big_start[c]]
+            break
+        for u in range(big_start[c], big_start[c + 1]):
+            _place_sub(seg, sub_c, sub_seg, u, xs, stamp)
+            g = field_at(field, origin, spacing, pad, xs[u, 0], xs[u, 1], xs[u, 2],
+                         min(env_best, threshold) + sub_r[u]) - sub_r[u]
+            if g >= threshold:
+                # beyond the band a bound is enough
+                if g < env_best:
+                    env_best, env_where = g, sub_start[u]
+                continue
+            if g >= env_best:
+                continue
+            _place_spheres(seg, centers, sph_seg, sub_start, u, x, stamp)
+            for i in range(sub_start[u], sub_start[u + 1]):
+                g = field_at(field, origin, spacing, pad, x[i, 0], x[i, 1], x[i, 2],
+                             env_best + radii[i]) - radii[i]
+                if g < env_best:
+                    env_best, env_where = g, i
+    # -- link against link
+    count = pa.shape[0]
+    pair_coarse = np.empty(count)
+    for p in range(count):
+        pair_coarse[p] = _dist(xb, pa[p], xb, pb[p]) - big_r[pa[p]] - big_r[pb[p]]
+    self_best, sa, sb = np.inf, -1, -1
+    for p in _nearest_first(pair_coarse, threshold):
+        a, b = pa[p], pb[p]
+        if pair_coarse[p] >= threshold or pair_coarse[p] >= self_best:
+            if pair_coarse[p] < self_best:
+                self_best, sa, sb = (pair_coarse[p], sub_start[big_start[a]],
+                                       sub_start[big_start[b]])
+            break
+        for u in range(big_start[a], big_start[a + 1]):
+            _place_sub(seg, sub_c, sub_seg, u, xs, stamp)
+            g = _dist(xs, u, xb, b) - sub_r[u] - big_r[b]
+            if g >= threshold:
+                # beyond the band a bound is enough
+                if g < self_best:
+                    self_best, sa, sb = g, sub_start[u], sub_start[big_start[b]]
+                continue
+            if g >= self_best:
+                continue
+            for w in range(big_start[b], big_start[b + 1]):
+                _place_sub(seg, sub_c, sub_seg, w, xs, stamp)
+                g = _dist(xs, u, xs, w) - sub_r[u] - sub_r[w]
+                if g >= threshold:
+                    if g < self_best:
+                        self_best, sa, sb = g, sub_start[u], sub_start[w]
+                    continue
+                if g >= self_best:
+                    continue
+                _place_spheres(seg, centers, sph_seg, sub_start, u, x, stamp)
+                _place_spheres(seg, centers, sph_seg, sub_start, w, x, stamp)
+                for i in range(sub_start[u], sub_start[u + 1]):
+                    for k in range(sub_start[w], sub_start[w + 1]):
+                        g = _dist(x, i, x, k) - radii[i] - radii[k]
+                        if g < self_best:
+                            self_best, sa, sb = g, i, k
+    return env_best, env_where, self_best, sa, sb
+
+
+@jit
+def motion_bounds(q: F64, q_prev: F64, v: F64, a: F64, lever: F64, amax: F64, jmax: F64,
+                  dt: float) -> tuple[float, float]:
+    """Bounds (m) on how far any link sphere moves, for the collision speed scaler.
+
+    ``moved``: since ``q_prev`` (n,): sum over joints of lever (n,) times |q - q_prev|
+    (moving one joint at a time, a point travels at most its distance to the axis times
+    the angle). ``reach``: if the robot takes one more cycle of ``dt`` s unbraked and then
+    brakes within ``amax``/``jmax`` (n,), everything it can still travel: the cycle itself
+    (at most |v| + |a| dt per joint) plus the stop from the state after it, each joint's
+    speed at most |v| + a²/(2 j) (the acceleration it has is removed first) for as long as
+    the slowest joint needs (time-synchronised brakes stop all joints together). ``a`` (n,)
+    is the acceleration's magnitude bound (per joint)."""
+    n = q.shape[0]
+    moved = 0.0
+    for j in range(n):
+        moved += lever[j] * abs(q[j] - q_prev[j])
+    # state after one more cycle: speed and acceleration can have grown
+    stop_t = 0.0
+    step = 0.0
+    for j in range(n):
+        vj = abs(v[j]) + a[j] * dt
+        aj = a[j] + jmax[j] * dt
+        step += lever[j] * vj * dt
+        peak = vj + aj * aj / (2.0 * jmax[j])
+        if peak <= amax[j] * amax[j] / jmax[j]:
+            t = 2.0 * math.sqrt(peak / jmax[j])
+        else:
+            t = peak / amax[j] + amax[j] / jmax[j]
+        stop_t = max(stop_t, t + aj / jmax[j])
+    reach = step
+    for j in range(n):
+        vj = abs(v[j]) + a[j] * dt
+        aj = a[j] + jmax[j] * dt
+        reach += lever[j] * (vj + aj * aj / (2.0 * jmax[j])) * stop_t
+    return moved, reach

@@ -86,8 +86,10 @@ def attach_hooks(solver: GuidanceSolver, cfg: GuideConfig, *, mesh: SpatialMesh 
             hooks.checker = CollisionChecker(solver.robot, cfg.collision, None,
                                              reference_q=q_ref[None])
         # The scaler runs on the controller clock, the frame checks elsewhere: own buffers.
-        hooks.scaler = CollisionScaler(hooks.checker.fork(),
-                                       closing_speed_m_s=2.0 * cfg.cartesian_speed_limit_m_s)
+        hooks.scaler = CollisionScaler.for_guide(
+            hooks.checker.fork(), solver.robot, velocity_scale=cfg.velocity_scale,
+            acceleration_scale=cfg.acceleration_scale, jerk_scale=cfg.jerk_scale,
+            cycle_ns=cfg.cycle_ns, cartesian_limit_m_s=cfg.cartesian_speed_limit_m_s)
         hooks.setup_s["collision"] = time.perf_counter() - started
     if cfg.mode in ("ee", "auto"):
         from hgcli.guidance.ee_drag import EeDragHook

@@ -439,7 +439,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                     shared.reset_q = gen.p.copy()
                     shared.braking = False
             if hooks.scaler is not None:
-                gen.set_speed_scale(hooks.scaler(now_traj, gen.p, gen.v))
+                gen.set_speed_scale(hooks.scaler(now_traj, gen.p, gen.v, gen.a, gen.target))
             p, v, a = gen.step()
             if shared.braking and not gen.braking:
                 shared.reset_q = gen.p.copy()

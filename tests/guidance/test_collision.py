@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from hgcli.guidance.collision import (
@@ -15,9 +17,11 @@ from hgcli.guidance.collision import (
     link_spheres,
     sample_mesh,
 )
-from hgcli.guidance.ee_drag import EeDrag
+from hgcli.guidance.config import GuideConfig
+from hgcli.guidance.solver import GuidanceSolver
+from hgcli.guidance.trajectory import CommandGenerator
 from hgcli.robot import load_robot
-from hgcli.robot.meshes import posed_meshes, robot_mesh
+from hgcli.robot.meshes import link_meshes, posed_meshes, robot_mesh
 from hgcli.session.model import SpatialMesh
 
 KR5 = load_robot("kr5_arc")
@@ -82,56 +86,151 @@ def test_distance_field_is_a_tight_lower_bound_for_a_plane_and_a_sphere() -> Non
     assert np.mean(exact - got) < slack / 2
 
 
-def test_tool_pushed_into_a_table_slows_then_stops_at_the_margin(spheres) -> None:  # type: ignore[no-untyped-def]
-    table_z = 0.62
-    table = _plane(table_z, (0.45, 1.5), (-0.5, 0.5))
-    cfg = CollisionConfig(margin_m=0.05, slowdown_m=0.10)
-    checker = CollisionChecker(KR5, cfg, table, spheres=spheres)
-    scaler = CollisionScaler(checker, recheck_s=0.0)  # check every call: the factor law
-    drag = EeDrag(KR5)
-    q = HOME.copy()
-    p0, r0, _ = drag.pose_jacobian(q)
-    now = checker.clearance(q)
-    statuses, tool_z, gaps, factors = [], [], [], []
-    dt, dq = 0.01, np.zeros(6)
-    for k in range(1, 500):
-        target = p0 - np.array([0.0, 0.0, 0.002 * k])  # the hand pushes on, 0.2 m/s
-        nxt = drag.solve(q, target, r0).q
-        verdict = checker.check(q, nxt, now)
-        # A follower whose speed the scaler sets (the command generator's role).
-        factor = scaler(int(k * dt * 1e9), q, dq)
-        step = verdict.q - q
-        limit = 0.002 * factor
-        length = np.linalg.norm(drag.point_at(verdict.q) - drag.point_at(q))
-        if length > limit:
-            step *= limit / length
-        dq = step / dt
-        q = q + step
-        now = checker.clearance(q)
-        statuses.append(verdict.status)
-        factors.append(factor)
-        tool_z.append(drag.point_at(q)[2])
-        gaps.append(now.distance)
-    assert "slow" in statuses and "stop" in statuses
-    assert min(gaps) >= cfg.margin_m - 1e-9
-    links = ("link_3", "link_4", "link_5", "link_6")
-    true_end = _true_gap(q, table, links)
-    # Stopped at the margin: early by at most a sphere's reach plus the field's slack.
-    slack = spheres.radii.max() + 2.0 * np.sqrt(3.0) * cfg.field_spacing_m
-    assert cfg.margin_m <= true_end <= cfg.margin_m + slack
-    # Slowed: inside the band the factor is (gap - margin) / band, and the steps shrink.
-    inside = [(g, f) for g, f in zip([checker.clearance(HOME).distance, *gaps[:-1]],
-                                     factors, strict=True) if f < 1.0]
-    assert len(inside) > 10
-    for g, f in inside:
-        assert f == pytest.approx(max(0.0, (g - cfg.margin_m) / cfg.slowdown_m), abs=0.05)
-    steps = -np.diff(tool_z)
-    assert steps[-50:].max() < 0.25 * steps[:20].min()
+CFG = GuideConfig()
+ZONES = GuidanceSolver(KR5, np.eye(4), CFG, HOME).zones
+CHECKED = [n for n in KR5.link_names if KR5.link_segment.get(n, 0) >= 2]
+VERTS = {n: np.asarray(m.vertices) for n, m in link_meshes(KR5, "collision").items()
+         if n in CHECKED}
+
+
+def _rect(axis: int, at: float, lo: tuple[float, float], hi: tuple[float, float]
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A rectangle of two big triangles (vertices, faces) perpendicular to ``axis`` at
+    ``at``, spanning ``lo``..``hi`` on the other two axes; and its box (lower, upper (3,))."""
+    other = [i for i in range(3) if i != axis]
+    verts = np.zeros((4, 3))
+    verts[:, axis] = at
+    verts[:, other[0]] = [lo[0], hi[0], hi[0], lo[0]]
+    verts[:, other[1]] = [lo[1], lo[1], hi[1], hi[1]]
+    return verts, np.array([[0, 1, 2], [0, 2, 3]]), verts.min(axis=0), verts.max(axis=0)
+
+
+TABLE = _rect(2, 0.75, (0.5, -0.8), (1.6, 0.8))          # a table top in front
+WALL = _rect(0, 1.12, (-1.0, 0.3), (1.0, 2.0))           # a wall behind it
+LOW_TABLE = _rect(2, 0.62, (0.5, -0.8), (1.6, 0.8))
+SURFACE = {n: np.concatenate([np.asarray(m.vertices), np.asarray(m.sample(6000, seed=5))])
+           for n, m in link_meshes(KR5, "collision").items() if n in CHECKED}
+
+
+def _scene(rects: list, spheres):  # type: ignore[no-untyped-def]
+    cfg = CollisionConfig()
+    pts = np.concatenate([sample_mesh(r[0], r[1], cfg.env_spacing_m) for r in rects])
+    return CollisionChecker(KR5, cfg, pts, spheres=spheres,
+                            env_cover=cfg.env_spacing_m / np.sqrt(3.0))
+
+
+def _rect_gaps(q: np.ndarray, rects: list) -> np.ndarray:
+    """Independent oracle (M,): the distance from the posed collision meshes (links checked
+    against the cell: their vertices and 6,000 surface samples each) to the rectangles,
+    for commands q (M, n), by clamping each point into each rectangle's box. Where the
+    nearest point lies over a rectangle's face (a link above the table) it is a vertex,
+    so the distance is exact. Links whose bounding ball is 20 cm clear count as 20 cm."""
+    poses = KR5.link_poses(q)
+    best = np.full(len(q), np.inf)
+    for name, v in SURFACE.items():
+        t = poses[name]
+        centre = v.mean(axis=0)
+        radius = np.linalg.norm(v - centre, axis=1).max()
+        c = t[:, :3, :3] @ centre + t[:, :3, 3]
+        ball = np.min([np.linalg.norm(c - np.clip(c, lo, hi), axis=1)
+                       for _, _, lo, hi in rects], axis=0) - radius
+        best = np.minimum(best, np.maximum(ball, 0.2))   # (a bound where not sampled)
+        for i in np.flatnonzero(ball < 0.2):
+            pts = v @ t[i, :3, :3].T + t[i, :3, 3]
+            for _, _, lo, hi in rects:
+                best[i] = min(best[i], np.linalg.norm(pts - np.clip(pts, lo, hi), axis=1).min())
+    return best
+
+
+def _drive(checker: CollisionChecker, q0: np.ndarray, targets: np.ndarray, *,
+           realtime: bool, settle: int = 150) -> tuple[np.ndarray, CollisionScaler]:
+    """The command generator and the scaler, cycle by cycle, as the drivers run them:
+    a new target every 4 cycles (60 Hz frames at 250 Hz), then ``settle`` cycles holding
+    the last. ``realtime``: the scaler also gets the acceleration and the target (as
+    ``guide --realtime`` gives them); else position and velocity only (the offline
+    driver). Returns the commanded positions (M, n)."""
+    gen = CommandGenerator(KR5, CFG, q0, ZONES)
+    scaler = CollisionScaler.for_guide(checker, KR5, velocity_scale=1.0,
+                                       acceleration_scale=1.0, jerk_scale=1.0,
+                                       cycle_ns=CFG.cycle_ns)
+    out = []
+    for k in range(4 * len(targets) + settle):
+        if k % 4 == 0 and k // 4 < len(targets):
+            gen.set_target(targets[k // 4])
+        t = k * CFG.cycle_ns
+        f = (scaler(t, gen.p, gen.v, gen.a, gen.target) if realtime
+             else scaler(t, gen.p, gen.v))
+        gen.set_speed_scale(f)
+        p, _, _ = gen.step()
+        out.append(p.copy())
+    return np.array(out), scaler
+
+
+@pytest.fixture(scope="module")
+def scenes(spheres):  # type: ignore[no-untyped-def]
+    return {"table": (_scene([TABLE], spheres), [TABLE]),
+            "corner": (_scene([LOW_TABLE, WALL], spheres), [LOW_TABLE, WALL])}
+
+
+TOL = 1e-4   # m: the stated numerical tolerance of the margin property
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                 HealthCheck.function_scoped_fixture])
+@given(st.sampled_from(["table", "corner"]), st.integers(0, 2**31 - 1), st.booleans(),
+       st.floats(0.2, 1.2), st.booleans())
+def test_commands_never_bring_a_gap_below_the_margin(scenes, scene, seed, realtime, speed,
+                                                     retreat) -> None:  # type: ignore[no-untyped-def]
+    # Random pushes (joint-space, toward the cell more often than not) at 0.2 to 1.2 rad/s
+    # for 1.2 s, sometimes pulled back after; every commanded position is checked with
+    # the independent distance and the checker's own clearance.
+    checker, rects = scenes[scene]
+    rng = np.random.default_rng(seed)
+    q0 = HOME + rng.uniform(-0.25, 0.25, 6) * np.array([1, 1, 1, 1, 1, 0])
+    if checker.clearance(q0).distance < checker.cfg.margin_m + 0.01:
+        q0 = HOME.copy()       # (a start inside the margin can only back out)
+    direction = rng.normal(size=6)
+    direction[1:3] += 1.0          # A2 forward and A3 down bring the tool down
+    direction /= np.linalg.norm(direction)
+    times = np.arange(72) / 60.0
+    targets = q0 + speed * times[:, None] * direction
+    if retreat:
+        targets = np.concatenate([targets, np.repeat(q0[None], 30, axis=0)])
+    q, scaler = _drive(checker, q0, np.clip(targets, KR5.lower, KR5.upper),
+                       realtime=realtime)
+    true = _rect_gaps(q, rects)
+    checked = np.array([checker.clearance(x).environment for x in q[::2]])
+    m = checker.cfg.margin_m
+    assert true.min() >= m - TOL
+    assert checked.min() >= m - TOL
+    assert scaler.min_clearance >= m - TOL
+    # the check is conservative: a gap measured is never larger than the true one
+    assert np.all(checked <= true[::2] + 1e-9)
+
+
+@pytest.mark.parametrize("realtime", [False, True])
+def test_push_into_a_table_slows_stops_near_the_margin_and_backs_out(scenes, realtime) -> None:  # type: ignore[no-untyped-def]
+    checker, rects = scenes["table"]
+    m = checker.cfg.margin_m
+    down = np.array([0.0, 0.5, 0.5, 0.0, 0.0, 0.0])    # the tool goes down
+    push = HOME + np.arange(150)[:, None] / 60.0 * 0.5 * down / np.linalg.norm(down)
+    back = np.repeat(HOME[None], 60, axis=0)
+    q, scaler = _drive(checker, HOME, np.concatenate([push, back]), realtime=realtime)
+    true = _rect_gaps(q, rects)
+    k_push = 4 * len(push)
     kinds = [e.kind for e in scaler.events]
-    assert kinds[0] == "collision_slowdown"
-    # Backing out is free.
-    up = drag.solve(q, drag.point_at(q) + np.array([0.0, 0.0, 0.01]), r0).q
-    assert checker.check(q, up, now).status == "free"
+    assert "collision_slowdown" in kinds and "collision_stop" in kinds
+    assert kinds.index("collision_slowdown") < kinds.index("collision_stop")
+    assert true.min() >= m - TOL
+    # Stopped near the margin, not far above it: early by at most a sphere's radius, the
+    # field's slack (2√3 x 2 cm), the scan's sampling and a brake's reach at crawl speed.
+    slack = checker.spheres.radii.max() + 2 * np.sqrt(3.0) * 0.02 + 0.02 / np.sqrt(3) + 0.01
+    assert true[:k_push].min() <= m + slack
+    # the target keeps pushing, the robot comes to a crawl (under 0.03 rad/s) and stays
+    held = q[k_push - 50:k_push]
+    assert np.abs(np.diff(held, axis=0)).max() < 1e-4
+    # pulled back: it follows all the way home
+    assert np.abs(q[-1] - HOME).max() < 1e-3
 
 
 def test_two_links_folding_onto_each_other_stop_at_the_margin(spheres) -> None:  # type: ignore[no-untyped-def]
