@@ -31,8 +31,9 @@ with:
   generator brakes (if the brake stays inside) or keeps following its previous plan, which
   was inside and ends at rest. So the commanded positions never leave the limits.
 
-``brake()`` (the watchdog) plans the collinear stop, else ruckig's fastest jerk-limited
-stop, whichever stays inside the position limits and under the speed limit at every cycle.
+``brake()`` (the watchdog) plans ruckig's time-synchronised stop, else the collinear stop
+(always under the speed limit from a verified command), else ruckig's per-joint stop:
+the first that stays inside the position limits and under the speed limit at every cycle.
 """
 
 from __future__ import annotations
@@ -416,38 +417,41 @@ class CommandGenerator:
 
     def _plan_brake(self) -> bool:
         """Replace the plan by a stop that stays inside the position limits and under the
-        speed limit, verified at every cycle to rest: the collinear stop
-        (:mod:`hgcli.guidance.stop`, which the plans' verification keeps under the limit),
-        else ruckig's time-synchronised stop, else each joint as fast as it can. False
-        when none is safe."""
-        stop = CollinearStop(self.p, self.v, self.a, self.vmax, self.amax, self.jmax)
-        if (stop.within_velocity and self._inside(stop)
-                and self._window_speed(stop, stops=False) <= self.cart_limit
-                and self._full_speed(stop) <= self.cart_limit):
-            self._accept(stop, stop=True)
-            return True
+        speed limit, verified at every cycle to rest: ruckig's time-synchronised stop
+        (the shortest: it keeps the deceleration a joint already has), else the collinear
+        stop (:mod:`hgcli.guidance.stop`, which the plans' verification keeps under the
+        limit), else each joint as fast as it can. False when none is safe."""
         rk = self._rk
-        inp = self._inp
-        inp.control_interface = rk.ControlInterface.Velocity
-        self._position_mode = False
-        inp.current_position = self.p.tolist()
-        inp.current_velocity = self.v.tolist()
-        inp.current_acceleration = self.a.tolist()
-        inp.max_velocity = np.maximum(self.vmax, np.abs(self.v)).tolist()
-        for sync in (rk.Synchronization.Time, rk.Synchronization.No):
+        for sync in (rk.Synchronization.Time, None, rk.Synchronization.No):
+            if sync is None:
+                stop = CollinearStop(self.p, self.v, self.a, self.vmax, self.amax,
+                                     self.jmax)
+                if stop.within_velocity and self._safe_stop(stop):
+                    self._accept(stop, stop=True)
+                    return True
+                continue
+            inp = self._inp
+            inp.control_interface = rk.ControlInterface.Velocity
+            self._position_mode = False
+            inp.current_position = self.p.tolist()
+            inp.current_velocity = self.v.tolist()
+            inp.current_acceleration = self.a.tolist()
+            inp.max_velocity = np.maximum(self.vmax, np.abs(self.v)).tolist()
             inp.synchronization = sync
             try:
                 result = self._otg.calculate(inp, self._spare)
             except (RuntimeError, ValueError, rk.RuckigError):  # unknown result codes too
                 continue
-            # a brake is followed without replans: verified at every cycle to rest (the
-            # window first: its samples become the cached commands)
-            if (result == rk.Result.Working and self._inside(self._spare)
-                    and self._window_speed(self._spare, stops=False) <= self.cart_limit
-                    and self._full_speed(self._spare) <= self.cart_limit):
+            if result == rk.Result.Working and self._safe_stop(self._spare):
                 self._accept(stop=True)
                 return True
         return False
+
+    def _safe_stop(self, stop: Any) -> bool:
+        """A stop is followed without replans, so it is verified at every cycle to rest
+        (the window first: its samples become the cached commands)."""
+        return (self._inside(stop) and self._window_speed(stop, stops=False) <= self.cart_limit
+                and self._full_speed(stop) <= self.cart_limit)
 
     def _full_speed(self, traj: Any, start: float = 0.0, *, stops: bool = False) -> float:
         """The fastest link point at every cycle of a plan after ``start`` s up to its
