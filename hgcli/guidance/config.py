@@ -53,6 +53,8 @@ class GuideConfig:
     # ---- tracking faults ----------------------------------------------------------------
     glitch_speed_m_s: float = 3.0          # m/s; faster hand motion between frames is a glitch
     watchdog_s: float = 0.1                # s; no valid engaged hand this long: controlled stop
+    resume: bool = True                    # a hand lost holding a link takes it back (at any
+    #                                        speed) if it returns near it within watchdog_s
     # ---- the controller -----------------------------------------------------------------
     rate_hz: float = 250.0                 # Hz; controller rate (KUKA RSI 4 ms; 83.33 = 12 ms)
     cartesian_speed_limit_m_s: float = 0.25  # m/s; on the tool and every point of every link

@@ -49,10 +49,12 @@ ENGAGE_TOUCH, ENGAGE_PINCH = 0, 1
 
 # Hand state: float columns (per hand) ...
 HF_XHAT, HF_DXHAT, HF_RAW, HF_POINT, HF_PREV, HF_GRASP, HF_SPEED = 0, 3, 6, 9, 12, 15, 18
-HF_SIZE = 19
+HF_LOST = 19   # (3,) where a hand holding a link was when tracking lost it
+HF_SIZE = 22
 # ... and integer columns.
 HI_FILTER, HI_LAST_T, HI_LINK, HI_PINCH, HI_SEQ, HI_PREV_VALID = 0, 1, 2, 3, 4, 5
-HI_SIZE = 6
+HI_LOST_LINK, HI_LOST_T = 6, 7   # the zone it held then (-1: none) and when (ns)
+HI_SIZE = 8
 
 # Gate outcomes.
 GATE_OK, GATE_INVALID, GATE_GLITCH, GATE_RESTART = 0, 1, 2, 3
@@ -111,8 +113,9 @@ def gate_hand(t_ns: int, pos: NDArray[np.float32], flags: NDArray[np.uint8], hf:
               pinch_on: float, pinch_off: float, raw: F64) -> int:
     """Gate, filter and dead-band one hand's control point; returns a GATE_* outcome.
 
-    ``hf`` (18,) and ``hi`` (6,) are the hand's state rows (HF_*, HI_*); on GATE_OK and
-    GATE_RESTART ``hf[HF_POINT:HF_POINT + 3]`` is the new filtered point. ``raw`` (3,) scratch.
+    ``hf`` (HF_SIZE,) and ``hi`` (HI_SIZE,) are the hand's state rows (HF_*, HI_*); on
+    GATE_OK and GATE_RESTART ``hf[HF_POINT:HF_POINT + 3]`` is the new filtered point.
+    ``raw`` (3,) scratch.
     """
     d = pinch_distance(pos, flags)
     if not math.isfinite(d):

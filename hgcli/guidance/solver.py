@@ -12,6 +12,7 @@ the kernel hands that frame's motion to it instead of the decomposition).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -32,11 +33,14 @@ from hgcli.guidance.engagement import (
     GATE_INVALID,
     GATE_RESTART,
     HF_GRASP,
+    HF_LOST,
     HF_POINT,
     HF_PREV,
     HF_SIZE,
     HF_SPEED,
     HI_LINK,
+    HI_LOST_LINK,
+    HI_LOST_T,
     HI_PINCH,
     HI_SEQ,
     HI_SIZE,
@@ -52,8 +56,8 @@ F32 = NDArray[np.float32]
 U8 = NDArray[np.uint8]
 
 # Event kinds the kernel emits (codes in its event buffer).
-EV_ENGAGE, EV_RELEASE, EV_LIMIT, EV_LOST, EV_GLITCH = 0, 1, 2, 3, 4
-EVENT_NAMES = ("engage", "release", "limit_reached", "tracking_lost", "glitch")
+EV_ENGAGE, EV_RELEASE, EV_LIMIT, EV_LOST, EV_GLITCH, EV_RESUME = 0, 1, 2, 3, 4, 5
+EVENT_NAMES = ("engage", "release", "limit_reached", "tracking_lost", "glitch", "resume")
 # Frame status, for the watchdog.
 ST_IDLE, ST_OK, ST_FAULT, ST_RELEASED = 0, 1, 2, 3
 # Modes.
@@ -61,8 +65,11 @@ MODE_JOINT, MODE_EE, MODE_AUTO = 0, 1, 2
 
 # Kernel parameter slots.
 (P_CP, P_ENGAGE, P_PON, P_POFF, P_MARGIN, P_RELEASE, P_TWO, P_DB, P_MINC, P_BETA, P_DC,
- P_PASSES, P_GLITCH, P_MODE, P_EEZONE, P_ENGAGE_SPEED, P_RELEASE_SPEED) = range(17)
-N_PARAMS = 17
+ P_PASSES, P_GLITCH, P_MODE, P_EEZONE, P_ENGAGE_SPEED, P_RELEASE_SPEED, P_RESUME) = range(18)
+N_PARAMS = 18
+# A returning hand resumes its link if it is within this of where it was lost, plus the
+# release speed times the gap (a hand moving faster would have let go).
+RESUME_SLACK_M = 0.02
 # Global state slots: engage counter, clamped-joint mask, pending ee hand + 1.
 G_SEQ, G_CLAMP, G_EE = 0, 1, 2
 
@@ -185,6 +192,7 @@ def run_frames(t_ns: I64, pos: F32, flags: U8, gains: F64, world2base: F64, q: F
     mode, ee_zone = int(par[P_MODE]), int(par[P_EEZONE])
     average = int(par[P_TWO]) == 1
     engage_speed, release_speed = par[P_ENGAGE_SPEED], par[P_RELEASE_SPEED]
+    resume_ns = par[P_RESUME]
     gs[G_EE] = 0
     for i in range(start, stop):
         chain_frames(q, origins, axes, prismatic, seg, joint, motion)
@@ -202,6 +210,11 @@ def run_frames(t_ns: I64, pos: F32, flags: U8, gains: F64, world2base: F64, q: F
                     _emit(ev, ev_count, i, EV_LOST, h, was)
                     hi[h, HI_LINK] = -1
                     fault = True
+                    # remember what it held, and where, for a resume when it comes back
+                    hi[h, HI_LOST_LINK] = was
+                    hi[h, HI_LOST_T] = t_ns[i]
+                    for c in range(3):
+                        hf[h, HF_LOST + c] = hf[h, HF_POINT + c]
                 continue
             if g == GATE_GLITCH or (g == GATE_RESTART and was >= 0):
                 # a restart while engaged only comes from a repeated or backward timestamp
@@ -210,6 +223,8 @@ def run_frames(t_ns: I64, pos: F32, flags: U8, gains: F64, world2base: F64, q: F
                     hi[h, HI_LINK] = -1
                     fault = True
             valid[h] = True
+            lost = hi[h, HI_LOST_LINK]
+            hi[h, HI_LOST_LINK] = -1   # one chance: the first valid frame after the loss
             point = hf[h, HF_POINT:HF_POINT + 3]
             cur = hi[h, HI_LINK]
             speed = hf[h, HF_SPEED]
@@ -220,9 +235,25 @@ def run_frames(t_ns: I64, pos: F32, flags: U8, gains: F64, world2base: F64, q: F
                     _emit(ev, ev_count, i, EV_RELEASE, h, cur)
                     hi[h, HI_LINK] = -1
                     released = True
-            if hi[h, HI_LINK] < 0 and (not engage_pinch or hi[h, HI_PINCH] == 1) and (
-                    speed < engage_speed):
-                z = zone_containing(point, seg, zsegment, normals, offsets, zstart, margin)
+            z = -1
+            resumed = False
+            if hi[h, HI_LINK] < 0 and (not engage_pinch or hi[h, HI_PINCH] == 1):
+                if lost >= 0 and g == GATE_RESTART:
+                    # Back after a tracking loss: the link it held is taken again whatever
+                    # the hand's speed, if it returns soon, near where it was, inside that
+                    # zone (a hand that comes back elsewhere does not).
+                    gap = t_ns[i] - hi[h, HI_LOST_T]
+                    d0 = point[0] - hf[h, HF_LOST]
+                    d1 = point[1] - hf[h, HF_LOST + 1]
+                    d2 = point[2] - hf[h, HF_LOST + 2]
+                    if 0 < gap <= resume_ns and math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) <= (
+                            RESUME_SLACK_M + release_speed * gap * 1e-9) and inside_zone(
+                                point, lost, seg, zsegment, normals, offsets, zstart, release):
+                        z = lost
+                        resumed = True
+                if z < 0 and speed < engage_speed:
+                    z = zone_containing(point, seg, zsegment, normals, offsets, zstart,
+                                        margin)
                 if z >= 0:
                     hi[h, HI_LINK] = z
                     hi[h, HI_SEQ] = gs[G_SEQ]
@@ -234,7 +265,7 @@ def run_frames(t_ns: I64, pos: F32, flags: U8, gains: F64, world2base: F64, q: F
                         hf[h, HF_GRASP + c] = ((point[0] - f[0, 3]) * f[0, c]
                                                + (point[1] - f[1, 3]) * f[1, c]
                                                + (point[2] - f[2, 3]) * f[2, c])
-                    _emit(ev, ev_count, i, EV_ENGAGE, h, z)
+                    _emit(ev, ev_count, i, EV_RESUME if resumed else EV_ENGAGE, h, z)
         moving = np.zeros(2, np.bool_)
         for h in range(2):
             moving[h] = valid[h] and hi[h, HI_LINK] >= 0 and not fresh[h]
@@ -311,6 +342,10 @@ def kernel_params(cfg: GuideConfig, ee_zone: int = -1) -> F64:
     par[P_EEZONE] = ee_zone
     par[P_ENGAGE_SPEED] = cfg.engage_speed_m_s
     par[P_RELEASE_SPEED] = cfg.release_speed_m_s
+    # A hand may resume within the watchdog time only: after a watchdog stop the solver
+    # starts over and a hand engages again by settling (the drivers solve ahead of the
+    # clock, so what a hand did during the stop is not known to the restart).
+    par[P_RESUME] = cfg.watchdog_s * 1e9 if cfg.resume else 0.0
     return par
 
 
@@ -360,6 +395,7 @@ class GuidanceSolver:
         self._hf[:] = 0.0
         self._hi[:] = 0
         self._hi[:, HI_LINK] = -1
+        self._hi[:, HI_LOST_LINK] = -1
         self._gs[:] = 0
 
     def gains(self, t_ns: I64, position: F32, flags: U8) -> F64:

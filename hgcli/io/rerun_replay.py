@@ -33,7 +33,8 @@ HAND_COLORS = ((60, 150, 255), (255, 130, 30))
 LINK_COLOR = (240, 120, 20, 255)
 ZONE_IDLE = (120, 200, 255, 40)
 ZONE_ENGAGED = (255, 60, 60, 110)
-EVENT_LEVELS = {"engage": "INFO", "release": "INFO", "limit": "WARN", "speed_limited": "WARN",
+EVENT_LEVELS = {"engage": "INFO", "resume": "INFO", "release": "INFO", "limit_reached": "WARN",
+                "speed_limited": "WARN",
                 "tracking_lost": "WARN", "glitch": "WARN", "watchdog_stop": "ERROR",
                 "collision_slowdown": "WARN", "collision_stop": "ERROR"}
 

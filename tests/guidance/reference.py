@@ -21,15 +21,29 @@ from hgcli.session.model import HandTrack
 def reference(robot: RobotModel, zones: ZoneSet, cfg: GuideConfig, q0: np.ndarray,
               hands: HandTrack, count: int) -> Any:
     """The same algorithm, per frame in plain numpy (one hand, palm, touch): glitch gate →
-    One Euro → dead band → settle/release speeds → zones → the decomposition."""
+    One Euro → dead band → settle/release speeds → zones (and the resume of a hand lost
+    while holding a link) → the decomposition."""
     q = q0.copy()
     point = prev = raw_prev = x_hat = dx_hat = None
     link, speed = -1, np.inf
+    lost: tuple[int, int, np.ndarray] | None = None    # (link, t_ns, point) when lost
+    t_last = 0
     out = np.empty((count, robot.dof))
     for i in range(count):
         raw = hands.position[i, 1, 0].astype(float)
-        dt = (hands.t_ns[i] - hands.t_ns[i - 1]) * 1e-9 if i else 0.0
-        fresh = raw_prev is None or np.linalg.norm(raw - raw_prev) > cfg.glitch_speed_m_s * dt
+        t_i = int(hands.t_ns[i])
+        if not np.all(np.isfinite(raw)):         # untracked: let go, remember what it held
+            if link >= 0:
+                lost = (link, t_i, point.copy())
+                link = -1
+            raw_prev = None
+            out[i] = q
+            continue
+        dt = (t_i - t_last) * 1e-9
+        t_last = t_i
+        restart = raw_prev is None
+        fresh = restart or np.linalg.norm(raw - raw_prev) > cfg.glitch_speed_m_s * dt
+        took, lost = lost, None
         if fresh:
             link = -1
             x_hat, dx_hat, point, speed = raw.copy(), np.zeros(3), raw.copy(), np.inf
@@ -49,6 +63,13 @@ def reference(robot: RobotModel, zones: ZoneSet, cfg: GuideConfig, q0: np.ndarra
                 seg, point, link, cfg.release_margin_m)):
             link = -1
         engaged_now = False
+        if link < 0 and took is not None and restart:
+            was, t_lost, at = took
+            gap = t_i - t_lost
+            if (cfg.resume and 0 < gap <= cfg.watchdog_s * 1e9
+                    and np.linalg.norm(point - at) <= 0.02 + cfg.release_speed_m_s * gap * 1e-9
+                    and zones.inside(seg, point, was, cfg.release_margin_m)):
+                link, engaged_now, prev = was, True, point.copy()
         if link < 0 and speed < cfg.engage_speed_m_s:
             link = int(zones.contains(seg, point[None])[0])
             engaged_now = link >= 0

@@ -156,3 +156,59 @@ def test_a_repeated_timestamp_releases_instead_of_jumping(kr5: RobotModel) -> No
     assert [e.kind for e in res.events] == ["glitch"]
     assert res.engaged_link[1] == -1
     np.testing.assert_array_equal(res.target_q, before)
+
+
+def _push_with_dropout(kr5: RobotModel, start: int, frames: int,
+                       comeback_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """A palm that rests on link_3 for 0.5 s, then pushes it at 0.15 m/s (faster than a
+    hand may engage), untracked for ``frames`` frames from ``start``, coming back
+    ``comeback_offset`` m above where the push would be."""
+    n = 150
+    q0 = np.radians([10.0, -80.0, 80.0, 0.0, 30.0, 0.0])
+    pose = kr5.link_pose(q0, "link_3")
+    start_point = pose[:3, :3] @ np.array([0.1, 0.0, 0.05]) + pose[:3, 3]
+    t = np.arange(n) / 60.0
+    pts = start_point + np.outer(np.clip(t - 0.5, 0.0, None), [0.0, 0.15, 0.0])
+    pts[start:start + frames] = np.nan
+    pts[start + frames:, 2] += comeback_offset
+    return q0, pts
+
+
+def _run(kr5: RobotModel, q0: np.ndarray, pts: np.ndarray,
+         cfg: GuideConfig) -> tuple[list[str], np.ndarray]:
+    from hgcli.guidance.offline import run_offline
+
+    hands = hands_from_points(frame_times(len(pts)), pts)
+    res = run_offline(kr5, np.eye(4), cfg, hands, q0)
+    return [e.kind for e in res.events], res
+
+
+def test_a_hand_lost_mid_push_resumes_its_link(kr5: RobotModel) -> None:
+    """Lost for 83 ms (under the watchdog's 100 ms) while pushing at 0.15 m/s: it takes
+    link_3 back at once and the push goes on, with no watchdog stop until the recording
+    ends; with resume off the moving hand cannot engage again and the watchdog stops the
+    robot right after the loss."""
+    q0, pts = _push_with_dropout(kr5, 60, 5)
+    end = int(frame_times(len(pts))[-1])
+    kinds, res = _run(kr5, q0, pts, GuideConfig())
+    assert "tracking_lost" in kinds and "resume" in kinds
+    assert not [e for e in res.events if e.kind == "watchdog_stop" and e.t_ns < end]
+    after = res.t_ns > int(frame_times(len(pts))[70])
+    assert np.abs(res.velocity[after]).max() > 0.01          # still pushed after the gap
+    kinds_off, res_off = _run(kr5, q0, pts, GuideConfig(resume=False))
+    assert "resume" not in kinds_off
+    assert [e for e in res_off.events if e.kind == "watchdog_stop" and e.t_ns < end]
+    # resumed, the robot went on with the hand: farther along than when it was stopped
+    assert np.abs(res.position[-1] - q0).sum() > np.abs(res_off.position[-1] - q0).sum()
+
+
+def test_a_hand_that_comes_back_elsewhere_or_late_does_not_resume(kr5: RobotModel) -> None:
+    """Back 12 cm off, or after the watchdog time (300 ms): no resume; the watchdog stops
+    the robot."""
+    end_frame = 149
+    for start, frames, offset in ((60, 5, 0.12), (60, 18, 0.0)):
+        q0, pts = _push_with_dropout(kr5, start, frames, comeback_offset=offset)
+        kinds, res = _run(kr5, q0, pts, GuideConfig())
+        end = int(frame_times(len(pts))[end_frame])
+        assert "tracking_lost" in kinds and "resume" not in kinds
+        assert [e for e in res.events if e.kind == "watchdog_stop" and e.t_ns < end]

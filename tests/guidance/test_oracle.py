@@ -12,7 +12,7 @@ from tests.guidance.reference import reference
 from tests.guidance.streams import frame_times, hands_from_points, riding_point
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", range(8))
 def test_kernel_matches_the_numpy_reference(kr5: RobotModel, seed: int) -> None:
     rng = np.random.default_rng(seed)
     n = 240
@@ -26,6 +26,9 @@ def test_kernel_matches_the_numpy_reference(kr5: RobotModel, seed: int) -> None:
     for _ in range(2):   # teleports: the hand lets go and comes back
         i = int(rng.integers(20, n - 40))
         pts[i:i + 30] += np.array([0.0, 0.0, 0.8])
+    for longest in (6, 40):   # dropouts: short ones resume the link, long ones do not
+        i = int(rng.integers(20, n - 40))
+        pts[i:i + int(rng.integers(1, longest))] = np.nan
     hands = hands_from_points(frame_times(n), pts)
     cfg = GuideConfig()
     solver = GuidanceSolver(kr5, np.eye(4), cfg, q0)
@@ -33,3 +36,5 @@ def test_kernel_matches_the_numpy_reference(kr5: RobotModel, seed: int) -> None:
     want = reference(kr5, solver.zones, cfg, q0, hands, n)
     assert (batch.link[:, 1] >= 0).mean() > 0.3
     np.testing.assert_allclose(batch.target, want, atol=1e-9)
+    kinds = {e.kind for e in batch.events}
+    assert "tracking_lost" in kinds
