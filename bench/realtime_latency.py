@@ -95,6 +95,7 @@ def main() -> None:
            "priority": args.priority, "wall_s_including_setup": wall,
            **{k: rep[k] for k in ("scheduling", "wall_s", "frames", "commands", "rate_hz",
                                   "frame_latency", "frame_wait", "frame_compute",
+                                  "frame_collision_check",
                                   "frame_to_command_latency",
                                   "cycle_compute", "late_cycles", "late_share",
                                   "watchdog_stops", "mcap_messages", "safety")},
@@ -105,6 +106,7 @@ def main() -> None:
     for name, d in (("frame latency, arrival to target (us)", fl),
                     ("  of which waiting to start (us)", rep["frame_wait"]),
                     ("  of which computing (us)", rep["frame_compute"]),
+                    ("    of which the collision check (us)", rep["frame_collision_check"]),
                     ("arrival to first command (us)", fc),
                     ("command cycle compute (us)", cc)):
         print(f"| {name} | {d['median_us']:.0f} | {d['p99_us']:.0f} | {d['p999_us']:.0f} | "

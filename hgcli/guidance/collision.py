@@ -44,6 +44,7 @@ velocity limits by the gap's factor, so the robot slows before it has to brake. 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
@@ -63,6 +64,8 @@ Status = Literal["free", "slow", "stop"]
 CRAWL = 0.01   # speed scale (of the joint velocity limits) when backing out from the margin
 MIN_SCALE = 1e-3   # the command generator brakes below this speed scale
 EPISODE_NS = 250_000_000   # free this long before a slow-down counts as a new episode
+FIELD_UNIT = 0.002  # m; the distance field's step
+MEMO = 8           # clearances remembered per checker family (by joint values)
 
 
 @dataclass(frozen=True)
@@ -207,10 +210,11 @@ class DistanceField:
         self.spacing = spacing
         self.pad = pad
         self.cover = cover
+        self.unit = FIELD_UNIT
         self.tree = cKDTree(pts) if len(pts) else None
         if self.tree is None:
             self.origin = np.zeros(3)
-            self.field = np.full((2, 2, 2), np.inf, np.float32)
+            self.field = np.full((2, 2, 2), 255, np.uint8)
             return
         self.origin = pts.min(axis=0) - pad
         dims = np.ceil((pts.max(axis=0) + pad - self.origin) / spacing).astype(np.int64) + 2
@@ -218,8 +222,10 @@ class DistanceField:
         idx = np.rint((pts - self.origin) / spacing).astype(np.int64)
         occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
         edt = ndimage.distance_transform_edt(~occupied, sampling=spacing)
-        self.field = np.maximum(edt - 0.5 * np.sqrt(3.0) * spacing - cover,
-                                0.0).astype(np.float32)
+        bound = np.maximum(edt - 0.5 * np.sqrt(3.0) * spacing - cover, 0.0)
+        # One byte a node (a quarter of float32's memory: the check is bound by cache
+        # misses), rounded down to FIELD_UNIT, capped at 255 units (0.51 m): still a bound.
+        self.field = np.minimum(np.floor(bound / FIELD_UNIT), 255).astype(np.uint8)
 
     def distance(self, x: F64) -> F64:
         """The lower bound (k,) of the distance from each point (k, 3) to the point set."""
@@ -227,8 +233,8 @@ class DistanceField:
 
         xa = np.ascontiguousarray(x, np.float64).reshape(-1, 3)
         out = np.empty(len(xa))
-        field_gaps(xa, np.zeros(len(xa)), np.arange(len(xa)), self.field, self.origin,
-                   self.spacing, self.pad, out, np.inf)
+        field_gaps(xa, np.zeros(len(xa)), np.arange(len(xa)), self.field, self.unit,
+                   self.origin, self.spacing, self.pad, out, np.inf)
         return out
 
 
@@ -315,6 +321,7 @@ class CollisionChecker:
         self._axes = np.ascontiguousarray(robot.axes)
         self._prismatic = np.ascontiguousarray(robot.is_prismatic)
         self._seg = np.zeros((robot.dof + 1, 4, 4))
+        self._memo: dict[bytes, Clearance] = {}
         self._env_big: NDArray[np.int64] = np.zeros(0, np.int64)
         raw = spheres or link_spheres(robot, self.cfg.sphere_spacing_m)
         self.threshold = self.cfg.margin_m + self.cfg.slowdown_m
@@ -430,16 +437,18 @@ class CollisionChecker:
             pb.append(np.tile(cb, len(ca)))
         self._pa, self._pb = np.concatenate(pa), np.concatenate(pb)
 
-    def _gaps(self, q: F64) -> tuple[float, int, float, int, int]:
-        """(environment gap, sphere, link gap, sphere, sphere) at ``q`` (n,); -1 for none."""
+    def _gaps(self, q: F64, upto: float | None = None) -> tuple[float, int, float, int, int]:
+        """(environment gap, sphere, link gap, sphere, sphere) at ``q`` (n,); -1 for none.
+        Gaps at or above ``upto`` (default the band's top) are bounds only."""
         sp, f = self.spheres, self.env
         return self._k.clearance_kernel(
             np.ascontiguousarray(q, dtype=np.float64), self._origins, self._axes,
             self._prismatic, self._seg, sp.centers, sp.radii, sp.segment,
             self._sub_c, self._sub_r, self._sub_seg, self._sub_start,
             self._big_c, self._big_r, self._big_seg, self._big_start,
-            self._env_big, self._pa, self._pb, f.field, f.origin, f.spacing, f.pad,
-            self.threshold, self._x, self._xs, self._xb, self._stamp)
+            self._env_big, self._pa, self._pb, f.field, f.unit, f.origin, f.spacing, f.pad,
+            self.threshold if upto is None else upto, self._x, self._xs, self._xb,
+            self._stamp)
 
     def centers(self, q: F64) -> F64:
         """Sphere centres (S, 3) in the base frame at ``q`` (n,), in ``spheres``' order."""
@@ -449,24 +458,35 @@ class CollisionChecker:
         self._k.place(self._seg, self.spheres.centers, self.spheres.segment, out)
         return out
 
-    def clearance(self, q: F64) -> Clearance:
+    def clearance(self, q: F64, upto: float | None = None) -> Clearance:
         """The smallest gap (m) between a link and the environment or another link; exact
-        (to the spheres and the field) below ``margin_m + slowdown_m``, a lower bound
-        above."""
-        env, ke, links, ka, kb = self._gaps(q)
+        (to the spheres and the field) below ``upto`` (default ``margin_m + slowdown_m``),
+        a lower bound above."""
+        qa = np.ascontiguousarray(q, dtype=np.float64)
+        key = qa.tobytes() + (b"" if upto is None else str(upto).encode())
+        hit = self._memo.get(key)
+        if hit is not None:
+            return hit
+        env, ke, links, ka, kb = self._gaps(qa, upto)
         names, link = self.spheres.names, self.spheres.link
         if ka >= 0 and links < env:
-            return Clearance(float(links), names[link[ka]], names[link[kb]], float(env),
-                             float(links))
-        if ke >= 0:
-            return Clearance(float(env), names[link[ke]], "environment", float(env),
-                             float(links))
-        return Clearance(float("inf"), "", "")
+            out = Clearance(float(links), names[link[ka]], names[link[kb]], float(env),
+                            float(links))
+        elif ke >= 0:
+            out = Clearance(float(env), names[link[ke]], "environment", float(env),
+                            float(links))
+        else:
+            out = Clearance(float("inf"), "", "")
+        # The last few results, shared with the forks: the command loop asks for the
+        # target the frame worker has just checked (dict operations are atomic).
+        if len(self._memo) >= MEMO:
+            self._memo.clear()
+        self._memo[key] = out
+        return out
 
     def fork(self) -> CollisionChecker:
         """The same checker with its own scratch buffers, for another thread (the frame
-        worker and the command loop each check at once; the compiled loops release the
-        interpreter lock)."""
+        worker and the command loop each check; the remembered clearances are shared)."""
         import copy
 
         twin = copy.copy(self)
@@ -496,13 +516,24 @@ class CollisionChecker:
     def check(self, q_now: F64, q_next: F64, now: Clearance | None = None) -> Verdict:
         """Allow, slow or cut back the step from ``q_now`` to ``q_next`` (each (n,)).
 
-        At most two clearances besides ``now``'s: at ``q_next``, and when that is below the
-        margin at the secant of the gap; if that is below too, the step is cut to where the
-        lever arms prove every gap stays above the margin (no clearance needed)."""
+        None when ``now`` less how far the step can move any sphere (:meth:`moved`) is still
+        at or above the margin: the step is allowed with that as its clearance (a lower
+        bound, like a fresh one; ``slow`` with its factor inside the band). Otherwise at
+        most two clearances besides ``now``'s: at ``q_next``, and when that is below the
+        margin at the secant of the gap; if that is below too, the step is cut to where
+        the lever arms prove every gap stays above the margin."""
         qn, qx = np.asarray(q_now, np.float64), np.asarray(q_next, np.float64)
         now = now or self.clearance(qn)
-        nxt = self.clearance(qx)
         m = self.cfg.margin_m
+        moved = self.moved(qn, qx)
+        carried = now.distance - moved
+        if carried >= m:
+            cl = Clearance(carried, now.link, now.other, now.environment - moved,
+                           now.links - moved)
+            if carried >= self.threshold:
+                return Verdict(qx, 1.0, "free", cl)
+            return Verdict(qx, self.factor(carried), "slow", cl)
+        nxt = self.clearance(qx)
         if nxt.distance >= now.distance - 1e-12 or nxt.distance >= m + self.cfg.slowdown_m:
             return Verdict(qx, 1.0, "free", nxt)
         if nxt.distance >= m:
@@ -530,37 +561,41 @@ class CollisionScaler:
 
     Called every controller cycle with the commanded position ``q``, velocity ``dq`` and,
     where the driver has them, the acceleration ``ddq`` and the generator's target (all
-    (n,)). It keeps a **certified gap** at the commanded position: per kind (to the cell,
-    between links) the larger of a fresh clearance and the last certified gap minus how far
-    the lever arms let a sphere have moved since (twice that between two links). Fresh
-    clearances are taken every ``recheck_s`` inside the band, and whenever the certified
-    gap alone would stop the robot; far from everything not at all until the certified gap
-    could have reached the band.
+    (n,)). It keeps a **certified gap** at the commanded position, to the cell and between
+    links: the larger of a fresh clearance and the last certified gap minus how far the
+    lever arms let any sphere have moved since (between two links only the joints between
+    them move one against the other, so the same bound holds). It never exceeds the true
+    gap. Fresh clearances are taken every ``recheck_s`` inside the band and whenever the
+    certified gap alone would stop the robot; far from everything not until the certified
+    gap could have reached the band.
 
-    ``reach`` (:func:`~hgcli.guidance.collision_kernels.motion_bounds`) bounds how far a
+    ``reach`` (:func:`~hgcli.guidance.collision_kernels.motion_bounds`) bounds how far any
     sphere can travel in one more cycle plus a brake from the state after it, within
-    ``max_acceleration`` and ``max_jerk`` (n,). Stop rule: when a certified gap minus that
-    reach (twice it between links) is below the margin, the factor is 0 (the generator
-    brakes); so at every commanded position every certified gap, hence every checked gap,
-    is at or above the margin (the induction: the cycle that decided not to brake proved
-    the brake after it safe). Without ``ddq`` the acceleration is bounded from the last
-    two velocities (plus the jerk limit over a cycle; the limit itself after a gap in the
-    calls).
+    ``max_acceleration`` and ``max_jerk`` (n,). **Stop rule**: when the certified gap
+    minus the reach is below the margin (closing in: below the margin plus ``hold_m``),
+    the factor is 0 and the generator brakes. So no commanded position brings a certified
+    gap below the margin: the cycle that chose not to brake proved the brake after it safe
+    (by induction from the start, if that is outside the margin). Without ``ddq`` the
+    acceleration is bounded from the last two velocities (plus the jerk limit over a
+    cycle; the limit itself after a gap in the calls).
 
-    Otherwise, closing in inside the band (the fresh gap shrank), the factor is the gap's
-    (:meth:`CollisionChecker.factor`), in steps of 1/32 so that it does not replan the
-    generator every cycle. Held at the margin, the robot may move again when the target
-    is farther from everything than where it stands (without a target: when a cycle of
-    motion from rest cannot cross the margin by more than ``tolerance_m``).
-    ``events`` collects ``collision_slowdown`` and ``collision_stop`` (one per episode);
-    ``min_clearance`` the smallest certified gap at a commanded position, ``where`` between
-    what.
+    Closing in or not: toward a target that is nearer to everything; without a target,
+    any motion in the band counts as closing in (so backing out from a stop goes by short
+    crawls from rest: drivers should pass the target). Inside the band and closing in, the
+    factor is the gap's (:meth:`CollisionChecker.factor`, in steps of 1/16, since a new
+    factor is a new plan) times the share of the joint speed limits the motion had. An
+    approach so stops at ``hold_m`` (5 mm) above the margin; moving away from there goes
+    at a crawl (``CRAWL`` of the speed limits), whose brake that distance covers, until
+    the gap has grown.
+    ``events`` collects ``collision_slowdown`` and ``collision_stop`` (one each per
+    episode); ``min_clearance`` the smallest certified gap at a commanded position,
+    ``where`` between what.
     """
 
     def __init__(self, checker: CollisionChecker, *, max_velocity: F64,
                  max_acceleration: F64, max_jerk: F64, cycle_s: float,
                  cartesian_limit_m_s: float = 0.25, recheck_s: float = 0.012,
-                 tolerance_m: float = 5e-5) -> None:
+                 hold_m: float = 0.005) -> None:
         self.checker = checker
         self.vmax = np.asarray(max_velocity, np.float64)
         # The slow-down scales the fastest joint-speed share the motion had (at least the
@@ -572,7 +607,8 @@ class CollisionScaler:
         self.jmax = np.asarray(max_jerk, np.float64)
         self.dt = float(cycle_s)
         self.recheck_ns = int(recheck_s * 1e9)
-        self.tolerance = tolerance_m
+        self.hold = hold_m
+        self._upto = checker.threshold + 0.05
         self.events: list[Event] = []
         self.min_clearance = np.inf
         self.where = ("", "")
@@ -587,11 +623,16 @@ class CollisionScaler:
         self._t_prev = -1
         self._fresh_ns = -(1 << 62)
         self._fresh = np.inf      # the last fresh clearance
-        self._ref = np.inf
-        self._closing = False
         self._state: Status = "free"
         self._free_ns = -(1 << 62)
+        self._episode = {"slow": False, "stop": False}
         self._target_gap: tuple[list[float], float] | None = None
+        n = len(self.amax)
+        self._zero = np.zeros(n)
+        # load the compiled bound now, not in the first controller cycle
+        checker._k.scaler_bounds(self._zero, self._zero, self._zero, False, 0.0,
+                                 np.zeros(n), np.zeros(n), checker.lever, self.vmax,
+                                 self.amax, self.jmax, self.dt)
 
     @classmethod
     def for_guide(cls, checker: CollisionChecker, robot: RobotModel, *,
@@ -605,13 +646,9 @@ class CollisionScaler:
 
     def _refresh(self, t_ns: int, q: F64) -> None:
         self.checks += 1
-        cl = self.checker.clearance(q)
-        # Closing in: down by more than 0.1 mm from the reference (the field's cells make a
-        # fresh gap wobble a little along a motion); opening: up from it at all.
-        if cl.distance < self._ref - 1e-4:
-            self._closing, self._ref = True, cl.distance
-        elif cl.distance > self._ref or not np.isfinite(self._ref):
-            self._closing, self._ref = False, cl.distance
+        # exact a little above the band: a bound at its edge would hold a motion whose
+        # reach is large at full speed
+        cl = self.checker.clearance(q, self._upto)
         self._fresh = cl.distance
         self._fresh_ns = t_ns
         if cl.environment >= self._env:
@@ -637,82 +674,86 @@ class CollisionScaler:
                  target: F64 | None = None) -> float:
         ch = self.checker
         m = ch.cfg.margin_m
-        qa = np.asarray(q, np.float64)
-        va = np.asarray(dq, np.float64)
-        if ddq is not None:
-            acc = np.abs(np.asarray(ddq, np.float64))
-        elif self._q_prev is not None and 0 < t_ns - self._t_prev <= 1.5 * self.dt * 1e9:
-            # The acceleration now differs from the last cycle's mean by at most jerk x dt.
+        qa = np.ascontiguousarray(q, np.float64)
+        va = np.ascontiguousarray(dq, np.float64)
+        if self._q_prev is None:
+            self._q_prev = qa.copy()
+        if self._t_prev >= 0:
             span = (t_ns - self._t_prev) * 1e-9
-            acc = np.minimum(np.abs(va - self._v_prev) / span + self.jmax * span, self.amax)
         else:
-            acc = self.amax.copy()
-        q_prev = qa if self._q_prev is None else self._q_prev
-        moved, reach = ch._k.motion_bounds(qa, q_prev, va, acc, ch.lever, self.amax,
-                                           self.jmax, self.dt)
-        self._q_prev, self._v_prev, self._t_prev = qa.copy(), va.copy(), t_ns
+            # The generator starts at rest: from rest (velocity 0 = the zeros it had) the
+            # acceleration bound is the jerk over one cycle; moving, the limit.
+            span = 0.0 if np.any(va) else self.dt
+        moved, reach, ratio, at_rest = ch._k.scaler_bounds(
+            qa, va, self._zero if ddq is None else np.ascontiguousarray(ddq, np.float64),
+            ddq is not None, span if 0.0 < span <= 1.5 * self.dt else 0.0, self._q_prev,
+            self._v_prev, ch.lever, self.vmax, self.amax, self.jmax, self.dt)
+        self._t_prev = t_ns
         self._env -= moved
         self._links -= moved
         gap = min(self._env, self._links)
         spare = gap - reach
-        if spare < ch.threshold and (spare < m or t_ns - self._fresh_ns >= self.recheck_ns):
+        hold = m + self.hold
+        if spare < ch.threshold and (spare < hold or t_ns - self._fresh_ns >= self.recheck_ns):
             self._refresh(t_ns, qa)
             gap = min(self._env, self._links)
             spare = gap - reach
         if gap < self.min_clearance:
             self.min_clearance = gap
             self.where = self._where_env if self._env <= self._links else self._where_links
-        if spare < m:
-            # Held at the margin: moving again is allowed when it opens the gap (the target
-            # is farther from everything; without a target, at rest or while the fresh gap
-            # grows), slowly, and only while the fresh gap stays above the margin less
-            # ``tolerance``: one cycle from rest moves far less than a micrometre.
-            at_rest = not np.any(va)
-            opening = self._fresh_ns == t_ns and self._fresh >= m - self.tolerance and (
-                self._target_opens(qa, target) if target is not None
-                else at_rest or not self._closing)
-            if opening:
+        # Without a target any motion in the band may close in (the field's reading steps
+        # by millimetres between cells, too much to tell a direction by); from rest it may
+        # start (the reach of one cycle from rest is below a micrometre).
+        closing = (not self._target_opens(qa, target) if target is not None
+                   else not at_rest)
+        if spare < (hold if closing else m):
+            if gap < m and not closing and self._fresh_ns == t_ns:
+                # Started inside the margin (nothing else gets there): only backing out.
                 self._set(t_ns, "slow", gap)
                 return CRAWL
             self.brakes += 1
             self._set(t_ns, "stop", gap)
             return 0.0
-        ratio = float(np.max(np.abs(va) / self.vmax))
+        if spare < hold:
+            # Moving away from where an approach stopped (``hold_m`` above the margin): at
+            # a crawl, whose brake the hold distance covers, until the gap has grown.
+            self._set(t_ns, "slow", gap)
+            return CRAWL
         if gap >= ch.threshold:
             self._ratio = max(self._floor, ratio)
         else:
             self._ratio = max(self._ratio, ratio)
-        closing = (not self._target_opens(qa, target) if target is not None
-                   else self._closing)
-        if gap >= ch.threshold or not closing or not np.any(va):
+        if gap >= ch.threshold or not closing or at_rest:
             self._set(t_ns, "free", gap)
             return 1.0
         # The scale multiplies the joint velocity limits, which the Cartesian limit keeps far
         # above the speeds guiding uses: scale the speed the motion had instead.
         f = ch.factor(gap)
-        if f >= 1.0 / 32.0:
-            f = float(np.floor(f * 32.0) / 32.0)
+        if f >= 1.0 / 16.0:
+            f = math.floor(f * 16.0) / 16.0   # (a new scale is a new plan: not every cycle)
         scale = f * self._ratio
         # below the generator's smallest scale it brakes: that is a stop
         self._set(t_ns, "stop" if scale < MIN_SCALE else "slow", gap)
         return scale
 
     def _set(self, t_ns: int, state: Status, gap: float) -> None:
+        """Track the state; one ``collision_slowdown`` and at most one ``collision_stop``
+        per episode (an episode ends after ``EPISODE_NS`` free: held at the margin the
+        robot brakes and moves off again many times)."""
         from hgcli.session.artifacts import Event
 
         if state == self._state:
             return
+        was = self._state
+        self._state = state
         if state == "free":
             self._free_ns = t_ns
-        if self._state == "free" and t_ns - self._free_ns < EPISODE_NS and state == "slow":
-            self._state = state   # back in the band at once: the same episode
             return
-        link, other = self.where if gap <= self.min_clearance else (
-            self._where_env if self._env <= self._links else self._where_links)
-        if state == "slow" and self._state == "free":
-            self.events.append(Event(t_ns, "collision_slowdown", -1, link,
-                                     f"{gap * 1e3:.0f} mm from {other}"))
-        elif state == "stop":
-            self.events.append(Event(t_ns, "collision_stop", -1, link,
-                                     f"{gap * 1e3:.0f} mm from {other}"))
-        self._state = state
+        if was == "free" and t_ns - self._free_ns >= EPISODE_NS:
+            self._episode = {"slow": False, "stop": False}
+        if self._episode[state]:
+            return
+        self._episode[state] = True
+        link, other = self._where_env if self._env <= self._links else self._where_links
+        kind = "collision_stop" if state == "stop" else "collision_slowdown"
+        self.events.append(Event(t_ns, kind, -1, link, f"{gap * 1e3:.0f} mm from {other}"))

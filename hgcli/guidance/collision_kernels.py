@@ -1,12 +1,12 @@
 """Compiled loops of the collision check (numba): kept apart so that importing
 :mod:`hgcli.guidance.collision` (and its config) stays light.
 
-They release the interpreter lock (``nogil``): in ``guide --realtime`` the frame worker's
-check and the command loop's speed scaler then run on both cores instead of taking
-turns. A clearance is one call (:func:`clearance_kernel`): forward kinematics, the
-environment test and the self-collision test, with the link spheres placed only where a
-bounding sphere could not prove a gap (one dispatch instead of five, and most spheres are
-never placed).
+A clearance is one call (:func:`clearance_kernel`): forward kinematics, the environment
+test and the self-collision test, with the link spheres placed only where a bounding
+sphere could not prove a gap (one dispatch instead of five, and most spheres are never
+placed). The loops keep the interpreter lock: a call takes tens of microseconds, and in
+``guide --realtime`` releasing it made the calling thread queue for it again behind the
+other threads' Python (frame check p99 about 0.28 ms, against 0.15 ms holding it).
 """
 
 from __future__ import annotations
@@ -24,10 +24,10 @@ Fn = TypeVar("Fn", bound=Callable[..., Any])
 
 
 def jit(fn: Fn) -> Fn:
-    """numba's ``njit(cache=True, nogil=True)``, the function's type kept for mypy."""
+    """numba's ``njit(cache=True)``, the function's type kept for mypy."""
     from numba import njit
 
-    return cast(Fn, njit(cache=True, nogil=True)(fn))
+    return cast(Fn, njit(cache=True)(fn))
 
 
 @jit
@@ -46,12 +46,13 @@ def _place_one(seg: F64, local: F64, segment: I64, k: int, out: F64) -> None:
 
 
 @jit
-def field_at(field: NDArray[np.float32], origin: F64, spacing: float, pad: float,
+def field_at(field: NDArray[np.uint8], unit: float, origin: F64, spacing: float, pad: float,
              x0: float, x1: float, x2: float, far: float) -> float:
     """A lower bound of the distance from point (x0, x1, x2) to the points behind a
     :class:`~hgcli.guidance.collision.DistanceField`: the best of its cell's eight corner
     bounds minus the distance to that corner, or only the nearest corner's when that is
-    already ``far`` or more (the others could only raise it). ``pad`` outside the grid."""
+    already ``far`` or more (the others could only raise it). ``pad`` outside the grid.
+    The field holds its bounds in steps of ``unit`` (m), rounded down."""
     nx, ny, nz = field.shape
     u = (x0 - origin[0]) / spacing
     v = (x1 - origin[1]) / spacing
@@ -60,7 +61,7 @@ def field_at(field: NDArray[np.float32], origin: F64, spacing: float, pad: float
     if not (0 <= i < nx - 1 and 0 <= j < ny - 1 and 0 <= c < nz - 1):
         return pad
     ri, rj, rc = round(u), round(v), round(w)
-    best = field[ri, rj, rc] - math.sqrt((u - ri) ** 2 + (v - rj) ** 2
+    best = field[ri, rj, rc] * unit - math.sqrt((u - ri) ** 2 + (v - rj) ** 2
                                          + (w - rc) ** 2) * spacing
     if best < far:
         for di in range(2):
@@ -68,18 +69,18 @@ def field_at(field: NDArray[np.float32], origin: F64, spacing: float, pad: float
                 for dc in range(2):
                     d = math.sqrt((u - i - di) ** 2 + (v - j - dj) ** 2
                                   + (w - c - dc) ** 2) * spacing
-                    best = max(best, field[i + di, j + dj, c + dc] - d)
+                    best = max(best, field[i + di, j + dj, c + dc] * unit - d)
     return float(best)
 
 
 @jit
-def field_gaps(x: F64, radii: F64, idx: I64, field: NDArray[np.float32], origin: F64,
-               spacing: float, pad: float, out: F64, far: float = 0.0) -> None:
+def field_gaps(x: F64, radii: F64, idx: I64, field: NDArray[np.uint8], unit: float,
+               origin: F64, spacing: float, pad: float, out: F64, far: float = 0.0) -> None:
     """Lower-bound gaps ``out`` (m,) of spheres ``idx`` (m,) (centres ``x`` (k, 3), radii
     (k,)) to the points behind a field (see :func:`field_at`; ``far`` applies to the gap)."""
     for m in range(idx.shape[0]):
         k = idx[m]
-        out[m] = field_at(field, origin, spacing, pad, x[k, 0], x[k, 1], x[k, 2],
+        out[m] = field_at(field, unit, origin, spacing, pad, x[k, 0], x[k, 1], x[k, 2],
                           far + radii[k]) - radii[k]
 
 
@@ -177,8 +178,8 @@ def clearance_kernel(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool
                      sub_c: F64, sub_r: F64, sub_seg: I64, sub_start: I64,
                      big_c: F64, big_r: F64, big_seg: I64, big_start: I64,
                      env_big: I64, pa: I64, pb: I64,
-                     field: NDArray[np.float32], origin: F64, spacing: float, pad: float,
-                     threshold: float, x: F64, xs: F64, xb: F64, stamp: I64
+                     field: NDArray[np.uint8], unit: float, origin: F64, spacing: float,
+                     pad: float, threshold: float, x: F64, xs: F64, xb: F64, stamp: I64
                      ) -> tuple[float, int, float, int, int]:
     """The smallest sphere-to-environment gap and the smallest gap between the spheres of
     the link pairs, at joint values ``q`` (n,).
@@ -200,7 +201,7 @@ def clearance_kernel(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool
     coarse = np.empty(m)
     for k in range(m):
         c = env_big[k]
-        coarse[k] = field_at(field, origin, spacing, pad, xb[c, 0], xb[c, 1], xb[c, 2],
+        coarse[k] = field_at(field, unit, origin, spacing, pad, xb[c, 0], xb[c, 1], xb[c, 2],
                              threshold + big_r[c]) - big_r[c]
     env_best, env_where = np.inf, -1
     for k in _nearest_first(coarse, threshold):
@@ -211,7 +212,7 @@ def clearance_kernel(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool
             break
         for u in range(big_start[c], big_start[c + 1]):
             _place_sub(seg, sub_c, sub_seg, u, xs, stamp)
-            g = field_at(field, origin, spacing, pad, xs[u, 0], xs[u, 1], xs[u, 2],
+            g = field_at(field, unit, origin, spacing, pad, xs[u, 0], xs[u, 1], xs[u, 2],
                          min(env_best, threshold) + sub_r[u]) - sub_r[u]
             if g >= threshold:
                 # beyond the band a bound is enough
@@ -222,7 +223,7 @@ def clearance_kernel(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool
                 continue
             _place_spheres(seg, centers, sph_seg, sub_start, u, x, stamp)
             for i in range(sub_start[u], sub_start[u + 1]):
-                g = field_at(field, origin, spacing, pad, x[i, 0], x[i, 1], x[i, 2],
+                g = field_at(field, unit, origin, spacing, pad, x[i, 0], x[i, 1], x[i, 2],
                              env_best + radii[i]) - radii[i]
                 if g < env_best:
                     env_best, env_where = g, i
@@ -304,3 +305,32 @@ def motion_bounds(q: F64, q_prev: F64, v: F64, a: F64, lever: F64, amax: F64, jm
         aj = a[j] + jmax[j] * dt
         reach += lever[j] * (vj + aj * aj / (2.0 * jmax[j])) * stop_t
     return moved, reach
+
+
+@jit
+def scaler_bounds(q: F64, v: F64, a: F64, have_a: bool, span: float, q_prev: F64,
+                  v_prev: F64, lever: F64, vmax: F64, amax: F64, jmax: F64, dt: float
+                  ) -> tuple[float, float, float, bool]:
+    """One controller cycle of the collision speed scaler: its acceleration bound, then
+    :func:`motion_bounds` from ``q_prev`` (n,), and the fastest joint's share of its speed
+    limit. Without ``a`` (``have_a`` false) the acceleration is bounded from the last
+    velocity ``v_prev`` ``span`` s ago (0: unknown, the limit itself). ``q_prev`` and
+    ``v_prev`` become ``q`` and ``v``. Returns (moved, reach, speed share, at rest)."""
+    n = q.shape[0]
+    acc = np.empty(n)
+    ratio = 0.0
+    rest = True
+    for j in range(n):
+        if have_a:
+            acc[j] = abs(a[j])
+        elif span > 0.0:
+            # the acceleration now differs from the last cycle's mean by at most jerk x dt
+            acc[j] = min(abs(v[j] - v_prev[j]) / span + jmax[j] * span, amax[j])
+        else:
+            acc[j] = amax[j]
+        ratio = max(ratio, abs(v[j]) / vmax[j])
+        rest = rest and v[j] == 0.0
+    moved, reach = motion_bounds(q, q_prev, v, acc, lever, amax, jmax, dt)
+    q_prev[:] = q
+    v_prev[:] = v
+    return moved, reach, ratio, rest

@@ -258,7 +258,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     shared = _Shared()
     n = model.dof
     frames_rec = _Grow(2 + n + 2, np.float64)       # t, arrival, target, links
-    latency = _Grow(2, np.int64)                    # arrival -> handed over, -> started
+    latency = _Grow(3, np.int64)                    # arrival -> handed over, -> started;
+    #                                                 the collision check's part
     to_command: list[int] = []                      # arrival -> first command toward it
     events: list[Event] = []
     ev_lock = threading.Lock()
@@ -285,6 +286,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
             return
         res = solver.step(t_ns, pos, flags, ori)
         target = res.target_q
+        checked = time.perf_counter_ns()
         if hooks.checker is not None:
             verdict = hooks.checker.check(last_target, target, last_clear)
             last_clear = verdict.clearance
@@ -297,6 +299,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
             if verdict.status == "stop":
                 target = verdict.q
                 solver.q[:] = target
+        after_check = time.perf_counter_ns()
         last_target = np.array(target, np.float64)
         gain = hooks.gain.last if hooks.gain is not None else float(cfg.gain)
         seq = frames_rec.n
@@ -305,7 +308,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
         shared.latest = (seq, last_target, gain, arrival)
         handed = time.perf_counter_ns()
         frames_rec.add([t_ns, arrival, *last_target, res.engaged_link[0], res.engaged_link[1]])
-        latency.add([handed - arrival, began - arrival])
+        latency.add([handed - arrival, began - arrival, after_check - checked])
         if res.events:
             with ev_lock:
                 events.extend(res.events)
@@ -439,7 +442,9 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                     shared.reset_q = gen.p.copy()
                     shared.braking = False
             if hooks.scaler is not None:
-                gen.set_speed_scale(hooks.scaler(now_traj, gen.p, gen.v, gen.a, gen.target))
+                scale = hooks.scaler(now_traj, gen.p, gen.v, gen.a, gen.target)
+                if scale != gen.speed_scale:   # (most cycles: unchanged, skip the call)
+                    gen.set_speed_scale(scale)
             p, v, a = gen.step()
             if shared.braking and not gen.braking:
                 shared.reset_q = gen.p.copy()
@@ -529,6 +534,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
         "frame_latency": _percentiles(lat[:, 0]),
         "frame_wait": _percentiles(lat[:, 1]),
         "frame_compute": _percentiles(lat[:, 0] - lat[:, 1]),
+        "frame_collision_check": _percentiles(lat[:, 2]),
         "slowest_frames_s": sorted(((fr[lat[:, 0].argsort()[-5:], 1] - origin["wall"])
                                     * 1e-9).round(3).tolist()) if len(lat) else [],
         "frame_to_command_latency": _percentiles(np.asarray(to_command, np.int64)),
