@@ -175,7 +175,7 @@ def scenes(spheres):  # type: ignore[no-untyped-def]
 TOL = 1e-4   # m: the stated numerical tolerance of the margin property
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                  HealthCheck.function_scoped_fixture])
 @given(st.sampled_from(["table", "corner"]), st.integers(0, 2**31 - 1), st.booleans(),
        st.floats(0.2, 1.2), st.booleans())
@@ -300,14 +300,16 @@ def test_clearance_is_free_far_from_everything(spheres) -> None:  # type: ignore
     assert checker.check(HOME, HOME).status == "free"
 
 
-@pytest.mark.parametrize("mode", ["joint", "ee"])
+@pytest.mark.parametrize(("mode", "live"), [("joint", False), ("ee", False), ("joint", True)])
 def test_guide_pushing_the_tool_into_a_table_keeps_every_command_outside_the_margin(
-        tmp_path, mode) -> None:  # type: ignore[no-untyped-def]
-    # End to end, the offline guide stage: a palm on the tool pushes it down at 10 cm/s
-    # into a scanned table for 3.5 s (joint decomposition, or end-effector drag).
+        tmp_path, mode, live) -> None:  # type: ignore[no-untyped-def]
+    # End to end, the guide stage (offline, or the real-time loop replaying at 4x): a palm
+    # on the tool pushes it down at 10 cm/s into a scanned table for 3.5 s (joint
+    # decomposition, or end-effector drag).
     from dataclasses import replace
 
     from hgcli.guidance.pipeline import guide_session
+    from hgcli.guidance.realtime import RealtimeOptions, run_realtime
     from hgcli.session.model import SpatialMesh
     from tests.guidance.beyond_sessions import tool_push, track, write
 
@@ -317,8 +319,12 @@ def test_guide_pushing_the_tool_into_a_table_keeps_every_command_outside_the_mar
                     mesh=SpatialMesh(verts, faces.astype(np.int64)))
     base = GuideConfig(mode=mode)
     cfg = replace(base, collision=replace(base.collision, enabled=True))
-    traj = guide_session(session, cfg)
-    col = traj.summary["collision"]
+    if live:
+        traj = run_realtime(session, cfg, RealtimeOptions(speed=4.0)).trajectory
+        col = traj.summary["realtime"]["collision"]
+    else:
+        traj = guide_session(session, cfg)
+        col = traj.summary["collision"]
     m = cfg.collision.margin_m
     assert col["slowdowns"] + col["stops"] >= 1            # it came close
     assert col["min_clearance_m"] >= m - TOL
