@@ -52,9 +52,10 @@ Hooks:
 - **Gain** (``gain``: a ``GainProvider``, ``(t_ns (N,), position (N, 2, 26, 3), flags
   (N, 2, 26)) -> gain (N,)``), called once per block (once per frame by ``step``);
   without it the gain is ``cfg.gain``. The gain in force is recorded per command.
-- **Speed scaling** (``speed_scaler``: ``(t_ns, q, dq) -> factor in [0, 1]``) called once
-  per controller cycle; it multiplies the velocity limits (0 brakes to rest) before the
-  command generator plans, so collision slow-downs respect every other limit too.
+- **Speed scaling** (``speed_scaler``: ``(t_ns, q, dq, ddq, target) -> factor in [0, 1]``)
+  called once per controller cycle; it multiplies the velocity limits (0 brakes to rest)
+  before the command generator plans, so collision slow-downs respect every other limit
+  too.
 
 Issue 7 adds its settings to ``GuideConfig`` as new fields with defaults (for example a
 nested ``ee: EeDragConfig`` table, ``[guide.ee]``), never changing existing ones.

@@ -280,8 +280,12 @@ def motion_bounds(q: F64, q_prev: F64, v: F64, a: F64, lever: F64, amax: F64, jm
     brakes within ``amax``/``jmax`` (n,), everything it can still travel: the cycle itself
     (at most |v| + |a| dt per joint) plus the stop from the state after it, each joint's
     speed at most |v| + a²/(2 j) (the acceleration it has is removed first) for as long as
-    the slowest joint needs (time-synchronised brakes stop all joints together). ``a`` (n,)
-    is the acceleration's magnitude bound (per joint)."""
+    the slowest joint needs (time-synchronised brakes stop all joints together). The
+    generator's other brake, the collinear stop (:mod:`hgcli.guidance.stop`), ramps every
+    acceleration to zero in the slowest joint's ramp time ``T``, each joint then at most
+    ``|v| + |a| T / 2``, and stops in at most ``max |v'|/a_max + max a_max/j_max`` more: the
+    reach is the larger of the two. ``a`` (n,) is the acceleration's magnitude bound (per
+    joint)."""
     n = q.shape[0]
     moved = 0.0
     for j in range(n):
@@ -289,6 +293,8 @@ def motion_bounds(q: F64, q_prev: F64, v: F64, a: F64, lever: F64, amax: F64, jm
     # state after one more cycle: speed and acceleration can have grown
     stop_t = 0.0
     step = 0.0
+    ramp = 0.0
+    settle = 0.0
     for j in range(n):
         vj = abs(v[j]) + a[j] * dt
         aj = a[j] + jmax[j] * dt
@@ -299,12 +305,20 @@ def motion_bounds(q: F64, q_prev: F64, v: F64, a: F64, lever: F64, amax: F64, jm
         else:
             t = peak / amax[j] + amax[j] / jmax[j]
         stop_t = max(stop_t, t + aj / jmax[j])
+        ramp = max(ramp, aj / jmax[j])
+        settle = max(settle, amax[j] / jmax[j])
     reach = step
+    lever_speed = 0.0      # collinear: sum of lever x |v'| and the slowest |v'| / a_max
+    slowest = 0.0
     for j in range(n):
         vj = abs(v[j]) + a[j] * dt
         aj = a[j] + jmax[j] * dt
         reach += lever[j] * (vj + aj * aj / (2.0 * jmax[j])) * stop_t
-    return moved, reach
+        v1 = vj + 0.5 * aj * ramp
+        lever_speed += lever[j] * v1
+        slowest = max(slowest, v1 / amax[j])
+    collinear = step + lever_speed * (ramp + slowest + settle)
+    return moved, max(reach, collinear)
 
 
 @jit

@@ -34,9 +34,11 @@ SOLVE_BLOCK = 1024      # frames per solver pass (~17 s at 60 Hz; a pass costs ~
 
 class SpeedScaler(Protocol):
     """Collision awareness (issue 7): a factor in [0, 1] on the velocity limits for the
-    next cycle, from the time and the current command (position, velocity (n,))."""
+    next cycle, from the time and the current command (position, velocity, acceleration
+    (n,)) and the generator's target (n,), where the driver has them."""
 
-    def __call__(self, t_ns: int, q: F64, dq: F64) -> float: ...
+    def __call__(self, t_ns: int, q: F64, dq: F64, ddq: F64 | None = None,
+                 target: F64 | None = None) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -180,7 +182,7 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
             stop_k = k + 1
         stop_k = max(k + 1, min(stop_k, capacity))
         if speed_scaler is not None:
-            gen.set_speed_scale(speed_scaler(now, gen.p, gen.v))
+            gen.set_speed_scale(speed_scaler(now, gen.p, gen.v, gen.a, gen.target))
         done = gen.advance(stop_k - k, pos, vel, acc, k, until_rest=f >= count)
         gains[k:k + done] = current_gain
         k += done

@@ -442,10 +442,30 @@ class CommandGenerator:
                 result = self._otg.calculate(inp, self._spare)
             except (RuntimeError, ValueError, rk.RuckigError):  # unknown result codes too
                 continue
-            if result == rk.Result.Working and self._safe_stop(self._spare):
+            if (result == rk.Result.Working and self._safe_stop(self._spare)
+                    and self._within_joint_peaks(self._spare)):
                 self._accept(stop=True)
                 return True
         return False
+
+    def _within_joint_peaks(self, stop: Any) -> bool:
+        """Whether no joint of a ruckig stop runs faster than ``|v| + a^2 / (2 j)`` (the
+        least a stop from the current state can rise to): time synchronisation may stretch
+        a joint's profile, and the collision scaler's reach bound
+        (:func:`hgcli.guidance.collision_kernels.motion_bounds`) assumes it does not."""
+        peak = np.abs(self.v) + self.a * self.a / (2.0 * self.jmax)
+        bound = (peak * (1.0 + 1e-9) + 1e-12).tolist()
+        dt = self.dt
+        end = float(stop.duration)
+        at = stop.at_time
+        t = dt
+        while t < end:
+            vel = at(t)[1]
+            for j, b in enumerate(bound):
+                if abs(vel[j]) > b:
+                    return False
+            t += dt
+        return True
 
     def _safe_stop(self, stop: Any) -> bool:
         """A stop is followed without replans, so it is verified at every cycle to rest
