@@ -638,7 +638,15 @@ def guide(
             opts = RealtimeOptions(source=stream or "session", speed=speed, mcap=mcap,
                                    connect=connect, duration_s=duration,
                                    idle_timeout_s=idle_timeout, priority=priority)
-            live = run_realtime(session, cfg, opts, base2world=b2w, robot=model)
+            from hgcli.console import stderr_console
+
+            # A bridge feeding a live stream waits for this line on stderr.
+            err = stderr_console()
+            live_input = stream is not None and (stream == "stdin"
+                                                 or stream.startswith("udp://"))
+            live = run_realtime(session, cfg, opts, base2world=b2w, robot=model,
+                                on_ready=(lambda line: err.print(line, highlight=False))
+                                if live_input else None)
             path = save_trajectory(session, live.trajectory)
             if json_out:
                 print_json({"trajectory": str(path), **live.report})

@@ -177,8 +177,13 @@ def _percentiles(values_ns: NDArray[Any]) -> dict[str, float]:
 def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOptions, *,
                  base2world: ArrayLike | None = None, robot: RobotModel | None = None,
                  stdin: TextIO | None = None,
-                 on_status: Callable[[str], None] | None = None) -> RealtimeResult:
-    """Guide the session's robot live; the caller saves ``result.trajectory``."""
+                 on_status: Callable[[str], None] | None = None,
+                 on_ready: Callable[[str], None] | None = None) -> RealtimeResult:
+    """Guide the session's robot live; the caller saves ``result.trajectory``.
+
+    ``on_ready`` is called with a line naming the input once everything is loaded and
+    warm and the clock starts (a sender can start then: UDP lines sent earlier are only
+    queued by the socket); ``on_status`` with a summary line at the end."""
     from hgcli.config import config_to_dict
     from hgcli.frames import check_transform
     from hgcli.guidance.hooks import attach_hooks
@@ -398,6 +403,9 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
         source.start()
     worker.start()
     outputs.start()
+    if on_ready is not None:
+        on_ready(f"ready: reading {opts.source}" if source is not None
+                 else "ready: replaying the session's hands")
     seen_seq = -1
     current_gain = float(cfg.gain)
     k = 0

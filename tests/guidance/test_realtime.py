@@ -92,7 +92,8 @@ def test_stdin_stream_in_the_documented_csv_layout(drag_session) -> None:  # typ
     res = CliRunner().invoke(app, ["guide", str(session), "--stream", "stdin", "--json"],
                              input="\n".join(head + rows) + "\n")
     assert res.exit_code == 0, res.output
-    st = json.loads(res.output)["stream"]
+    assert res.stderr.startswith("ready: reading stdin")   # for a bridge to wait on
+    st = json.loads(res.stdout)["stream"]
     # Piped in all at once, the lines come faster than any headset: the flood limit
     # passes a burst and then the rate; every line is either a frame or rate limited.
     assert st["malformed"] == 0 and st["frames"] >= 8
@@ -112,13 +113,14 @@ def test_udp_sender_that_stalls_mid_drag_is_stopped_by_the_watchdog(drag_session
     cfg = GuideConfig(mode="ee", watchdog_s=0.3)
     opts = RealtimeOptions(source=f"udp://127.0.0.1:{port}", mcap=mcap, duration_s=3.0)
     out: dict[str, object] = {}
+    ready = threading.Event()
 
     def run() -> None:
-        out["res"] = run_realtime(session, cfg, opts)
+        out["res"] = run_realtime(session, cfg, opts, on_ready=lambda _: ready.set())
 
     runner = threading.Thread(target=run)
     runner.start()
-    time.sleep(1.0)  # the checker, kernels and socket come up
+    assert ready.wait(timeout=60), "the real-time loop did not come up"
     t, right = tool_push(KR5, 0.8, [0.0, 0.15, 0.0], still_s=0.2)  # 15 cm/s, then silence
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
         start = time.perf_counter()
