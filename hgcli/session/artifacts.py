@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from hgcli.errors import SessionError
 from hgcli.frames import check_transform
 from hgcli.io.atomic import write_bytes
-from hgcli.session.store import dumps_toml, read_toml, sha256_file, verified_sha256
+from hgcli.session.store import dumps_toml, read_toml, sha256_file
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -287,7 +287,7 @@ def load_trajectory(session_dir: Path | str, *, check_fresh: bool = True) -> Tra
     data_path = d / str(meta.get("data", {}).get("path", TRAJECTORY_DATA))
     if not data_path.is_file():
         raise SessionError(f"{data_path}: file is missing")
-    if verified_sha256(data_path) != meta.get("data", {}).get("sha256"):
+    if sha256_file(data_path) != meta.get("data", {}).get("sha256"):
         raise SessionError(f"{data_path}: file is corrupt (SHA-256 differs from {path.name})",
                            hint="run 'hgcli guide' again")
     if check_fresh:

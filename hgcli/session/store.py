@@ -58,26 +58,6 @@ def sha256_file(path: Path, chunk: int = 1 << 22) -> str:
     return h.hexdigest()
 
 
-# Files whose SHA-256 this process already computed, by what identifies their content on
-# disk: ``hgcli run`` loads one session in every stage, and hashing a 10-minute session
-# costs ~1.4 s a time. Any write (in place or by rename, as all of ours are) changes the
-# inode, size, mtime or ctime, so a changed file is hashed again.
-_HASHED: dict[tuple[str, int, int, int, int], str] = {}
-
-
-def verified_sha256(path: Path) -> str:
-    """:func:`sha256_file`, computed once per process for a file that did not change."""
-    st = path.stat()
-    key = (str(path.resolve()), st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
-    digest = _HASHED.get(key)
-    if digest is None:
-        digest = sha256_file(path)
-        if len(_HASHED) > 4096:   # a long-lived process: keep the cache bounded
-            _HASHED.clear()
-        _HASHED[key] = digest
-    return digest
-
-
 def dumps_toml(data: dict[str, Any]) -> str:
     """TOML text for plain data (numpy scalars and arrays become Python numbers and lists)."""
     text: str = tomli_w.dumps(_plain(data))
@@ -311,7 +291,7 @@ def load_session(session_dir: Path | str, *, verify: bool = True, mmap: bool = T
         path = d / str(entry.get("path", ""))
         if not path.is_file():
             raise SessionError(f"{path}: file is missing (listed in {MANIFEST} as {role})")
-        if verify and verified_sha256(path) != entry.get("sha256"):
+        if verify and sha256_file(path) != entry.get("sha256"):
             raise SessionError(f"{path}: file is corrupt (SHA-256 differs from {MANIFEST})",
                                hint="re-create the session with ingest or simulate")
     mesh = load_mesh(d / str(files["spatial_mesh"]["path"]))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import time
 import tomllib
 from pathlib import Path
 
@@ -11,7 +10,6 @@ import numpy as np
 import pytest
 
 from hgcli.errors import SessionError
-from hgcli.session import store
 from hgcli.session.store import load_session, save_session
 from tests.session.factory import tiny_session
 
@@ -147,32 +145,3 @@ def test_output_under_a_file_names_the_file(tmp_path: Path) -> None:
         write_text(tmp_path / "plain" / "sub" / "out.txt", "y")
     with pytest.raises(HgcliError, match="plain is a file, not a folder"):
         save_session(tiny_session(), tmp_path / "plain" / "s")
-
-
-def test_a_file_changed_after_a_load_is_hashed_again(tmp_path: Path,
-                                                     monkeypatch: pytest.MonkeyPatch) -> None:
-    """Loads in one process hash each unchanged file once; a file flipped in place after a
-    load (same size, same inode) is still caught by the next load."""
-    out = save_session(tiny_session(), tmp_path / "s")
-    p = out / "hands" / "position.npy"
-    calls: list[Path] = []
-    real = store.sha256_file
-
-    def counting(path: Path, chunk: int = 1 << 22) -> str:
-        calls.append(path)
-        return real(path, chunk)
-
-    monkeypatch.setattr(store, "sha256_file", counting)
-    load_session(out)
-    first = len(calls)
-    assert first > 0
-    load_session(out)
-    assert len(calls) == first         # nothing changed: nothing hashed again
-    time.sleep(0.05)                   # file times tick in milliseconds, not nanoseconds
-    data = bytearray(p.read_bytes())
-    data[-5] ^= 0xFF
-    with p.open("r+b") as fh:          # in place: same inode, same size
-        fh.write(bytes(data))
-    with pytest.raises(SessionError, match="corrupt"):
-        load_session(out)
-    assert calls[-1] == p
