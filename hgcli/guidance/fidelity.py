@@ -15,9 +15,10 @@ summed over engaged runs); and which of the script's contacts produced an engage
 of that hand on that link.
 
 When the ground truth knows the headset's slow tracking drift (the simulator's), the same
-distances are also reported against the hand as the headset tracked it (truth plus drift:
-``tracked``, the guidance's own error), and for the drift alone (``drift_floor``: what a
-robot following the tracked hand perfectly would score against the truth).
+distances are also reported against the hand as the headset tracked it (``tracked``: the
+truth plus the part of the drift the engaged link can follow, the guidance's own error),
+and for that drift alone (``drift_floor``: what a robot following the tracked hand
+perfectly would score against the truth).
 """
 
 from __future__ import annotations
