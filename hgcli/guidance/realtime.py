@@ -601,7 +601,9 @@ def report_lines(report: dict[str, Any], path: Path) -> list[str]:
         lines.append(f"stream: {st['frames']} frames of {st['lines']} lines; malformed "
                      f"{st['malformed']}, out of order {st['out_of_order']}, duplicate "
                      f"{st['duplicate']}, rate limited {st['rate_limited']}")
-        lines += [f"[yellow]warning:[/] {w}" for w in st["warnings"][:5]]
+        from rich.markup import escape
+
+        lines += [f"[yellow]warning:[/] {escape(w)}" for w in st["warnings"][:5]]
     if "collision" in report:
         c = report["collision"]
         lines.append(f"collision: closest {c['min_clearance_m'] * 1e3:.0f} mm "

@@ -42,7 +42,9 @@ def summary_table(traj: Trajectory, path: Path) -> Any:
         c = fid["contacts"]
         table.add_row("contacts", f"{c['matched']} of {c['scripted']} scripted matched, "
                                   f"{c['spurious_engages']} other engages")
+    from rich.markup import escape
+
     for w in s.get("warnings", []):
-        table.add_row("warning", w)
+        table.add_row("warning", escape(w))     # warnings quote config keys in [brackets]
     table.add_row("time", f"{sum(s['timing_s'].values()):.2f} s")
     return table

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -11,6 +12,7 @@ from typer.testing import CliRunner
 from hgcli.cli import app
 from hgcli.robot.model import RobotModel
 from hgcli.session.artifacts import REGISTRATION, load_trajectory
+from hgcli.session.store import load_session
 from tests.guidance.streams import push_session, write_session
 
 runner = CliRunner()
@@ -88,3 +90,29 @@ def test_failed_registration_is_refused_unless_a_base_pose_is_given(tmp_path: Pa
     assert _files(session) == before
     ok = runner.invoke(app, ["guide", str(session), "--base-pose", "0,0,0,0", "--json"])
     assert ok.exit_code == 0, ok.output
+
+
+def test_a_robot_that_starts_inside_the_collision_band_is_warned_about(
+        tmp_path: Path, kr5: RobotModel) -> None:
+    """A ceiling 14 cm above the arm (kept: beyond the robot's own 12 cm) is inside the
+    15 cm slow-down band from the start: the summary says what is that close and which key
+    to raise if it is the robot's cabling; a ceiling 60 cm up raises no warning."""
+    from hgcli.guidance.config import GuideConfig
+    from hgcli.guidance.pipeline import guide_session
+    from hgcli.robot.meshes import sample_surface
+    from tests.guidance.streams import floor_mesh
+
+    q0 = np.radians([10.0, -80.0, 80.0, 0.0, 30.0, 0.0])
+    top = float(sample_surface(kr5, q0, 20000, kind="collision", seed=0)[0][:, 2].max())
+    cfg = GuideConfig(collision=dataclasses.replace(GuideConfig().collision, enabled=True))
+    found = []
+    for above in (0.14, 0.6):
+        session, _ = push_session(tmp_path / f"s{above}", kr5, seconds=1.0)
+        hands = load_session(session).hands
+        write_session(tmp_path / f"c{above}", kr5, hands, q0, np.eye(4),
+                      mesh=floor_mesh(2.0, top + above))
+        summary = guide_session(tmp_path / f"c{above}", cfg).summary
+        found.append([w for w in summary["warnings"] if w.startswith("collision:")])
+    near, far = found
+    assert len(near) == 1 and "robot_clearance_m" in near[0] and "environment" in near[0]
+    assert far == []
