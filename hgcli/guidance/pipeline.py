@@ -87,17 +87,7 @@ def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
 
     hooks = attach_hooks(solver, cfg, mesh=session.mesh, q_seed=q0,
                          t0_ns=int(session.hands.t_ns[0]))
-    if hooks.checker is not None:
-        start = hooks.checker.clearance(np.asarray(q0, np.float64))
-        if start.distance < hooks.checker.threshold:
-            # Every motion that closes this gap will be slowed from the first frame: say
-            # what is that close, since it is often the robot's own cabling in the scan.
-            warnings.append(
-                f"collision: at the start {start.link} is {start.distance * 1e3:.0f} mm from "
-                f"{start.other}, inside the {hooks.checker.threshold * 1e3:.0f} mm slow-down "
-                "band, so motion toward it is held; if that is the robot's own cabling or "
-                "tool in the scan, raise [guide.collision] robot_clearance_m or "
-                "tool_clearance_m")
+    warnings += hooks.start_warnings(q0)
     res = run_offline(model, b2w, cfg, session.hands, q0, solver=solver,
                       speed_scaler=hooks.scaler)
     computed = time.perf_counter()

@@ -228,6 +228,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     solver = GuidanceSolver(model, b2w, cfg, q0)
     t0_session = int(hands.t_ns[0]) if len(hands) else 0
     hooks = attach_hooks(solver, cfg, mesh=session.mesh, q_seed=q0, t0_ns=t0_session)
+    start_warnings = hooks.start_warnings(q0)
     gen = CommandGenerator(model, cfg, q0, solver.zones)
     dog = Watchdog(cfg.watchdog_s)
     source = None
@@ -560,6 +561,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
         report["stream"] = parser.stats.to_dict()
     if hooks.checker is not None:
         report.update(hooks.summary())
+    report["warnings"] = start_warnings
     summary = {"frames": len(fr), "commands": len(rows), "rate_hz": 1e9 / cycle,
                "events": {kind: sum(e.kind == kind for e in all_events)
                           for kind in sorted({e.kind for e in all_events})},
@@ -579,6 +581,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
 
 def report_lines(report: dict[str, Any], path: Path) -> list[str]:
     """A few lines for people: what ran, latency, late cycles, stops, what was written."""
+    from rich.markup import escape  # warnings quote config keys in [brackets]
+
     lat = report["frame_latency"]
     cmd = report["frame_to_command_latency"]
     lines = [f"[bold]real time[/] {report['source']} (pace {report['pace']:g}x), "
@@ -601,9 +605,8 @@ def report_lines(report: dict[str, Any], path: Path) -> list[str]:
         lines.append(f"stream: {st['frames']} frames of {st['lines']} lines; malformed "
                      f"{st['malformed']}, out of order {st['out_of_order']}, duplicate "
                      f"{st['duplicate']}, rate limited {st['rate_limited']}")
-        from rich.markup import escape
-
         lines += [f"[yellow]warning:[/] {escape(w)}" for w in st["warnings"][:5]]
+    lines += [f"[yellow]warning:[/] {escape(w)}" for w in report.get("warnings", [])]
     if "collision" in report:
         c = report["collision"]
         lines.append(f"collision: closest {c['min_clearance_m'] * 1e3:.0f} mm "
