@@ -40,19 +40,21 @@ class Hooks:
         return list(self.scaler.events) if self.scaler is not None else []
 
     def start_warnings(self, q0: F64) -> list[str]:
-        """Warnings about the start at joint values ``q0`` (n,): a robot already inside
-        the collision slow-down band is held from the first frame on every motion that
-        closes that gap, and that is often the robot's own cabling left in the scan."""
+        """Warnings about the start at joint values ``q0`` (n,): a robot already deep in
+        the collision slow-down band (under half speed) is held from the first frame on
+        every motion that closes that gap, and that is often the robot's own cabling left
+        in the scan."""
         if self.checker is None:
             return []
         start = self.checker.clearance(np.asarray(q0, np.float64))
-        band = self.checker.threshold
-        if start.distance >= band:
+        share = self.checker.factor(start.distance)
+        if share >= 0.5:       # at the band's edge motion is only a little slower
             return []
         return [f"collision: at the start {start.link} is {start.distance * 1e3:.0f} mm from "
-                f"{start.other}, inside the {band * 1e3:.0f} mm slow-down band, so motion "
-                "toward it is held; if that is the robot's own cabling or tool in the scan, "
-                "raise [guide.collision] robot_clearance_m or tool_clearance_m"]
+                f"{start.other} (margin {self.checker.cfg.margin_m * 1e3:.0f} mm), so motion "
+                f"toward it goes at most {100 * share:.0f} % of its speed; if that is the "
+                "robot's own cabling or tool in the scan, raise [guide.collision] "
+                "robot_clearance_m or tool_clearance_m"]
 
     def summary(self) -> dict[str, Any]:
         """Numbers for the trajectory summary."""

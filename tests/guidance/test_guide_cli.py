@@ -94,9 +94,10 @@ def test_failed_registration_is_refused_unless_a_base_pose_is_given(tmp_path: Pa
 
 def test_a_robot_that_starts_inside_the_collision_band_is_warned_about(
         tmp_path: Path, kr5: RobotModel) -> None:
-    """A ceiling 14 cm above the arm (kept: beyond the robot's own 12 cm) is inside the
-    15 cm slow-down band from the start: the summary says what is that close and which key
-    to raise if it is the robot's cabling; a ceiling 60 cm up raises no warning."""
+    """A ceiling 14 cm above the arm (kept: beyond the robot's own 12 cm) is deep in the
+    slow-down band from the start (the check reads it closer than it is): the summary says
+    what is that close and which key to raise if it is the robot's cabling; a ceiling 60 cm
+    up raises no warning."""
     from hgcli.guidance.config import GuideConfig
     from hgcli.guidance.pipeline import guide_session
     from hgcli.robot.meshes import sample_surface
