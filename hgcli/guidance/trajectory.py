@@ -255,11 +255,7 @@ class CommandGenerator:
                 self._cycle = stop
                 m -= stop - c
                 if end <= hi:                   # the plan ends in this chunk: at rest
-                    pos[k] = self._final_position()
-                    vel[k] = 0.0
-                    acc[k] = 0.0
-                    self._has_plan = False
-                    self.braking = False
+                    self._end_plan(pos, vel, acc, k)
                     k += 1
                     m = 0
             plan = self._plan
@@ -268,11 +264,7 @@ class CommandGenerator:
                 self._since += 1
                 self._cycle += 1
                 if self._plan_t >= self._duration:
-                    pos[k] = self._final_position()
-                    vel[k] = 0.0
-                    acc[k] = 0.0
-                    self._has_plan = False
-                    self.braking = False
+                    self._end_plan(pos, vel, acc, k)
                     k += 1
                     break
                 pos[k], vel[k], acc[k] = plan.at_time(self._plan_t)
@@ -282,6 +274,14 @@ class CommandGenerator:
             self.v = vel[k - 1].copy()
             self.a = acc[k - 1].copy()
         return count
+
+    def _end_plan(self, pos: F64, vel: F64, acc: F64, k: int) -> None:
+        """Write the plan's end, at rest, into row ``k``; the generator has no plan then."""
+        pos[k] = self._final_position()
+        vel[k] = 0.0
+        acc[k] = 0.0
+        self._has_plan = False
+        self.braking = False
 
     def update(self, target_q: ArrayLike, speed_scale: float | None = None) -> tuple[F64, F64,
                                                                                      F64]:
@@ -422,61 +422,55 @@ class CommandGenerator:
         stop (:mod:`hgcli.guidance.stop`, which the plans' verification keeps under the
         limit), else each joint as fast as it can. False when none is safe."""
         rk = self._rk
-        for sync in (rk.Synchronization.Time, None, rk.Synchronization.No):
-            if sync is None:
-                stop = CollinearStop(self.p, self.v, self.a, self.vmax, self.amax,
-                                     self.jmax)
-                if stop.within_velocity and self._safe_stop(stop):
-                    self._accept(stop, stop=True)
-                    return True
-                continue
-            inp = self._inp
-            inp.control_interface = rk.ControlInterface.Velocity
-            self._position_mode = False
-            inp.current_position = self.p.tolist()
-            inp.current_velocity = self.v.tolist()
-            inp.current_acceleration = self.a.tolist()
-            inp.max_velocity = np.maximum(self.vmax, np.abs(self.v)).tolist()
-            inp.synchronization = sync
-            try:
-                result = self._otg.calculate(inp, self._spare)
-            except (RuntimeError, ValueError, rk.RuckigError):  # unknown result codes too
-                continue
-            if (result == rk.Result.Working and self._safe_stop(self._spare)
-                    and self._within_joint_peaks(self._spare)):
-                self._accept(stop=True)
-                return True
-        return False
+        if self._ruckig_stop(rk.Synchronization.Time):
+            return True
+        stop = CollinearStop(self.p, self.v, self.a, self.vmax, self.amax, self.jmax)
+        if stop.within_velocity and self._safe_stop(stop):
+            self._accept(stop, stop=True)
+            return True
+        return self._ruckig_stop(rk.Synchronization.No)
 
-    def _within_joint_peaks(self, stop: Any) -> bool:
-        """Whether no joint of a ruckig stop runs faster than ``|v| + a^2 / (2 j)`` (the
+    def _ruckig_stop(self, sync: Any) -> bool:
+        """Plan ruckig's stop (velocity control to rest) with synchronisation ``sync``; take
+        it if it is safe and no joint of it runs faster than ``|v| + a^2 / (2 j)`` (the
         least a stop from the current state can rise to): time synchronisation may stretch
         a joint's profile, and the collision scaler's reach bound
         (:func:`hgcli.guidance.collision_kernels.motion_bounds`) assumes it does not."""
+        rk = self._rk
+        inp = self._inp
+        inp.control_interface = rk.ControlInterface.Velocity
+        self._position_mode = False
+        inp.current_position = self.p.tolist()
+        inp.current_velocity = self.v.tolist()
+        inp.current_acceleration = self.a.tolist()
+        inp.max_velocity = np.maximum(self.vmax, np.abs(self.v)).tolist()
+        inp.synchronization = sync
+        try:
+            result = self._otg.calculate(inp, self._spare)
+        except (RuntimeError, ValueError, rk.RuckigError):  # unknown result codes too
+            return False
         peak = np.abs(self.v) + self.a * self.a / (2.0 * self.jmax)
-        bound = (peak * (1.0 + 1e-9) + 1e-12).tolist()
-        dt = self.dt
-        end = float(stop.duration)
-        at = stop.at_time
-        t = dt
-        while t < end:
-            vel = at(t)[1]
-            for j, b in enumerate(bound):
-                if abs(vel[j]) > b:
-                    return False
-            t += dt
-        return True
+        if result == rk.Result.Working and self._safe_stop(self._spare,
+                                                          peak * (1.0 + 1e-9) + 1e-12):
+            self._accept(stop=True)
+            return True
+        return False
 
-    def _safe_stop(self, stop: Any) -> bool:
+    def _safe_stop(self, stop: Any, joint_peaks: F64 | None = None) -> bool:
         """A stop is followed without replans, so it is verified at every cycle to rest
-        (the window first: its samples become the cached commands)."""
-        return (self._inside(stop) and self._window_speed(stop, stops=False) <= self.cart_limit
-                and self._full_speed(stop) <= self.cart_limit)
+        (the window first: its samples become the cached commands); with ``joint_peaks``
+        (n,) no joint may run faster than those."""
+        if not (self._inside(stop) and self._window_speed(stop, stops=False) <= self.cart_limit):
+            return False
+        samples = self._cycle_samples(stop)
+        if self._samples_speed(samples, stops=False) > self.cart_limit:
+            return False
+        return joint_peaks is None or bool(np.all(np.abs(samples[:, 1]) <= joint_peaks))
 
-    def _full_speed(self, traj: Any, start: float = 0.0, *, stops: bool = False) -> float:
-        """The fastest link point at every cycle of a plan after ``start`` s up to its
-        end (at the times the cycle loop samples it: ``start`` plus ``dt`` per cycle), and
-        with ``stops`` over the collinear stop from each of these cycles."""
+    def _cycle_samples(self, traj: Any, start: float = 0.0) -> F64:
+        """(position, velocity, acceleration) (M, 3, n) of a plan at every cycle after
+        ``start`` s up to its end, at the times the cycle loop samples it (``start`` plus
+        ``dt`` per cycle)."""
         dt = self.dt
         end = float(traj.duration)
         at = traj.at_time
@@ -488,12 +482,22 @@ class CommandGenerator:
             flat += v
             flat += a
             t += dt
-        if not flat:
+        return np.array(flat).reshape(-1, 3, self.dof)
+
+    def _samples_speed(self, samples: F64, *, stops: bool) -> float:
+        """The fastest link point over ``samples`` (M, 3, n), and with ``stops`` over the
+        collinear stop from each of them."""
+        if not len(samples):
             return 0.0
         z = self._zones
-        return window_speed(np.array(flat).reshape(-1, 3, self.dof), self._origins,
-                            self._axes, self._prismatic, z.check_points, z.check_segment,
+        return window_speed(samples, self._origins, self._axes, self._prismatic,
+                            z.check_points, z.check_segment,
                             self._inv_jerk if stops else self._no_stop)
+
+    def _full_speed(self, traj: Any, start: float = 0.0, *, stops: bool = False) -> float:
+        """The fastest link point at every cycle of a plan after ``start`` s up to its
+        end, and with ``stops`` over the collinear stop from each of these cycles."""
+        return self._samples_speed(self._cycle_samples(traj, start), stops=stops)
 
     def braking_time_bound(self) -> float:
         """An upper bound (s) on any stop from within the limits: ``max v/a + 2 max a/j``
