@@ -45,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from hgcli.guidance import ee_drag
 from hgcli.guidance.config import GuideConfig
-from hgcli.guidance.fidelity import moved_since_engage
+from hgcli.guidance.fidelity import best_lag, engagement_anchors, moved_since_engage
 from hgcli.guidance.pipeline import guide_session
 from hgcli.session.artifacts import GroundTruth, Trajectory, load_ground_truth
 from hgcli.session.model import PALM
@@ -124,10 +124,7 @@ def relative_errors(points: np.ndarray, ok: np.ndarray, t_ns: np.ndarray,
     assert gt.target_t_ns is not None and gt.target_path is not None
     tt = gt.target_t_ns.astype(np.float64)
     idx = np.flatnonzero(ok)
-    starts = idx[np.concatenate([[0], np.flatnonzero(np.diff(idx) > 1) + 1])]
-    anchor = idx.copy()
-    for a in starts:
-        anchor[idx >= a] = a
+    anchor = engagement_anchors(idx)
     rel = points[idx] - points[anchor]
     t_frames = t_ns[idx].astype(np.float64)
     t_anchor = t_ns[anchor].astype(np.float64)
@@ -136,8 +133,7 @@ def relative_errors(points: np.ndarray, ok: np.ndarray, t_ns: np.ndarray,
         moved = moved_since_engage(t_frames, t_anchor, tt, gt.target_path, shift_s)
         return np.asarray(np.linalg.norm(rel - moved, axis=1))
 
-    lags = np.arange(0.0, 1.0001, 0.01)
-    lag = float(lags[int(np.argmin([np.median(err(x)) for x in lags]))])
+    lag = best_lag(err)
     e = err(lag)
     return {"median_m": float(np.median(e)), "p95_m": float(np.percentile(e, 95)),
             "lag_s": lag}

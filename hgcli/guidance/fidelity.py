@@ -23,6 +23,7 @@ perfectly would score against the truth).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -33,6 +34,7 @@ from hgcli.robot.model import F64, RobotModel
 from hgcli.session.artifacts import GroundTruth
 
 CONTACT_SLACK_NS = 500_000_000    # an engage this much before a scripted contact counts
+LAGS_S = np.arange(0.0, 1.0001, 0.01)   # the lags tried (s)
 
 
 def grasped_points(robot: RobotModel, zones: ZoneSet, base2world: F64, res: OfflineResult,
@@ -65,7 +67,7 @@ def fidelity(robot: RobotModel, zones: ZoneSet, base2world: F64, res: OfflineRes
     hand = gt.target_hand
     if hand not in (0, 1):
         hand = int(np.argmax((res.frames.link >= 0).sum(axis=0)))
-    grasp, _ = grasped_points(robot, zones, base2world, res, hand)
+    grasp, q_frames = grasped_points(robot, zones, base2world, res, hand)
     t = res.frames.t_ns
     tt = gt.target_t_ns.astype(np.float64)
     ok = np.isfinite(grasp[:, 0]) & (t >= tt[0]) & (t <= tt[-1])
@@ -80,10 +82,7 @@ def fidelity(robot: RobotModel, zones: ZoneSet, base2world: F64, res: OfflineRes
     # Each engagement is anchored at its first frame: the grasped point is where the hand
     # was when it engaged (tracking error and the hand's offset from the surface included),
     # so what can be compared is how it moved from there, against how the target moved.
-    run_start = idx[np.concatenate([[0], np.flatnonzero(np.diff(idx) > 1) + 1])]
-    anchor = idx.copy()
-    for a in run_start:
-        anchor[idx >= a] = a
+    anchor = engagement_anchors(idx)
     g_rel = grasp[idx] - grasp[anchor]
     t_frames = t[idx].astype(np.float64)
     t_anchor = t[anchor].astype(np.float64)
@@ -100,8 +99,7 @@ def fidelity(robot: RobotModel, zones: ZoneSet, base2world: F64, res: OfflineRes
             return np.asarray(np.linalg.norm(g_rel - moved(shift_s), axis=1))
         return np.asarray(np.linalg.norm(grasp[idx] - target_at(shift_s), axis=1))
 
-    lags = np.arange(0.0, 1.0001, 0.01)
-    lag = float(lags[int(np.argmin([np.median(errors(x, True)) for x in lags]))])
+    lag = best_lag(lambda x: errors(x, True))
     d0 = errors(0.0, True)
     dl = errors(lag, True)
     da = errors(lag, False)
@@ -118,7 +116,8 @@ def fidelity(robot: RobotModel, zones: ZoneSet, base2world: F64, res: OfflineRes
         # the engaged link's joints move that point (a link on one joint follows only the
         # tangent): against the truth plus that part is the guidance's own error; that
         # part alone, measured the same way, is the floor against the truth.
-        proj = _reachable(robot, zones, base2world, res, hand, idx, grasp[idx])
+        proj = _reachable(robot, zones, base2world, res, hand, idx, grasp[idx],
+                          q_frames[idx])
         drift_path: F64 = gt.target_drift
 
         def seen(shift_s: float) -> F64:          # the drift, relative and reachable
@@ -129,7 +128,7 @@ def fidelity(robot: RobotModel, zones: ZoneSet, base2world: F64, res: OfflineRes
             return np.asarray(np.linalg.norm(g_rel - moved(shift_s) - seen(shift_s),
                                              axis=1))
 
-        lag_t = float(lags[int(np.argmin([np.median(tracked_errors(x)) for x in lags]))])
+        lag_t = best_lag(tracked_errors)
         dt = tracked_errors(lag_t)
         floor = np.linalg.norm(seen(0.0), axis=1)
         out["tracked"] = {"median_m": float(np.median(dt)),
@@ -137,6 +136,18 @@ def fidelity(robot: RobotModel, zones: ZoneSet, base2world: F64, res: OfflineRes
         out["drift_floor"] = {"median_m": float(np.median(floor)),
                               "p95_m": float(np.percentile(floor, 95))}
     return out
+
+
+def engagement_anchors(idx: np.ndarray) -> np.ndarray:
+    """For engaged frame indices ``idx`` (F,), increasing, the first frame of each one's run
+    of consecutive frames (F,): where its engagement is anchored."""
+    starts = idx[np.concatenate([[0], np.flatnonzero(np.diff(idx) > 1) + 1])]
+    return np.asarray(starts[np.searchsorted(starts, idx, side="right") - 1])
+
+
+def best_lag(errors: Callable[[float], F64]) -> float:
+    """The lag (s) of :data:`LAGS_S` at which ``errors(lag)`` (F,) has the least median."""
+    return float(LAGS_S[int(np.argmin([np.median(errors(x)) for x in LAGS_S]))])
 
 
 def moved_since_engage(t_ns: F64, anchor_ns: F64, path_t_ns: F64, path: F64,
@@ -155,14 +166,11 @@ def moved_since_engage(t_ns: F64, anchor_ns: F64, path_t_ns: F64, path: F64,
 
 
 def _reachable(robot: RobotModel, zones: ZoneSet, base2world: F64, res: OfflineResult,
-               hand: int, idx: np.ndarray, point_w: F64) -> F64:
+               hand: int, idx: np.ndarray, point_w: F64, q: F64) -> F64:
     """Per engaged frame ``idx`` (F,), the world projection (F, 3, 3) onto the directions
     the joints below the engaged link can move the grasped point ``point_w`` (F, 3): the
-    column space of its linear Jacobian at the commanded joint values."""
+    column space of its linear Jacobian at the commanded joint values ``q`` (F, n)."""
     fr = res.frames
-    tc = res.t_ns.astype(np.float64)
-    t = fr.t_ns[idx].astype(np.float64)
-    q = np.stack([np.interp(t, tc, res.position[:, j]) for j in range(robot.dof)], axis=1)
     rot = base2world[:3, :3]
     p = (point_w - base2world[:3, 3]) @ rot                           # base frame
     origins, dirs = robot.joint_axes_world(q)                          # (F, n, 3)
