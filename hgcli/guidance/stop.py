@@ -105,10 +105,10 @@ class CollinearStop:
         if t <= self.ramp:
             p, v, a = self._ramp_at(max(t, 0.0))
             return p.tolist(), v.tolist(), a.tolist()
-        integral, lam, dlam = self._lam(t - self.ramp)
-        if t >= self.duration:
-            integral, lam, dlam = self._lam(2.0 * self._t1 + self._t2)
-            lam = dlam = 0.0
+        if t >= self.duration:          # at rest where the stop ends
+            integral, lam, dlam = self._lam(2.0 * self._t1 + self._t2)[0], 0.0, 0.0
+        else:
+            integral, lam, dlam = self._lam(t - self.ramp)
         v1 = self.v1
         return ((self.p1 + v1 * integral).tolist(), (v1 * lam).tolist(),
                 (v1 * dlam).tolist())
