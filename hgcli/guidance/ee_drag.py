@@ -223,13 +223,17 @@ class EeDrag:
 
     Use: :meth:`engage` when a hand grasps, then :meth:`step` once per hand frame with the
     hand's position (3,) and orientation (3, 3) in the base frame, :meth:`release` at the end.
+
+    ``compiled`` (default): :meth:`drag` and :meth:`solve` run as one numba kernel
+    (:func:`hgcli.guidance.ee_kernels.drag_step`, about 20x faster); ``False`` runs the
+    numpy methods below, the oracle the kernel is tested against.
     """
 
     def __init__(self, robot: RobotModel, cfg: EeDragConfig | None = None, *,
                  link: str | None = None, point_in_link: ArrayLike | None = None,
                  segment: int | None = None, kin: ChainKinematics | None = None,
                  speed_points: tuple[ArrayLike, ArrayLike] | None = None,
-                 speed_budget_m_s: float | None = None) -> None:
+                 speed_budget_m_s: float | None = None, compiled: bool = True) -> None:
         self.robot = robot
         self.cfg = cfg or EeDragConfig()
         self.link = link or robot.tip_link
@@ -267,6 +271,22 @@ class EeDrag:
         self._hand_p: F64 | None = None
         self._hand_r: F64 | None = None
         self.frames: tuple[F64, F64, F64] = self.kin.frames(np.zeros(robot.dof))
+        self.compiled = compiled
+        if compiled:
+            from hgcli.guidance.ee_kernels import drag_params, drag_step
+
+            self._drag_step = drag_step
+
+            def c64(a: ArrayLike) -> F64:
+                return np.ascontiguousarray(a, np.float64)
+
+            self._consts = (
+                drag_params(self.cfg), c64(robot.segment_origins), c64(self._axes),
+                np.ascontiguousarray(self._prismatic), int(self._segment), c64(self._offset),
+                c64(self.point), np.ascontiguousarray(self._active), c64(self._lower),
+                c64(self._upper), c64(robot.lower), c64(robot.upper), c64(self._range),
+                np.zeros((0, 3)) if self._speed_pts is None else self._speed_pts,
+                self._speed_seg)
 
     # ---- kinematics in one pass --------------------------------------------------------
     def pose_jacobian(self, q: F64) -> tuple[F64, F64, F64]:
@@ -340,9 +360,12 @@ class EeDrag:
         """One hand frame given the hand's displacement ``delta_p`` (3,) since the last one
         (None: the hand did not move) and its orientation ``hand_r`` (3, 3) or None;
         ``dt_s`` the time since the last frame (for the orientation's speed budget)."""
+        assert self.target_p is not None and self.target_r is not None, "engage() first"
+        if self.compiled:
+            return self._kernel_step(q, self.target_p, self.target_r, dt_s,
+                                     move=(delta_p, hand_r, gain))
         qa = np.asarray(q, np.float64).copy()
         p, r, jac = self.pose_jacobian(qa)
-        assert self.target_p is not None and self.target_r is not None, "engage() first"
         self.move_target(np.zeros(3) if delta_p is None else delta_p, hand_r, gain, p, r)
         return self.solve(qa, self.target_p, self.target_r, first=(p, r, jac), dt_s=dt_s)
 
@@ -365,7 +388,11 @@ class EeDrag:
         wrist, holding the orientation while the arm turns asks for a wrist flip (A4 and
         A6 counter-rotating at 150 °/s), and the command generator's Cartesian speed limit
         would then slow the *whole* motion, position included (measured: the tool 5 cm
-        behind the hand). Priority holds for speed too: the orientation catches up later."""
+        behind the hand). Priority holds for speed too: the orientation catches up later.
+
+        Compiled, ``first`` is not needed (the kernel's kinematics at ``q`` are its own)."""
+        if self.compiled:
+            return self._kernel_step(q, target_p, target_r, dt_s)
         cfg = self.cfg
         qa = q.copy()
         scale, cond, smin, lam = 1.0, 1.0, 1.0, 0.0
@@ -402,6 +429,44 @@ class EeDrag:
             if scale == 0.0:
                 break
         return EeStep(q=qa, scale=scale, cond=cond, sigma_min=smin, damping=lam,
+                      error_m=error_m, limited=limited)
+
+    def _kernel_step(self, q: ArrayLike, target_p: F64, target_r: F64 | None,
+                     dt_s: float | None,
+                     move: tuple[ArrayLike | None, ArrayLike | None, float] | None = None
+                     ) -> EeStep:
+        """:meth:`solve` (``move`` None) or :meth:`drag` (``move``: the hand's displacement,
+        orientation and the gain) in one call of the compiled kernel."""
+        drag_step = self._drag_step
+        n = self.robot.dof
+        qa = np.ascontiguousarray(q, np.float64)
+        # stats: the kernel's S_SCALE, S_COND, S_SIGMA_MIN, S_DAMPING, S_ERROR_M
+        q_out, limited, stats = np.empty(n), np.zeros(n, bool), np.empty(5)
+        budget = self._step_budget(dt_s)
+        budget_m = -1.0 if budget is None else float(budget)
+        has_rot = target_r is not None
+        eye = np.eye(3)
+        tr = eye if target_r is None else np.ascontiguousarray(target_r, np.float64)
+        if move is None:
+            drag_step(qa, np.ascontiguousarray(target_p, np.float64), tr, has_rot, False,
+                      np.zeros(3), 0.0, eye, False, eye, False, budget_m, *self._consts,
+                      q_out, limited, stats)
+        else:
+            delta_p, hand_r, gain = move
+            tp, tr = np.array(target_p, np.float64), np.array(tr, np.float64)
+            hr = None if hand_r is None else np.ascontiguousarray(hand_r, np.float64)
+            prev = self._hand_r
+            drag_step(qa, tp, tr, has_rot, True,
+                      np.zeros(3) if delta_p is None
+                      else np.ascontiguousarray(delta_p, np.float64).reshape(3),
+                      float(gain), eye if hr is None else hr, hr is not None,
+                      eye if prev is None else np.ascontiguousarray(prev, np.float64),
+                      prev is not None, budget_m, *self._consts, q_out, limited, stats)
+            self.target_p, self.target_r = tp, tr
+            if self.cfg.orientation == "follow" and hr is not None:
+                self._hand_r = hr.copy()
+        scale, cond, smin, lam, error_m = stats.tolist()
+        return EeStep(q=q_out, scale=scale, cond=cond, sigma_min=smin, damping=lam,
                       error_m=error_m, limited=limited)
 
     def _step_budget(self, dt_s: float | None) -> float | None:
@@ -522,18 +587,20 @@ class EeDragHook:
     def __init__(self, robot: RobotModel, cfg: EeDragConfig, zone_links: tuple[str, ...],
                  world2base: ArrayLike, checker: Any = None, *,
                  speed_points: tuple[ArrayLike, ArrayLike] | None = None,
-                 speed_budget_m_s: float | None = None) -> None:
+                 speed_budget_m_s: float | None = None, compiled: bool = True) -> None:
         self.robot = robot
+        self.compiled = compiled
         # ZoneSet.check_points / check_segment and speed_margin × the Cartesian limit: the
         # orientation task's speed budget (EeDrag.solve); None: no budget.
         self.speed_points = speed_points
         self.speed_budget_m_s = speed_budget_m_s
         self._t_prev: int | None = None
-        if speed_points is not None:
-            # Load (or compile) the kernel now, not in the first frame of a live drag.
-            warm = EeDrag(robot, cfg, speed_points=speed_points, speed_budget_m_s=1.0)
-            warm.solve(np.zeros(robot.dof), warm.point_at(np.zeros(robot.dof)),
-                       np.eye(3), dt_s=MIN_FRAME_S)
+        # Load (or compile) the kernels now, not in the first frame of a live drag.
+        warm = EeDrag(robot, cfg, speed_points=speed_points, compiled=compiled,
+                      speed_budget_m_s=None if speed_points is None else 1.0)
+        q0 = np.zeros(robot.dof)
+        warm.engage(q0, np.zeros(3), np.eye(3))
+        warm.drag(q0, np.full(3, 1e-3), np.eye(3), dt_s=MIN_FRAME_S)
         self.checker = checker  # a CollisionChecker: results are cut back at the margin
         self._clear: Any = None
         self.cfg = cfg
@@ -555,7 +622,8 @@ class EeDragHook:
             self.drag = EeDrag(self.robot, self.cfg, segment=segment,
                                point_in_link=req.grasp_local, kin=self._kin,
                                speed_points=self.speed_points,
-                               speed_budget_m_s=self.speed_budget_m_s)
+                               speed_budget_m_s=self.speed_budget_m_s,
+                               compiled=self.compiled)
             self.drag.engage(req.q, hand_r=self._palm(req.orientation))
             self._key = key
             self._t_prev = None
