@@ -50,6 +50,8 @@ F64 = NDArray[np.float64]
 Orientation = Literal["hold", "follow"]
 # Frame durations (s) the hook assumes for the orientation's speed budget.
 FIRST_FRAME_S, MIN_FRAME_S, MAX_FRAME_S = 1.0 / 60.0, 1.0 / 240.0, 0.05
+# Stand-ins for the compiled kernel's unused inputs (it only reads them).
+_EYE3, _ZERO3 = np.eye(3), np.zeros(3)
 
 
 @dataclass(frozen=True)
@@ -172,6 +174,8 @@ class ChainKinematics:
         k = robot.axes
         self._axes = k
         self._prismatic = robot.is_prismatic
+        # The robot's properties build new arrays per access; a drag per grasp reads these.
+        self.lower, self.upper = robot.lower, robot.upper
         kx = np.zeros((self.n, 3, 3))
         kx[:, 0, 1], kx[:, 0, 2] = -k[:, 2], k[:, 1]
         kx[:, 1, 0], kx[:, 1, 2] = k[:, 2], -k[:, 0]
@@ -183,6 +187,7 @@ class ChainKinematics:
         self._motion = np.zeros((self.n, 4, 4))
         self._motion[:, :3, :3] = np.eye(3)
         self._motion[:, 3, 3] = 1.0
+        self.rest_frames = self.frames(np.zeros(self.n))
 
     def segments(self, q: F64) -> F64:
         """segment2base (n + 1, 4, 4) at ``q`` (n,)."""
@@ -245,16 +250,15 @@ class EeDrag:
         else:  # the point is given in a chain segment's frame (the solver's grasp_local)
             self._segment = int(segment)
             self._offset = np.eye(4)
-        self.kin = kin or ChainKinematics(robot)
-        self._axes = robot.axes
-        self._prismatic = robot.is_prismatic
+        self.kin = kin = kin or ChainKinematics(robot)
+        self._axes = kin._axes
+        self._prismatic = kin._prismatic
         self._active = np.arange(robot.dof) < self._segment
         self._lin_rev = (~self._prismatic & self._active).astype(np.float64)[:, None]
         self._lin_pri = (self._prismatic & self._active).astype(np.float64)[:, None]
-        self._lower = robot.lower + self.cfg.limit_margin_rad
-        self._upper = robot.upper - self.cfg.limit_margin_rad
-        self._mid = 0.5 * (robot.lower + robot.upper)
-        self._range = np.maximum(robot.upper - robot.lower, 1e-6)
+        self._lower = kin.lower + self.cfg.limit_margin_rad
+        self._upper = kin.upper - self.cfg.limit_margin_rad
+        self._range = np.maximum(kin.upper - kin.lower, 1e-6)
         self._w = np.array([1.0, 1.0, 1.0] + [self.cfg.characteristic_length] * 3)
         # Points whose speed bounds every link point's (ZoneSet.check_points (P, 3) in their
         # segments' frames, check_segment (P,)), and the Cartesian speed the commands are
@@ -270,21 +274,21 @@ class EeDrag:
         self.target_r: F64 | None = None
         self._hand_p: F64 | None = None
         self._hand_r: F64 | None = None
-        self.frames: tuple[F64, F64, F64] = self.kin.frames(np.zeros(robot.dof))
+        self.frames: tuple[F64, F64, F64] = kin.rest_frames
         self.compiled = compiled
         if compiled:
-            from hgcli.guidance.ee_kernels import drag_params, drag_step
+            from hgcli.guidance.ee_kernels import drag_params, drag_step, grasp_pose
 
-            self._drag_step = drag_step
+            self._drag_step, self._grasp_pose = drag_step, grasp_pose
 
             def c64(a: ArrayLike) -> F64:
                 return np.ascontiguousarray(a, np.float64)
 
             self._consts = (
-                drag_params(self.cfg), c64(robot.segment_origins), c64(self._axes),
+                drag_params(self.cfg), kin._origins, c64(self._axes),
                 np.ascontiguousarray(self._prismatic), int(self._segment), c64(self._offset),
                 c64(self.point), np.ascontiguousarray(self._active), c64(self._lower),
-                c64(self._upper), c64(robot.lower), c64(robot.upper), c64(self._range),
+                c64(self._upper), c64(kin.lower), c64(kin.upper), c64(self._range),
                 np.zeros((0, 3)) if self._speed_pts is None else self._speed_pts,
                 self._speed_seg)
 
@@ -310,7 +314,11 @@ class EeDrag:
     def engage(self, q: ArrayLike, hand_p: ArrayLike | None = None,
                hand_r: ArrayLike | None = None) -> None:
         """Start a drag: the target is the grasped point and orientation at ``q``."""
-        p, r, _ = self.pose_jacobian(np.asarray(q, np.float64))
+        if self.compiled:
+            p, r = np.empty(3), np.empty((3, 3))
+            self._grasp_pose(np.ascontiguousarray(q, np.float64), *self._consts[1:8], p, r)
+        else:
+            p, r, _ = self.pose_jacobian(np.asarray(q, np.float64))
         self.target_p, self.target_r = p.copy(), r.copy()
         self._hand_p = None if hand_p is None else np.asarray(hand_p, np.float64).copy()
         self._hand_r = None if hand_r is None else np.asarray(hand_r, np.float64).copy()
@@ -445,11 +453,11 @@ class EeDrag:
         budget = self._step_budget(dt_s)
         budget_m = -1.0 if budget is None else float(budget)
         has_rot = target_r is not None
-        eye = np.eye(3)
+        eye = _EYE3
         tr = eye if target_r is None else np.ascontiguousarray(target_r, np.float64)
         if move is None:
             drag_step(qa, np.ascontiguousarray(target_p, np.float64), tr, has_rot, False,
-                      np.zeros(3), 0.0, eye, False, eye, False, budget_m, *self._consts,
+                      _ZERO3, 0.0, eye, False, eye, False, budget_m, *self._consts,
                       q_out, limited, stats)
         else:
             delta_p, hand_r, gain = move
@@ -457,7 +465,7 @@ class EeDrag:
             hr = None if hand_r is None else np.ascontiguousarray(hand_r, np.float64)
             prev = self._hand_r
             drag_step(qa, tp, tr, has_rot, True,
-                      np.zeros(3) if delta_p is None
+                      _ZERO3 if delta_p is None
                       else np.ascontiguousarray(delta_p, np.float64).reshape(3),
                       float(gain), eye if hr is None else hr, hr is not None,
                       eye if prev is None else np.ascontiguousarray(prev, np.float64),

@@ -511,3 +511,14 @@ def drag_params(cfg: EeDragConfig) -> F64:
     par[K_NULLSPACE_GAIN] = cfg.nullspace_gain
     par[K_FOLLOW] = 1.0 if cfg.orientation == "follow" else 0.0
     return par
+
+
+@jit
+def grasp_pose(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_], segment: int,
+               offset: F64, point: F64, active: NDArray[np.bool_], p: F64, r: F64) -> None:
+    """The grasped point ``p`` (3,) and link rotation ``r`` (3, 3) at ``q`` (n,) (the
+    chain and grasp as in :func:`drag_step`): where a drag starts."""
+    n = q.shape[0]
+    pose_jacobian_into(q, origins, axes, prismatic, segment, offset, point, active,
+                       np.empty((n + 1, 4, 4)), np.empty((n, 4, 4)), np.empty((4, 4)),
+                       np.empty((n, 3)), np.empty((n, 3)), p, r, np.empty((6, n)))

@@ -145,11 +145,11 @@ def test_one_compiled_signature_serves_every_call(kr5: RobotModel,
     # The hook compiles (or loads) the kernel when it is built; a live frame must then never
     # compile again, which it would if any call passed other argument types.
     from hgcli.guidance.ee_drag import EeDragHook
-    from hgcli.guidance.ee_kernels import drag_step
+    from hgcli.guidance.ee_kernels import drag_step, grasp_pose
 
     zones = build_zones(kr5, 0.04)
     EeDragHook(kr5, EeDragConfig(), zones.link_names, np.eye(4))
-    assert len(drag_step.signatures) == 1
+    assert len(drag_step.signatures) == len(grasp_pose.signatures) == 1
     q = np.radians([0.0, -90.0, 90.0, 0.0, 30.0, 0.0])
     for robot, q0 in ((kr5, q), (seven_axis, np.full(7, 0.3))):
         for orientation in ("hold", "follow"):
@@ -160,4 +160,4 @@ def test_one_compiled_signature_serves_every_call(kr5: RobotModel,
                 drag.step(q0, np.full(3, 0.002), np.eye(3)[::-1], gain=1)
                 drag.drag(q0, None, None, dt_s=1 / 60)
                 drag.solve(q0, drag.point_at(q0), None)
-    assert len(drag_step.signatures) == 1
+    assert len(drag_step.signatures) == len(grasp_pose.signatures) == 1
