@@ -33,6 +33,7 @@ without moving the tool.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -149,8 +150,11 @@ def matrix_from_rotvec(v: F64) -> F64:
 
 
 def matrix_from_quat(q: ArrayLike) -> F64:
-    """Rotation matrix (3, 3) of a unit quaternion x, y, z, w."""
-    x, y, z, w = np.asarray(q, np.float64) / np.linalg.norm(q)
+    """Rotation matrix (3, 3) of a unit quaternion x, y, z, w (normalised here)."""
+    # Plain floats: numpy's per-call cost would be most of the time (the hook runs it per frame).
+    x, y, z, w = np.asarray(q, np.float64).reshape(4).tolist()
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
@@ -671,7 +675,9 @@ class EeDragHook:
         if orientation is None:
             return None
         quat = np.asarray(orientation, np.float64)[0]
-        if not np.all(np.isfinite(quat)) or np.linalg.norm(quat) < 0.5:
+        x, y, z, w = quat.tolist()
+        norm = math.sqrt(x * x + y * y + z * z + w * w)  # not finite if any part is not
+        if not math.isfinite(norm) or norm < 0.5:
             return None
         out: F64 = self.world2base_r @ matrix_from_quat(quat)
         return out

@@ -206,11 +206,78 @@ def pose_jacobian_into(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bo
 
 
 @jit
+def svd_rows3(j: F64) -> tuple[F64, F64, F64]:
+    """Thin SVD of a 3-row matrix ``j`` (3, n): ``u`` (3, k), ``s`` (k,) descending and
+    ``vt`` (k, n), k = min(3, n), as ``np.linalg.svd(j, full_matrices=False)`` (up to the
+    signs of singular vector pairs, and any basis of a repeated singular value's space).
+
+    One-sided Jacobi (Hestenes) on the three columns of ``jᵀ`` (n, 3): plane rotations make
+    them orthogonal, their norms are the singular values, the rotations' product the left
+    singular vectors. For a few columns this is a handful of short loops, where LAPACK's
+    call costs about 5 µs; its singular values are accurate relative to each, not only to
+    the largest.
+    """
+    n = j.shape[1]
+    a = np.empty((n, 3))
+    for k in range(n):
+        for c in range(3):
+            a[k, c] = j[c, k]
+    v = np.eye(3)
+    for _ in range(60):
+        rotated = False
+        for p in range(2):
+            for q in range(p + 1, 3):
+                alpha, beta, gamma = 0.0, 0.0, 0.0
+                for k in range(n):
+                    alpha += a[k, p] * a[k, p]
+                    beta += a[k, q] * a[k, q]
+                    gamma += a[k, p] * a[k, q]
+                if abs(gamma) <= 1e-15 * math.sqrt(alpha * beta):
+                    continue
+                rotated = True
+                # The rotation that makes columns p and q orthogonal (the smaller angle).
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = math.copysign(1.0, zeta) / (abs(zeta) + math.hypot(1.0, zeta))
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                sn = c * t
+                for k in range(n):
+                    x, y = a[k, p], a[k, q]
+                    a[k, p] = c * x - sn * y
+                    a[k, q] = sn * x + c * y
+                for k in range(3):
+                    x, y = v[k, p], v[k, q]
+                    v[k, p] = c * x - sn * y
+                    v[k, q] = sn * x + c * y
+        if not rotated:
+            break
+    norms = np.empty(3)
+    for c in range(3):
+        acc = 0.0
+        for k in range(n):
+            acc += a[k, c] * a[k, c]
+        norms[c] = math.sqrt(acc)
+    order = np.argsort(-norms)
+    m = min(3, n)
+    u = np.empty((3, m))
+    s = np.empty(m)
+    vt = np.zeros((m, n))
+    for i in range(m):
+        c = order[i]
+        s[i] = norms[c]
+        for k in range(3):
+            u[k, i] = v[k, c]
+        if norms[c] > 0.0:
+            for k in range(n):
+                vt[i, k] = a[k, c] / norms[c]
+    return u, s, vt
+
+
+@jit
 def _dls(j: F64, e: F64, damping_max: float, sigma_damping: float,
          dq: F64) -> tuple[float, float, float, F64, int]:
     """Damped least squares for ``j`` (m, n), ``e`` (m,) into ``dq`` (n,): λ, κ, σ_min, the
-    right singular vectors (m, n) and the numerical rank (EeDrag._dls)."""
-    u, s, vt = np.linalg.svd(j, full_matrices=False)
+    right singular vectors (m, n) and the numerical rank (EeDrag._dls); m = 3."""
+    u, s, vt = svd_rows3(j)
     m = s.shape[0]
     smin, smax = s[m - 1], s[0]
     cond = smax / smin if smin > 1e-12 else np.inf
@@ -235,8 +302,8 @@ def _dls(j: F64, e: F64, damping_max: float, sigma_damping: float,
 
 @jit
 def _condition(j: F64) -> float:
-    """κ of ``j`` (m, n) (inf when its smallest singular value is below 1e-12)."""
-    s = np.linalg.svd(j, full_matrices=False)[1]
+    """κ of ``j`` (3, n) (inf when its smallest singular value is below 1e-12)."""
+    s = svd_rows3(j)[1]
     return s[0] / s[s.shape[0] - 1] if s[s.shape[0] - 1] > 1e-12 else np.inf
 
 
