@@ -15,7 +15,10 @@ for the KR 5 on this machine, near a table):
 - **Environment.** The registered spatial mesh is sampled on its surface (``env_spacing_m``:
   every surface point lies within ``env_spacing_m / √3`` of a sample, which the field
   subtracts) and every sample within ``robot_clearance_m`` of the robot's own surface at
-  the seed configuration is removed: what is left is the table, the walls, the fixtures.
+  the seed configuration is removed, and so are floating fragments (pieces of the mesh
+  joined to nothing, with less surface than ``fragment_area_m2``: the depth sensor's
+  specks, which otherwise hang around the arm like obstacles): what is left is the table,
+  the walls, the fixtures.
   The points go into a :class:`DistanceField` (a distance transform on a 2 cm grid, read
   as a rigorous lower bound) in the robot's base frame; only points within the robot's
   reach are kept.
@@ -78,6 +81,9 @@ class CollisionConfig:
     robot itself (with the cables on it); ``tool_clearance_m``: mesh within this distance
     of the tip at the seed pose is a tool the URDF lacks (a torch, a gripper) and is
     removed too (better: put the tool in the URDF);
+    ``fragment_area_m2``: pieces of the mesh connected to nothing else and with less
+    surface than this are the headset's floating noise, not obstacles, and are removed
+    (0 keeps them; see :func:`floating_fragments`);
     ``env_spacing_m``: sampling step of the spatial mesh;
     ``sphere_spacing_m``: spacing of the small spheres that cover each link's surface;
     ``field_spacing_m``: voxel size of the distance fields;
@@ -91,6 +97,7 @@ class CollisionConfig:
     slowdown_m: float = 0.10
     robot_clearance_m: float = 0.12
     tool_clearance_m: float = 0.25
+    fragment_area_m2: float = 0.01
     env_spacing_m: float = 0.02
     sphere_spacing_m: float = 0.03
     field_spacing_m: float = 0.02
@@ -99,8 +106,9 @@ class CollisionConfig:
     bisection_steps: int = 6
 
     def validate(self) -> None:
-        if self.tool_clearance_m < 0:
-            raise ConfigError("[guide] collision.tool_clearance_m must not be negative")
+        for key in ("tool_clearance_m", "fragment_area_m2"):
+            if getattr(self, key) < 0:
+                raise ConfigError(f"[guide] collision.{key} must not be negative")
         for key in ("margin_m", "slowdown_m", "robot_clearance_m", "env_spacing_m",
                     "sphere_spacing_m", "field_spacing_m"):
             value = getattr(self, key)
@@ -239,17 +247,18 @@ class DistanceField:
 
 
 def sample_mesh(vertices: F64, faces: NDArray[np.int64], spacing: float) -> F64:
-    """Points (P, 3) on a triangle mesh (vertices included) such that every point of the
-    surface lies within ``spacing / √3`` of one: each triangle is cut into a regular grid
-    of similar triangles whose longest edge is at most ``spacing`` (and a triangle's
-    points are all within its longest edge / √3 of a corner)."""
+    """Points (P, 3) on a triangle mesh (the faces' vertices included) such that every
+    point of the surface lies within ``spacing / √3`` of one: each triangle is cut into a
+    regular grid of similar triangles whose longest edge is at most ``spacing`` (and a
+    triangle's points are all within its longest edge / √3 of a corner). Without faces,
+    the vertices are the points."""
     verts = np.asarray(vertices, np.float64)
     if len(faces) == 0:
         return verts.copy()
     tri = verts[np.asarray(faces)]
     longest = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
     per = np.ceil(longest / spacing).astype(np.int64)
-    out = [verts]
+    out = [verts[np.unique(np.asarray(faces))]]
     for m in np.unique(per[per > 1]):
         sel = tri[per == m]
         i, j = np.meshgrid(np.arange(m + 1), np.arange(m + 1), indexing="ij")
@@ -259,6 +268,44 @@ def sample_mesh(vertices: F64, faces: NDArray[np.int64], spacing: float) -> F64:
             + b * (sel[:, None, 2] - sel[:, None, 0])
         out.append(pts.reshape(-1, 3))
     return np.concatenate(out)
+
+
+def floating_fragments(vertices: F64, faces: NDArray[np.int64], max_area_m2: float, *,
+                       weld_m: float = 0.001) -> NDArray[np.bool_]:
+    """Which faces (F,) lie on a floating fragment: a connected piece of the mesh (faces
+    sharing a vertex; vertices that round to the same point of a ``weld_m`` grid count as
+    one, since a headset delivers its mesh in chunks with their own vertices) whose whole
+    surface is below ``max_area_m2``.
+
+    A depth sensor's spurious returns become such specks, floating free in front of real
+    surfaces. Real things are meshed into what they stand on or hang from, so they join a
+    large piece; what is too small and too thin to join anything, the scan does not
+    resolve anyway.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f = np.asarray(faces, np.int64)
+    if len(f) == 0 or max_area_m2 <= 0:
+        return np.zeros(len(f), bool)
+    verts = np.asarray(vertices, np.float64)
+    cells = np.round(verts / weld_m).astype(np.int64)
+    cells -= cells.min(axis=0)
+    span = cells.max(axis=0) + 1     # one int64 per cell: fits for scans up to 2 km across
+    _, welded = np.unique((cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2],
+                          return_inverse=True)
+    fw = welded.reshape(-1)[f]
+    n = int(fw.max()) + 1
+    edges = coo_matrix((np.ones(2 * len(fw), np.int8),
+                        (np.concatenate([fw[:, 0], fw[:, 1]]),
+                         np.concatenate([fw[:, 1], fw[:, 2]]))), shape=(n, n))
+    count, label = connected_components(edges, directed=False)
+    tri = verts[f]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    piece = label[fw[:, 0]]
+    out: NDArray[np.bool_] = np.bincount(piece, weights=area, minlength=count)[piece] \
+        < max_area_m2
+    return out
 
 
 def reach_radius(robot: RobotModel) -> float:
@@ -287,10 +334,16 @@ def environment_points(mesh: SpatialMesh, robot: RobotModel, base2world: F64,
     reach = reach_radius(robot) + cfg.margin_m + cfg.slowdown_m + 0.05
     verts = transform_points(to_base, mesh.vertices)
     faces = np.asarray(mesh.faces)
+    # Vertices no face uses are points of the cell too (a mesh can carry a point cloud).
+    loose = np.ones(len(verts), bool)
+    loose[faces.reshape(-1)] = False
+    pts = verts[loose]
     if len(faces):
+        faces = faces[~floating_fragments(verts, faces, cfg.fragment_area_m2)]
         near = np.linalg.norm(verts, axis=1) <= reach + 0.5  # keep faces that reach in
         faces = faces[np.any(near[faces], axis=1)]
-    pts = sample_mesh(verts, faces, cfg.env_spacing_m) if len(faces) else verts
+        if len(faces):
+            pts = np.concatenate([pts, sample_mesh(verts, faces, cfg.env_spacing_m)])
     pts = pts[np.linalg.norm(pts, axis=1) <= reach]
     surf, _, _ = sample_surface(robot, q_seed, 40000, kind="collision", seed=0)
     gap, _ = cKDTree(surf).query(pts, k=1, distance_upper_bound=cfg.robot_clearance_m)
@@ -410,22 +463,37 @@ class CollisionChecker:
 
     def _lever_arms(self) -> F64:
         """For each joint k, the farthest any sphere centre riding on a segment after it can
-        be from its axis: the offsets of the joints between, end to end, plus the centre's
-        distance from its own segment's origin."""
+        be from its axis, at any configuration. In the frame of the segment joint k moves
+        (k + 1) its axis is fixed: a centre on that segment is its own distance from the
+        axis; a centre farther out is at most the next joint's origin's distance from the
+        axis, plus the offsets of the joints after that end to end, plus the centre's
+        distance from its own segment's origin. (Measuring from the joint's origin instead
+        of its axis gave the KR 5's A4, whose axis runs along the forearm to the wrist,
+        0.73 m instead of 0.11: a spinning wrist then looked as fast as a swinging arm.)"""
         sp = self.spheres
         n = self.robot.dof
-        offsets = np.linalg.norm(self._origins[:, :3, 3], axis=1)
+        shift = self._origins[:, :3, 3]
+        offsets = np.linalg.norm(shift, axis=1)
         local = np.linalg.norm(sp.centers, axis=1)
         lever = np.zeros(n)
         for k in range(n):
             if self._prismatic[k]:
                 lever[k] = 1.0
                 continue
-            distal = sp.segment > k
-            if not np.any(distal):
-                continue
-            between = np.array([offsets[k + 1:s].sum() for s in range(n + 1)])
-            lever[k] = float(np.max(between[sp.segment[distal]] + local[distal]))
+            axis = self._axes[k] / np.linalg.norm(self._axes[k])
+
+            def off_axis(v: F64, a: F64 = axis) -> F64:
+                return np.asarray(np.linalg.norm(v - np.outer(v @ a, a), axis=1))
+
+            own = sp.segment == k + 1
+            far = sp.segment > k + 1
+            best = float(np.max(off_axis(sp.centers[own]))) if np.any(own) else 0.0
+            if np.any(far) and k + 1 < n:
+                start = float(off_axis(shift[k + 1][None])[0])
+                between = np.array([offsets[k + 2:s].sum() for s in range(n + 1)])
+                best = max(best, float(np.max(start + between[sp.segment[far]]
+                                              + local[far])))
+            lever[k] = best
         return lever
 
     def _use_pairs(self, pairs: list[tuple[int, int]]) -> None:

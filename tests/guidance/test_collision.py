@@ -14,6 +14,7 @@ from hgcli.guidance.collision import (
     CollisionScaler,
     DistanceField,
     environment_points,
+    floating_fragments,
     link_spheres,
     sample_mesh,
 )
@@ -288,6 +289,106 @@ def test_environment_leaves_out_the_robot_itself() -> None:
     on_table = np.abs(env[:, 2]) < 1e-9
     assert on_table.sum() > 0.9 * len(table)  # the table stays (bar the base's footprint)
     assert len(env) < len(sample_mesh(body.vertices, body.faces, cfg.env_spacing_m))
+
+
+def _grid_mesh(x: tuple[float, float], y: tuple[float, float], z: float, step: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """A flat rectangle at height ``z`` triangulated on a ``step`` grid (vertices, faces)."""
+    gx, gy = np.meshgrid(np.arange(x[0], x[1] + 1e-9, step), np.arange(y[0], y[1] + 1e-9, step),
+                         indexing="ij")
+    verts = np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, z)]
+    nx, ny = gx.shape
+    i, j = np.meshgrid(np.arange(nx - 1), np.arange(ny - 1), indexing="ij")
+    a = (i * ny + j).ravel()
+    faces = np.concatenate([np.c_[a, a + ny, a + ny + 1], np.c_[a, a + ny + 1, a + 1]])
+    return verts, faces.astype(np.int64)
+
+
+def _speck(centre: list[float], size: float) -> tuple[np.ndarray, np.ndarray]:
+    """One small floating triangle (a depth sensor's spurious return)."""
+    c = np.asarray(centre)
+    return c + size * np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.2], [0.0, 1.0, 0.5]]), \
+        np.array([[0, 1, 2]])
+
+
+def _concat(*parts: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    verts, faces, n = [], [], 0
+    for v, f in parts:
+        verts.append(v)
+        faces.append(f + n)
+        n += len(v)
+    return np.concatenate(verts), np.concatenate(faces)
+
+
+def test_floating_fragments_are_the_specks_not_what_touches_the_cell() -> None:
+    # A table top in chunks whose seam vertices are duplicated (a headset delivers its
+    # mesh in chunks): two halves and a 5 x 5 cm chunk at a corner; a 5 cm box (top and
+    # one side) standing on it, sharing only positions with the top; three floating specks.
+    left = _grid_mesh((0.0, 0.5), (0.0, 0.6), 0.75, 0.05)
+    right = _grid_mesh((0.5, 1.0), (0.0, 0.6), 0.75, 0.05)
+    tiny = _grid_mesh((0.95, 1.0), (0.55, 0.6), 0.75, 0.05)
+    box_top = _grid_mesh((0.3, 0.35), (0.3, 0.35), 0.80, 0.05)
+    box_side = (np.array([[0.3, 0.3, 0.75], [0.35, 0.3, 0.75], [0.35, 0.3, 0.80],
+                          [0.3, 0.3, 0.80]]), np.array([[0, 1, 2], [0, 2, 3]]))
+    specks = [_speck([0.2, 0.2, 1.0], 0.04), _speck([0.7, 0.1, 0.9], 0.06),
+              _speck([1.5, 0.0, 0.3], 0.03)]
+    verts, faces = _concat(left, right, tiny, box_top, box_side, *specks)
+    got = floating_fragments(verts, faces, 0.01)
+    expected = np.zeros(len(faces), bool)
+    expected[-3:] = True                       # the specks, one triangle each
+    assert np.array_equal(got, expected)
+    assert not floating_fragments(verts, faces, 0.0).any()   # 0: keep everything
+    # the corner chunk 5 mm off its neighbour (beyond the 1 mm weld): now it floats
+    start = len(left[0]) + len(right[0])
+    apart = verts.copy()
+    apart[start:start + len(tiny[0]), 2] += 0.005
+    chunk = np.zeros(len(faces), bool)
+    first = len(left[1]) + len(right[1])
+    chunk[first:first + len(tiny[1])] = True
+    assert np.array_equal(floating_fragments(apart, faces, 0.01), expected | chunk)
+
+
+def test_environment_drops_floating_specks_near_the_arm_but_keeps_the_cell() -> None:
+    q_seed = HOME
+    table = _grid_mesh((0.4, 1.4), (-0.6, 0.6), 0.0, 0.1)
+    # Specks 15 to 25 cm off the arm (beyond robot_clearance_m), where the cell has nothing.
+    elbow = KR5.joint_axes_world(q_seed)[0][3]
+    specks = [_speck(list(elbow + off), 0.03) for off in
+              ([0.0, 0.2, 0.0], [0.0, -0.2, 0.05], [0.0, 0.0, 0.25])]
+    verts, faces = _concat(table, *specks)
+    cfg = CollisionConfig()
+    env = environment_points(SpatialMesh(verts, faces), KR5, np.eye(4), q_seed, cfg)
+    kept = environment_points(SpatialMesh(verts, faces), KR5, np.eye(4), q_seed,
+                              CollisionConfig(fragment_area_m2=0.0))
+    assert np.all(np.abs(env[:, 2]) < 1e-9)              # only the table is left
+    on_table = np.abs(kept[:, 2]) < 1e-9
+    assert len(env) == on_table.sum() and (~on_table).sum() > 0   # the specks were the rest
+    off_table = kept[~on_table]
+    near = min(np.linalg.norm(off_table - s[0].mean(axis=0), axis=1).min() for s in specks)
+    assert near < 0.05
+
+
+def test_lever_arms_bound_every_sphere_move_and_are_tight_at_the_wrist(spheres) -> None:  # type: ignore[no-untyped-def]
+    # Oracle: turn one joint at a time from random configurations and measure how far the
+    # sphere centres on the segments it moves are from its axis (chord / angle, in the
+    # limit of a small turn), against the bound.
+    checker = CollisionChecker(KR5, spheres=spheres)
+    rng = np.random.default_rng(3)
+    lo, hi = KR5.lower, KR5.upper
+    seen = np.zeros(KR5.dof)
+    for _ in range(300):
+        q = rng.uniform(lo, hi)
+        before = checker.centers(q)
+        for j in range(KR5.dof):
+            dq = np.zeros(KR5.dof)
+            dq[j] = 1e-4
+            moved = np.linalg.norm(checker.centers(q + dq) - before, axis=1) / 1e-4
+            seen[j] = max(seen[j], float(moved.max()))
+    assert np.all(seen <= checker.lever + 1e-6)
+    # the wrist axes carry only the wrist and flange: their bounds are nearly reached (the
+    # axis of A4 runs along the forearm, so its origin is 0.6 m from the wrist's spheres)
+    assert np.all(checker.lever[3:] <= seen[3:] + 0.01)
+    assert checker.lever[3] < 0.2
 
 
 def test_clearance_is_free_far_from_everything(spheres) -> None:  # type: ignore[no-untyped-def]
