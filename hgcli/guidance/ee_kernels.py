@@ -238,16 +238,16 @@ def svd_rows3(j: F64) -> tuple[F64, F64, F64]:
                 # The rotation that makes columns p and q orthogonal (the smaller angle).
                 zeta = (beta - alpha) / (2.0 * gamma)
                 t = math.copysign(1.0, zeta) / (abs(zeta) + math.hypot(1.0, zeta))
-                c = 1.0 / math.sqrt(1.0 + t * t)
-                sn = c * t
+                cs = 1.0 / math.sqrt(1.0 + t * t)
+                sn = cs * t
                 for k in range(n):
                     x, y = a[k, p], a[k, q]
-                    a[k, p] = c * x - sn * y
-                    a[k, q] = sn * x + c * y
+                    a[k, p] = cs * x - sn * y
+                    a[k, q] = sn * x + cs * y
                 for k in range(3):
                     x, y = v[k, p], v[k, q]
-                    v[k, p] = c * x - sn * y
-                    v[k, q] = sn * x + c * y
+                    v[k, p] = cs * x - sn * y
+                    v[k, q] = sn * x + cs * y
         if not rotated:
             break
     norms = np.empty(3)

@@ -5,7 +5,7 @@ joints and moved target to float noise, on configurations chosen to reach every 
 random, near the KR 5's A5 = 0 wrist, near the stretched elbow (the slow-down and stop),
 at joint limits (held joints and the re-solve), with and without the orientation's speed
 budget, follow and hold, position only (null-space motion on the KR 5), two iterations,
-a redundant 7-axis arm and an arm with a prismatic joint.
+a redundant 7-axis arm, an arm with a prismatic joint and a two-joint arm.
 """
 
 from __future__ import annotations
@@ -15,10 +15,20 @@ import pytest
 
 from hgcli.guidance.ee_drag import EeDrag, EeDragConfig, EeStep, matrix_from_rotvec
 from hgcli.guidance.zones import build_zones
+from hgcli.robot import load_robot
 from hgcli.robot.model import RobotModel
+from tests.guidance.conftest import chain_urdf
 
 TOL = 1e-9
 SPEED_BUDGET_M_S = 0.225
+
+
+@pytest.fixture(scope="module")
+def two_axis(tmp_path_factory: pytest.TempPathFactory) -> RobotModel:
+    """Fewer joints than position rows: the SVDs have two singular values, not three."""
+    joints = [("revolute", "0 0 0.1", "0 0 0", "0 0 1"),
+              ("revolute", "0 0 0.3", "0 0 0", "0 1 0")]
+    return load_robot(chain_urdf(tmp_path_factory.mktemp("arm2") / "arm2.urdf", joints))
 
 
 def _pair(robot: RobotModel, cfg: EeDragConfig, budget: bool,
@@ -68,7 +78,7 @@ def _target(drag: EeDrag, q: np.ndarray, rng: np.random.Generator
     return tp, tr
 
 
-@pytest.mark.parametrize("robot_name", ["kr5", "seven_axis", "prismatic_arm"])
+@pytest.mark.parametrize("robot_name", ["kr5", "seven_axis", "prismatic_arm", "two_axis"])
 def test_solve_matches_the_numpy_oracle(robot_name: str, request: pytest.FixtureRequest
                                         ) -> None:
     robot: RobotModel = request.getfixturevalue(robot_name)
