@@ -663,14 +663,17 @@ class CollisionScaler:
     def __init__(self, checker: CollisionChecker, *, max_velocity: F64,
                  max_acceleration: F64, max_jerk: F64, cycle_s: float,
                  cartesian_limit_m_s: float = 0.25, recheck_s: float = 0.012,
-                 hold_m: float = 0.005) -> None:
+                 hold_m: float = 0.005,
+                 speed_points: tuple[F64, NDArray[np.int64]] | None = None) -> None:
         self.checker = checker
         self.vmax = np.asarray(max_velocity, np.float64)
-        # The slow-down scales the fastest joint-speed share the motion had (at least the
-        # share at which one joint alone could reach the Cartesian limit).
-        self._floor = float(np.clip(cartesian_limit_m_s / np.max(checker.lever * self.vmax),
-                                    CRAWL, 1.0))
-        self._ratio = self._floor
+        self.cartesian_limit = float(cartesian_limit_m_s)
+        # Points (P, 3) in their segments' frames (P,) whose speed bounds every link
+        # point's (ZoneSet.check_points): the slow-down measures the links' speed by them,
+        # else by the lever arms (two to three times the real speed of a guided arm).
+        self._speed_pts = None if speed_points is None else (
+            np.ascontiguousarray(speed_points[0], np.float64),
+            np.ascontiguousarray(speed_points[1], np.int64))
         self.amax = np.asarray(max_acceleration, np.float64)
         self.jmax = np.asarray(max_jerk, np.float64)
         self.dt = float(cycle_s)
@@ -701,16 +704,31 @@ class CollisionScaler:
         checker._k.scaler_bounds(self._zero, self._zero, self._zero, False, 0.0,
                                  np.zeros(n), np.zeros(n), checker.lever, self.vmax,
                                  self.amax, self.jmax, self.dt)
+        self.link_speed(self._zero, self._zero + 1e-3)
 
     @classmethod
     def for_guide(cls, checker: CollisionChecker, robot: RobotModel, *,
                   velocity_scale: float, acceleration_scale: float, jerk_scale: float,
-                  cycle_ns: int, cartesian_limit_m_s: float = 0.25) -> CollisionScaler:
+                  cycle_ns: int, cartesian_limit_m_s: float = 0.25,
+                  speed_points: tuple[F64, NDArray[np.int64]] | None = None
+                  ) -> CollisionScaler:
         """A scaler for a command generator with the robot's limits times the scales."""
         return cls(checker, max_velocity=robot.max_velocity * velocity_scale,
                    cartesian_limit_m_s=cartesian_limit_m_s,
                    max_acceleration=robot.max_acceleration * acceleration_scale,
-                   max_jerk=robot.max_jerk * jerk_scale, cycle_s=cycle_ns * 1e-9)
+                   max_jerk=robot.max_jerk * jerk_scale, cycle_s=cycle_ns * 1e-9,
+                   speed_points=speed_points)
+
+    def link_speed(self, q: F64, dq: F64) -> float:
+        """The fastest link point's speed (m/s) at ``q`` moving at ``dq`` (n,); without
+        speed points the lever arms' bound on it."""
+        if self._speed_pts is None:
+            return float(self.checker.lever @ np.abs(dq))
+        from hgcli.guidance.speed import max_point_speeds
+
+        ch = self.checker
+        return float(max_point_speeds(q[None], dq[None], ch._origins, ch._axes,
+                                      ch._prismatic, *self._speed_pts)[0])
 
     def _refresh(self, t_ns: int, q: F64) -> None:
         self.checks += 1
@@ -787,19 +805,21 @@ class CollisionScaler:
             # a crawl, whose brake the hold distance covers, until the gap has grown.
             self._set(t_ns, "slow", gap)
             return CRAWL
-        if gap >= ch.threshold:
-            self._ratio = max(self._floor, ratio)
-        else:
-            self._ratio = max(self._ratio, ratio)
         if gap >= ch.threshold or not closing or at_rest:
             self._set(t_ns, "free", gap)
             return 1.0
-        # The scale multiplies the joint velocity limits, which the Cartesian limit keeps far
-        # above the speeds guiding uses: scale the speed the motion had instead.
-        f = ch.factor(gap)
-        if f >= 1.0 / 16.0:
-            f = math.floor(f * 16.0) / 16.0   # (a new scale is a new plan: not every cycle)
-        scale = f * self._ratio
+        # Closing in inside the band, the links may move at most the gap's factor of the
+        # Cartesian limit. The scale multiplies the joint velocity limits, which that limit
+        # keeps far above the speeds guiding uses: find the share of them at which the
+        # motion's direction (the fastest joint at ``ratio`` of its limit) reaches that
+        # speed. A fixed share would not do: one joint's share means 1.6 m/s of link speed
+        # for the KR 5's A1 and 0.1 m/s for its wrist.
+        speed = self.link_speed(qa, va)
+        allowed = ch.factor(gap) * self.cartesian_limit
+        share = ratio * allowed / speed if speed > 0.0 else 1.0
+        scale = min(share, 1.0)
+        if scale >= MIN_SCALE:  # steps of 2^(1/8): a new scale is a new plan, not every cycle
+            scale = 2.0 ** (math.floor(8.0 * math.log2(scale)) / 8.0)
         # below the generator's smallest scale it brakes: that is a stop
         self._set(t_ns, "stop" if scale < MIN_SCALE else "slow", gap)
         return scale

@@ -106,7 +106,8 @@ def attach_hooks(solver: GuidanceSolver, cfg: GuideConfig, *, mesh: SpatialMesh 
         hooks.scaler = CollisionScaler.for_guide(
             hooks.checker.fork(), solver.robot, velocity_scale=cfg.velocity_scale,
             acceleration_scale=cfg.acceleration_scale, jerk_scale=cfg.jerk_scale,
-            cycle_ns=cfg.cycle_ns, cartesian_limit_m_s=cfg.cartesian_speed_limit_m_s)
+            cycle_ns=cfg.cycle_ns, cartesian_limit_m_s=cfg.cartesian_speed_limit_m_s,
+            speed_points=(solver.zones.check_points, solver.zones.check_segment))
         hooks.setup_s["collision"] = time.perf_counter() - started
     if cfg.mode in ("ee", "auto"):
         from hgcli.guidance.ee_drag import EeDragHook

@@ -153,7 +153,8 @@ def _drive(checker: CollisionChecker, q0: np.ndarray, targets: np.ndarray, *,
     gen = CommandGenerator(KR5, CFG, q0, ZONES)
     scaler = CollisionScaler.for_guide(checker, KR5, velocity_scale=1.0,
                                        acceleration_scale=1.0, jerk_scale=1.0,
-                                       cycle_ns=CFG.cycle_ns)
+                                       cycle_ns=CFG.cycle_ns,
+                                       speed_points=(ZONES.check_points, ZONES.check_segment))
     out = []
     for k in range(4 * len(targets) + settle):
         if k % 4 == 0 and k // 4 < len(targets):
@@ -239,6 +240,47 @@ def test_push_into_a_table_slows_stops_near_the_margin_and_backs_out(scenes, rea
     else:
         # without the target any motion could close in: it backs out by short crawls
         assert true[-1] > true[k_push - 1] + 5e-4
+
+
+def _check_point_speed(q: np.ndarray, dq: np.ndarray) -> float:
+    """Oracle: the fastest check point's speed by central differences of the model's FK."""
+    h = 1e-6
+    fast = 0.0
+    for seg in np.unique(ZONES.check_segment):
+        local = ZONES.check_points[ZONES.check_segment == seg]
+        ends = []
+        for sign in (-1.0, 1.0):
+            frame = KR5.segment_frames(q + sign * h * dq)[seg]
+            ends.append(local @ frame[:3, :3].T + frame[:3, 3])
+        fast = max(fast, float(np.linalg.norm(ends[1] - ends[0], axis=1).max() / (2 * h)))
+    return fast
+
+
+def test_inside_the_band_closing_in_the_links_may_reach_the_gaps_share_of_the_speed_limit(
+        spheres) -> None:  # type: ignore[no-untyped-def]
+    # A slow motion toward a table 10 cm away (half the band): the scale it gets must let
+    # the same direction of motion reach, not exceed, half the Cartesian limit (a step
+    # of 2^(1/8) below). The rule before capped it at its own entry speed times the gap's
+    # factor, so a drag that entered the band slowly stayed that slow.
+    checker = _scene([TABLE], spheres)
+    q = HOME.copy()
+    for _ in range(3):   # the tool down toward the table, until the gap is 10 cm
+        gap = checker.clearance(q, 0.5).distance
+        q[2] += (gap - 0.10) / 0.85   # A3 (lever about 0.85 m) lowers the forearm
+    gap = checker.clearance(q, 0.5).distance
+    assert abs(gap - 0.10) < 0.01
+    scaler = CollisionScaler.for_guide(checker, KR5, velocity_scale=1.0,
+                                       acceleration_scale=1.0, jerk_scale=1.0,
+                                       cycle_ns=CFG.cycle_ns,
+                                       speed_points=(ZONES.check_points, ZONES.check_segment))
+    direction = np.array([0.0, 0.1, 0.3, 0.0, 1.0, 0.0])   # mostly the wrist, closing in
+    dq = 0.02 * direction / np.max(np.abs(direction) / scaler.vmax)   # 2 % of the limits
+    share = scaler(0, q, dq, np.zeros(6), q + 50 * dq)
+    assert 0.0 < share < 1.0
+    at_share = share * direction / np.max(np.abs(direction) / scaler.vmax)
+    allowed = checker.factor(scaler.min_clearance) * scaler.cartesian_limit
+    reached = _check_point_speed(q, at_share)
+    assert allowed * 2 ** (-1 / 8) - 1e-3 <= reached <= allowed + 1e-3
 
 
 def test_two_links_folding_onto_each_other_stop_at_the_margin(spheres) -> None:  # type: ignore[no-untyped-def]
