@@ -10,6 +10,8 @@ a redundant 7-axis arm, an arm with a prismatic joint and a two-joint arm.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -141,6 +143,7 @@ def test_drag_sequences_match_the_numpy_oracle(orientation: str, kr5: RobotModel
             b = oracle.drag(q, delta, hand_r, gain=gain, dt_s=dt)
             _same(a, b)
             assert compiled.target_p is not None and oracle.target_p is not None
+            assert compiled.target_r is not None and oracle.target_r is not None
             np.testing.assert_allclose(compiled.target_p, oracle.target_p, atol=TOL)
             np.testing.assert_allclose(compiled.target_r, oracle.target_r, atol=TOL)
             cut += bool(np.max(np.abs(free.q - b.q)) > 1e-6)
@@ -154,20 +157,24 @@ def test_one_compiled_signature_serves_every_call(kr5: RobotModel,
                                                  seven_axis: RobotModel) -> None:
     # The hook compiles (or loads) the kernel when it is built; a live frame must then never
     # compile again, which it would if any call passed other argument types.
+    from hgcli.guidance import ee_kernels
     from hgcli.guidance.ee_drag import EeDragHook
-    from hgcli.guidance.ee_kernels import drag_step, grasp_pose
+
+    kernels: Any = ee_kernels   # numba dispatchers: typed as the plain functions
+
+    def compiled_signatures() -> tuple[int, int]:
+        return len(kernels.drag_step.signatures), len(kernels.grasp_pose.signatures)
 
     zones = build_zones(kr5, 0.04)
     EeDragHook(kr5, EeDragConfig(), zones.link_names, np.eye(4))
-    assert len(drag_step.signatures) == len(grasp_pose.signatures) == 1
+    assert compiled_signatures() == (1, 1)
     q = np.radians([0.0, -90.0, 90.0, 0.0, 30.0, 0.0])
     for robot, q0 in ((kr5, q), (seven_axis, np.full(7, 0.3))):
         for orientation in ("hold", "follow"):
             for budget in (False, True):
-                drag, _ = _pair(robot, EeDragConfig(orientation=orientation),  # type: ignore[arg-type]
-                                budget)
+                drag, _ = _pair(robot, EeDragConfig(orientation=orientation), budget)
                 drag.engage(list(q0), hand_p=[0, 0, 0], hand_r=np.eye(3).T)
                 drag.step(q0, np.full(3, 0.002), np.eye(3)[::-1], gain=1)
                 drag.drag(q0, None, None, dt_s=1 / 60)
                 drag.solve(q0, drag.point_at(q0), None)
-    assert len(drag_step.signatures) == len(grasp_pose.signatures) == 1
+    assert compiled_signatures() == (1, 1)
