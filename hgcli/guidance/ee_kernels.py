@@ -256,7 +256,12 @@ def svd_rows3(j: F64) -> tuple[F64, F64, F64]:
         for k in range(n):
             acc += a[k, c] * a[k, c]
         norms[c] = math.sqrt(acc)
-    order = np.argsort(-norms)
+    # Descending order of three (np.argsort would add a second to the compile).
+    order = np.array([0, 1, 2])
+    for i in range(2):
+        for k in range(2 - i):
+            if norms[order[k]] < norms[order[k + 1]]:
+                order[k], order[k + 1] = order[k + 1], order[k]
     m = min(3, n)
     u = np.empty((3, m))
     s = np.empty(m)
