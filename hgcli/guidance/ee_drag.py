@@ -607,8 +607,9 @@ class EeDragHook:
         self.speed_points = speed_points
         self.speed_budget_m_s = speed_budget_m_s
         self._t_prev: int | None = None
+        self._kin = ChainKinematics(robot)
         # Load (or compile) the kernels now, not in the first frame of a live drag.
-        warm = EeDrag(robot, cfg, speed_points=speed_points, compiled=compiled,
+        warm = EeDrag(robot, cfg, speed_points=speed_points, compiled=compiled, kin=self._kin,
                       speed_budget_m_s=None if speed_points is None else 1.0)
         q0 = np.zeros(robot.dof)
         warm.engage(q0, np.zeros(3), np.eye(3))
@@ -620,7 +621,6 @@ class EeDragHook:
         self.world2base_r = np.asarray(world2base, np.float64)[:3, :3]
         self.drag: EeDrag | None = None
         self.last: EeStep | None = None
-        self._kin = ChainKinematics(robot)
         self._key = (-1, -1)
         self._state = "free"
 
