@@ -34,14 +34,16 @@ cut back to end at it (``stop``), with at most two clearances (the secant of the
 a step the joints' lever arms prove safe). Opening the gap is never slowed.
 
 :class:`CollisionScaler` is the command generator's ``speed_scaler`` hook, and it is what
-makes the margin a property of the commands: every controller cycle it keeps a certified
-lower bound of the gap at the commanded position (a fresh clearance, or the last one minus
-how far the joints' lever arms let any sphere have moved since), and a bound on how far
-any sphere can still travel if the robot takes one more cycle and then brakes within its
-acceleration and jerk limits. When the bound minus that reach would fall below the margin
-it sets the speed scale to 0 (the generator brakes at once), so the commanded positions
-never bring a checked gap below the margin. Inside the band and closing in it scales the
-velocity limits by the gap's factor, so the robot slows before it has to brake. Events:
+makes the margin a property of the commands: every controller cycle it keeps certified
+lower bounds of the gaps at the commanded position, to the cell and per group of link
+pairs (a fresh clearance, or the last one minus how far the joints' lever arms let any
+sphere have moved since: for a link pair, only the joints between its two links), and a
+bound on how far any sphere can still travel, by the same joints, if the robot takes one
+more cycle and then brakes within its acceleration and jerk limits. When a bound minus
+its reach would fall below the margin it sets the speed scale to 0 (the generator brakes
+at once), so the commanded positions never bring a checked gap below the margin. Inside
+the band and closing in it lets the links move at the gap's factor of the Cartesian
+speed limit, so the robot slows before it has to brake. Events:
 ``collision_slowdown`` / ``collision_stop``.
 """
 
@@ -134,13 +136,16 @@ class LinkSpheres:
 class Clearance:
     """The smallest gap (m) at one configuration, and between what: ``link`` and ``other``
     (another link's name, or ``environment``); ``environment`` and ``links`` (m) are the
-    smallest gap to the cell and between links (``inf`` where nothing is checked)."""
+    smallest gap to the cell and between links (``inf`` where nothing is checked), and
+    ``groups`` the smallest per group of link pairs that the same joints move against
+    each other (:attr:`CollisionChecker.group_masks`)."""
 
     distance: float
     link: str
     other: str
     environment: float = float("inf")
     links: float = float("inf")
+    groups: tuple[float, ...] = ()   # per group of link pairs (CollisionChecker.group_masks)
 
 
 @dataclass(frozen=True)
@@ -497,13 +502,28 @@ class CollisionChecker:
         return lever
 
     def _use_pairs(self, pairs: list[tuple[int, int]]) -> None:
+        """Check these link pairs; pairs between the same two chain segments' joints form
+        a group (``group_masks`` (G, n): the joints that move its two links against each
+        other, those from the nearer link's segment up to the farther's)."""
+        sp = self.spheres
+        seg_of = {int(li): int(sp.segment[sp.link == li][0]) for li in np.unique(sp.link)}
+        spans = sorted({tuple(sorted((seg_of[a], seg_of[b]))) for a, b in pairs})
+        masks = np.zeros((len(spans), self.robot.dof), bool)
+        for g, (lo, hi) in enumerate(spans):
+            masks[g, lo:hi] = True
         pa, pb = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+        group = [np.zeros(0, np.int64)]
         for la, lb in pairs:
             ca = np.flatnonzero(self._big_link == la)
             cb = np.flatnonzero(self._big_link == lb)
             pa.append(np.repeat(ca, len(cb)))
             pb.append(np.tile(cb, len(ca)))
+            span = tuple(sorted((seg_of[la], seg_of[lb])))
+            group.append(np.full(len(ca) * len(cb), spans.index(span), np.int64))
         self._pa, self._pb = np.concatenate(pa), np.concatenate(pb)
+        self._pair_group = np.concatenate(group)
+        self.group_masks = masks
+        self._group_best = np.zeros(len(spans))
 
     def _gaps(self, q: F64, upto: float | None = None) -> tuple[float, int, float, int, int]:
         """(environment gap, sphere, link gap, sphere, sphere) at ``q`` (n,); -1 for none.
@@ -514,7 +534,8 @@ class CollisionChecker:
             self._prismatic, self._seg, sp.centers, sp.radii, sp.segment,
             self._sub_c, self._sub_r, self._sub_seg, self._sub_start,
             self._big_c, self._big_r, self._big_seg, self._big_start,
-            self._env_big, self._pa, self._pb, f.field, f.unit, f.origin, f.spacing, f.pad,
+            self._env_big, self._pa, self._pb, self._pair_group, self._group_best,
+            f.field, f.unit, f.origin, f.spacing, f.pad,
             self.threshold if upto is None else upto, self._x, self._xs, self._xb,
             self._stamp)
 
@@ -536,15 +557,16 @@ class CollisionChecker:
         if hit is not None:
             return hit
         env, ke, links, ka, kb = self._gaps(qa, upto)
+        groups = tuple(float(g) for g in self._group_best)
         names, link = self.spheres.names, self.spheres.link
         if ka >= 0 and links < env:
             out = Clearance(float(links), names[link[ka]], names[link[kb]], float(env),
-                            float(links))
+                            float(links), groups)
         elif ke >= 0:
             out = Clearance(float(env), names[link[ke]], "environment", float(env),
-                            float(links))
+                            float(links), groups)
         else:
-            out = Clearance(float("inf"), "", "")
+            out = Clearance(float("inf"), "", "", groups=groups)
         # The last few results, shared with the forks: the command loop asks for the
         # target the frame worker has just checked (dict operations are atomic).
         if len(self._memo) >= MEMO:
@@ -558,7 +580,7 @@ class CollisionChecker:
         import copy
 
         twin = copy.copy(self)
-        for name in ("_x", "_xs", "_xb", "_stamp", "_seg"):
+        for name in ("_x", "_xs", "_xb", "_stamp", "_seg", "_group_best"):
             setattr(twin, name, np.zeros_like(getattr(self, name)))
         return twin
 
@@ -629,29 +651,30 @@ class CollisionScaler:
 
     Called every controller cycle with the commanded position ``q``, velocity ``dq`` and,
     where the driver has them, the acceleration ``ddq`` and the generator's target (all
-    (n,)). It keeps a **certified gap** at the commanded position, to the cell and between
-    links: the larger of a fresh clearance and the last certified gap minus how far the
-    lever arms let any sphere have moved since (between two links only the joints between
-    them move one against the other, so the same bound holds). It never exceeds the true
-    gap. Fresh clearances are taken every ``recheck_s`` inside the band and whenever the
-    certified gap alone would stop the robot; far from everything not until the certified
-    gap could have reached the band.
+    (n,)). It keeps **certified gaps** at the commanded position, to the cell and for
+    each group of link pairs: the larger of a fresh clearance and the last certified gap
+    minus how far the lever arms let any sphere have moved since (between two links only
+    the joints between them move one against the other, so a pair's gap is charged only
+    their motion). They never exceed the true gaps. Fresh clearances are taken every
+    ``recheck_s`` inside the band and whenever the certified gaps alone would stop the
+    robot; far from everything not until a certified gap could have reached the band.
 
     ``reach`` (:func:`~hgcli.guidance.collision_kernels.motion_bounds`) bounds how far any
     sphere can travel in one more cycle plus a brake from the state after it, within
-    ``max_acceleration`` and ``max_jerk`` (n,). **Stop rule**: when the certified gap
-    minus the reach is below the margin (closing in: below the margin plus ``hold_m``),
-    the factor is 0 and the generator brakes. So no commanded position brings a certified
-    gap below the margin: the cycle that chose not to brake proved the brake after it safe
-    (by induction from the start, if that is outside the margin). Without ``ddq`` the
-    acceleration is bounded from the last two velocities (plus the jerk limit over a
-    cycle; the limit itself after a gap in the calls).
+    ``max_acceleration`` and ``max_jerk`` (n,), by the same joints per gap. **Stop
+    rule**: when a certified gap minus its reach is below the margin (closing in: below
+    the margin plus ``hold_m``), the factor is 0 and the generator brakes. So no commanded
+    position brings a certified gap below the margin: the cycle that chose not to brake
+    proved the brake after it safe (by induction from the start, if that is outside the
+    margin). Without ``ddq`` the acceleration is bounded from the last two velocities
+    (plus the jerk limit over a cycle; the limit itself after a gap in the calls).
 
     Closing in or not: toward a target that is nearer to everything; without a target,
     any motion in the band counts as closing in (so backing out from a stop goes by short
     crawls from rest: drivers should pass the target). Inside the band and closing in, the
-    factor is the gap's (:meth:`CollisionChecker.factor`, in steps of 1/16, since a new
-    factor is a new plan) times the share of the joint speed limits the motion had. An
+    factor lets the fastest link point move at most the gap's factor
+    (:meth:`CollisionChecker.factor`) of the Cartesian limit (measured at
+    ``speed_points``; in steps of 2^(1/8), since a new factor is a new plan). An
     approach so stops at ``hold_m`` (5 mm) above the margin; moving away from there goes
     at a crawl (``CRAWL`` of the speed limits), whose brake that distance covers, until
     the gap has grown.
@@ -685,8 +708,12 @@ class CollisionScaler:
         self.where = ("", "")
         self.checks = 0
         self.brakes = 0
-        self._env = -np.inf       # certified gaps at the last commanded position
-        self._links = -np.inf
+        # Certified gaps at the last commanded position: to the cell (row 0, all joints
+        # move it) and per group of link pairs (only the joints between them do).
+        self._masks = np.vstack([np.ones((1, len(self.amax)), bool), checker.group_masks])
+        self._gaps = np.full(len(self._masks), -np.inf)
+        self._moved = np.zeros(len(self._masks))
+        self._reach = np.zeros(len(self._masks))
         self._where_env = ("", "environment")
         self._where_links = ("", "")
         self._q_prev: F64 | None = None
@@ -703,8 +730,17 @@ class CollisionScaler:
         # load the compiled bound now, not in the first controller cycle
         checker._k.scaler_bounds(self._zero, self._zero, self._zero, False, 0.0,
                                  np.zeros(n), np.zeros(n), checker.lever, self.vmax,
-                                 self.amax, self.jmax, self.dt)
+                                 self.amax, self.jmax, self.dt, self._masks,
+                                 np.zeros(len(self._masks)), np.zeros(len(self._masks)))
         self.link_speed(self._zero, self._zero + 1e-3)
+
+    @property
+    def _env(self) -> float:
+        return float(self._gaps[0])
+
+    @property
+    def _links(self) -> float:
+        return float(self._gaps[1:].min()) if len(self._gaps) > 1 else float("inf")
 
     @classmethod
     def for_guide(cls, checker: CollisionChecker, robot: RobotModel, *,
@@ -738,13 +774,13 @@ class CollisionScaler:
         self._fresh = cl.distance
         self._fresh_ns = t_ns
         if cl.environment >= self._env:
-            self._env = cl.environment
+            self._gaps[0] = cl.environment
             if cl.other == "environment":
                 self._where_env = (cl.link, cl.other)
-        if cl.links >= self._links:
-            self._links = cl.links
-            if cl.other != "environment":
-                self._where_links = (cl.link, cl.other)
+        if cl.links >= self._links and cl.other != "environment":
+            self._where_links = (cl.link, cl.other)
+        if len(cl.groups):
+            np.maximum(self._gaps[1:], cl.groups, out=self._gaps[1:])
 
     def _target_opens(self, q: F64, target: F64 | None) -> bool:
         """Whether the target is farther from everything than ``q`` (one clearance per
@@ -770,20 +806,20 @@ class CollisionScaler:
             # The generator starts at rest: from rest (velocity 0 = the zeros it had) the
             # acceleration bound is the jerk over one cycle; moving, the limit.
             span = 0.0 if np.any(va) else self.dt
-        moved, reach, ratio, at_rest = ch._k.scaler_bounds(
+        ratio, at_rest = ch._k.scaler_bounds(
             qa, va, self._zero if ddq is None else np.ascontiguousarray(ddq, np.float64),
             ddq is not None, span if 0.0 < span <= 1.5 * self.dt else 0.0, self._q_prev,
-            self._v_prev, ch.lever, self.vmax, self.amax, self.jmax, self.dt)
+            self._v_prev, ch.lever, self.vmax, self.amax, self.jmax, self.dt, self._masks,
+            self._moved, self._reach)
         self._t_prev = t_ns
-        self._env -= moved
-        self._links -= moved
-        gap = min(self._env, self._links)
-        spare = gap - reach
+        self._gaps -= self._moved
+        gap = float(self._gaps.min())
+        spare = float((self._gaps - self._reach).min())
         hold = m + self.hold
         if spare < ch.threshold and (spare < hold or t_ns - self._fresh_ns >= self.recheck_ns):
             self._refresh(t_ns, qa)
-            gap = min(self._env, self._links)
-            spare = gap - reach
+            gap = float(self._gaps.min())
+            spare = float((self._gaps - self._reach).min())
         if gap < self.min_clearance:
             self.min_clearance = gap
             self.where = self._where_env if self._env <= self._links else self._where_links

@@ -177,7 +177,7 @@ def clearance_kernel(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool
                      centers: F64, radii: F64, sph_seg: I64,
                      sub_c: F64, sub_r: F64, sub_seg: I64, sub_start: I64,
                      big_c: F64, big_r: F64, big_seg: I64, big_start: I64,
-                     env_big: I64, pa: I64, pb: I64,
+                     env_big: I64, pa: I64, pb: I64, pair_group: I64, group_best: F64,
                      field: NDArray[np.uint8], unit: float, origin: F64, spacing: float,
                      pad: float, threshold: float, x: F64, xs: F64, xb: F64, stamp: I64
                      ) -> tuple[float, int, float, int, int]:
@@ -187,11 +187,14 @@ def clearance_kernel(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool
     Spheres (S) are stored sorted by sub-cluster, sub-clusters (U) by cluster (C):
     ``sub_start`` (U + 1) and ``big_start`` (C + 1) are the ranges; all centres are in their
     segment's frame. ``env_big`` lists the clusters checked against the environment,
-    ``pa``/``pb`` the cluster pairs checked against each other. A level is opened only
-    where its bounding sphere's gap is below both ``threshold`` and the best gap so far
-    (clusters nearest first), so a gap at or above ``threshold`` is a bound only.
-    ``x`` (S, 3), ``xs`` (U, 3), ``xb`` (C, 3), ``stamp`` (U,) are scratch.
-    Returns (environment gap, its sphere, self gap, its two spheres); -1 where none.
+    ``pa``/``pb`` the cluster pairs checked against each other, ``pair_group`` each
+    pair's group (the link pairs that the same joints move against each other), whose
+    smallest gap goes into ``group_best`` (G,). A level is opened only where its bounding
+    sphere's gap is below both ``threshold`` and the best gap so far (of the environment,
+    or of the pair's group; clusters nearest first), so a gap at or above ``threshold``
+    is a bound only. ``x`` (S, 3), ``xs`` (U, 3), ``xb`` (C, 3), ``stamp`` (U,) are
+    scratch. Returns (environment gap, its sphere, self gap (the smallest group's), its
+    two spheres); -1 where none.
     """
     segments(q, origins, axes, prismatic, seg)
     stamp[:] = 0
@@ -227,52 +230,67 @@ def clearance_kernel(q: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool
                              env_best + radii[i]) - radii[i]
                 if g < env_best:
                     env_best, env_where = g, i
-    # -- link against link
+    # -- link against link, one best gap per group
+    group_best[:] = np.inf
+    self_best, sa, sb = np.inf, -1, -1
     count = pa.shape[0]
     pair_coarse = np.empty(count)
     for p in range(count):
-        pair_coarse[p] = _dist(xb, pa[p], xb, pb[p]) - big_r[pa[p]] - big_r[pb[p]]
-    self_best, sa, sb = np.inf, -1, -1
+        cp = _dist(xb, pa[p], xb, pb[p]) - big_r[pa[p]] - big_r[pb[p]]
+        pair_coarse[p] = cp
+        grp = pair_group[p]
+        if cp >= threshold and cp < group_best[grp]:
+            # beyond the band a bound is enough
+            group_best[grp] = cp
+            if cp < self_best:
+                self_best, sa, sb = (cp, sub_start[big_start[pa[p]]],
+                                     sub_start[big_start[pb[p]]])
     for p in _nearest_first(pair_coarse, threshold):
+        grp = pair_group[p]
         a, b = pa[p], pb[p]
-        if pair_coarse[p] >= threshold or pair_coarse[p] >= self_best:
-            if pair_coarse[p] < self_best:
-                self_best, sa, sb = (pair_coarse[p], sub_start[big_start[a]],
-                                       sub_start[big_start[b]])
-            break
+        if pair_coarse[p] >= threshold or pair_coarse[p] >= group_best[grp]:
+            continue
         for u in range(big_start[a], big_start[a + 1]):
             _place_sub(seg, sub_c, sub_seg, u, xs, stamp)
-            g = _dist(xs, u, xb, b) - sub_r[u] - big_r[b]
-            if g >= threshold:
-                # beyond the band a bound is enough
-                if g < self_best:
-                    self_best, sa, sb = g, sub_start[u], sub_start[big_start[b]]
+            gap = _dist(xs, u, xb, b) - sub_r[u] - big_r[b]
+            if gap >= threshold:
+                if gap < group_best[grp]:
+                    group_best[grp] = gap
+                    if gap < self_best:
+                        self_best, sa, sb = gap, sub_start[u], sub_start[big_start[b]]
                 continue
-            if g >= self_best:
+            if gap >= group_best[grp]:
                 continue
             for w in range(big_start[b], big_start[b + 1]):
                 _place_sub(seg, sub_c, sub_seg, w, xs, stamp)
-                g = _dist(xs, u, xs, w) - sub_r[u] - sub_r[w]
-                if g >= threshold:
-                    if g < self_best:
-                        self_best, sa, sb = g, sub_start[u], sub_start[w]
+                gap = _dist(xs, u, xs, w) - sub_r[u] - sub_r[w]
+                if gap >= threshold:
+                    if gap < group_best[grp]:
+                        group_best[grp] = gap
+                        if gap < self_best:
+                            self_best, sa, sb = gap, sub_start[u], sub_start[w]
                     continue
-                if g >= self_best:
+                if gap >= group_best[grp]:
                     continue
                 _place_spheres(seg, centers, sph_seg, sub_start, u, x, stamp)
                 _place_spheres(seg, centers, sph_seg, sub_start, w, x, stamp)
                 for i in range(sub_start[u], sub_start[u + 1]):
                     for k in range(sub_start[w], sub_start[w + 1]):
-                        g = _dist(x, i, x, k) - radii[i] - radii[k]
-                        if g < self_best:
-                            self_best, sa, sb = g, i, k
+                        gap = _dist(x, i, x, k) - radii[i] - radii[k]
+                        if gap < group_best[grp]:
+                            group_best[grp] = gap
+                            if gap < self_best:
+                                self_best, sa, sb = gap, i, k
     return env_best, env_where, self_best, sa, sb
 
 
 @jit
 def motion_bounds(q: F64, q_prev: F64, v: F64, a: F64, lever: F64, amax: F64, jmax: F64,
-                  dt: float) -> tuple[float, float]:
-    """Bounds (m) on how far any link sphere moves, for the collision speed scaler.
+                  dt: float, masks: NDArray[np.bool_], moved: F64, reach: F64) -> None:
+    """Bounds (m) on how far link spheres move, for the collision speed scaler: for each
+    row of ``masks`` (G, n), the motion of the joints it marks (a link pair's gap changes
+    only by the joints between the two; the environment's, by all), into ``moved`` and
+    ``reach`` (G,).
 
     ``moved``: since ``q_prev`` (n,): sum over joints of lever (n,) times |q - q_prev|
     (moving one joint at a time, a point travels at most its distance to the axis times
@@ -284,21 +302,17 @@ def motion_bounds(q: F64, q_prev: F64, v: F64, a: F64, lever: F64, amax: F64, jm
     generator's other brake, the collinear stop (:mod:`hgcli.guidance.stop`), ramps every
     acceleration to zero in the slowest joint's ramp time ``T``, each joint then at most
     ``|v| + |a| T / 2``, and stops in at most ``max |v'|/a_max + max a_max/j_max`` more: the
-    reach is the larger of the two. ``a`` (n,) is the acceleration's magnitude bound (per
-    joint)."""
+    reach is the larger of the two. The times are the whole robot's, each joint's travel
+    its own, so a row sums its joints' travels. ``a`` (n,) is the acceleration's
+    magnitude bound (per joint)."""
     n = q.shape[0]
-    moved = 0.0
-    for j in range(n):
-        moved += lever[j] * abs(q[j] - q_prev[j])
     # state after one more cycle: speed and acceleration can have grown
     stop_t = 0.0
-    step = 0.0
     ramp = 0.0
     settle = 0.0
     for j in range(n):
         vj = abs(v[j]) + a[j] * dt
         aj = a[j] + jmax[j] * dt
-        step += lever[j] * vj * dt
         peak = vj + aj * aj / (2.0 * jmax[j])
         if peak <= amax[j] * amax[j] / jmax[j]:
             t = 2.0 * math.sqrt(peak / jmax[j])
@@ -307,29 +321,39 @@ def motion_bounds(q: F64, q_prev: F64, v: F64, a: F64, lever: F64, amax: F64, jm
         stop_t = max(stop_t, t + aj / jmax[j])
         ramp = max(ramp, aj / jmax[j])
         settle = max(settle, amax[j] / jmax[j])
-    reach = step
-    lever_speed = 0.0      # collinear: sum of lever x |v'| and the slowest |v'| / a_max
     slowest = 0.0
     for j in range(n):
-        vj = abs(v[j]) + a[j] * dt
-        aj = a[j] + jmax[j] * dt
-        reach += lever[j] * (vj + aj * aj / (2.0 * jmax[j])) * stop_t
-        v1 = vj + 0.5 * aj * ramp
-        lever_speed += lever[j] * v1
+        v1 = abs(v[j]) + a[j] * dt + 0.5 * (a[j] + jmax[j] * dt) * ramp
         slowest = max(slowest, v1 / amax[j])
-    collinear = step + lever_speed * (ramp + slowest + settle)
-    return moved, max(reach, collinear)
+    collinear_t = ramp + slowest + settle
+    for g in range(masks.shape[0]):
+        mv = 0.0
+        step = 0.0
+        synced = 0.0
+        lever_speed = 0.0   # collinear: sum of lever x |v'|
+        for j in range(n):
+            if not masks[g, j]:
+                continue
+            vj = abs(v[j]) + a[j] * dt
+            aj = a[j] + jmax[j] * dt
+            mv += lever[j] * abs(q[j] - q_prev[j])
+            step += lever[j] * vj * dt
+            synced += lever[j] * (vj + aj * aj / (2.0 * jmax[j])) * stop_t
+            lever_speed += lever[j] * (vj + 0.5 * aj * ramp)
+        moved[g] = mv
+        reach[g] = step + max(synced, lever_speed * collinear_t)
 
 
 @jit
 def scaler_bounds(q: F64, v: F64, a: F64, have_a: bool, span: float, q_prev: F64,
-                  v_prev: F64, lever: F64, vmax: F64, amax: F64, jmax: F64, dt: float
-                  ) -> tuple[float, float, float, bool]:
+                  v_prev: F64, lever: F64, vmax: F64, amax: F64, jmax: F64, dt: float,
+                  masks: NDArray[np.bool_], moved: F64, reach: F64) -> tuple[float, bool]:
     """One controller cycle of the collision speed scaler: its acceleration bound, then
-    :func:`motion_bounds` from ``q_prev`` (n,), and the fastest joint's share of its speed
-    limit. Without ``a`` (``have_a`` false) the acceleration is bounded from the last
-    velocity ``v_prev`` ``span`` s ago (0: unknown, the limit itself). ``q_prev`` and
-    ``v_prev`` become ``q`` and ``v``. Returns (moved, reach, speed share, at rest)."""
+    :func:`motion_bounds` from ``q_prev`` (n,) for each row of ``masks`` (G, n) into
+    ``moved`` and ``reach`` (G,), and the fastest joint's share of its speed limit.
+    Without ``a`` (``have_a`` false) the acceleration is bounded from the last velocity
+    ``v_prev`` ``span`` s ago (0: unknown, the limit itself). ``q_prev`` and ``v_prev``
+    become ``q`` and ``v``. Returns (speed share, at rest)."""
     n = q.shape[0]
     acc = np.empty(n)
     ratio = 0.0
@@ -344,7 +368,7 @@ def scaler_bounds(q: F64, v: F64, a: F64, have_a: bool, span: float, q_prev: F64
             acc[j] = amax[j]
         ratio = max(ratio, abs(v[j]) / vmax[j])
         rest = rest and v[j] == 0.0
-    moved, reach = motion_bounds(q, q_prev, v, acc, lever, amax, jmax, dt)
+    motion_bounds(q, q_prev, v, acc, lever, amax, jmax, dt, masks, moved, reach)
     q_prev[:] = q
     v_prev[:] = v
-    return moved, reach, ratio, rest
+    return ratio, rest

@@ -283,6 +283,26 @@ def test_inside_the_band_closing_in_the_links_may_reach_the_gaps_share_of_the_sp
     assert allowed * 2 ** (-1 / 8) - 1e-3 <= reached <= allowed + 1e-3
 
 
+def test_a_link_pairs_gap_is_only_moved_by_the_joints_between_them(spheres) -> None:  # type: ignore[no-untyped-def]
+    # The arm upright, the wrist 16 cm from the upper arm (link_3 / link_5, inside the
+    # braking reach of a swinging arm), nothing else near: swinging A1 to A3 moves the
+    # two rigidly, so the robot must not brake for them. Before, every link pair's gap
+    # was charged the whole arm's braking reach, and this motion braked.
+    checker = CollisionChecker(KR5, CollisionConfig(), None, spheres=spheres)
+    q0 = np.radians([0.0, -90.0, 90.0, 0.0, 0.0, 0.0])
+    start = checker.clearance(q0, 0.5)
+    assert {start.link, start.other} == {"link_3", "link_5"}
+    assert 0.12 < start.distance < checker.threshold + 0.05
+    target = q0 + np.array([0.25, 0.1, -0.15, 0.0, 0.0, 0.0])
+    q, scaler = _drive(checker, q0, np.repeat(target[None], 60, axis=0), realtime=True,
+                       settle=300)
+    assert scaler.brakes == 0
+    assert np.allclose(q[-1], target, atol=1e-3)            # it got there
+    # the oracle: the pair's gap did not change (to the spheres' exactness)
+    end = checker.clearance(q[-1], 0.5)
+    assert abs(end.links - start.links) < 1e-6
+
+
 def test_two_links_folding_onto_each_other_stop_at_the_margin(spheres) -> None:  # type: ignore[no-untyped-def]
     # Folding A3 toward its upper limit swings the forearm (link_4) onto the upper arm
     # (link_2). A wide margin makes the stop happen within the joint range.
