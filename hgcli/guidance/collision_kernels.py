@@ -296,52 +296,37 @@ def motion_bounds(q: F64, q_prev: F64, v: F64, a: F64, lever: F64, amax: F64, jm
     (moving one joint at a time, a point travels at most its distance to the axis times
     the angle). ``reach``: if the robot takes one more cycle of ``dt`` s unbraked and then
     brakes within ``amax``/``jmax`` (n,), everything it can still travel: the cycle itself
-    (at most |v| + |a| dt per joint) plus the stop from the state after it, each joint's
-    speed at most |v| + a²/(2 j) (the acceleration it has is removed first) for as long as
-    the slowest joint needs (time-synchronised brakes stop all joints together). The
-    generator's other brake, the collinear stop (:mod:`hgcli.guidance.stop`), ramps every
-    acceleration to zero in the slowest joint's ramp time ``T``, each joint then at most
-    ``|v| + |a| T / 2``, and stops in at most ``max |v'|/a_max + max a_max/j_max`` more: the
-    reach is the larger of the two. The times are the whole robot's, each joint's travel
-    its own, so a row sums its joints' travels. ``a`` (n,) is the acceleration's
+    (each joint at most |v| + |a| dt + j dt²/2 fast) plus the brake from the state after
+    it, each joint at most :func:`hgcli.guidance.stop.travel_bound` of that state (the
+    collinear stop's travel; the command generator takes another brake only if no joint
+    of it travels farther), bounded here from the speed and acceleration the joint can
+    have after the cycle (the bound grows with both). ``a`` (n,) is the acceleration's
     magnitude bound (per joint)."""
     n = q.shape[0]
-    # state after one more cycle: speed and acceleration can have grown
-    stop_t = 0.0
+    # the state after one more cycle: speed and acceleration can have grown
     ramp = 0.0
     settle = 0.0
     for j in range(n):
-        vj = abs(v[j]) + a[j] * dt
-        aj = a[j] + jmax[j] * dt
-        peak = vj + aj * aj / (2.0 * jmax[j])
-        if peak <= amax[j] * amax[j] / jmax[j]:
-            t = 2.0 * math.sqrt(peak / jmax[j])
-        else:
-            t = peak / amax[j] + amax[j] / jmax[j]
-        stop_t = max(stop_t, t + aj / jmax[j])
-        ramp = max(ramp, aj / jmax[j])
+        ramp = max(ramp, (a[j] + jmax[j] * dt) / jmax[j])
         settle = max(settle, amax[j] / jmax[j])
     slowest = 0.0
     for j in range(n):
-        v1 = abs(v[j]) + a[j] * dt + 0.5 * (a[j] + jmax[j] * dt) * ramp
+        vj = abs(v[j]) + a[j] * dt + 0.5 * jmax[j] * dt * dt
+        v1 = vj + 0.5 * (a[j] + jmax[j] * dt) * ramp
         slowest = max(slowest, v1 / amax[j])
-    collinear_t = ramp + slowest + settle
+    brake_t = ramp + 0.5 * (slowest + settle)
     for g in range(masks.shape[0]):
         mv = 0.0
-        step = 0.0
-        synced = 0.0
-        lever_speed = 0.0   # collinear: sum of lever x |v'|
+        travel = 0.0
         for j in range(n):
             if not masks[g, j]:
                 continue
-            vj = abs(v[j]) + a[j] * dt
-            aj = a[j] + jmax[j] * dt
+            vj = abs(v[j]) + a[j] * dt + 0.5 * jmax[j] * dt * dt
+            v1 = vj + 0.5 * (a[j] + jmax[j] * dt) * ramp
             mv += lever[j] * abs(q[j] - q_prev[j])
-            step += lever[j] * vj * dt
-            synced += lever[j] * (vj + aj * aj / (2.0 * jmax[j])) * stop_t
-            lever_speed += lever[j] * (vj + 0.5 * aj * ramp)
+            travel += lever[j] * (vj * dt + v1 * brake_t)
         moved[g] = mv
-        reach[g] = step + max(synced, lever_speed * collinear_t)
+        reach[g] = travel
 
 
 @jit

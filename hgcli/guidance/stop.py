@@ -132,3 +132,21 @@ class CollinearStop:
         stack = np.stack(candidates)
         return [Extremum(float(lo), float(hi))
                 for lo, hi in zip(stack.min(axis=0), stack.max(axis=0), strict=True)]
+
+
+def travel_bound(v: ArrayLike, a: ArrayLike, amax: F64, jmax: F64) -> F64:
+    """How far (rad or m, (n,)) each joint travels at most in :class:`CollinearStop` from
+    velocity ``v`` and acceleration ``a`` (n,): the ramp at most ``|v'| T`` (its velocity
+    runs straight from ``v`` to ``v' = v + a T / 2``, ``|v'| <= |v| + |a| T / 2``), the
+    stop exactly ``|v'| D / 2``, since ``lambda`` falls from 1 to 0 point-symmetrically
+    about its middle, in ``D <= max |v'| / a_max + max a_max / j_max``. The command
+    generator takes another brake only if no joint of it travels farther (the collision
+    scaler's braking reach counts on it).
+    """
+    va, aa = np.abs(np.asarray(v, np.float64)), np.abs(np.asarray(a, np.float64))
+    ramp = float(np.max(aa / jmax))
+    v1 = va + 0.5 * aa * ramp
+    stop = float(np.max(v1 / amax)) + float(np.max(amax / jmax))
+    out: F64 = v1 * (ramp + 0.5 * stop)
+    return out
+

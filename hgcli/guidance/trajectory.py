@@ -46,7 +46,7 @@ from numpy.typing import ArrayLike
 
 from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.speed import plan_limits, window_speed
-from hgcli.guidance.stop import CollinearStop
+from hgcli.guidance.stop import CollinearStop, travel_bound
 from hgcli.guidance.zones import ZoneSet
 from hgcli.robot.model import F64, RobotModel
 
@@ -432,10 +432,10 @@ class CommandGenerator:
 
     def _ruckig_stop(self, sync: Any) -> bool:
         """Plan ruckig's stop (velocity control to rest) with synchronisation ``sync``; take
-        it if it is safe and no joint of it runs faster than ``|v| + a^2 / (2 j)`` (the
-        least a stop from the current state can rise to): time synchronisation may stretch
-        a joint's profile, and the collision scaler's reach bound
-        (:func:`hgcli.guidance.collision_kernels.motion_bounds`) assumes it does not."""
+        it if it is safe and no joint of it travels farther than in the collinear stop
+        from the same state (:func:`hgcli.guidance.stop.travel_bound`): time
+        synchronisation may stretch a joint's profile, and the collision scaler's reach
+        bound (:func:`hgcli.guidance.collision_kernels.motion_bounds`) counts on it."""
         rk = self._rk
         inp = self._inp
         inp.control_interface = rk.ControlInterface.Velocity
@@ -449,23 +449,28 @@ class CommandGenerator:
             result = self._otg.calculate(inp, self._spare)
         except (RuntimeError, ValueError, rk.RuckigError):  # unknown result codes too
             return False
-        peak = np.abs(self.v) + self.a * self.a / (2.0 * self.jmax)
+        travel = travel_bound(self.v, self.a, self.amax, self.jmax)
         if result == rk.Result.Working and self._safe_stop(self._spare,
-                                                          peak * (1.0 + 1e-9) + 1e-12):
+                                                          travel * (1.0 + 1e-9) + 1e-12):
             self._accept(stop=True)
             return True
         return False
 
-    def _safe_stop(self, stop: Any, joint_peaks: F64 | None = None) -> bool:
+    def _safe_stop(self, stop: Any, joint_travel: F64 | None = None) -> bool:
         """A stop is followed without replans, so it is verified at every cycle to rest
-        (the window first: its samples become the cached commands); with ``joint_peaks``
-        (n,) no joint may run faster than those."""
+        (the window first: its samples become the cached commands); with ``joint_travel``
+        (n,) no joint may travel farther than that (its path summed over the cycles, plus
+        what reversals inside a cycle can add: a dt² / 8 each, four allowed)."""
         if not (self._inside(stop) and self._window_speed(stop, stops=False) <= self.cart_limit):
             return False
         samples = self._cycle_samples(stop)
         if self._samples_speed(samples, stops=False) > self.cart_limit:
             return False
-        return joint_peaks is None or bool(np.all(np.abs(samples[:, 1]) <= joint_peaks))
+        if joint_travel is None:
+            return True
+        way = np.vstack([self.p[None], samples[:, 0], [stop.at_time(stop.duration)[0]]])
+        path = np.sum(np.abs(np.diff(way, axis=0)), axis=0)
+        return bool(np.all(path + self.amax * (self.dt * self.dt / 2.0) <= joint_travel))
 
     def _cycle_samples(self, traj: Any, start: float = 0.0) -> F64:
         """(position, velocity, acceleration) (M, 3, n) of a plan at every cycle after

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.solver import GuidanceSolver
 from hgcli.guidance.speed import max_point_speeds, window_speed
-from hgcli.guidance.stop import CollinearStop
+from hgcli.guidance.stop import CollinearStop, travel_bound
 from hgcli.guidance.trajectory import CommandGenerator
 from hgcli.robot import load_robot
 
@@ -103,6 +103,29 @@ def _moving_generator() -> tuple[CommandGenerator, int]:
         gen.step()
     assert np.abs(gen.v).max() > 0.05
     return gen, steps
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_no_joint_travels_farther_in_the_stop_than_its_travel_bound(seed: int) -> None:
+    # The collision scaler's braking reach rests on this bound; the oracle is the stop's
+    # own path, sampled finely (sum of |dp|: a joint that turns back travels both ways).
+    p, v, a = _state(seed)
+    stop = CollinearStop(p, v, a, VMAX, AMAX, JMAX)
+    _, pos, _, _ = _sampled(stop, 2e-4)
+    path = np.sum(np.abs(np.diff(pos, axis=0)), axis=0)
+    bound = travel_bound(v, a, AMAX, JMAX)
+    assert np.all(path <= bound * (1 + 1e-9) + 1e-12)
+    # and it is not loose for the joint that sets the pace: from constant velocity
+    # (no ramp), long enough to reach full deceleration (|v| / a >= a / j; the KR 5's
+    # a / j is 0.1 s on every joint), its path is |v| D / 2, D = |v| / a + a / j
+    stop = CollinearStop(p, v, np.zeros_like(a), VMAX, AMAX, JMAX)
+    _, pos, _, _ = _sampled(stop, 2e-4)
+    path = np.sum(np.abs(np.diff(pos, axis=0)), axis=0)
+    bound = travel_bound(v, np.zeros_like(a), AMAX, JMAX)
+    pace = int(np.argmax(np.abs(v) / AMAX))
+    if np.abs(v[pace]) / AMAX[pace] >= AMAX[pace] / JMAX[pace]:
+        assert path[pace] == pytest.approx(bound[pace], rel=1e-3)
 
 
 def test_speed_scale_zero_stops_as_fast_as_a_watchdog_brake() -> None:
