@@ -195,9 +195,11 @@ class CommandGenerator:
             self.target = self._final_position().copy()
             self._target_list = self.target.tolist()
             return self._duration
-        # The brake would leave the limits: the current plan stops inside them.
+        # The brake would leave the limits: the current plan stops inside them, and the
+        # next cycle tries to brake again.
         self.target = self._final_position().copy()
         self._target_list = self.target.tolist()
+        self._dirty = True
         return self._duration - self._plan_t
 
     # ---- the cycle -----------------------------------------------------------------------
@@ -233,8 +235,12 @@ class CommandGenerator:
                 self.v = np.zeros(self.dof)
                 self.a = np.zeros(self.dof)
                 return count
-            m = count - i if self.braking else max(1, min(count - i,
-                                                          self._replan_every - self._since))
+            if self._dirty:      # a brake that did not verify: try again next cycle
+                m = 1
+            elif self.braking:
+                m = count - i
+            else:
+                m = max(1, min(count - i, self._replan_every - self._since))
             # Cycles within the plan's verified samples are copied in bulk: the same
             # values, times and plan end as the per-cycle loop below would give.
             c = self._cycle
@@ -362,11 +368,13 @@ class CommandGenerator:
     def _replan(self) -> None:
         self._dirty = False
         self._since = 0
-        if self.speed_scale < MIN_SPEED_SCALE:
+        if self.speed_scale < MIN_SPEED_SCALE or self.braking:
             # brake once: a stop replanned from its own states would keep restarting its
-            # ramp (and never reach its full deceleration)
-            if self.moving and not self.braking and not self._stopping:
-                self._plan_brake()
+            # ramp (and never reach its full deceleration). While no brake verifies (each
+            # would leave a limit from this state) the plan goes on, and the next cycle
+            # tries again.
+            if self.moving and not self._stopping and not self._plan_brake():
+                self._dirty = True
             return
         p, v, a = self.p.tolist(), self.v.tolist(), self.a.tolist()
         target = self._target_list
@@ -460,7 +468,8 @@ class CommandGenerator:
         """A stop is followed without replans, so it is verified at every cycle to rest
         (the window first: its samples become the cached commands); with ``joint_travel``
         (n,) no joint may travel farther than that (its path summed over the cycles, plus
-        what reversals inside a cycle can add: a dt² / 8 each, four allowed)."""
+        what turning back inside a cycle can add: a dt² / 4 for each cycle whose end
+        velocities change sign or reach zero)."""
         if not (self._inside(stop) and self._window_speed(stop, stops=False) <= self.cart_limit):
             return False
         samples = self._cycle_samples(stop)
@@ -468,9 +477,17 @@ class CommandGenerator:
             return False
         if joint_travel is None:
             return True
-        way = np.vstack([self.p[None], samples[:, 0], [stop.at_time(stop.duration)[0]]])
+        end = stop.at_time(stop.duration)
+        way = np.vstack([self.p[None], samples[:, 0], [end[0]]])
         path = np.sum(np.abs(np.diff(way, axis=0)), axis=0)
-        return bool(np.all(path + self.amax * (self.dt * self.dt / 2.0) <= joint_travel))
+        # Between two samples a joint travels |dp| unless it turns back there (its sampled
+        # velocity changes sign or reaches zero); a turn adds at most a dt^2 / 4.
+        vel = np.vstack([self.v[None], samples[:, 1], [end[1]]])
+        prod = vel[:-1] * vel[1:]
+        turns = np.sum((prod < 0.0) | ((prod == 0.0) & ((vel[:-1] != 0.0) | (vel[1:] != 0.0))),
+                       axis=0)
+        return bool(np.all(path + turns * self.amax * (self.dt * self.dt / 4.0)
+                           <= joint_travel))
 
     def _cycle_samples(self, traj: Any, start: float = 0.0) -> F64:
         """(position, velocity, acceleration) (M, 3, n) of a plan at every cycle after
