@@ -276,19 +276,25 @@ def sample_mesh(vertices: F64, faces: NDArray[np.int64], spacing: float) -> F64:
 
 
 def floating_fragments(vertices: F64, faces: NDArray[np.int64], max_area_m2: float, *,
-                       weld_m: float = 0.001) -> NDArray[np.bool_]:
+                       weld_m: float = 0.001, clear_m: float = 0.03,
+                       ignore: NDArray[np.bool_] | None = None) -> NDArray[np.bool_]:
     """Which faces (F,) lie on a floating fragment: a connected piece of the mesh (faces
     sharing a vertex; vertices that round to the same point of a ``weld_m`` grid count as
     one, since a headset delivers its mesh in chunks with their own vertices) whose whole
-    surface is below ``max_area_m2``.
+    surface is below ``max_area_m2`` and which keeps more than ``clear_m`` from every
+    larger piece.
 
     A depth sensor's spurious returns become such specks, floating free in front of real
     surfaces. Real things are meshed into what they stand on or hang from, so they join a
-    large piece; what is too small and too thin to join anything, the scan does not
-    resolve anyway.
+    large piece; a small piece that only touches one (a chunk's sliver at a seam the
+    weld missed, a fixture meshed apart from its table) is kept. What is small and
+    floats clear of everything, the scan does not resolve as an object anyway.
+    ``ignore`` (V,): vertices whose triangles do not count as larger pieces here (the
+    robot and what it carries: a speck beside the arm's cables is not part of the cell).
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
 
     f = np.asarray(faces, np.int64)
     if len(f) == 0 or max_area_m2 <= 0:
@@ -308,8 +314,40 @@ def floating_fragments(vertices: F64, faces: NDArray[np.int64], max_area_m2: flo
     tri = verts[f]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     piece = label[fw[:, 0]]
-    out: NDArray[np.bool_] = np.bincount(piece, weights=area, minlength=count)[piece] \
+    small: NDArray[np.bool_] = np.bincount(piece, weights=area, minlength=count)[piece] \
         < max_area_m2
+    if not np.any(small):
+        return small
+    # The gap from each small piece to the rest, as a lower bound: the rest sampled so
+    # that its surface is within spacing / √3 of a sample; each small triangle by its
+    # corners, edge midpoints and centroid, every point of it within half its longest
+    # edge of one of those.
+    cover = clear_m / np.sqrt(3.0)
+    tri_s = tri[small]
+    probes = np.concatenate([tri_s, 0.5 * (tri_s + np.roll(tri_s, 1, axis=1)),
+                             tri_s.mean(axis=1, keepdims=True)], axis=1)   # (S, 7, 3)
+    # only the larger pieces' triangles that can come that close (a vertex within
+    # clear_m plus their longest edge of a probe) are sampled
+    large = ~small
+    if ignore is not None:
+        large &= ~np.any(np.asarray(ignore, bool)[f], axis=1)
+    if not np.any(large):
+        return small
+    rest = f[large]
+    longest = float(np.max(np.linalg.norm(tri[large] - np.roll(tri[large], 1, axis=1),
+                                          axis=2)))
+    reach = cKDTree(probes.reshape(-1, 3)).query(
+        verts, k=1, distance_upper_bound=clear_m + longest)[0]
+    rest = rest[np.any(np.isfinite(reach)[rest], axis=1)]
+    if len(rest) == 0:
+        return small
+    tree = cKDTree(sample_mesh(verts, rest, clear_m))
+    near = tree.query(probes.reshape(-1, 3), k=1)[0].reshape(len(tri_s), 7).min(axis=1)
+    half = 0.5 * np.max(np.linalg.norm(tri_s - np.roll(tri_s, 1, axis=1), axis=2), axis=1)
+    gap = np.full(count, np.inf)
+    np.minimum.at(gap, piece[small], near - cover - half)
+    # a small piece that comes within clear_m of a larger one is part of the cell
+    out: NDArray[np.bool_] = small & (gap[piece] > clear_m)
     return out
 
 
@@ -339,20 +377,26 @@ def environment_points(mesh: SpatialMesh, robot: RobotModel, base2world: F64,
     reach = reach_radius(robot) + cfg.margin_m + cfg.slowdown_m + 0.05
     verts = transform_points(to_base, mesh.vertices)
     faces = np.asarray(mesh.faces)
+    surf, _, _ = sample_surface(robot, q_seed, 40000, kind="collision", seed=0)
+    robot_tree = cKDTree(surf)
+    tip = robot.fk(np.asarray(q_seed, np.float64))[:3, 3]
     # Vertices no face uses are points of the cell too (a mesh can carry a point cloud).
     loose = np.ones(len(verts), bool)
     loose[faces.reshape(-1)] = False
     pts = verts[loose]
     if len(faces):
-        faces = faces[~floating_fragments(verts, faces, cfg.fragment_area_m2)]
+        # Fragments are what floats free of the cell once the robot (and what it carries)
+        # is out of it: a speck beside the arm's cables touches only the robot's piece.
+        own = np.isfinite(robot_tree.query(verts, k=1,
+                                           distance_upper_bound=cfg.robot_clearance_m)[0])
+        own |= np.linalg.norm(verts - tip, axis=1) <= cfg.tool_clearance_m
+        faces = faces[~floating_fragments(verts, faces, cfg.fragment_area_m2, ignore=own)]
         near = np.linalg.norm(verts, axis=1) <= reach + 0.5  # keep faces that reach in
         faces = faces[np.any(near[faces], axis=1)]
         if len(faces):
             pts = np.concatenate([pts, sample_mesh(verts, faces, cfg.env_spacing_m)])
     pts = pts[np.linalg.norm(pts, axis=1) <= reach]
-    surf, _, _ = sample_surface(robot, q_seed, 40000, kind="collision", seed=0)
-    gap, _ = cKDTree(surf).query(pts, k=1, distance_upper_bound=cfg.robot_clearance_m)
-    tip = robot.fk(np.asarray(q_seed, np.float64))[:3, 3]
+    gap, _ = robot_tree.query(pts, k=1, distance_upper_bound=cfg.robot_clearance_m)
     keep = ~np.isfinite(gap) & (np.linalg.norm(pts - tip, axis=1) > cfg.tool_clearance_m)
     return np.asarray(pts[keep], np.float64)
 

@@ -385,7 +385,8 @@ def _concat(*parts: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarr
 def test_floating_fragments_are_the_specks_not_what_touches_the_cell() -> None:
     # A table top in chunks whose seam vertices are duplicated (a headset delivers its
     # mesh in chunks): two halves and a 5 x 5 cm chunk at a corner; a 5 cm box (top and
-    # one side) standing on it, sharing only positions with the top; three floating specks.
+    # one side) standing on it, sharing only positions with the top; three specks
+    # floating 15 cm or more clear of everything.
     left = _grid_mesh((0.0, 0.5), (0.0, 0.6), 0.75, 0.05)
     right = _grid_mesh((0.5, 1.0), (0.0, 0.6), 0.75, 0.05)
     tiny = _grid_mesh((0.95, 1.0), (0.55, 0.6), 0.75, 0.05)
@@ -400,14 +401,23 @@ def test_floating_fragments_are_the_specks_not_what_touches_the_cell() -> None:
     expected[-3:] = True                       # the specks, one triangle each
     assert np.array_equal(got, expected)
     assert not floating_fragments(verts, faces, 0.0).any()   # 0: keep everything
-    # the corner chunk 5 mm off its neighbour (beyond the 1 mm weld): now it floats
+    # the corner chunk 5 mm off its neighbour (beyond the 1 mm weld): a piece of its own
+    # now, but it touches the table, so it stays; lifted 20 cm it floats and goes
     start = len(left[0]) + len(right[0])
-    apart = verts.copy()
-    apart[start:start + len(tiny[0]), 2] += 0.005
     chunk = np.zeros(len(faces), bool)
     first = len(left[1]) + len(right[1])
     chunk[first:first + len(tiny[1])] = True
-    assert np.array_equal(floating_fragments(apart, faces, 0.01), expected | chunk)
+    for lift, gone in ((0.005, expected), (0.20, expected | chunk)):
+        apart = verts.copy()
+        apart[start:start + len(tiny[0]), 2] += lift
+        assert np.array_equal(floating_fragments(apart, faces, 0.01), gone)
+    # a speck 4 cm above the table touches it; once the table is what to ignore (as the
+    # robot's own surface is), nothing large is near and it floats
+    near_v, near_f = _concat(left, _speck([0.2, 0.2, 0.79], 0.03))
+    assert not floating_fragments(near_v, near_f, 0.01).any()
+    robot_part = np.zeros(len(near_v), bool)
+    robot_part[:len(left[0])] = True
+    assert floating_fragments(near_v, near_f, 0.01, ignore=robot_part)[-1]
 
 
 def test_environment_drops_floating_specks_near_the_arm_but_keeps_the_cell() -> None:
