@@ -149,4 +149,3 @@ def travel_bound(v: ArrayLike, a: ArrayLike, amax: F64, jmax: F64) -> F64:
     stop = float(np.max(v1 / amax)) + float(np.max(amax / jmax))
     out: F64 = v1 * (ramp + 0.5 * stop)
     return out
-

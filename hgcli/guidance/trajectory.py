@@ -33,7 +33,10 @@ with:
 
 ``brake()`` (the watchdog) plans ruckig's time-synchronised stop, else the collinear stop
 (always under the speed limit from a verified command), else ruckig's per-joint stop:
-the first that stays inside the position limits and under the speed limit at every cycle.
+the first that stays inside the position limits and under the speed limit at every cycle
+(and, for ruckig's, within the collinear stop's travel per joint, which the collision
+scaler's braking reach counts on). While none verifies, the plan goes on and the next
+cycle tries again.
 """
 
 from __future__ import annotations
