@@ -351,12 +351,22 @@ def floating_fragments(vertices: F64, faces: NDArray[np.int64], max_area_m2: flo
     return out
 
 
+def prismatic_strokes(robot: RobotModel) -> F64:
+    """How far (m, (n,)) each joint can move its child segment along its axis: a prismatic
+    joint's larger limit in magnitude, 0 for a revolute one."""
+    stroke = np.maximum(np.abs(robot.lower), np.abs(robot.upper))
+    out: F64 = np.where(robot.is_prismatic, stroke, 0.0)
+    return out
+
+
 def reach_radius(robot: RobotModel) -> float:
     """A bound (m) on how far from the base origin any point of any link can get: the
-    chain's offsets end to end plus the farthest collision geometry from its segment."""
+    chain's offsets end to end (prismatic strokes included) plus the farthest collision
+    geometry from its segment."""
     from hgcli.robot.meshes import link_meshes
 
-    chain = float(np.sum(np.linalg.norm(robot.segment_origins[:, :3, 3], axis=1)))
+    chain = float(np.sum(np.linalg.norm(robot.segment_origins[:, :3, 3], axis=1))
+                  + np.sum(prismatic_strokes(robot)))
     extent = 0.0
     for name, mesh in link_meshes(robot, "collision").items():
         off = robot.link_offset[name]
@@ -515,14 +525,18 @@ class CollisionChecker:
         be from its axis, at any configuration. In the frame of the segment joint k moves
         (k + 1) its axis is fixed: a centre on that segment is its own distance from the
         axis; a centre farther out is at most the next joint's origin's distance from the
-        axis, plus the offsets of the joints after that end to end, plus the centre's
-        distance from its own segment's origin. (Measuring from the joint's origin instead
+        axis, plus the offsets of the joints after that end to end and the strokes of the
+        prismatic joints between, plus the centre's distance from its own segment's
+        origin. (Measuring from the joint's origin instead
         of its axis gave the KR 5's A4, whose axis runs along the forearm to the wrist,
         0.73 m instead of 0.11: a spinning wrist then looked as fast as a swinging arm.)"""
         sp = self.spheres
         n = self.robot.dof
         shift = self._origins[:, :3, 3]
         offsets = np.linalg.norm(shift, axis=1)
+        # a prismatic joint between lengthens the chain by its stroke
+        stroke = prismatic_strokes(self.robot)
+        offsets_after = offsets + stroke
         local = np.linalg.norm(sp.centers, axis=1)
         lever = np.zeros(n)
         for k in range(n):
@@ -539,7 +553,8 @@ class CollisionChecker:
             best = float(np.max(off_axis(sp.centers[own]))) if np.any(own) else 0.0
             if np.any(far) and k + 1 < n:
                 start = float(off_axis(shift[k + 1][None])[0])
-                between = np.array([offsets[k + 2:s].sum() for s in range(n + 1)])
+                between = np.array([offsets_after[k + 2:s].sum() + stroke[k + 1]
+                                    for s in range(n + 1)])
                 best = max(best, float(np.max(start + between[sp.segment[far]]
                                               + local[far])))
             lever[k] = best

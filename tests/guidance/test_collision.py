@@ -440,23 +440,38 @@ def test_environment_drops_floating_specks_near_the_arm_but_keeps_the_cell() -> 
     assert near < 0.05
 
 
-def test_lever_arms_bound_every_sphere_move_and_are_tight_at_the_wrist(spheres) -> None:  # type: ignore[no-untyped-def]
-    # Oracle: turn one joint at a time from random configurations and measure how far the
-    # sphere centres on the segments it moves are from its axis (chord / angle, in the
-    # limit of a small turn), against the bound.
-    checker = CollisionChecker(KR5, spheres=spheres)
-    rng = np.random.default_rng(3)
-    lo, hi = KR5.lower, KR5.upper
-    seen = np.zeros(KR5.dof)
-    for _ in range(300):
-        q = rng.uniform(lo, hi)
+def _seen_levers(checker: CollisionChecker, robot, poses: int, seed: int) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Oracle: move one joint at a time a little from random configurations and measure
+    how fast the sphere centres move (m per radian, or per metre), the largest seen."""
+    rng = np.random.default_rng(seed)
+    seen = np.zeros(robot.dof)
+    for _ in range(poses):
+        q = rng.uniform(robot.lower, robot.upper)
         before = checker.centers(q)
-        for j in range(KR5.dof):
-            dq = np.zeros(KR5.dof)
-            dq[j] = 1e-4
+        for j in range(robot.dof):
+            dq = np.zeros(robot.dof)
+            dq[j] = 1e-4 if q[j] + 1e-4 <= robot.upper[j] else -1e-4
             moved = np.linalg.norm(checker.centers(q + dq) - before, axis=1) / 1e-4
             seen[j] = max(seen[j], float(moved.max()))
+    return seen
+
+
+def test_lever_arms_bound_every_sphere_move_and_are_tight_at_the_wrist(
+        spheres, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from tests.guidance.conftest import chain_urdf
+
+    checker = CollisionChecker(KR5, spheres=spheres)
+    seen = _seen_levers(checker, KR5, 300, 3)
     assert np.all(seen <= checker.lever + 1e-6)
+    # a slide (±0.3 m, across the first axis) between two revolute joints, the joints'
+    # origins 5 cm apart: the slide's stroke lengthens the first joint's lever arm (the
+    # bound left it out before, and read 0.35 m where 0.6 m is reached)
+    urdf = chain_urdf(tmp_path / "slide.urdf", [("revolute", "0 0 0.1", "0 0 0", "0 0 1"),
+                                                ("prismatic", "0 0 0.05", "0 0 0", "1 0 0"),
+                                                ("revolute", "0 0 0.05", "0 0 0", "0 1 0")])
+    slide = load_robot(urdf)
+    arm = CollisionChecker(slide)
+    assert np.all(_seen_levers(arm, slide, 300, 4) <= arm.lever + 1e-6)
     # the wrist axes carry only the wrist and flange: their bounds are nearly reached (the
     # axis of A4 runs along the forearm, so its origin is 0.6 m from the wrist's spheres)
     assert np.all(checker.lever[3:] <= seen[3:] + 0.01)
