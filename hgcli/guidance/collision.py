@@ -446,7 +446,9 @@ class CollisionChecker:
         refs = [np.zeros(robot.dof)]
         if reference_q is not None:
             refs += list(np.atleast_2d(np.asarray(reference_q, np.float64)))
-        seg_of = {int(li): int(sp.segment[sp.link == li][0]) for li in np.unique(sp.link)}
+        # each link's chain segment (the pair selection and the pair groups use it)
+        self._seg_of = seg_of = {int(li): int(sp.segment[sp.link == li][0])
+                                 for li in np.unique(sp.link)}
         candidates = [(a, b) for a in seg_of for b in seg_of
                       if a < b and abs(seg_of[a] - seg_of[b]) > 1]
         self.pairs: list[tuple[int, int]] = []
@@ -564,20 +566,18 @@ class CollisionChecker:
         """Check these link pairs; pairs between the same two chain segments' joints form
         a group (``group_masks`` (G, n): the joints that move its two links against each
         other, those from the nearer link's segment up to the farther's)."""
-        sp = self.spheres
-        seg_of = {int(li): int(sp.segment[sp.link == li][0]) for li in np.unique(sp.link)}
-        spans = sorted({tuple(sorted((seg_of[a], seg_of[b]))) for a, b in pairs})
+        pair_span = [tuple(sorted((self._seg_of[a], self._seg_of[b]))) for a, b in pairs]
+        spans = sorted(set(pair_span))
         masks = np.zeros((len(spans), self.robot.dof), bool)
         for g, (lo, hi) in enumerate(spans):
             masks[g, lo:hi] = True
         pa, pb = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
         group = [np.zeros(0, np.int64)]
-        for la, lb in pairs:
+        for (la, lb), span in zip(pairs, pair_span, strict=True):
             ca = np.flatnonzero(self._big_link == la)
             cb = np.flatnonzero(self._big_link == lb)
             pa.append(np.repeat(ca, len(cb)))
             pb.append(np.tile(cb, len(ca)))
-            span = tuple(sorted((seg_of[la], seg_of[lb])))
             group.append(np.full(len(ca) * len(cb), spans.index(span), np.int64))
         self._pa, self._pb = np.concatenate(pa), np.concatenate(pb)
         self._pair_group = np.concatenate(group)
@@ -616,7 +616,7 @@ class CollisionChecker:
         if hit is not None:
             return hit
         env, ke, links, ka, kb = self._gaps(qa, upto)
-        groups = tuple(float(g) for g in self._group_best)
+        groups = tuple(self._group_best.tolist())
         names, link = self.spheres.names, self.spheres.link
         if ka >= 0 and links < env:
             out = Clearance(float(links), names[link[ka]], names[link[kb]], float(env),
