@@ -3,6 +3,11 @@
 #   sh dev.sh demo    the pipeline on the shipped example session
 #   sh dev.sh test    lint, type checks and the whole test suite (what CI runs)
 #   sh dev.sh setup   only the set-up
+#   sh dev.sh lock    resolve the newest allowed versions afresh and write constraints.txt
+#   sh dev.sh latest  lint, type checks and tests in .venv-latest, on the newest allowed
+#                     versions (drift seen on purpose; constraints.txt is not touched)
+# The set-up installs exactly the versions in constraints.txt, so a check that passes today
+# passes on any day; the ranges in pyproject.toml are what a wheel install gets.
 # Needs nothing but sh and Python 3.11+; as root it installs the system packages it lacks
 # (libusb-1.0, EGL, GL and X11 libraries for open3d; python3-venv) with apt-get, otherwise it
 # says what to install.
@@ -10,6 +15,7 @@ set -eu
 cd "$(dirname "$0")"
 VENV=.venv
 BIN=$VENV/bin
+PIP_VERSION=26.3.1
 
 find_python() {
     for candidate in ${PYTHON:-} python3.11 python3.12 python3.13 python3; do
@@ -59,11 +65,31 @@ setup() {
         fi
     fi
     stamp=$VENV/.installed
-    if ! [ -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
-        "$BIN/python" -m pip install -q --upgrade pip
-        "$BIN/python" -m pip install -q -e '.[dev]'
+    if ! [ -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ constraints.txt -nt "$stamp" ]; then
+        "$BIN/python" -m pip install -q "pip==$PIP_VERSION"
+        "$BIN/python" -m pip install -q -c constraints.txt -e '.[dev]'
         touch "$stamp"
     fi
+}
+
+checks() {
+    bin=$1
+    lint_paths=""
+    for d in hgcli tests bench robots docs; do [ -d "$d" ] && lint_paths="$lint_paths $d"; done
+    # shellcheck disable=SC2086
+    "$bin/ruff" check $lint_paths
+    "$bin/mypy"
+    "$bin/python" -m pytest -q -n 2
+}
+
+# A throwaway venv with the newest versions pyproject.toml allows (no constraints).
+fresh_venv() {
+    dir=$1
+    python=$(find_python) || { echo "error: hgcli needs Python 3.11 or newer" >&2; exit 1; }
+    rm -rf "$dir"
+    "$python" -m venv "$dir"
+    "$dir/bin/python" -m pip install -q "pip==$PIP_VERSION"
+    "$dir/bin/python" -m pip install -q --upgrade --upgrade-strategy eager -e '.[dev]'
 }
 
 job=${1:-}
@@ -75,13 +101,21 @@ case "$job" in
         "$BIN/hgcli" demo ;;
     test)
         setup
-        lint_paths=""
-        for d in hgcli tests bench robots docs; do [ -d "$d" ] && lint_paths="$lint_paths $d"; done
-        # shellcheck disable=SC2086
-        "$BIN/ruff" check $lint_paths
-        "$BIN/mypy"
-        "$BIN/python" -m pytest -q -n 2 ;;
+        checks "$BIN" ;;
+    lock)
+        fresh_venv .venv-lock
+        {
+            echo "# Exact versions for 'sh dev.sh setup' (pip install -c). Regenerate with 'sh dev.sh lock'."
+            .venv-lock/bin/python -m pip freeze --exclude-editable | grep -v '^#' | LC_ALL=C sort -f
+        } > constraints.txt.tmp
+        mv constraints.txt.tmp constraints.txt
+        rm -rf .venv-lock
+        echo "wrote constraints.txt ($(grep -vc '^#' constraints.txt) packages)" ;;
+    latest)
+        setup
+        fresh_venv .venv-latest
+        checks .venv-latest/bin ;;
     *)
-        echo "usage: sh dev.sh setup|demo|test" >&2
+        echo "usage: sh dev.sh setup|demo|test|lock|latest" >&2
         exit 2 ;;
 esac

@@ -73,14 +73,11 @@ def skeleton(pinch: F64, hand: int) -> F64:
 def control_point(kind: str, pinch: bool, hand: int) -> F64:
     """The hand's control point (3,) in the hand frame while it grasps."""
     sk = skeleton(np.array([1.0 if pinch else 0.0]), hand)[0]
-    out: F64
     if kind == "index_tip":
-        out = sk[10].copy()
-    elif kind == "pinch":
-        out = 0.5 * (sk[5] + sk[10])
-    else:
-        out = sk[PALM].copy()
-    return out
+        return np.array(sk[10], dtype=np.float64)
+    if kind == "pinch":
+        return np.array(0.5 * (sk[5] + sk[10]), dtype=np.float64)
+    return np.array(sk[PALM], dtype=np.float64)
 
 
 def joint_rotations(pts: F64) -> F64:
