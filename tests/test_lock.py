@@ -20,8 +20,8 @@ DECIDING_TOOLS = {"ruff", "mypy", "pytest", "pytest-xdist", "hypothesis"}
 
 def _lock() -> dict[str, Version]:
     pins: dict[str, Version] = {}
-    for line in (ROOT / "constraints.txt").read_text().splitlines():
-        line = line.strip()
+    for raw in (ROOT / "constraints.txt").read_text().splitlines():
+        line = raw.strip()
         if not line or line.startswith("#"):
             continue
         name, sep, version = line.partition("==")
