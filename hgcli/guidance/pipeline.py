@@ -1,7 +1,7 @@
 """``guide_session``: a session directory in, the trajectory artifact out (not saved).
 
-Reads the session and its registration (or takes an explicit base pose), loads the robot
-the session names, checks that its joints match the session's, runs the offline driver,
+Loads and checks its inputs through the drivers' one setup (:mod:`hgcli.guidance.setup`:
+the registration gate, the joint checks, the solver and its hooks), runs the offline driver,
 checks the commands against every limit (refusing to return an unsafe trajectory), and
 summarises: counts, speeds, timing, and fidelity when the session has ground truth.
 """
@@ -18,11 +18,9 @@ from numpy.typing import ArrayLike
 
 from hgcli.config import config_to_dict
 from hgcli.errors import GuidanceError
-from hgcli.frames import check_transform
 from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.offline import OfflineResult, run_offline
 from hgcli.guidance.safety import check_commands
-from hgcli.guidance.solver import GuidanceSolver
 from hgcli.robot.model import F64, RobotModel
 from hgcli.session.artifacts import Event, Trajectory
 
@@ -34,61 +32,15 @@ def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
                   base2world: ArrayLike | None = None,
                   robot: RobotModel | None = None) -> Trajectory:
     """Guide the session's robot by its recorded hands; the caller saves the result."""
-    from hgcli.robot import load_robot
-    from hgcli.session.artifacts import (
-        load_ground_truth,
-        load_registration,
-        registration_sha256,
-    )
-    from hgcli.session.store import load_session
+    from hgcli.guidance.setup import load_inputs
+    from hgcli.session.artifacts import load_ground_truth
 
     started = time.perf_counter()
-    d = Path(session_dir)
-    cfg.validate()
-    warnings: list[str] = []
-    if base2world is None:
-        reg = load_registration(d)
-        b2w = reg.robot_base2world
-        reg_sha = registration_sha256(d) or ""
-        if not reg.success:
-            # Guiding from a pose the registration itself rejected would move a real robot
-            # by a hand that is not where the robot thinks it is.
-            reasons = "; ".join(str(r) for r in reg.verdict.get("reasons", [])) or "no reason"
-            raise GuidanceError(
-                f"{d}: the registration failed ({reasons}), so the robot's place is unknown",
-                hint="run 'hgcli register' again (e.g. --method global), or pass --base-pose")
-    else:
-        b2w = check_transform(base2world, "the base pose")
-        reg_sha = ""
-    session = load_session(d)
-    man = session.manifest
-    model = robot or load_robot(man.robot)
-    if len(man.joint_names) != model.dof:
-        raise GuidanceError(
-            f"{d}: the session records {len(man.joint_names)} joints "
-            f"({', '.join(man.joint_names)}) but robot {model.name!r} has {model.dof} "
-            f"({', '.join(model.joint_names)})",
-            hint="guide the session with the robot it was recorded with")
-    if tuple(man.joint_names) != model.joint_names:
-        warnings.append("the session's joint names differ from the robot's; matched by order")
-    q0 = np.asarray(man.joints_at_seed, dtype=np.float64)
-    if len(q0) != model.dof:
-        raise GuidanceError(f"{d}: joints_at_seed has {len(q0)} values, the robot "
-                            f"{model.dof} joints")
-    if not model.within_limits(q0, tol=1e-6):
-        raise GuidanceError(f"{d}: the joint values at seed time are outside the robot's "
-                            "limits", hint="check session.toml [robot] joints_at_seed")
-    q0 = np.clip(q0, model.lower, model.upper)
-    loaded = time.perf_counter()
-    if len(session.hands) == 0:
-        raise GuidanceError(f"{d}: the session has no hand frames")
-    solver = GuidanceSolver(model, b2w, cfg, q0)
-    from hgcli.guidance.hooks import attach_hooks  # issue 7: scaling, ee drag, collision
-
-    hooks = attach_hooks(solver, cfg, mesh=session.mesh, q_seed=q0,
-                         t0_ns=int(session.hands.t_ns[0]))
-    warnings += hooks.start_warnings(q0)
-    res = run_offline(model, b2w, cfg, session.hands, q0, solver=solver,
+    inp = load_inputs(session_dir, cfg, base2world=base2world, robot=robot)
+    d, model, b2w, solver, hooks = (inp.session_dir, inp.model, inp.base2world, inp.solver,
+                                    inp.hooks)
+    loaded = started + inp.load_s
+    res = run_offline(model, b2w, cfg, inp.session.hands, inp.q0, solver=solver,
                       speed_scaler=hooks.scaler)
     computed = time.perf_counter()
     report = check_commands(model, solver.zones, cfg, res.position, res.velocity,
@@ -99,7 +51,7 @@ def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
             "nothing was written", hint="please report this with the session")
     events = sorted(res.events + _speed_events(res, report.link_speed, cfg) + hooks.events(),
                     key=lambda e: e.t_ns)
-    summary = _summary(res, events, report.to_dict(), cfg, warnings)
+    summary = _summary(res, events, report.to_dict(), cfg, list(inp.warnings))
     summary.update(hooks.summary())
     gt = load_ground_truth(d)
     if gt is not None:
@@ -124,7 +76,7 @@ def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
         summary=summary,
         config=config_to_dict(cfg),
         robot_base2world=b2w,
-        registration_sha256=reg_sha,
+        registration_sha256=inp.registration_sha256,
     )
 
 

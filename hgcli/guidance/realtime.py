@@ -185,50 +185,24 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     warm and the clock starts (a sender can start then: UDP lines sent earlier are only
     queued by the socket); ``on_status`` with a summary line at the end."""
     from hgcli.config import config_to_dict
-    from hgcli.frames import check_transform
-    from hgcli.guidance.hooks import attach_hooks
     from hgcli.guidance.safety import check_commands
-    from hgcli.guidance.solver import GuidanceSolver
+    from hgcli.guidance.setup import load_inputs
     from hgcli.guidance.trajectory import CommandGenerator
     from hgcli.guidance.watchdog import Watchdog
-    from hgcli.robot import load_robot
-    from hgcli.session.artifacts import (
-        Event,
-        Trajectory,
-        load_registration,
-        registration_sha256,
-    )
-    from hgcli.session.store import load_session
+    from hgcli.session.artifacts import Event, Trajectory
 
-    cfg.validate()
     opts.validate()
-    d = Path(session_dir)
-    if base2world is None:
-        b2w = load_registration(d).robot_base2world
-        reg_sha = registration_sha256(d) or ""
-    else:
-        b2w = check_transform(base2world, "the base pose")
-        reg_sha = ""
+    replay = opts.source == "session"
     # In memory, not memory-mapped: numba types read-only (mapped) arrays apart from
     # writable ones, so mapped frames would compile a second kernel in the first engaged
     # frame (seconds on a cold cache), after the warm-up below and inside the clock.
-    session = load_session(d, mmap=False)
-    man = session.manifest
-    model = robot or load_robot(man.robot)
-    if len(man.joint_names) != model.dof:
-        raise GuidanceError(f"{d}: the session records {len(man.joint_names)} joints but "
-                            f"robot {model.name!r} has {model.dof}",
-                            hint="guide the session with the robot it was recorded with")
-    q0 = np.clip(np.asarray(man.joints_at_seed, np.float64), model.lower, model.upper)
+    inp = load_inputs(session_dir, cfg, base2world=base2world, robot=robot,
+                      need_hands=replay, mmap=False)
+    session, model, b2w, q0 = inp.session, inp.model, inp.base2world, inp.q0
+    solver, hooks, t0_session = inp.solver, inp.hooks, inp.t0_ns
+    reg_sha = inp.registration_sha256
     hands = session.hands
-    replay = opts.source == "session"
-    if replay and len(hands) == 0:
-        raise GuidanceError(f"{d}: the session has no hand frames to replay",
-                            hint="or feed a live stream with --stream")
-    solver = GuidanceSolver(model, b2w, cfg, q0)
-    t0_session = int(hands.t_ns[0]) if len(hands) else 0
-    hooks = attach_hooks(solver, cfg, mesh=session.mesh, q_seed=q0, t0_ns=t0_session)
-    start_warnings = hooks.start_warnings(q0)
+    start_warnings = list(inp.warnings)
     gen = CommandGenerator(model, cfg, q0, solver.zones)
     dog = Watchdog(cfg.watchdog_s)
     source = None
