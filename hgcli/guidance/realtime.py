@@ -25,34 +25,45 @@ and asked every cycle: a hand stream that stalls while a hand holds a link makes
 the generator brakes to rest, and frames are ignored until then. Python threads share one
 interpreter lock; the loop lowers the lock's switch interval (``switch_interval_s``) so a
 busy worker hands it over within a fraction of a cycle.
+
+:class:`RealtimeRun` reads as its steps: setup (the drivers' one setup,
+:func:`hgcli.guidance.setup.load_inputs`, then the source and the outputs) → warm → start
+the workers → loop → stop the workers → report. The parts live in
+:mod:`~hgcli.guidance.realtime_loop`; the two seams other drivers plug into are the frame
+source (:mod:`~hgcli.guidance.realtime_sources`) and the cycle clock
+(:mod:`~hgcli.guidance.realtime_clock`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import gc
-import queue
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from hgcli.errors import GuidanceError
+from hgcli.guidance.realtime_report import report_lines
 from hgcli.robot.model import F64, RobotModel
 
 if TYPE_CHECKING:
     from hgcli.guidance.config import GuideConfig
-    from hgcli.session.artifacts import Event, Trajectory
+    from hgcli.guidance.realtime_clock import CycleClock
+    from hgcli.guidance.realtime_loop import CommandLoop, FrameWorker, OutputWorker, Records
+    from hgcli.guidance.realtime_sources import FrameSource
+    from hgcli.guidance.setup import GuideInputs
+    from hgcli.session.artifacts import Trajectory
 
-I64 = NDArray[np.int64]
-OUTPUT_BATCH = 12          # cycles per batch for the output worker (48 ms at 250 Hz)
+__all__ = ["RealtimeOptions", "RealtimeResult", "RealtimeRun", "report_lines", "run_realtime"]
+WORKER_JOIN_S = 2.0        # s; the frame worker's time to see the stop
+OUTPUT_JOIN_S = 10.0       # s; the output worker's time to write what is queued
 
 
 @dataclass(frozen=True)
@@ -99,36 +110,7 @@ class RealtimeResult:
     report: dict[str, Any]
 
 
-@dataclass
-class _Shared:
-    """What the frame worker hands the command loop (reference swaps are atomic)."""
-
-    latest: tuple[int, F64, float, int] | None = None   # seq, target, gain, arrival ns
-    statuses: deque[tuple[int, int]] = field(default_factory=deque)  # arrival ns, status
-    reset_q: F64 | None = None
-    braking: bool = False
-    done: bool = False
-    error: BaseException | None = None
-
-
-class _Grow:
-    """A growing float64/int64 table (amortised doubling)."""
-
-    def __init__(self, width: int, dtype: type = np.float64) -> None:
-        self.data: NDArray[Any] = np.zeros((1024, width), dtype)
-        self.n = 0
-
-    def add(self, row: ArrayLike) -> None:
-        if self.n == len(self.data):
-            self.data = np.concatenate([self.data, np.zeros_like(self.data)])
-        self.data[self.n] = row
-        self.n += 1
-
-    def view(self) -> NDArray[Any]:
-        return self.data[: self.n]
-
-
-def _warm_generator(model: RobotModel, cfg: GuideConfig, q0: F64, zones: Any) -> None:
+def warm_generator(model: RobotModel, cfg: GuideConfig, q0: F64, zones: Any) -> None:
     """Plan and verify a small move on a throwaway generator: the first plan loads
     compiled kernels and ruckig's code, which must not happen in the first cycle."""
     from hgcli.guidance.trajectory import CommandGenerator
@@ -165,13 +147,227 @@ def _restore_priority(saved: tuple[str, Any] | None) -> None:
         os.sched_setscheduler(0, saved[1][0], saved[1][1])
 
 
-def _percentiles(values_ns: NDArray[Any]) -> dict[str, float]:
-    if len(values_ns) == 0:
-        return {"count": 0}
-    us = np.asarray(values_ns, np.float64) / 1e3
-    p = np.percentile(us, [50, 99, 99.9])
-    return {"count": len(us), "median_us": float(p[0]), "p99_us": float(p[1]),
-            "p999_us": float(p[2]), "max_us": float(us.max()), "mean_us": float(us.mean())}
+class _ProcessTuning:
+    """The interpreter settings a run changes, and restores: the lock's switch interval,
+    the scheduling priority, and the garbage collector (paused: a full collection of a
+    heap this size (numba, scipy, trimesh) takes tens of milliseconds, and the loops make
+    no reference cycles)."""
+
+    def __init__(self, switch_interval_s: float, priority: int) -> None:
+        self.old_switch = sys.getswitchinterval()
+        sys.setswitchinterval(switch_interval_s)
+        self.scheduling = _raise_priority(priority)
+        gc.collect()
+        gc.freeze()
+        self.gc_was_enabled = gc.isenabled()
+        gc.disable()
+
+    @property
+    def label(self) -> str:
+        return self.scheduling[0] if self.scheduling else "default"
+
+    def restore(self) -> None:
+        sys.setswitchinterval(self.old_switch)
+        _restore_priority(self.scheduling)
+        gc.unfreeze()
+        if self.gc_was_enabled:
+            gc.enable()
+
+
+class RealtimeRun:
+    """One ``guide --realtime`` run, as its steps: construct (setup), :meth:`warm`,
+    :meth:`start_workers`, :meth:`loop`, :meth:`stop_workers`, :meth:`result`
+    (:func:`run_realtime` calls them in that order).
+
+    ``clock`` replaces the timer clock (a robot driver's cycles); ``source`` replaces the
+    source ``opts.source`` names (another live input)."""
+
+    def __init__(self, session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOptions, *,
+                 base2world: ArrayLike | None = None, robot: RobotModel | None = None,
+                 stdin: TextIO | None = None, source: FrameSource | None = None,
+                 clock: CycleClock | None = None) -> None:
+        from hgcli.guidance.realtime_clock import TimerClock
+        from hgcli.guidance.realtime_loop import Records, Shared
+        from hgcli.guidance.realtime_sources import Origin, make_source
+        from hgcli.guidance.setup import load_inputs
+
+        opts.validate()
+        self.cfg, self.opts = cfg, opts
+        self.replay = source is None and opts.source == "session"
+        # In memory, not memory-mapped: numba types read-only (mapped) arrays apart from
+        # writable ones, so mapped frames would compile a second kernel in the first engaged
+        # frame (seconds on a cold cache), after the warm-up below and inside the clock.
+        self.inputs: GuideInputs = load_inputs(session_dir, cfg, base2world=base2world,
+                                               robot=robot, need_hands=self.replay,
+                                               mmap=False)
+        inp = self.inputs
+        self.source: FrameSource = source or make_source(
+            opts.source, inp.session.hands, speed=opts.speed,
+            idle_timeout_s=opts.idle_timeout_s, max_rate_hz=opts.max_rate_hz, stdin=stdin)
+        self.clock: CycleClock = clock or TimerClock(cfg.cycle_ns)
+        self.outputs = _outputs(opts, inp)
+        self.origin = Origin()
+        self.shared = Shared()
+        self.records: Records = Records(inp.model.dof)
+        self.frame_worker, self.command_loop = self._parts()
+        self.stop_flag = threading.Event()
+        self.threads: list[threading.Thread] = []
+        self.tuning: _ProcessTuning | None = None
+
+    def warm(self) -> None:
+        """Compile and load everything the first frame and cycle would (the same array
+        types as the frames, so no kernel compiles inside the clock)."""
+        from hgcli.guidance.realtime_sources import empty_hand_frame
+
+        inp = self.inputs
+        inp.solver.step(inp.t0_ns - 10**9, *empty_hand_frame())
+        inp.solver.reset(inp.q0)
+        if inp.hooks.checker is not None:
+            inp.hooks.checker.check(inp.q0, inp.q0)
+        warm_generator(inp.model, self.cfg, inp.q0, inp.solver.zones)
+
+    def start_workers(self, on_ready: Callable[[str], None] | None = None) -> None:
+        """Tune the interpreter, start the clock (a replay's) and the worker threads."""
+        opts = self.opts
+        self.tuning = _ProcessTuning(opts.switch_interval_s, opts.priority)
+        start = time.perf_counter_ns()
+        if self.source.start_t_ns is not None:
+            self.origin.set(start, self.source.start_t_ns)
+        self.command_loop.deadline_ns = (start + int(opts.duration_s * 1e9)
+                                         if opts.duration_s > 0 else None)
+        self.threads = [
+            threading.Thread(target=self.frame_worker.run, name="frames", daemon=True,
+                             args=(self.source, self.origin, self.stop_flag)),
+            threading.Thread(target=self.outputs.run, name="outputs", daemon=True)]
+        self.source.open()
+        for thread in self.threads:
+            thread.start()
+        if on_ready is not None:
+            on_ready(self.source.ready_line)
+
+    def _parts(self) -> tuple[FrameWorker, CommandLoop]:
+        """The frame worker and the command loop (generator and watchdog at ``q0``)."""
+        from hgcli.guidance.realtime_loop import CommandLoop, FrameWorker
+        from hgcli.guidance.trajectory import CommandGenerator
+        from hgcli.guidance.watchdog import Watchdog
+
+        inp, cfg = self.inputs, self.cfg
+        hooks = inp.hooks
+        worker = FrameWorker(inp.solver, hooks.checker, hooks.gain, float(cfg.gain), inp.q0,
+                             self.shared, self.records)
+        gen = CommandGenerator(inp.model, cfg, inp.q0, inp.solver.zones)
+        loop = CommandLoop(gen, Watchdog(cfg.watchdog_s), hooks.scaler, cfg, self.clock,
+                           self.origin, self.shared, self.records, self.outputs,
+                           settle_s=self.opts.settle_s, deadline_ns=None)
+        return worker, loop
+
+    def loop(self) -> None:
+        """The controller cycles on the caller's thread, until the input ends."""
+        self.command_loop.run()
+
+    def stop_workers(self) -> None:
+        """Stop the input and the workers, send the last commands out, restore the
+        interpreter's settings, and close the outputs."""
+        self.stop_flag.set()
+        if self.tuning is not None:
+            self.tuning.restore()
+        self.source.close()
+        frames, outputs = self.threads
+        frames.join(timeout=WORKER_JOIN_S)
+        self.command_loop.flush()
+        self.outputs.queue.put(None)
+        outputs.join(timeout=OUTPUT_JOIN_S)
+        self.outputs.close()
+
+    def result(self) -> RealtimeResult:
+        """The trajectory and the report (after :meth:`stop_workers`); the worker's
+        error, or a stream that sent nothing, raised as a GuidanceError."""
+        err = self.shared.error
+        if err is not None:
+            if isinstance(err, GuidanceError):
+                raise err
+            raise GuidanceError(f"real-time guidance stopped: {type(err).__name__}: {err}"
+                                ) from err
+        if not self.origin.known:
+            raise GuidanceError(f"the hand stream {self.opts.source!r} sent no frame",
+                                hint="check the sender, the address and the line format "
+                                     "(docs/realtime.md)")
+        traj, safety = self._trajectory()
+        report = self._report(safety)
+        traj.summary["realtime"] = report
+        return RealtimeResult(traj, report)
+
+    def _trajectory(self) -> tuple[Trajectory, dict[str, Any]]:
+        """The recorded commands and frames as a trajectory, and their limit check."""
+        from hgcli.config import config_to_dict
+        from hgcli.guidance.safety import check_commands
+        from hgcli.session.artifacts import Trajectory
+
+        inp, cfg, rec = self.inputs, self.cfg, self.records
+        n, cycle = inp.model.dof, cfg.cycle_ns
+        rows = rec.commands.view()
+        pos = np.ascontiguousarray(rows[:, :n])
+        vel = np.ascontiguousarray(rows[:, n:2 * n])
+        acc = np.ascontiguousarray(rows[:, 2 * n:3 * n])
+        safety = dict(check_commands(inp.model, inp.solver.zones, cfg, pos, vel, acc)
+                      .to_dict())
+        fr = rec.frames.view()
+        events = sorted(rec.events + inp.hooks.events(), key=lambda e: e.t_ns)
+        kinds = sorted({e.kind for e in events})
+        summary: dict[str, Any] = {
+            "frames": len(fr), "commands": len(rows), "rate_hz": 1e9 / cycle,
+            "events": {kind: sum(e.kind == kind for e in events) for kind in kinds},
+            "safety": safety}
+        traj = Trajectory(
+            joint_names=inp.model.joint_names, link_names=inp.solver.zones.link_names,
+            rate_hz=1e9 / cycle,
+            t_ns=self.origin.t + np.arange(len(rows), dtype=np.int64) * cycle,
+            position=pos, velocity=vel, acceleration=acc, gain=rows[:, 3 * n].copy(),
+            frame_t_ns=fr[:, 0].astype(np.int64),
+            frame_target=np.ascontiguousarray(fr[:, 2:2 + n]),
+            frame_link=fr[:, 2 + n:].astype(np.int16), events=tuple(events),
+            summary=summary, config=config_to_dict(cfg), robot_base2world=inp.base2world,
+            registration_sha256=inp.registration_sha256)
+        return traj, safety
+
+    def _report(self, safety: dict[str, Any]) -> dict[str, Any]:
+        from hgcli.guidance.realtime_report import latency_report
+
+        opts, inp, state = self.opts, self.inputs, self.command_loop.state
+        writer = self.outputs.writer
+        report: dict[str, Any] = {
+            "source": opts.source,
+            "pace": opts.speed if self.replay else 1.0,
+            "scheduling": self.tuning.label if self.tuning is not None else "default",
+            "wall_s": (time.perf_counter_ns() - self.origin.wall) * 1e-9,
+            "interrupted": state.interrupted,
+            **latency_report(self.records, state, self.origin.wall, self.cfg.cycle_ns),
+            "mcap": str(opts.mcap) if opts.mcap else None,
+            "mcap_messages": writer.messages if writer is not None else 0,
+            "safety": safety,
+        }
+        stats = self.source.stats()
+        if stats is not None:
+            report["stream"] = stats
+        if inp.hooks.checker is not None:
+            report.update(inp.hooks.summary())
+        report["warnings"] = list(inp.warnings)
+        return report
+
+
+def _outputs(opts: RealtimeOptions, inp: GuideInputs) -> OutputWorker:
+    from hgcli.guidance.realtime_loop import OutputWorker
+
+    writer = viewer = None
+    if opts.mcap is not None:
+        from hgcli.io.live_mcap import LiveMcapWriter
+
+        writer = LiveMcapWriter(opts.mcap, inp.model.joint_names)
+    if opts.connect:
+        from hgcli.io.live_rerun import LiveRerun
+
+        viewer = LiveRerun(opts.connect, inp.model, inp.base2world, inp.session.mesh)
+    return OutputWorker(writer, viewer)
 
 
 def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOptions, *,
@@ -184,412 +380,17 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     ``on_ready`` is called with a line naming the input once everything is loaded and
     warm and the clock starts (a sender can start then: UDP lines sent earlier are only
     queued by the socket); ``on_status`` with a summary line at the end."""
-    from hgcli.config import config_to_dict
-    from hgcli.guidance.safety import check_commands
-    from hgcli.guidance.setup import load_inputs
-    from hgcli.guidance.trajectory import CommandGenerator
-    from hgcli.guidance.watchdog import Watchdog
-    from hgcli.session.artifacts import Event, Trajectory
-
-    opts.validate()
-    replay = opts.source == "session"
-    # In memory, not memory-mapped: numba types read-only (mapped) arrays apart from
-    # writable ones, so mapped frames would compile a second kernel in the first engaged
-    # frame (seconds on a cold cache), after the warm-up below and inside the clock.
-    inp = load_inputs(session_dir, cfg, base2world=base2world, robot=robot,
-                      need_hands=replay, mmap=False)
-    session, model, b2w, q0 = inp.session, inp.model, inp.base2world, inp.q0
-    solver, hooks, t0_session = inp.solver, inp.hooks, inp.t0_ns
-    reg_sha = inp.registration_sha256
-    hands = session.hands
-    start_warnings = list(inp.warnings)
-    gen = CommandGenerator(model, cfg, q0, solver.zones)
-    dog = Watchdog(cfg.watchdog_s)
-    source = None
-    parser = None
-    paced_file = False
-    if not replay:
-        from hgcli.guidance.stream import LineSource, StreamParser
-
-        # A file is a captured stream: replayed paced by its time stamps, so no flood.
-        paced_file = opts.source != "stdin" and not opts.source.startswith("udp://")
-        parser = StreamParser(max_rate_hz=0.0 if paced_file else opts.max_rate_hz)
-        source = LineSource(opts.source, stdin=stdin)
-    writer = None
-    if opts.mcap is not None:
-        from hgcli.io.live_mcap import LiveMcapWriter
-
-        writer = LiveMcapWriter(opts.mcap, model.joint_names)
-    viewer = None
-    if opts.connect:
-        from hgcli.io.live_rerun import LiveRerun
-
-        viewer = LiveRerun(opts.connect, model, b2w, session.mesh)
-    # Warm the compiled kernels and caches before the clock starts.
-    # (the same array types as the frames, so no kernel compiles in the first frame).
-    solver.step(t0_session - 10**9, np.full((2, 26, 3), np.nan, np.float32),
-                np.zeros((2, 26), np.uint8), np.full((2, 26, 4), np.nan, np.float32))
-    solver.reset(q0)
-    if hooks.checker is not None:
-        hooks.checker.check(q0, q0)
-    _warm_generator(model, cfg, q0, solver.zones)
-
-    cycle = cfg.cycle_ns
-    shared = _Shared()
-    n = model.dof
-    frames_rec = _Grow(2 + n + 2, np.float64)       # t, arrival, target, links
-    latency = _Grow(3, np.int64)                    # arrival -> handed over, -> started;
-    #                                                 the collision check's part
-    to_command: list[int] = []                      # arrival -> first command toward it
-    events: list[Event] = []
-    ev_lock = threading.Lock()
-    out_q: queue.Queue[tuple[I64, F64, F64, F64] | None] = queue.Queue()
-    origin: dict[str, int] = {}
-    first_cmd_pending: dict[int, int] = {}          # seq -> arrival, awaiting a command
-
-    def traj_time(perf_ns: int) -> int:
-        return origin["t"] + (perf_ns - origin["wall"])
-
-    # ---- the frame worker ----------------------------------------------------------------
-    last_target = q0.copy()
-    last_clear = hooks.checker.clearance(q0) if hooks.checker is not None else None
-    collision_state = ["free"]
-
-    def process(t_ns: int, arrival: int, pos: Any, flags: Any, ori: Any) -> None:
-        nonlocal last_target, last_clear
-        began = time.perf_counter_ns()
-        if shared.reset_q is not None:
-            solver.reset(shared.reset_q)
-            last_target = shared.reset_q.copy()
-            shared.reset_q = None
-        if shared.braking:
-            return
-        res = solver.step(t_ns, pos, flags, ori)
-        target = res.target_q
-        checked = time.perf_counter_ns()
-        if hooks.checker is not None:
-            verdict = hooks.checker.check(last_target, target, last_clear)
-            last_clear = verdict.clearance
-            if verdict.status == "stop" and collision_state[0] != "stop":
-                with ev_lock:
-                    events.append(Event(t_ns, "collision_stop", -1, verdict.clearance.link,
-                                        f"target cut back at {verdict.clearance.distance * 1e3:.0f}"
-                                        f" mm from {verdict.clearance.other}"))
-            collision_state[0] = verdict.status
-            if verdict.status == "stop":
-                target = verdict.q
-                solver.q[:] = target
-        after_check = time.perf_counter_ns()
-        last_target = np.array(target, np.float64)
-        gain = hooks.gain.last if hooks.gain is not None else float(cfg.gain)
-        seq = frames_rec.n
-        shared.statuses.append((arrival, res.status))
-        first_cmd_pending[seq] = arrival
-        shared.latest = (seq, last_target, gain, arrival)
-        handed = time.perf_counter_ns()
-        frames_rec.add([t_ns, arrival, *last_target, res.engaged_link[0], res.engaged_link[1]])
-        latency.add([handed - arrival, began - arrival, after_check - checked])
-        if res.events:
-            with ev_lock:
-                events.extend(res.events)
-
-    def frame_worker() -> None:
-        try:
-            if replay:
-                wall0, t_first = origin["wall"], origin["t"]
-                ori = hands.orientation
-                for i in range(len(hands)):
-                    if stop_flag.is_set():
-                        break
-                    due = wall0 + int((int(hands.t_ns[i]) - t_first) / opts.speed)
-                    while True:
-                        now = time.perf_counter_ns()
-                        if now >= due or stop_flag.is_set():
-                            break
-                        time.sleep(min((due - now) * 1e-9, 0.05))
-                    process(int(hands.t_ns[i]), due, hands.position[i], hands.flags[i],
-                            ori[i])
-            else:
-                assert source is not None and parser is not None
-                idle_ns = int(opts.idle_timeout_s * 1e9)
-                last_line = time.perf_counter_ns()
-                while not stop_flag.is_set():
-                    try:
-                        arrival, line = source.lines.get(timeout=0.02)
-                    except queue.Empty:
-                        if idle_ns and time.perf_counter_ns() - last_line > idle_ns:
-                            break
-                        continue
-                    if arrival < 0:
-                        break
-                    last_line = arrival
-                    frame = parser.feed(line, arrival)
-                    if frame is None:
-                        continue
-                    if "t" not in origin:
-                        origin["wall"] = arrival  # the stream's first frame starts the clock
-                        origin["t"] = frame.t_ns
-                    if paced_file:
-                        arrival = origin["wall"] + int((frame.t_ns - origin["t"]) / opts.speed)
-                        while (now := time.perf_counter_ns()) < arrival:
-                            if stop_flag.is_set():
-                                return
-                            time.sleep(min((arrival - now) * 1e-9, 0.05))
-                        last_line = arrival
-                    process(frame.t_ns, arrival, frame.position, frame.flags,
-                            frame.orientation)
-        except BaseException as err:  # surfaced by the command loop
-            shared.error = err
-        finally:
-            shared.done = True
-
-    def output_worker() -> None:
-        while True:
-            item = out_q.get()
-            if item is None:
-                break
-            t, p, v, a = item
-            if writer is not None:
-                writer.write(t, p, v, a)
-            if viewer is not None:
-                viewer.log(t, p)
-
-    # ---- the command loop ------------------------------------------------------------------
-    stop_flag = threading.Event()
-    cmd = _Grow(3 * n + 1, np.float64)   # position, velocity, acceleration, gain
-    cyc = _Grow(2, np.int64)             # compute time ns, late flag
-    old_switch = sys.getswitchinterval()
-    sys.setswitchinterval(opts.switch_interval_s)
-    scheduling = _raise_priority(opts.priority)
-    # A full garbage collection of a heap this size (numba, scipy, trimesh) takes tens of
-    # milliseconds; the loops make no reference cycles, so collect now and pause it.
-    gc.collect()
-    gc.freeze()
-    gc_was_enabled = gc.isenabled()
-    gc.disable()
-    start = time.perf_counter_ns()
-    if replay:
-        origin["wall"] = start
-        origin["t"] = t0_session
-    started = replay
-    worker = threading.Thread(target=frame_worker, name="frames", daemon=True)
-    outputs = threading.Thread(target=output_worker, name="outputs", daemon=True)
-    if source is not None:
-        source.start()
-    worker.start()
-    outputs.start()
-    if on_ready is not None:
-        on_ready(f"ready: reading {opts.source}" if source is not None
-                 else "ready: replaying the session's hands")
-    seen_seq = -1
-    current_gain = float(cfg.gain)
-    k = 0
-    late = 0
-    stops: list[dict[str, float]] = []
-    brake_started: tuple[int, int] | None = None   # (cycle, last ok arrival perf ns)
-    ended_at: int | None = None
-    batch_from = 0
-    interrupted = False
-    deadline_end = start + int(opts.duration_s * 1e9) if opts.duration_s > 0 else None
+    run = RealtimeRun(session_dir, cfg, opts, base2world=base2world, robot=robot,
+                      stdin=stdin)
+    run.warm()
+    run.start_workers(on_ready)
     try:
-        while True:
-            if not started:
-                # A stream that has not sent a frame yet: its clock is not known; wait.
-                if "t" in origin:
-                    start, started = origin["wall"], True
-                else:
-                    if shared.done or shared.error is not None or (
-                            deadline_end is not None and time.perf_counter_ns() > deadline_end):
-                        break
-                    time.sleep(0.001)
-                    continue
-            due = start + k * cycle
-            now = time.perf_counter_ns()
-            if now < due:
-                time.sleep((due - now) * 1e-9)
-            now_traj = origin["t"] + k * cycle
-            while shared.statuses:
-                arrival, status = shared.statuses.popleft()
-                dog.feed(traj_time(arrival), status)
-            latest = shared.latest
-            if latest is not None and latest[0] != seen_seq:
-                seen_seq, target, current_gain, _ = latest
-                gen.set_target(target)
-            if dog.expired(now_traj):
-                duration = gen.brake()
-                shared.braking = gen.braking
-                events.append(Event(now_traj, "watchdog_stop", -1, "",
-                                    f"braking {duration * 1e3:.0f} ms"))
-                brake_started = (k, dog.last_ok_ns)
-                if not gen.braking:
-                    shared.reset_q = gen.p.copy()
-                    shared.braking = False
-            if hooks.scaler is not None:
-                scale = hooks.scaler(now_traj, gen.p, gen.v, gen.a, gen.target)
-                if scale != gen.speed_scale:   # (most cycles: unchanged, skip the call)
-                    gen.set_speed_scale(scale)
-            p, v, a = gen.step()
-            if shared.braking and not gen.braking:
-                shared.reset_q = gen.p.copy()
-                shared.braking = False
-            if brake_started is not None and not gen.moving:
-                rest_ns = now_traj + cycle - brake_started[1]
-                stops.append({"from_last_valid_frame_s": rest_ns * 1e-9,
-                              "bound_s": cfg.watchdog_s + gen.braking_time_bound()})
-                brake_started = None
-            done = time.perf_counter_ns()
-            is_late = done > due + cycle
-            late += int(is_late)
-            cmd.add([*p, *v, *a, current_gain])
-            cyc.add([done - due, int(is_late)])
-            if first_cmd_pending:
-                for seq in [s for s in list(first_cmd_pending) if s <= seen_seq]:
-                    to_command.append(done - first_cmd_pending.pop(seq))
-            k += 1
-            if k - batch_from >= OUTPUT_BATCH and (writer is not None or viewer is not None):
-                rows = cmd.view()[batch_from:k]
-                t_rows = origin["t"] + np.arange(batch_from, k, dtype=np.int64) * cycle
-                out_q.put((t_rows, rows[:, :n].copy(), rows[:, n:2 * n].copy(),
-                           rows[:, 2 * n:3 * n].copy()))
-                batch_from = k
-            if shared.error is not None:
-                break
-            if deadline_end is not None and done > deadline_end:
-                break
-            if shared.done:
-                ended_at = ended_at or k
-                at_rest = not gen.moving and not dog.armed and not shared.braking
-                if at_rest or (k - ended_at) * cycle > opts.settle_s * 1e9:
-                    break
-    except KeyboardInterrupt:
-        interrupted = True
+        run.loop()
     finally:
-        stop_flag.set()
-        sys.setswitchinterval(old_switch)
-        _restore_priority(scheduling)
-        gc.unfreeze()
-        if gc_was_enabled:
-            gc.enable()
-        if source is not None:
-            source.stop()
-        worker.join(timeout=2.0)
-        if k > batch_from and (writer is not None or viewer is not None):
-            rows = cmd.view()[batch_from:k]
-            t_rows = origin.get("t", 0) + np.arange(batch_from, k, dtype=np.int64) * cycle
-            out_q.put((t_rows, rows[:, :n].copy(), rows[:, n:2 * n].copy(),
-                       rows[:, 2 * n:3 * n].copy()))
-        out_q.put(None)
-        outputs.join(timeout=10.0)
-        if writer is not None:
-            writer.close()
-        if viewer is not None:
-            viewer.close()
-    if shared.error is not None:
-        err = shared.error
-        if isinstance(err, GuidanceError):
-            raise err
-        raise GuidanceError(f"real-time guidance stopped: {type(err).__name__}: {err}") from err
-    if "t" not in origin:
-        raise GuidanceError(f"the hand stream {opts.source!r} sent no frame",
-                            hint="check the sender, the address and the line format "
-                                 "(docs/realtime.md)")
-    rows = cmd.view()
-    pos = np.ascontiguousarray(rows[:, :n])
-    vel = np.ascontiguousarray(rows[:, n:2 * n])
-    acc = np.ascontiguousarray(rows[:, 2 * n:3 * n])
-    gain = rows[:, 3 * n].copy()
-    t_cmd = origin["t"] + np.arange(len(rows), dtype=np.int64) * cycle
-    safety = check_commands(model, solver.zones, cfg, pos, vel, acc)
-    fr = frames_rec.view()
-    lat = latency.view()
-    cycles = cyc.view()
-    all_events = sorted(events + hooks.events(), key=lambda e: e.t_ns)
-    wall = (time.perf_counter_ns() - origin["wall"]) * 1e-9
-    report: dict[str, Any] = {
-        "source": opts.source,
-        "pace": opts.speed if replay else 1.0,
-        "scheduling": scheduling[0] if scheduling else "default",
-        "wall_s": wall,
-        "interrupted": interrupted,
-        "frames": len(fr),
-        "commands": len(rows),
-        "rate_hz": 1e9 / cycle,
-        "frame_latency": _percentiles(lat[:, 0]),
-        "frame_wait": _percentiles(lat[:, 1]),
-        "frame_compute": _percentiles(lat[:, 0] - lat[:, 1]),
-        "frame_collision_check": _percentiles(lat[:, 2]),
-        "slowest_frames_s": sorted(((fr[lat[:, 0].argsort()[-5:], 1] - origin["wall"])
-                                    * 1e-9).round(3).tolist()) if len(lat) else [],
-        "frame_to_command_latency": _percentiles(np.asarray(to_command, np.int64)),
-        "cycle_compute": _percentiles(cycles[:, 0]),
-        "slowest_cycles_s": sorted((cycles[:, 0].argsort()[-5:] * cycle * 1e-9).round(3)
-                                   .tolist()) if len(cycles) else [],
-        "late_cycles": late,
-        "late_share": late / max(len(rows), 1),
-        "watchdog_stops": stops,
-        "mcap": str(opts.mcap) if opts.mcap else None,
-        "mcap_messages": writer.messages if writer is not None else 0,
-        "safety": dict(safety.to_dict()),
-    }
-    if parser is not None:
-        report["stream"] = parser.stats.to_dict()
-    if hooks.checker is not None:
-        report.update(hooks.summary())
-    report["warnings"] = start_warnings
-    summary = {"frames": len(fr), "commands": len(rows), "rate_hz": 1e9 / cycle,
-               "events": {kind: sum(e.kind == kind for e in all_events)
-                          for kind in sorted({e.kind for e in all_events})},
-               "safety": report["safety"], "realtime": report}
-    traj = Trajectory(
-        joint_names=model.joint_names, link_names=solver.zones.link_names,
-        rate_hz=1e9 / cycle, t_ns=t_cmd, position=pos, velocity=vel, acceleration=acc,
-        gain=gain, frame_t_ns=fr[:, 0].astype(np.int64),
-        frame_target=np.ascontiguousarray(fr[:, 2:2 + n]),
-        frame_link=fr[:, 2 + n:].astype(np.int16), events=tuple(all_events),
-        summary=summary, config=config_to_dict(cfg), robot_base2world=b2w,
-        registration_sha256=reg_sha)
+        run.stop_workers()
+    result = run.result()
     if on_status is not None:
-        on_status(f"{len(fr)} frames, {len(rows)} commands, {late} late cycles")
-    return RealtimeResult(traj, report)
-
-
-def report_lines(report: dict[str, Any], path: Path) -> list[str]:
-    """A few lines for people: what ran, latency, late cycles, stops, what was written."""
-    from rich.markup import escape  # warnings quote config keys in [brackets]
-
-    lat = report["frame_latency"]
-    cmd = report["frame_to_command_latency"]
-    lines = [f"[bold]real time[/] {report['source']} (pace {report['pace']:g}x), "
-             f"{report['wall_s']:.1f} s: {report['frames']} frames, {report['commands']} "
-             f"commands at {report['rate_hz']:g} Hz"]
-    if lat.get("count"):
-        lines.append(f"frame latency (arrival to target): median {lat['median_us']:.0f} us, "
-                     f"p99 {lat['p99_us']:.0f} us, p99.9 {lat['p999_us']:.0f} us, max "
-                     f"{lat['max_us']:.0f} us")
-    if cmd.get("count"):
-        lines.append(f"arrival to first command: median {cmd['median_us']:.0f} us, p99 "
-                     f"{cmd['p99_us']:.0f} us")
-    lines.append(f"late cycles: {report['late_cycles']} of {report['commands']} "
-                 f"({100 * report['late_share']:.3f} %)")
-    for stop in report["watchdog_stops"]:
-        lines.append(f"watchdog stop: at rest {stop['from_last_valid_frame_s'] * 1e3:.0f} ms "
-                     f"after the last valid frame (bound {stop['bound_s'] * 1e3:.0f} ms)")
-    if "stream" in report:
-        st = report["stream"]
-        lines.append(f"stream: {st['frames']} frames of {st['lines']} lines; malformed "
-                     f"{st['malformed']}, out of order {st['out_of_order']}, duplicate "
-                     f"{st['duplicate']}, rate limited {st['rate_limited']}")
-        lines += [f"[yellow]warning:[/] {escape(w)}" for w in st["warnings"][:5]]
-    lines += [f"[yellow]warning:[/] {escape(w)}" for w in report.get("warnings", [])]
-    if "collision" in report:
-        c = report["collision"]
-        lines.append(f"collision: closest {c['min_clearance_m'] * 1e3:.0f} mm "
-                     f"({' / '.join(c['closest'])}), margin {c['margin_m'] * 1e3:.0f} mm, "
-                     f"{c['slowdowns']} slow-downs, {c['stops']} stops")
-    safety = report["safety"]
-    bad = sum(v for k, v in safety.items() if k.endswith("violations"))
-    lines.append(f"limits: {'ok' if bad == 0 else f'{bad} violations'}")
-    if report.get("mcap"):
-        lines.append(f"MCAP: {report['mcap']} ({report['mcap_messages']} messages)")
-    lines.append(f"trajectory: {path}")
-    return lines
+        r = result.report
+        on_status(f"{r['frames']} frames, {r['commands']} commands, {r['late_cycles']} "
+                  "late cycles")
+    return result

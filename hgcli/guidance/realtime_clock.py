@@ -1,0 +1,64 @@
+"""When the real-time loop computes a command: the cycle-clock seam.
+
+The command loop asks its :class:`CycleClock` to wait for cycle ``k``, computes the cycle's
+command, and hands it back to the clock. Today's clock is :class:`TimerClock`: cycle ``k``
+is due at ``start + k T`` on our clock, it sleeps until then, and a command ready after its
+slot ended (``start + (k + 1) T``) is late. The clock hands nothing on: the command goes
+to the recorded trajectory, the live MCAP file and the viewer.
+
+A robot driver that owns the clock implements the same three calls: over KUKA RSI each
+packet received from the controller is one cycle (``wait`` returns when it arrived),
+``deliver`` sends the cycle's command back as the answer to that packet, and a command
+not answered within the controller's window is late.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol
+
+from hgcli.robot.model import F64
+
+
+class CycleClock(Protocol):
+    """The controller cycle's timing (see the module docstring)."""
+
+    def start(self, start_ns: int) -> None:
+        """The loop's first cycle is due at perf-counter time ``start_ns``."""
+
+    def wait(self, k: int) -> int:
+        """Return when cycle ``k`` is to be computed, with its due time (perf ns)."""
+        ...
+
+    def deliver(self, k: int, position: F64, velocity: F64, acceleration: F64) -> None:
+        """Cycle ``k``'s command (n,) each, as soon as it is computed."""
+
+    def is_late(self, due_ns: int, done_ns: int) -> bool:
+        """Whether a command computed at ``done_ns`` for a cycle due at ``due_ns`` came
+        too late."""
+        ...
+
+
+class TimerClock:
+    """Cycles at absolute deadlines ``start + k cycle_ns`` (a held-up loop catches up
+    cycle by cycle, each counted late, so the recorded trajectory stays continuous)."""
+
+    def __init__(self, cycle_ns: int) -> None:
+        self.cycle_ns = cycle_ns
+        self.start_ns = 0
+
+    def start(self, start_ns: int) -> None:
+        self.start_ns = start_ns
+
+    def wait(self, k: int) -> int:
+        due = self.start_ns + k * self.cycle_ns
+        now = time.perf_counter_ns()
+        if now < due:
+            time.sleep((due - now) * 1e-9)
+        return due
+
+    def deliver(self, k: int, position: F64, velocity: F64, acceleration: F64) -> None:
+        return None
+
+    def is_late(self, due_ns: int, done_ns: int) -> bool:
+        return done_ns > due_ns + self.cycle_ns

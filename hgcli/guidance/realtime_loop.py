@@ -1,0 +1,350 @@
+"""The real-time loop's parts: the frame worker, the output worker and the command loop.
+
+Each part is an object with its state in attributes, callable without threads: a test
+feeds :meth:`FrameWorker.process` a frame and runs :meth:`CommandLoop.cycle` for one
+controller cycle. :mod:`hgcli.guidance.realtime` puts them on threads and runs them.
+
+What the frame worker hands the command loop goes through :class:`Shared` (reference swaps
+of whole values, which are atomic under the interpreter lock); what both record goes into
+:class:`Records`.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hgcli.robot.model import F64
+
+if TYPE_CHECKING:
+    from hgcli.guidance.collision import CollisionChecker, CollisionScaler
+    from hgcli.guidance.config import GuideConfig
+    from hgcli.guidance.realtime_clock import CycleClock
+    from hgcli.guidance.realtime_sources import FrameSource, HandFrame, Origin
+    from hgcli.guidance.scaling import GainSchedule
+    from hgcli.guidance.solver import GuidanceSolver
+    from hgcli.guidance.trajectory import CommandGenerator
+    from hgcli.guidance.watchdog import Watchdog
+    from hgcli.io.live_mcap import LiveMcapWriter
+    from hgcli.io.live_rerun import LiveRerun
+    from hgcli.session.artifacts import Event
+
+I64 = NDArray[np.int64]
+OUTPUT_BATCH = 12          # cycles per batch for the output worker (48 ms at 250 Hz)
+ORIGIN_POLL_S = 0.001      # s; the loop's poll for a stream's first frame
+
+
+class Grow:
+    """A growing float64/int64 table (amortised doubling)."""
+
+    def __init__(self, width: int, dtype: type = np.float64) -> None:
+        self.data: NDArray[Any] = np.zeros((1024, width), dtype)
+        self.n = 0
+
+    def add(self, row: ArrayLike) -> None:
+        if self.n == len(self.data):
+            self.data = np.concatenate([self.data, np.zeros_like(self.data)])
+        self.data[self.n] = row
+        self.n += 1
+
+    def view(self) -> NDArray[Any]:
+        return self.data[: self.n]
+
+
+@dataclass
+class Shared:
+    """What the frame worker hands the command loop, and back (braking, a reset)."""
+
+    latest: tuple[int, F64, float, int] | None = None   # seq, target, gain, arrival ns
+    statuses: deque[tuple[int, int]] = field(default_factory=deque)  # arrival ns, status
+    reset_q: F64 | None = None
+    braking: bool = False
+    done: bool = False
+    error: BaseException | None = None
+
+
+class Records:
+    """What the run records for the trajectory and the report (``n`` joints)."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.frames = Grow(2 + n + 2, np.float64)      # t, arrival, target, links
+        self.latency = Grow(3, np.int64)   # arrival -> handed over, -> started; collision
+        self.to_command: list[int] = []                # arrival -> first command toward it
+        self.first_cmd_pending: dict[int, int] = {}    # seq -> arrival, awaiting a command
+        self.commands = Grow(3 * n + 1, np.float64)    # position, velocity, accel., gain
+        self.cycles = Grow(2, np.int64)                # compute time ns, late flag
+        self.events: list[Event] = []
+        self.events_lock = threading.Lock()
+
+    def command_rows(self, start: int, stop: int, t0_ns: int,
+                     cycle_ns: int) -> tuple[I64, F64, F64, F64]:
+        """Commands ``start .. stop - 1``: times (B,), position, velocity, acceleration
+        (B, n) (copies, for another thread)."""
+        n = self.n
+        rows = self.commands.view()[start:stop]
+        t = t0_ns + np.arange(start, stop, dtype=np.int64) * cycle_ns
+        return t, rows[:, :n].copy(), rows[:, n:2 * n].copy(), rows[:, 2 * n:3 * n].copy()
+
+
+class FrameWorker:
+    """Solves each frame as it arrives, cuts the target back at the collision margin, and
+    hands it to the command loop; frames are ignored while the robot brakes."""
+
+    def __init__(self, solver: GuidanceSolver, checker: CollisionChecker | None,
+                 gain: GainSchedule | None, cfg_gain: float, q0: F64, shared: Shared,
+                 records: Records) -> None:
+        self.solver, self.checker, self.gain, self.cfg_gain = solver, checker, gain, cfg_gain
+        self.shared, self.records = shared, records
+        self.last_target = q0.copy()
+        self.last_clear = checker.clearance(q0) if checker is not None else None
+        self.collision_state = "free"
+
+    def process(self, frame: HandFrame) -> None:
+        """One frame: solve, check, hand over, record."""
+        began = time.perf_counter_ns()
+        shared, rec = self.shared, self.records
+        if shared.reset_q is not None:
+            self.solver.reset(shared.reset_q)
+            self.last_target = shared.reset_q.copy()
+            shared.reset_q = None
+        if shared.braking:
+            return
+        res = self.solver.step(frame.t_ns, frame.position, frame.flags, frame.orientation)
+        checked = time.perf_counter_ns()
+        target = self._checked(frame.t_ns, res.target_q)
+        after_check = time.perf_counter_ns()
+        self.last_target = np.array(target, np.float64)
+        gain = self.gain.last if self.gain is not None else self.cfg_gain
+        seq = rec.frames.n
+        arrival = frame.arrival_ns
+        shared.statuses.append((arrival, res.status))
+        rec.first_cmd_pending[seq] = arrival
+        shared.latest = (seq, self.last_target, gain, arrival)
+        handed = time.perf_counter_ns()
+        rec.frames.add([frame.t_ns, arrival, *self.last_target, res.engaged_link[0],
+                        res.engaged_link[1]])
+        rec.latency.add([handed - arrival, began - arrival, after_check - checked])
+        if res.events:
+            with rec.events_lock:
+                rec.events.extend(res.events)
+
+    def _checked(self, t_ns: int, target: F64) -> F64:
+        """``target``, or where the collision check cut the motion to it back."""
+        if self.checker is None:
+            return target
+        from hgcli.session.artifacts import Event
+
+        verdict = self.checker.check(self.last_target, target, self.last_clear)
+        self.last_clear = verdict.clearance
+        if verdict.status == "stop" and self.collision_state != "stop":
+            c = verdict.clearance
+            with self.records.events_lock:
+                self.records.events.append(Event(
+                    t_ns, "collision_stop", -1, c.link,
+                    f"target cut back at {c.distance * 1e3:.0f} mm from {c.other}"))
+        self.collision_state = verdict.status
+        if verdict.status == "stop":
+            target = verdict.q
+            self.solver.q[:] = target
+        return target
+
+    def run(self, source: FrameSource, origin: Origin, stop: threading.Event) -> None:
+        """The worker thread: every frame of ``source``; an error is left for the loop."""
+        try:
+            for frame in source.frames(origin, stop):
+                self.process(frame)
+        except BaseException as err:  # surfaced by the command loop
+            self.shared.error = err
+        finally:
+            self.shared.done = True
+
+
+class OutputWorker:
+    """Writes batches of commands to the live MCAP file and the viewer, off the clock."""
+
+    def __init__(self, writer: LiveMcapWriter | None, viewer: LiveRerun | None) -> None:
+        self.writer, self.viewer = writer, viewer
+        self.queue: queue.Queue[tuple[I64, F64, F64, F64] | None] = queue.Queue()
+
+    @property
+    def active(self) -> bool:
+        return self.writer is not None or self.viewer is not None
+
+    def run(self) -> None:
+        """The worker thread: batches until ``None``."""
+        while True:
+            item = self.queue.get()
+            if item is None:
+                break
+            t, p, v, a = item
+            if self.writer is not None:
+                self.writer.write(t, p, v, a)
+            if self.viewer is not None:
+                self.viewer.log(t, p)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+        if self.viewer is not None:
+            self.viewer.close()
+
+
+@dataclass
+class LoopState:
+    """The command loop's counters: cycle ``k``, late cycles, the newest target taken
+    (``seen_seq``), the gain in force, the watchdog stop in progress (its cycle and the
+    last valid frame's time), the cycle the input ended, the first cycle not yet sent to
+    the output worker, finished stops, and whether Ctrl-C ended the loop."""
+
+    gain: float
+    k: int = 0
+    late: int = 0
+    seen_seq: int = -1
+    brake_started: tuple[int, int] | None = None
+    ended_at: int | None = None
+    batch_from: int = 0
+    stops: list[dict[str, float]] = field(default_factory=list)
+    interrupted: bool = False
+
+
+class CommandLoop:
+    """The controller cycles: watchdog, newest target, collision speed scale, one command.
+
+    ``deadline_ns``: stop after this perf-counter time (None: when the input ends and the
+    robot is at rest, or ``settle_s`` after the input ended)."""
+
+    def __init__(self, gen: CommandGenerator, dog: Watchdog, scaler: CollisionScaler | None,
+                 cfg: GuideConfig, clock: CycleClock, origin: Origin, shared: Shared,
+                 records: Records, outputs: OutputWorker, *, settle_s: float,
+                 deadline_ns: int | None) -> None:
+        self.gen, self.dog, self.scaler, self.cfg = gen, dog, scaler, cfg
+        self.clock, self.origin, self.shared, self.records = clock, origin, shared, records
+        self.outputs = outputs
+        self.cycle_ns = cfg.cycle_ns
+        self.settle_s = settle_s
+        self.deadline_ns = deadline_ns
+        self.state = LoopState(gain=float(cfg.gain))
+
+    def wait_for_origin(self) -> bool:
+        """Wait for a stream's first frame (its clock is not known before); start the
+        cycle clock there. False when the input ended, failed or the deadline passed."""
+        shared = self.shared
+        while not self.origin.known:
+            if shared.done or shared.error is not None or (
+                    self.deadline_ns is not None
+                    and time.perf_counter_ns() > self.deadline_ns):
+                return False
+            time.sleep(ORIGIN_POLL_S)
+        self.clock.start(self.origin.wall)
+        return True
+
+    def run(self) -> None:
+        """Cycles until :meth:`finished` (Ctrl-C ends the loop as an interruption)."""
+        try:
+            if not self.wait_for_origin():
+                return
+            while True:
+                done = self.cycle()
+                if self.finished(done):
+                    break
+        except KeyboardInterrupt:
+            self.state.interrupted = True
+
+    def cycle(self) -> int:
+        """One controller cycle: wait for it, compute, record; returns when it was done."""
+        st, gen, shared = self.state, self.gen, self.shared
+        k = st.k
+        due = self.clock.wait(k)
+        now_traj = self.origin.t + k * self.cycle_ns
+        self._take_frames()
+        self._watch(k, now_traj)
+        if self.scaler is not None:
+            scale = self.scaler(now_traj, gen.p, gen.v, gen.a, gen.target)
+            if scale != gen.speed_scale:   # (most cycles: unchanged, skip the call)
+                gen.set_speed_scale(scale)
+        p, v, a = gen.step()
+        self.clock.deliver(k, p, v, a)
+        if shared.braking and not gen.braking:
+            shared.reset_q = gen.p.copy()
+            shared.braking = False
+        if st.brake_started is not None and not gen.moving:
+            rest_ns = now_traj + self.cycle_ns - st.brake_started[1]
+            st.stops.append({"from_last_valid_frame_s": rest_ns * 1e-9,
+                             "bound_s": self.cfg.watchdog_s + gen.braking_time_bound()})
+            st.brake_started = None
+        done = time.perf_counter_ns()
+        self._record(due, done, p, v, a)
+        return done
+
+    def _take_frames(self) -> None:
+        """Feed the watchdog the frames' statuses; take the newest target."""
+        shared, st = self.shared, self.state
+        while shared.statuses:
+            arrival, status = shared.statuses.popleft()
+            self.dog.feed(self.origin.traj_time(arrival), status)
+        latest = shared.latest
+        if latest is not None and latest[0] != st.seen_seq:
+            st.seen_seq, target, st.gain, _ = latest
+            self.gen.set_target(target)
+
+    def _watch(self, k: int, now_traj: int) -> None:
+        """A stalled hand stream: brake to rest, and have the worker ignore frames."""
+        from hgcli.session.artifacts import Event
+
+        gen, shared = self.gen, self.shared
+        if not self.dog.expired(now_traj):
+            return
+        duration = gen.brake()
+        shared.braking = gen.braking
+        self.records.events.append(Event(now_traj, "watchdog_stop", -1, "",
+                                         f"braking {duration * 1e3:.0f} ms"))
+        self.state.brake_started = (k, self.dog.last_ok_ns)
+        if not gen.braking:
+            shared.reset_q = gen.p.copy()
+            shared.braking = False
+
+    def _record(self, due: int, done: int, p: F64, v: F64, a: F64) -> None:
+        st, rec = self.state, self.records
+        is_late = self.clock.is_late(due, done)
+        st.late += int(is_late)
+        rec.commands.add([*p, *v, *a, st.gain])
+        rec.cycles.add([done - due, int(is_late)])
+        pending = rec.first_cmd_pending
+        if pending:
+            for seq in [s for s in list(pending) if s <= st.seen_seq]:
+                rec.to_command.append(done - pending.pop(seq))
+        st.k += 1
+        if st.k - st.batch_from >= OUTPUT_BATCH and self.outputs.active:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send the commands not yet sent to the output worker."""
+        st = self.state
+        if st.k > st.batch_from and self.outputs.active:
+            self.outputs.queue.put(self.records.command_rows(st.batch_from, st.k,
+                                                             self.origin.t, self.cycle_ns))
+            st.batch_from = st.k
+
+    def finished(self, done: int) -> bool:
+        """Whether the loop ends after a cycle done at ``done``: the worker failed, the
+        deadline passed, or the input ended and the robot is at rest (or settled long
+        enough)."""
+        st, shared = self.state, self.shared
+        if shared.error is not None:
+            return True
+        if self.deadline_ns is not None and done > self.deadline_ns:
+            return True
+        if shared.done:
+            st.ended_at = st.ended_at or st.k
+            at_rest = not self.gen.moving and not self.dog.armed and not shared.braking
+            if at_rest or (st.k - st.ended_at) * self.cycle_ns > self.settle_s * 1e9:
+                return True
+        return False
