@@ -38,7 +38,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from hgcli.registration import RegisterConfig, register_scan  # noqa: E402
-from hgcli.registration.pipeline import Timer, prepare  # noqa: E402
+from hgcli.registration.pipeline import prepare  # noqa: E402
+from hgcli.registration.prepared import Timer  # noqa: E402
 from hgcli.registration.quality import assess  # noqa: E402
 from hgcli.registration.seeded import yaw_about  # noqa: E402
 from hgcli.robot import load_robot  # noqa: E402

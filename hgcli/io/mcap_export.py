@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hgcli.io.atomic import atomic_path
+from hgcli.atomic import atomic_path
 from hgcli.io.messages import MessageFactory, Stream, time_order
 from hgcli.io.qos import offered_qos_yaml
 

@@ -286,7 +286,8 @@ def _cleaned_cloud(session_mesh: Any, robot: RobotModel, manifest: Any,
     """The scene cloud registration worked on, recomputed with its configuration."""
     from hgcli.config import section_from_mapping
     from hgcli.registration.config import RegisterConfig
-    from hgcli.registration.pipeline import Timer, prepare
+    from hgcli.registration.pipeline import prepare
+    from hgcli.registration.prepared import Timer
 
     cfg = section_from_mapping(RegisterConfig, dict(reg.config), "register")
     prep = prepare(session_mesh, robot, np.asarray(manifest.joints_at_seed),
@@ -307,7 +308,7 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
     """
     import rerun as rr
 
-    from hgcli.io.atomic import atomic_path
+    from hgcli.atomic import atomic_path
     from hgcli.robot import load_robot
     from hgcli.session.artifacts import (
         load_ground_truth,

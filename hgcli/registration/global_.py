@@ -27,7 +27,7 @@ from hgcli.registration.sampling import Cloud
 from hgcli.registration.seeded import Candidate, build_levels, refine, yaw_about
 
 if TYPE_CHECKING:
-    from hgcli.registration.pipeline import Prepared, Timer
+    from hgcli.registration.prepared import Prepared, Timer
 
 
 def remove_supporting_planes(cloud: Cloud, cfg: RegisterConfig, *,

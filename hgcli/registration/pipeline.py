@@ -11,11 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -25,6 +22,7 @@ from hgcli.errors import RegistrationError
 from hgcli.frames import F64, check_transform
 from hgcli.registration import cleaning
 from hgcli.registration.config import RegisterConfig
+from hgcli.registration.prepared import Prepared, Timer
 from hgcli.registration.quality import assess, ground_truth_error
 from hgcli.registration.sampling import (
     Cloud,
@@ -39,44 +37,6 @@ from hgcli.session.artifacts import Registration
 if TYPE_CHECKING:
     from hgcli.robot.model import RobotModel
     from hgcli.session.model import SpatialMesh
-
-T = TypeVar("T")
-
-
-class Timer:
-    """Seconds per named step, accumulated."""
-
-    def __init__(self) -> None:
-        self.times: dict[str, float] = {}
-
-    @contextmanager
-    def step(self, name: str) -> Iterator[None]:
-        start = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - start
-
-    def run(self, name: str, fn: Callable[[], T]) -> T:
-        with self.step(name):
-            return fn()
-
-
-@dataclass(frozen=True)
-class Prepared:
-    """The cleaned scene (with normals), the model cloud and the crop that made them.
-
-    ``spacing`` is the scene's typical point spacing (m, median nearest-neighbour distance):
-    with the paper's ``small`` density it is centimetres, and gates scale with it.
-    """
-
-    scene: Cloud
-    raw_scene: Cloud
-    model: Cloud
-    center: F64
-    radius: float
-    floor: F64 | None
-    spacing: float
 
 
 def prepare(mesh: SpatialMesh, robot: RobotModel, joints: ArrayLike,
@@ -146,7 +106,7 @@ def prepare(mesh: SpatialMesh, robot: RobotModel, joints: ArrayLike,
     if len(scene) < 50:
         raise RegistrationError(f"only {len(scene)} scene points are left after cleaning",
                                 hint="the mesh holds nothing but floor near the seed")
-    return Prepared(scene, raw, model, center, radius, floor, spacing)
+    return Prepared(scene, model, center, radius, floor, spacing)
 
 
 def _levels(prep: Prepared, cfg: RegisterConfig) -> list[Any]:

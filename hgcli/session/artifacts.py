@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.atomic import write_bytes
 from hgcli.errors import SessionError
 from hgcli.frames import check_transform
-from hgcli.io.atomic import write_bytes
 from hgcli.session.store import dumps_toml, read_toml, sha256_file
 
 F64 = NDArray[np.float64]

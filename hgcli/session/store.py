@@ -18,9 +18,9 @@ import numpy as np
 import tomli_w
 
 from hgcli import __version__
+from hgcli.atomic import atomic_dir
 from hgcli.errors import SessionError
 from hgcli.frames import matrix_to_quat_xyzw, pose_to_transform
-from hgcli.io.atomic import atomic_dir
 from hgcli.session.model import (
     N_HAND_JOINTS,
     SCHEMA_VERSION,

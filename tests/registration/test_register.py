@@ -7,7 +7,8 @@ import pytest
 
 from hgcli.frames import xyz_yaw_to_transform
 from hgcli.registration import RegisterConfig, register_scan
-from hgcli.registration.pipeline import Timer, prepare
+from hgcli.registration.pipeline import prepare
+from hgcli.registration.prepared import Timer
 from hgcli.registration.quality import assess
 from hgcli.registration.seeded import yaw_about
 

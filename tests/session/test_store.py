@@ -108,7 +108,7 @@ def test_written_files_get_ordinary_permissions(tmp_path: Path) -> None:
     import os
     import stat
 
-    from hgcli.io.atomic import write_text
+    from hgcli.atomic import write_text
 
     mask = os.umask(0o022)
     try:
@@ -137,8 +137,8 @@ def test_config_section_names_survive_in_error_lines(tmp_path: Path) -> None:
 
 
 def test_output_under_a_file_names_the_file(tmp_path: Path) -> None:
+    from hgcli.atomic import write_text
     from hgcli.errors import HgcliError
-    from hgcli.io.atomic import write_text
 
     (tmp_path / "plain").write_text("x")
     with pytest.raises(HgcliError, match="plain is a file, not a folder"):
