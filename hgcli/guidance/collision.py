@@ -56,8 +56,8 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from hgcli.errors import ConfigError
 from hgcli.frames import invert, transform_points
+from hgcli.guidance.config import CollisionConfig
 from hgcli.robot.model import RobotModel
 
 if TYPE_CHECKING:
@@ -71,53 +71,6 @@ MIN_SCALE = 1e-3   # the command generator brakes below this speed scale
 EPISODE_NS = 250_000_000   # free this long before a slow-down counts as a new episode
 FIELD_UNIT = 0.002  # m; the distance field's step
 MEMO = 8           # clearances remembered per checker family (by joint values)
-
-
-@dataclass(frozen=True)
-class CollisionConfig:
-    """The ``[guide.collision]`` keys (metres); off unless ``enabled`` (``--collision``).
-
-    ``margin_m``: the closest a link may come to the cell or another link;
-    ``slowdown_m``: the band above the margin in which motion is slowed;
-    ``robot_clearance_m``: mesh within this distance of the robot at the seed pose is the
-    robot itself (with the cables on it); ``tool_clearance_m``: mesh within this distance
-    of the tip at the seed pose is a tool the URDF lacks (a torch, a gripper) and is
-    removed too (better: put the tool in the URDF);
-    ``fragment_area_m2``: pieces of the mesh connected to nothing else and with less
-    surface than this are the headset's floating noise, not obstacles, and are removed
-    (0 keeps them; see :func:`floating_fragments`);
-    ``env_spacing_m``: sampling step of the spatial mesh;
-    ``sphere_spacing_m``: spacing of the small spheres that cover each link's surface;
-    ``field_spacing_m``: voxel size of the distance fields;
-    ``env_from_segment``: links on chain segments below this are not checked against the
-    environment (default 2: the base and the first link, the KR 5's turntable, which only
-    turns in place above its own footprint).
-    """
-
-    enabled: bool = False
-    margin_m: float = 0.05
-    slowdown_m: float = 0.10
-    robot_clearance_m: float = 0.12
-    tool_clearance_m: float = 0.25
-    fragment_area_m2: float = 0.01
-    env_spacing_m: float = 0.02
-    sphere_spacing_m: float = 0.03
-    field_spacing_m: float = 0.02
-    self_collision: bool = True
-    env_from_segment: int = 2
-    bisection_steps: int = 6
-
-    def validate(self) -> None:
-        for key in ("tool_clearance_m", "fragment_area_m2"):
-            if getattr(self, key) < 0:
-                raise ConfigError(f"[guide] collision.{key} must not be negative")
-        for key in ("margin_m", "slowdown_m", "robot_clearance_m", "env_spacing_m",
-                    "sphere_spacing_m", "field_spacing_m"):
-            value = getattr(self, key)
-            if not value > 0:
-                raise ConfigError(f"[guide] collision.{key} must be positive, got {value}")
-        if self.bisection_steps < 1:
-            raise ConfigError("[guide] collision.bisection_steps must be at least 1")
 
 
 @dataclass(frozen=True)

@@ -35,12 +35,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hgcli.errors import ConfigError
+from hgcli.guidance.config import EeDragConfig
 from hgcli.robot.model import RobotModel
 
 if TYPE_CHECKING:
@@ -48,58 +48,10 @@ if TYPE_CHECKING:
     from hgcli.session.artifacts import Event
 
 F64 = NDArray[np.float64]
-Orientation = Literal["hold", "follow"]
 # Frame durations (s) the hook assumes for the orientation's speed budget.
 FIRST_FRAME_S, MIN_FRAME_S, MAX_FRAME_S = 1.0 / 60.0, 1.0 / 240.0, 0.05
 # Stand-ins for the compiled kernel's unused inputs (it only reads them).
 _EYE3, _ZERO3 = np.eye(3), np.zeros(3)
-
-
-@dataclass(frozen=True)
-class EeDragConfig:
-    """Settings of end-effector drag (the ``[guide.ee]`` keys; SI units).
-
-    ``orientation``: ``hold`` keeps the tool orientation it had when the hand engaged;
-    ``follow`` turns it with the hand's rotation (times the gain).
-    ``max_error_m`` / ``max_error_rad``: how far the target may run ahead of the tool; beyond
-    that the grasp "slips" (the target is pulled back), so an unreachable target never
-    winds up an offset that would jump when it becomes reachable again.
-    ``orientation_speed_share``: the orientation task may move no point of any link faster
-    than this share of the Cartesian speed the commands are planned for (given to
-    :class:`EeDrag` as ``speed_budget_m_s``), on top of what the position task needs.
-    """
-
-    orientation: Orientation = "hold"
-    damping_max: float = 0.05
-    sigma_damping: float = 0.08
-    cond_slowdown: float = 20.0
-    cond_stop: float = 60.0
-    characteristic_length: float = 0.5
-    iterations: int = 1
-    max_error_m: float = 0.05
-    max_error_rad: float = 0.3
-    nullspace_gain: float = 0.5
-    limit_margin_rad: float = 0.01
-    orientation_speed_share: float = 0.8
-
-    def validate(self) -> None:
-        positive = {"damping_max": self.damping_max, "sigma_damping": self.sigma_damping,
-                    "characteristic_length": self.characteristic_length,
-                    "max_error_m": self.max_error_m, "max_error_rad": self.max_error_rad}
-        for key, value in positive.items():
-            if not value > 0:
-                raise ConfigError(f"[guide] ee.{key} must be positive, got {value}")
-        if not 1.0 <= self.cond_slowdown < self.cond_stop:
-            raise ConfigError("[guide] ee.cond_slowdown must be at least 1 and below "
-                              f"ee.cond_stop, got {self.cond_slowdown} and {self.cond_stop}")
-        if self.iterations < 1:
-            raise ConfigError(f"[guide] ee.iterations must be at least 1, got {self.iterations}")
-        if not 0.0 <= self.orientation_speed_share <= 1.0:
-            raise ConfigError("[guide] ee.orientation_speed_share must be in [0, 1], got "
-                              f"{self.orientation_speed_share}")
-        if self.nullspace_gain < 0 or self.limit_margin_rad < 0:
-            raise ConfigError("[guide] ee.nullspace_gain and ee.limit_margin_rad must not be "
-                              "negative")
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from hgcli.guidance._jit import jit
 from hgcli.guidance.decomposition import chain_frames
 
 if TYPE_CHECKING:
-    from hgcli.guidance.ee_drag import EeDragConfig
+    from hgcli.guidance.config import EeDragConfig
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]

@@ -25,59 +25,15 @@ frame and the command generator the gain in force at each command.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from hgcli.errors import ConfigError
+from hgcli.guidance.config import ScalingConfig
 
 F64 = NDArray[np.float64]
-GestureHand = Literal["left", "right"]
 THUMB_TIP, INDEX_TIP = 5, 10
 POSITION_VALID = 0x2
-
-
-@dataclass(frozen=True)
-class ScalingConfig:
-    """The ``[guide.scaling]`` keys. ``schedule``: ((t_s, gain), ...) in time order."""
-
-    gesture: bool = False
-    hand: GestureHand = "left"
-    pinch_min_m: float = 0.015
-    pinch_max_m: float = 0.12
-    gain_min: float = 0.2
-    gain_max: float = 2.0
-    smoothing_s: float = 0.15
-    hysteresis: float = 0.05
-    schedule: tuple[tuple[float, float], ...] = ()
-
-    def validate(self) -> None:
-        if not 0.0 < self.pinch_min_m < self.pinch_max_m:
-            raise ConfigError("[guide] scaling.pinch_min_m must be positive and below "
-                              f"scaling.pinch_max_m, got {self.pinch_min_m} and "
-                              f"{self.pinch_max_m}")
-        if not 0.0 < self.gain_min <= self.gain_max <= 10.0:
-            raise ConfigError("[guide] scaling.gain_min and gain_max must satisfy "
-                              f"0 < gain_min <= gain_max <= 10, got {self.gain_min} and "
-                              f"{self.gain_max}")
-        if self.smoothing_s < 0 or not 0.0 <= self.hysteresis < 1.0:
-            raise ConfigError("[guide] scaling.smoothing_s must not be negative and "
-                              "scaling.hysteresis must be in [0, 1)")
-        last = -math.inf
-        for i, (t, g) in enumerate(self.schedule):
-            if not (math.isfinite(t) and math.isfinite(g)) or not 0.0 <= g <= 10.0:
-                raise ConfigError(f"[guide] scaling.schedule[{i}]: expected [seconds, gain] "
-                                  f"with a gain from 0 to 10, got [{t}, {g}]")
-            if t <= last:
-                raise ConfigError(f"[guide] scaling.schedule[{i}]: times must increase "
-                                  f"(got {t} s after {last} s)")
-            last = t
-
-    @property
-    def active(self) -> bool:
-        return self.gesture or bool(self.schedule)
 
 
 def gesture_gain(aperture_m: F64, cfg: ScalingConfig) -> F64:
