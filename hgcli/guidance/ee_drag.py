@@ -44,7 +44,7 @@ from hgcli.guidance.config import EeDragConfig
 from hgcli.robot.model import RobotModel
 
 if TYPE_CHECKING:
-    from hgcli.guidance.solver import EeRequest
+    from hgcli.guidance.types import EeRequest
     from hgcli.session.artifacts import Event
 
 F64 = NDArray[np.float64]

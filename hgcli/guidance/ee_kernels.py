@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hgcli.guidance._jit import jit
-from hgcli.guidance.decomposition import chain_frames
+from hgcli.guidance.kinematics import chain_frames
 
 if TYPE_CHECKING:
     from hgcli.guidance.config import EeDragConfig

@@ -3,7 +3,7 @@
 The solver runs over the frames in compiled passes of ``SOLVE_BLOCK`` frames, ahead of
 the controller clock, which runs from the first frame to rest after the last, feeding each
 cycle the newest target, the watchdog every frame's status, and the speed-scaling hook
-(issue 7) every cycle. A watchdog stop is the one place the two stages talk back: after the
+every cycle. A watchdog stop is the one place the two stages talk back: after the
 robot has braked to rest, the solver is reset to where it stopped and re-run from the next
 frame (frames that arrive while it brakes are ignored). Solving in blocks keeps that
 linear: only the rest of the current block is solved twice (re-solving the whole remaining
@@ -14,14 +14,14 @@ rest with nothing new to do are filled in bulk.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hgcli.guidance.config import GuideConfig
-from hgcli.guidance.solver import EeHook, FrameBatch, GainProvider, GuidanceSolver
+from hgcli.guidance.solver import GuidanceSolver
 from hgcli.guidance.trajectory import CommandGenerator
+from hgcli.guidance.types import EeHook, FrameBatch, GainProvider, SpeedScaler
 from hgcli.guidance.watchdog import Watchdog
 from hgcli.robot.model import F64, RobotModel
 from hgcli.session.artifacts import Event
@@ -30,15 +30,6 @@ from hgcli.session.model import HandTrack
 I64 = NDArray[np.int64]
 SETTLE_LIMIT_S = 30.0   # s; the longest the clock runs after the last frame to reach rest
 SOLVE_BLOCK = 1024      # frames per solver pass (~17 s at 60 Hz; a pass costs ~4 ms)
-
-
-class SpeedScaler(Protocol):
-    """Collision awareness (issue 7): a factor in [0, 1] on the velocity limits for the
-    next cycle, from the time and the current command (position, velocity, acceleration
-    (n,)) and the generator's target (n,), where the driver has them."""
-
-    def __call__(self, t_ns: int, q: F64, dq: F64, ddq: F64 | None = None,
-                 target: F64 | None = None) -> float: ...
 
 
 @dataclass(frozen=True)

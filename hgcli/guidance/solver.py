@@ -5,16 +5,15 @@ for one hand frame (:meth:`GuidanceSolver.step`, for live streams) or for a whol
 frames in one compiled loop (:meth:`GuidanceSolver.run`, for offline sessions): both go
 through the same numba kernel, so they give the same targets bit for bit.
 
-Hooks (issue 7): ``gain`` (a :class:`GainProvider`, per-frame gain), ``ee`` (an
-:class:`EeHook`: when ``mode`` is ``ee``, or ``auto`` and a hand moves the tool's zone,
-the kernel hands that frame's motion to it instead of the decomposition).
+Hooks (their protocols in :mod:`hgcli.guidance.types`): ``gain`` (a ``GainProvider``,
+per-frame gain), ``ee`` (an ``EeHook``: when ``mode`` is ``ee``, or ``auto`` and a hand
+moves the tool's zone, the kernel hands that frame's motion to it instead of the
+decomposition).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -22,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from hgcli.frames import invert
 from hgcli.guidance._jit import jit
 from hgcli.guidance.config import GuideConfig
-from hgcli.guidance.decomposition import chain_frames, decompose
+from hgcli.guidance.decomposition import decompose
 from hgcli.guidance.engagement import (
     CP_INDEX,
     CP_PALM,
@@ -47,6 +46,18 @@ from hgcli.guidance.engagement import (
     gate_hand,
     motion_order,
 )
+from hgcli.guidance.kinematics import chain_frames
+from hgcli.guidance.types import (
+    ST_FAULT,
+    ST_IDLE,
+    ST_OK,
+    ST_RELEASED,
+    EeHook,
+    EeRequest,
+    FrameBatch,
+    FrameResult,
+    GainProvider,
+)
 from hgcli.guidance.zones import ZoneSet, build_zones, inside_zone, zone_containing
 from hgcli.robot.model import F64, RobotModel
 from hgcli.session.artifacts import Event
@@ -58,8 +69,6 @@ U8 = NDArray[np.uint8]
 # Event kinds the kernel emits (codes in its event buffer).
 EV_ENGAGE, EV_RELEASE, EV_LIMIT, EV_LOST, EV_GLITCH, EV_RESUME = 0, 1, 2, 3, 4, 5
 EVENT_NAMES = ("engage", "release", "limit_reached", "tracking_lost", "glitch", "resume")
-# Frame status, for the watchdog.
-ST_IDLE, ST_OK, ST_FAULT, ST_RELEASED = 0, 1, 2, 3
 # Modes.
 MODE_JOINT, MODE_EE, MODE_AUTO = 0, 1, 2
 
@@ -72,68 +81,6 @@ N_PARAMS = 18
 RESUME_SLACK_M = 0.02
 # Global state slots: engage counter, clamped-joint mask, pending ee hand + 1.
 G_SEQ, G_CLAMP, G_EE = 0, 1, 2
-
-
-class GainProvider(Protocol):
-    """Per-frame gain (issue 7's online scaling): t_ns (N,), world positions (N, 2, 26, 3),
-    flags (N, 2, 26) → gain (N,) float64."""
-
-    def __call__(self, t_ns: I64, position: F32, flags: U8) -> F64: ...
-
-
-@dataclass(frozen=True)
-class EeRequest:
-    """One frame's end-effector motion for an :class:`EeHook` (base frame, m, rad).
-
-    ``previous`` / ``current`` (3,) the hand's filtered control point last frame and now;
-    ``grasp_local`` (3,) the grasped point in the engaged link's segment frame; ``position``
-    (26, 3) and ``orientation`` (26, 4 xyzw, or None) the raw hand joints in world.
-    """
-
-    t_ns: int
-    hand: int
-    link: int
-    engage_seq: int
-    q: F64
-    previous: F64
-    current: F64
-    grasp_local: F64
-    gain: float
-    position: F32
-    orientation: F32 | None
-
-
-class EeHook(Protocol):
-    """End-effector drag (issue 7): the new joint values (n,) for one frame's hand motion."""
-
-    def __call__(self, request: EeRequest) -> tuple[F64, list[Event]]: ...
-
-
-@dataclass(frozen=True)
-class FrameResult:
-    """One frame: ``target_q`` (n,), ``engaged_link`` (2,) zone index per hand (-1 none),
-    ``status`` (ST_*), ``grasp_local`` (2, 3) per hand (NaN when not engaged), events."""
-
-    t_ns: int
-    target_q: F64
-    engaged_link: NDArray[np.int16]
-    status: int
-    grasp_local: F64
-    events: tuple[Event, ...]
-
-
-@dataclass(frozen=True)
-class FrameBatch:
-    """Frames ``t_ns`` (F,): ``target`` (F, n), ``link`` (F, 2) int16, ``status`` (F,) int8,
-    ``grasp_local`` (F, 2, 3), ``gain`` (F,), and the events in time order."""
-
-    t_ns: I64
-    target: F64
-    link: NDArray[np.int16]
-    status: NDArray[np.int8]
-    grasp_local: F64
-    gain: F64
-    events: list[Event] = field(default_factory=list)
 
 
 @jit

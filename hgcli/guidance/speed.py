@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hgcli.guidance._jit import jit
-from hgcli.guidance.decomposition import chain_frames
+from hgcli.guidance.kinematics import chain_frames
 from hgcli.robot.model import F64
 
 I64 = NDArray[np.int64]

@@ -10,7 +10,7 @@ generator then brakes to rest as fast as its limits allow.
 
 from __future__ import annotations
 
-from hgcli.guidance.solver import ST_FAULT, ST_OK, ST_RELEASED
+from hgcli.guidance.types import ST_FAULT, ST_OK, ST_RELEASED
 
 
 class Watchdog:
