@@ -10,11 +10,11 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from hgcli.arrays import F64 as F64  # noqa: PLC0414 (re-exported: its importers predate arrays)
 from hgcli.errors import HgcliError
 
-F64 = NDArray[np.float64]
 SourceFrame = Literal["rep103", "yup_rh", "unity"]
 
 # Headset world (OpenXR, WebXR, HoloLens): right-handed, +y up, -z forward.

@@ -28,7 +28,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from PIL import Image
 
-F64 = NDArray[np.float64]
+from hgcli.arrays import F64
+
 Colour = tuple[float, float, float]
 
 

@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1] / "hgcli"
 # Top-level parts of hgcli, lowest first: each may import only parts of a lower rank (and
 # itself). io's live writers serve guidance's real-time loop, hence io below guidance.
 PACKAGE_RANK = {
-    "hgcli": 0, "hgcli.errors": 0,
+    "hgcli": 0, "hgcli.errors": 0, "hgcli.arrays": 0,
     "hgcli.atomic": 1, "hgcli.config": 1, "hgcli.frames": 1, "hgcli.console": 1,
     "hgcli.render": 1,
     "hgcli.robot": 2,
@@ -191,3 +191,14 @@ def test_only_the_cli_imports_typer() -> None:
                 if any(n.split(".")[0] == "typer" for n in names):
                     users.add(mod)
     assert users == {"hgcli.cli"}
+
+
+def test_numpy_aliases_have_one_home() -> None:
+    """``F64 = NDArray[np.float64]`` and its kind are written only in hgcli/arrays.py."""
+    homes = set()
+    for mod, path in module_files().items():
+        for node in ast.parse(path.read_text(encoding="utf-8")).body:
+            if (isinstance(node, ast.Assign) and isinstance(node.value, ast.Subscript)
+                    and ast.unparse(node.value.value).endswith("NDArray")):
+                homes.add(mod)
+    assert homes == {"hgcli.arrays"}

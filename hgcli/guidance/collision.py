@@ -56,6 +56,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F64
 from hgcli.frames import invert, transform_points
 from hgcli.guidance.config import CollisionConfig
 from hgcli.robot.model import RobotModel
@@ -64,7 +65,6 @@ if TYPE_CHECKING:
     from hgcli.session.artifacts import Event
     from hgcli.session.model import SpatialMesh
 
-F64 = NDArray[np.float64]
 Status = Literal["free", "slow", "stop"]
 CRAWL = 0.01   # speed scale (of the joint velocity limits) when backing out from the margin
 MIN_SCALE = 1e-3   # the command generator brakes below this speed scale

@@ -18,8 +18,8 @@ from typing import Any, TypeVar, cast
 import numpy as np
 from numpy.typing import NDArray
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
+from hgcli.arrays import F64, I64
+
 Fn = TypeVar("Fn", bound=Callable[..., Any])
 
 

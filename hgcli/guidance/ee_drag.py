@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hgcli.arrays import F64
 from hgcli.guidance.config import EeDragConfig
 from hgcli.robot.model import RobotModel
 
@@ -47,7 +48,6 @@ if TYPE_CHECKING:
     from hgcli.guidance.types import EeRequest
     from hgcli.session.artifacts import Event
 
-F64 = NDArray[np.float64]
 # Frame durations (s) the hook assumes for the orientation's speed budget.
 FIRST_FRAME_S, MIN_FRAME_S, MAX_FRAME_S = 1.0 / 60.0, 1.0 / 240.0, 0.05
 # Stand-ins for the compiled kernel's unused inputs (it only reads them).

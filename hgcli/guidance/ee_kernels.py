@@ -19,14 +19,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F64, I64
 from hgcli.guidance._jit import jit
 from hgcli.guidance.kinematics import chain_frames
 
 if TYPE_CHECKING:
     from hgcli.guidance.config import EeDragConfig
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 
 
 @jit

@@ -16,8 +16,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from hgcli.arrays import I64
 from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.solver import GuidanceSolver
 from hgcli.guidance.trajectory import CommandGenerator
@@ -27,7 +28,6 @@ from hgcli.robot.model import F64, RobotModel
 from hgcli.session.artifacts import Event
 from hgcli.session.model import HandTrack
 
-I64 = NDArray[np.int64]
 SETTLE_LIMIT_S = 30.0   # s; the longest the clock runs after the last frame to reach rest
 SOLVE_BLOCK = 1024      # frames per solver pass (~17 s at 60 Hz; a pass costs ~4 ms)
 

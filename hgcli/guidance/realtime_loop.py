@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hgcli.arrays import I64
 from hgcli.robot.model import F64
 
 if TYPE_CHECKING:
@@ -36,7 +37,6 @@ if TYPE_CHECKING:
     from hgcli.io.live_rerun import LiveRerun
     from hgcli.session.artifacts import Event
 
-I64 = NDArray[np.int64]
 OUTPUT_BATCH = 12          # cycles per batch for the output worker (48 ms at 250 Hz)
 ORIGIN_POLL_S = 0.001      # s; the loop's poll for a stream's first frame
 

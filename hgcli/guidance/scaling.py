@@ -29,9 +29,9 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F64
 from hgcli.guidance.config import ScalingConfig
 
-F64 = NDArray[np.float64]
 THUMB_TIP, INDEX_TIP = 5, 10
 POSITION_VALID = 0x2
 

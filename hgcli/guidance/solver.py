@@ -18,6 +18,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hgcli.arrays import F32, I64, U8
 from hgcli.frames import invert
 from hgcli.guidance._jit import jit
 from hgcli.guidance.config import GuideConfig
@@ -61,10 +62,6 @@ from hgcli.guidance.types import (
 from hgcli.guidance.zones import ZoneSet, build_zones, inside_zone, zone_containing
 from hgcli.robot.model import F64, RobotModel
 from hgcli.session.artifacts import Event
-
-I64 = NDArray[np.int64]
-F32 = NDArray[np.float32]
-U8 = NDArray[np.uint8]
 
 # Event kinds the kernel emits (codes in its event buffer).
 EV_ENGAGE, EV_RELEASE, EV_LIMIT, EV_LOST, EV_GLITCH, EV_RESUME = 0, 1, 2, 3, 4, 5

@@ -13,11 +13,10 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import I64
 from hgcli.guidance._jit import jit
 from hgcli.guidance.kinematics import chain_frames
 from hgcli.robot.model import F64
-
-I64 = NDArray[np.int64]
 
 
 @jit

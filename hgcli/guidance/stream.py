@@ -40,6 +40,7 @@ from typing import Any, TextIO
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F32, U8
 from hgcli.errors import GuidanceError, HgcliError
 from hgcli.frames import SourceFrame, convert_positions, convert_quaternions
 from hgcli.session.model import (
@@ -50,8 +51,6 @@ from hgcli.session.model import (
     POSITION_VALID,
 )
 
-F32 = NDArray[np.float32]
-U8 = NDArray[np.uint8]
 TIME_UNITS = {"t_s": 1_000_000_000, "t_ms": 1_000_000, "t_us": 1_000, "t_ns": 1}
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 FRAMES: tuple[SourceFrame, ...] = ("rep103", "yup_rh", "unity")

@@ -22,14 +22,12 @@ from typing import TYPE_CHECKING, Final, Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F32, I64, U8
 from hgcli.robot.model import F64
 
 if TYPE_CHECKING:
     from hgcli.session.artifacts import Event
 
-I64 = NDArray[np.int64]
-F32 = NDArray[np.float32]
-U8 = NDArray[np.uint8]
 
 FrameStatus = Literal[0, 1, 2, 3]
 ST_IDLE: Final = 0

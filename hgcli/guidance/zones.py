@@ -20,11 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hgcli.arrays import I64
 from hgcli.errors import GuidanceError
 from hgcli.guidance._jit import jit
 from hgcli.robot.model import F64, RobotModel
-
-I64 = NDArray[np.int64]
 
 
 @dataclass(frozen=True)

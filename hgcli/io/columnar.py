@@ -24,11 +24,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import U8
 from hgcli.errors import ExportError
 
 FieldPath = tuple[str | int, ...]
 Serializer = Callable[[Any], bytes]
-U8 = NDArray[np.uint8]
 
 
 def _where(path: FieldPath) -> str:

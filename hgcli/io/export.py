@@ -18,8 +18,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
+from hgcli.arrays import F64, I64
 from hgcli.errors import ExportError
 from hgcli.frames import invert
 from hgcli.io.config import ExportConfig
@@ -36,8 +36,6 @@ from hgcli.io.messages import (
 from hgcli.robot.model import RobotModel
 from hgcli.session.artifacts import Trajectory
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 Format = Literal["mcap", "rosbag2", "rosbag1"]
 FORMATS: tuple[Format, ...] = ("mcap", "rosbag2", "rosbag1")
 ROS_VERSION: dict[Format, RosVersion] = {"mcap": 2, "rosbag2": 2, "rosbag1": 1}

@@ -23,9 +23,9 @@ from typing import BinaryIO
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F64
 from hgcli.errors import ExportError
 
-F64 = NDArray[np.float64]
 JOINT_STATES = "/joint_states"
 TRAJECTORY = "/joint_trajectory_controller/joint_trajectory"
 

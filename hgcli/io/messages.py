@@ -17,13 +17,12 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F64, I64
 from hgcli.errors import ExportError
 from hgcli.frames import matrix_to_quat_xyzw
 from hgcli.io.columnar import ColumnPacker, FieldPath, rows_to_bytes
 from hgcli.io.skeleton import BONE_INDEX
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 RosVersion = Literal[1, 2]
 Target = Literal["ros1-rsi", "ros2-rsi"]
 

@@ -19,14 +19,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F64, I64
 from hgcli.errors import ReplayError
 from hgcli.io.config import ReplayConfig
 from hgcli.io.skeleton import BONE_INDEX
 from hgcli.robot.model import RobotModel
 from hgcli.session.artifacts import Registration, Trajectory
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 TIMELINE = "time"
 REPLAY_FILE = "replay.rrd"
 HAND_COLORS = ((60, 150, 255), (255, 130, 30))

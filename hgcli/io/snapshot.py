@@ -10,10 +10,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F64
 from hgcli.io.skeleton import BONE_INDEX
 from hgcli.robot.model import RobotModel
 
-F64 = NDArray[np.float64]
 HAND_RGB = ((0.2, 0.55, 1.0), (1.0, 0.45, 0.1))
 LINK_RGB = (0.95, 0.5, 0.1)
 MESH_RGB = (0.72, 0.72, 0.74)

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hgcli.arrays import I32
 from hgcli.errors import RegistrationError
 from hgcli.frames import F64
 from hgcli.registration.config import MeshKind
@@ -24,7 +25,6 @@ if TYPE_CHECKING:
     from hgcli.robot.model import RobotModel
     from hgcli.session.model import SpatialMesh
 
-I32 = NDArray[np.int32]
 
 # A point counts as hidden when a spot this far outside its face lies inside another solid.
 _HIDDEN_PROBE_M = 0.003

@@ -15,9 +15,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hgcli.arrays import F64 as F64  # noqa: PLC0414 (re-exported: its importers predate arrays)
 from hgcli.errors import RobotError
 
-F64 = NDArray[np.float64]
 JointType = Literal["revolute", "continuous", "prismatic"]
 
 

@@ -18,13 +18,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F64, I64
 from hgcli.atomic import write_bytes
 from hgcli.errors import SessionError
 from hgcli.frames import check_transform
 from hgcli.session.store import dumps_toml, read_toml, sha256_file
-
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 
 GROUND_TRUTH = "ground_truth.toml"
 REGISTRATION = "registration.toml"

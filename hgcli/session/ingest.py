@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hgcli import __version__
+from hgcli.arrays import I64
 from hgcli.config import config_to_dict
 from hgcli.errors import IngestError
 from hgcli.frames import SourceFrame, matrix_to_quat_xyzw
@@ -49,8 +50,6 @@ from hgcli.session.normalise import normalise_hands, normalise_head, normalise_m
 from hgcli.session.seed import read_seed_file, seed_pose
 from hgcli.session.store import dumps_toml, save_session, sha256_file
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 CONFIG_FILE = "ingest.toml"
 FRAME_NAMES: tuple[SourceFrame, ...] = ("rep103", "yup_rh", "unity")
 

@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F64
 from hgcli.errors import IngestError
 from hgcli.frames import SourceFrame, convert_positions, convert_quaternions, is_mirror
 from hgcli.session.formats.base import Locator, RawHands, RawHead, RawMesh
 from hgcli.session.model import ORIENTATION_VALID, POSITION_VALID
 
-F64 = NDArray[np.float64]
 # Frames normalised at a time (bounds the float64 working copies to a few tens of MB).
 CHUNK_FRAMES = 4096
 

@@ -8,13 +8,11 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
 
+from hgcli.arrays import F64
 from hgcli.errors import IngestError
 from hgcli.frames import axes_to_rep103, pose_to_transform, xyz_yaw_to_transform
 from hgcli.session.ingest_config import IngestConfig
-
-F64 = NDArray[np.float64]
 
 
 def seed_pose(cfg: IngestConfig) -> F64:

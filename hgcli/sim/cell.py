@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F64
 from hgcli.frames import transform_points, xyz_yaw_to_transform
 from hgcli.robot.meshes import posed_meshes
 from hgcli.robot.model import RobotModel
@@ -24,7 +25,6 @@ from hgcli.sim.config import SimulateConfig
 if TYPE_CHECKING:
     import trimesh
 
-F64 = NDArray[np.float64]
 
 #: Labels of what a spatial-mesh triangle came from (``SimScan.face_labels``).
 LABELS: tuple[str, ...] = ("floor", "wall", "table", "clutter", "robot", "robot_extra", "outlier")

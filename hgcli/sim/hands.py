@@ -27,11 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F64
 from hgcli.session.model import ALL_VALID, LEFT, N_HAND_JOINTS, PALM, RIGHT
 from hgcli.sim.config import SimulateConfig
 from hgcli.sim.motion import APPROACH_M, REST_HEIGHT_M, Plan, minjerk
-
-F64 = NDArray[np.float64]
 
 # Right hand, open, in the hand frame (m): palm, wrist, thumb ×4, index … little ×5.
 _OPEN = np.array([

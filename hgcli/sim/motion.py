@@ -16,8 +16,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from hgcli.arrays import F64
 from hgcli.errors import SimulationError
 from hgcli.frames import invert
 from hgcli.robot import RobotModel
@@ -25,7 +25,6 @@ from hgcli.sim.cell import Cell
 from hgcli.sim.config import SimulateConfig
 from hgcli.sim.scenarios import Gesture, Script
 
-F64 = NDArray[np.float64]
 STAND_OFF_M = 0.55       # person's distance from the grasped surface (horizontal)
 REST_HEIGHT_M = 1.05     # height of a resting hand
 REACH_Z = (0.3, 1.9)     # heights a standing person reaches comfortably

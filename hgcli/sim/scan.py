@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F64
 from hgcli.errors import SimulationError
 from hgcli.frames import xyz_yaw_to_transform
 from hgcli.robot import RobotModel, load_robot
@@ -34,7 +35,6 @@ from hgcli.session.model import SpatialMesh
 from hgcli.sim.cell import FLOOR, LABELS, OUTLIER, ROBOT, WALL, Box, Cell, build_cell
 from hgcli.sim.config import SimulateConfig
 
-F64 = NDArray[np.float64]
 BLOCK = 32  # cells per block side
 
 

@@ -49,14 +49,13 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
+from hgcli.arrays import F64
 from hgcli.errors import SimulationError
 from hgcli.robot import RobotModel
 from hgcli.session.model import LEFT, RIGHT
 from hgcli.sim.config import SimulateConfig
 
-F64 = NDArray[np.float64]
 GestureKind = Literal["push", "drag", "hold"]
 KR5_HOME_DEG = (0.0, -90.0, 90.0, 0.0, 0.0, 0.0)  # KUKA's usual home: A2 -90°, A3 +90°
 HAND_NAMES = {"left": LEFT, "right": RIGHT}

@@ -20,13 +20,10 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F32, F64, I64
 from hgcli.errors import IngestError
 from hgcli.frames import SourceFrame
 from hgcli.session.model import Manifest
-
-F32 = NDArray[np.float32]
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 
 Content = Literal["mesh", "hands", "head"]
 #: How many bytes of a file the sniffers see.

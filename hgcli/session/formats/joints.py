@@ -12,9 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F32
 from hgcli.session.model import HAND_JOINTS, PALM
-
-F32 = NDArray[np.float32]
 
 WEBXR_JOINTS: tuple[str, ...] = (
     "wrist",
