@@ -1,4 +1,8 @@
-"""Transforms, frame names and headset-to-ROS axis conversions.
+"""Transforms, rotations, frame names and headset-to-ROS axis conversions.
+
+The one home of rotation helpers outside compiled kernels: quaternions (x, y, z, w) to and
+from matrices, rotation vectors to and from matrices (tests/test_rotations.py checks each
+against scipy).
 
 Conventions (docs/conventions.md): after ingest everything is in ``world``, ROS REP-103
 (right-handed, x forward, y left, z up, metres). A transform ``a2b`` is a 4x4 float64 array
@@ -7,6 +11,7 @@ that maps points in frame ``a`` to frame ``b``. Quaternions are (x, y, z, w).
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import numpy as np
@@ -107,6 +112,95 @@ def matrix_to_quat_xyzw(r: ArrayLike) -> F64:
     flat[flat[:, 3] < 0] *= -1.0
     out: F64 = flat.reshape((*ra.shape[:-2], 4))
     return out
+
+
+def quat_from_matrix(r: F64) -> F64:
+    """Unit quaternions (..., 4) x, y, z, w (w >= 0) from rotation matrices (..., 3, 3).
+
+    Shepperd's method, branch per element on the largest of w, x, y, z, vectorised, in
+    numpy alone (the simulator's: its sessions are pinned byte for byte, so it keeps its
+    own arithmetic rather than :func:`matrix_to_quat_xyzw`'s scipy call).
+    """
+    m = r.reshape(-1, 3, 3)
+    tr = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
+    cand = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+    pick = np.argmax(cand, axis=1)
+    q = np.empty((len(m), 4))
+    for k in range(4):
+        sel = pick == k
+        if not np.any(sel):
+            continue
+        a = m[sel]
+        if k == 0:
+            s = 2.0 * np.sqrt(1.0 + tr[sel])
+            q[sel] = np.stack([(a[:, 2, 1] - a[:, 1, 2]) / s, (a[:, 0, 2] - a[:, 2, 0]) / s,
+                               (a[:, 1, 0] - a[:, 0, 1]) / s, 0.25 * s], axis=1)
+        elif k == 1:
+            s = 2.0 * np.sqrt(np.maximum(1.0 + a[:, 0, 0] - a[:, 1, 1] - a[:, 2, 2], 1e-12))
+            q[sel] = np.stack([0.25 * s, (a[:, 0, 1] + a[:, 1, 0]) / s,
+                               (a[:, 0, 2] + a[:, 2, 0]) / s, (a[:, 2, 1] - a[:, 1, 2]) / s],
+                              axis=1)
+        elif k == 2:
+            s = 2.0 * np.sqrt(np.maximum(1.0 + a[:, 1, 1] - a[:, 0, 0] - a[:, 2, 2], 1e-12))
+            q[sel] = np.stack([(a[:, 0, 1] + a[:, 1, 0]) / s, 0.25 * s,
+                               (a[:, 1, 2] + a[:, 2, 1]) / s, (a[:, 0, 2] - a[:, 2, 0]) / s],
+                              axis=1)
+        else:
+            s = 2.0 * np.sqrt(np.maximum(1.0 + a[:, 2, 2] - a[:, 0, 0] - a[:, 1, 1], 1e-12))
+            q[sel] = np.stack([(a[:, 0, 2] + a[:, 2, 0]) / s, (a[:, 1, 2] + a[:, 2, 1]) / s,
+                               0.25 * s, (a[:, 1, 0] - a[:, 0, 1]) / s], axis=1)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[q[:, 3] < 0] *= -1.0
+    out: F64 = q.reshape((*r.shape[:-2], 4))
+    return out
+
+
+def rotvec_from_matrix(r: F64) -> F64:
+    """Rotation vector (3,) of a rotation matrix (3, 3) (axis times angle, angle ≤ π)."""
+    cos = np.clip((np.trace(r) - 1.0) * 0.5, -1.0, 1.0)
+    angle = float(np.arccos(cos))
+    w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    if angle < 1e-7:
+        out: F64 = 0.5 * w
+        return out
+    if angle > np.pi - 1e-4:
+        # Near π the skew part vanishes: take the axis from the symmetric part.
+        # (r + r.T) / 2 = cos I + (1 - cos) a a.T: its column k is a times (1 - cos) a_k,
+        # for the largest a_k; the skew part w = 2 sin a still says the axis's sign.
+        k = int(np.argmax(np.diag(r)))
+        axis = (r[:, k] + r[k, :]) * 0.5
+        axis[k] = r[k, k] - cos
+        axis /= np.linalg.norm(axis)
+        if float(axis @ w) < 0.0:
+            axis = -axis
+        near_pi: F64 = axis * angle
+        return near_pi
+    general: F64 = w * (angle / (2.0 * np.sin(angle)))
+    return general
+
+
+def matrix_from_rotvec(v: F64) -> F64:
+    """Rotation matrix (3, 3) of a rotation vector (3,) (Rodrigues)."""
+    angle = float(np.linalg.norm(v))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = v / angle
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    out: F64 = np.eye(3) + np.sin(angle) * kx + (1.0 - np.cos(angle)) * (kx @ kx)
+    return out
+
+
+def matrix_from_quat(q: ArrayLike) -> F64:
+    """Rotation matrix (3, 3) of a unit quaternion x, y, z, w (normalised here)."""
+    # Plain floats: numpy's per-call cost would be most of the time (the hook runs it per frame).
+    x, y, z, w = np.asarray(q, np.float64).reshape(4).tolist()
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
 
 
 def pose_to_transform(position: ArrayLike, quat_xyzw: ArrayLike) -> F64:

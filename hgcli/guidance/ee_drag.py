@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hgcli.arrays import F64
+from hgcli.frames import matrix_from_quat, matrix_from_rotvec, rotvec_from_matrix
 from hgcli.guidance.config import EeDragConfig
 from hgcli.robot.model import RobotModel
 
@@ -68,50 +69,6 @@ class EeStep:
     damping: float
     error_m: float
     limited: NDArray[np.bool_]
-
-
-def rotvec_from_matrix(r: F64) -> F64:
-    """Rotation vector (3,) of a rotation matrix (3, 3) (axis times angle, angle ≤ π)."""
-    cos = np.clip((np.trace(r) - 1.0) * 0.5, -1.0, 1.0)
-    angle = float(np.arccos(cos))
-    w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    if angle < 1e-7:
-        out: F64 = 0.5 * w
-        return out
-    if angle > np.pi - 1e-4:
-        # Near π the skew part vanishes: take the axis from the symmetric part.
-        k = int(np.argmax(np.diag(r)))
-        axis = (r[:, k] + r[k, :]) * 0.5
-        axis[k] = np.sqrt(max((r[k, k] + 1.0) * 0.5, 0.0))
-        axis /= np.linalg.norm(axis)
-        near_pi: F64 = axis * angle
-        return near_pi
-    general: F64 = w * (angle / (2.0 * np.sin(angle)))
-    return general
-
-
-def matrix_from_rotvec(v: F64) -> F64:
-    """Rotation matrix (3, 3) of a rotation vector (3,) (Rodrigues)."""
-    angle = float(np.linalg.norm(v))
-    if angle < 1e-12:
-        return np.eye(3)
-    k = v / angle
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    out: F64 = np.eye(3) + np.sin(angle) * kx + (1.0 - np.cos(angle)) * (kx @ kx)
-    return out
-
-
-def matrix_from_quat(q: ArrayLike) -> F64:
-    """Rotation matrix (3, 3) of a unit quaternion x, y, z, w (normalised here)."""
-    # Plain floats: numpy's per-call cost would be most of the time (the hook runs it per frame).
-    x, y, z, w = np.asarray(q, np.float64).reshape(4).tolist()
-    norm = math.sqrt(x * x + y * y + z * z + w * w)
-    x, y, z, w = x / norm, y / norm, z / norm, w / norm
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 class ChainKinematics:

@@ -102,7 +102,7 @@ N_STATS = 5
 @jit
 def rotvec_of(r: F64, out: F64) -> None:
     """``out`` (3,) = the rotation vector of ``r`` (3, 3), as
-    :func:`hgcli.guidance.ee_drag.rotvec_from_matrix`."""
+    :func:`hgcli.frames.rotvec_from_matrix`."""
     cos = min(max((r[0, 0] + r[1, 1] + r[2, 2] - 1.0) * 0.5, -1.0), 1.0)
     angle = math.acos(cos)
     wx, wy, wz = r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]

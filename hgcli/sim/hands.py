@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hgcli.arrays import F64
+from hgcli.frames import quat_from_matrix
 from hgcli.session.model import ALL_VALID, LEFT, N_HAND_JOINTS, PALM, RIGHT
 from hgcli.sim.config import SimulateConfig
 from hgcli.sim.motion import APPROACH_M, REST_HEIGHT_M, Plan, minjerk
@@ -98,46 +99,6 @@ def joint_rotations(pts: F64) -> F64:
     y /= np.maximum(np.linalg.norm(y, axis=-1, keepdims=True), 1e-12)
     x = np.cross(y, z)
     out: F64 = np.stack([x, y, z], axis=-1).reshape(n, N_HAND_JOINTS, 3, 3)
-    return out
-
-
-# ---- rotations --------------------------------------------------------------------------
-def quat_from_matrix(r: F64) -> F64:
-    """Unit quaternions (..., 4) x, y, z, w (w >= 0) from rotation matrices (..., 3, 3).
-
-    Shepperd's method, branch per element on the largest of w, x, y, z, vectorised.
-    """
-    m = r.reshape(-1, 3, 3)
-    tr = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
-    cand = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
-    pick = np.argmax(cand, axis=1)
-    q = np.empty((len(m), 4))
-    for k in range(4):
-        sel = pick == k
-        if not np.any(sel):
-            continue
-        a = m[sel]
-        if k == 0:
-            s = 2.0 * np.sqrt(1.0 + tr[sel])
-            q[sel] = np.stack([(a[:, 2, 1] - a[:, 1, 2]) / s, (a[:, 0, 2] - a[:, 2, 0]) / s,
-                               (a[:, 1, 0] - a[:, 0, 1]) / s, 0.25 * s], axis=1)
-        elif k == 1:
-            s = 2.0 * np.sqrt(np.maximum(1.0 + a[:, 0, 0] - a[:, 1, 1] - a[:, 2, 2], 1e-12))
-            q[sel] = np.stack([0.25 * s, (a[:, 0, 1] + a[:, 1, 0]) / s,
-                               (a[:, 0, 2] + a[:, 2, 0]) / s, (a[:, 2, 1] - a[:, 1, 2]) / s],
-                              axis=1)
-        elif k == 2:
-            s = 2.0 * np.sqrt(np.maximum(1.0 + a[:, 1, 1] - a[:, 0, 0] - a[:, 2, 2], 1e-12))
-            q[sel] = np.stack([(a[:, 0, 1] + a[:, 1, 0]) / s, 0.25 * s,
-                               (a[:, 1, 2] + a[:, 2, 1]) / s, (a[:, 0, 2] - a[:, 2, 0]) / s],
-                              axis=1)
-        else:
-            s = 2.0 * np.sqrt(np.maximum(1.0 + a[:, 2, 2] - a[:, 0, 0] - a[:, 1, 1], 1e-12))
-            q[sel] = np.stack([(a[:, 0, 2] + a[:, 2, 0]) / s, (a[:, 1, 2] + a[:, 2, 1]) / s,
-                               0.25 * s, (a[:, 1, 0] - a[:, 0, 1]) / s], axis=1)
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    q[q[:, 3] < 0] *= -1.0
-    out: F64 = q.reshape((*r.shape[:-2], 4))
     return out
 
 
