@@ -164,7 +164,7 @@ def robot_fk(
     guarded(body)
 
 
-# ---- pipeline stages (each issue replaces its stub) -----------------------------------------
+# ---- pipeline stages ----------------------------------------------------------------------
 def _per_file(option: str, values: list[str] | None, files: list[Path]) -> tuple[
         str | None, dict[Path, str]]:
     """``--option VALUE`` (every file) and ``--option FILE=VALUE`` (one file, repeatable)."""

@@ -1,24 +1,27 @@
 """Guidance: recorded hands → joint targets (the paper's decomposition) → safe commands.
 
-Entry point of the stage: :func:`guide_session` (``hgcli guide``). Modules, one step each:
+Entry point of the stage: :func:`guide_session` (``hgcli guide``). The modules, in four
+layers, each importing only its own layer and those below (tests/test_imports.py checks
+it; docs/guidance-map.md is the map):
 
-- ``config``        ``GuideConfig``, the ``[guide]`` section (validated).
-- ``zones``         convex hull per link, inflated, as half-spaces in its segment frame;
-                    the most distal link wins where zones overlap.
-- ``filters``       One Euro filter, dead band, glitch test (numba kernels).
-- ``engagement``    gating, touch/pinch with hysteresis, first frame makes no motion,
-                    the two-hands rule.
-- ``decomposition`` the paper's algorithm: displacement → rotations down the chain.
-- ``solver``        ``GuidanceSolver``: the per-frame solver (one compiled kernel).
-- ``speed``         link-point speeds: the Cartesian bound and its verification.
-- ``trajectory``    ``CommandGenerator``: ruckig at the controller rate + speed limit.
-- ``watchdog``      ``Watchdog``: no valid engaged hand too long → controlled stop.
-- ``offline``       ``run_offline``: solver + generator + watchdog over a whole recording.
-- ``safety``        the final check of every command against every limit.
-- ``fidelity``      grasped point vs ground truth.
-- ``pipeline``      ``guide_session``.
+- **vocabulary**: ``config`` (every ``[guide*]`` section, validated), ``types`` (status
+  codes, event kinds, hook protocols, frame results), ``kinematics`` (compiled chain FK),
+  ``_jit``.
+- **the paper's steps**: ``filters`` (One Euro, dead band, glitch test), ``engagement``
+  (gating, touch/pinch, the two-hands rule), ``zones`` (inflated link hulls),
+  ``decomposition`` (displacement → rotations down the chain), ``speed`` (link-point
+  speeds), ``stop`` (verified brakes), ``scaling`` (online gain), ``watchdog``.
+- **features**: ``solver`` (``GuidanceSolver``, one compiled kernel per block),
+  ``trajectory`` (``CommandGenerator``: ruckig + the Cartesian limit), ``safety`` (the
+  final check of every command), ``collision`` + ``collision_kernels``, ``ee_drag`` +
+  ``ee_kernels``, ``hooks`` (builds the hooks a config asks for).
+- **drivers**: ``setup`` (``load_inputs``: the one setup and its gates, for every
+  driver), ``offline`` + ``pipeline`` + ``fidelity`` + ``report`` (``guide``),
+  ``realtime`` (``guide --realtime``, built from ``realtime_loop``, ``realtime_sources``
+  (the frame-source seam), ``realtime_clock`` (the cycle-clock seam), ``realtime_report``)
+  and ``stream`` (live hand lines).
 
-Interface for guidance beyond the paper (issue 7: ``ee_drag``, ``scaling``, ``collision``,
+Interface for guidance beyond the paper (``ee_drag``, ``scaling``, ``collision``,
 ``realtime``, ``stream``)::
 
     solver = GuidanceSolver(robot, base2world, cfg, q0, gain=provider, ee=hook)
@@ -57,8 +60,9 @@ Hooks:
   before the command generator plans, so collision slow-downs respect every other limit
   too.
 
-Issue 7 adds its settings to ``GuideConfig`` as new fields with defaults (for example a
-nested ``ee: EeDragConfig`` table, ``[guide.ee]``), never changing existing ones.
+A feature adds its settings to ``GuideConfig`` (in ``config``) as new fields with
+defaults (for example a nested ``ee: EeDragConfig`` table, ``[guide.ee]``), never changing
+existing ones.
 
 Importing this package is light: numba, ruckig and trimesh load with the modules that
 need them.

@@ -202,9 +202,8 @@ class GuideConfig:
     velocity_scale: float = 1.0            # share of the robot's joint speed limits used
     acceleration_scale: float = 1.0        # share of the robot's acceleration limits used
     jerk_scale: float = 1.0                # share of the robot's jerk limits used
-    # ---- hooks for guidance beyond the paper (issue 7) ------------------------------------
+    # ---- guidance beyond the paper (docs/realtime.md) --------------------------------------
     mode: Mode = "joint"                   # joint; ee: always end-effector drag; auto: on tool
-    # ---- guidance beyond the paper (issue 7; docs/realtime.md) ----------------------------
     ee: EeDragConfig = field(default_factory=EeDragConfig)              # [guide.ee]
     scaling: ScalingConfig = field(default_factory=ScalingConfig)       # [guide.scaling]
     collision: CollisionConfig = field(default_factory=CollisionConfig)  # [guide.collision]

@@ -1,4 +1,4 @@
-"""The issue-7 hooks of the guidance solver and command generator, built from the config.
+"""The hooks of the guidance solver and command generator, built from the config.
 
 :func:`attach_hooks` gives a :class:`~hgcli.guidance.solver.GuidanceSolver` its gain provider
 (online scaling), its end-effector hook (``mode`` ``ee`` or ``auto``) and, with collision

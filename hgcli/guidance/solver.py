@@ -298,7 +298,7 @@ class GuidanceSolver:
 
     ``robot``; ``base2world`` (4, 4) the robot's registered pose; ``q0`` (n,) the joint
     values at the start (the session's ``joints_at_seed``). ``zones`` defaults to
-    :func:`build_zones` with the config's margin. ``gain`` and ``ee`` are the issue-7 hooks.
+    :func:`build_zones` with the config's margin. ``gain`` and ``ee`` are the hooks.
     """
 
     def __init__(self, robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig,

@@ -24,7 +24,7 @@ with:
   ``HARD_SHARE`` at every remaining cycle, else brakes, a brake being verified at every
   cycle to rest. Since the generator replans at least every ``REPLAN_S`` while moving,
   every command it emits lies in a verified window, brakes included;
-- a speed scale 0..1 from outside (issue 7's collision awareness) multiplying the velocity
+- a speed scale 0..1 from outside (collision awareness) multiplying the velocity
   limits; 0 brakes to rest;
 - **position limits by construction**: targets are clamped into the joint ranges, and a
   new plan is only accepted when its position extrema stay inside them; otherwise the

@@ -37,6 +37,3 @@ class Watchdog:
             self.armed = False
             return True
         return False
-
-    def disarm(self) -> None:
-        self.armed = False

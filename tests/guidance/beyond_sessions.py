@@ -1,4 +1,4 @@
-"""Small sessions for the issue-7 tests (ee drag, scaling, collision, real time)."""
+"""Small sessions for the tests beyond the paper (ee drag, scaling, collision, real time)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Engagement: the two-hands rule, pinch hysteresis, settling, and the issue-7 hooks."""
+"""Engagement: the two-hands rule, pinch hysteresis, settling, and the solver's hooks."""
 
 from __future__ import annotations
 
