@@ -40,8 +40,8 @@ GUIDANCE_LAYERS = {
     0: {"_jit", "config", "types", "kinematics"},
     1: {"filters", "engagement", "zones", "decomposition", "speed", "stop", "scaling",
         "watchdog"},
-    2: {"solver", "trajectory", "safety", "collision", "collision_kernels", "ee_kernels",
-        "ee_drag", "hooks"},
+    2: {"solver", "trajectory", "safety", "collision", "collision_kernels", "collision_scene",
+        "collision_scaler", "ee_kernels", "ee_drag", "hooks"},
     3: {"", "setup", "offline", "pipeline", "fidelity", "report", "stream", "realtime",
         "realtime_clock", "realtime_loop", "realtime_report", "realtime_sources"},
 }

@@ -13,7 +13,8 @@ it; docs/guidance-map.md is the map):
   speeds), ``stop`` (verified brakes), ``scaling`` (online gain), ``watchdog``.
 - **features**: ``solver`` (``GuidanceSolver``, one compiled kernel per block),
   ``trajectory`` (``CommandGenerator``: ruckig + the Cartesian limit), ``safety`` (the
-  final check of every command), ``collision`` + ``collision_kernels``, ``ee_drag`` +
+  final check of every command), ``collision`` (+ ``collision_scene``,
+  ``collision_scaler``, ``collision_kernels``), ``ee_drag`` +
   ``ee_kernels``, ``hooks`` (builds the hooks a config asks for).
 - **drivers**: ``setup`` (``load_inputs``: the one setup and its gates, for every
   driver), ``offline`` + ``pipeline`` + ``fidelity`` + ``report`` (``guide``),

@@ -16,7 +16,8 @@ import numpy as np
 from hgcli.robot.model import F64
 
 if TYPE_CHECKING:
-    from hgcli.guidance.collision import CollisionChecker, CollisionScaler
+    from hgcli.guidance.collision import CollisionChecker
+    from hgcli.guidance.collision_scaler import CollisionScaler
     from hgcli.guidance.config import GuideConfig
     from hgcli.guidance.ee_drag import EeDragHook
     from hgcli.guidance.scaling import GainSchedule
@@ -91,7 +92,8 @@ def attach_hooks(solver: GuidanceSolver, cfg: GuideConfig, *, mesh: SpatialMesh 
         hooks.gain = GainSchedule(cfg.scaling, cfg.gain, t0_ns)
         solver.gain_provider = hooks.gain
     if cfg.collision.enabled:
-        from hgcli.guidance.collision import CollisionChecker, CollisionScaler
+        from hgcli.guidance.collision import CollisionChecker
+        from hgcli.guidance.collision_scaler import CollisionScaler
 
         started = time.perf_counter()
         q_ref = solver.q.copy() if q_seed is None else np.asarray(q_seed, np.float64)

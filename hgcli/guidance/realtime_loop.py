@@ -25,7 +25,8 @@ from hgcli.arrays import I64
 from hgcli.robot.model import F64
 
 if TYPE_CHECKING:
-    from hgcli.guidance.collision import CollisionChecker, CollisionScaler
+    from hgcli.guidance.collision import CollisionChecker
+    from hgcli.guidance.collision_scaler import CollisionScaler
     from hgcli.guidance.config import GuideConfig
     from hgcli.guidance.realtime_clock import CycleClock
     from hgcli.guidance.realtime_sources import FrameSource, HandFrame, Origin

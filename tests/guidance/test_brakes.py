@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import ruckig
 
-from hgcli.guidance.collision import CollisionChecker, CollisionConfig, CollisionScaler
+from hgcli.guidance.collision import CollisionChecker, CollisionConfig
+from hgcli.guidance.collision_scaler import CollisionScaler
 from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.solver import GuidanceSolver
 from hgcli.guidance.stop import travel_bound

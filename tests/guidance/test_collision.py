@@ -11,13 +11,13 @@ from scipy.spatial import cKDTree
 from hgcli.guidance.collision import (
     CollisionChecker,
     CollisionConfig,
-    CollisionScaler,
     DistanceField,
     environment_points,
     floating_fragments,
     link_spheres,
     sample_mesh,
 )
+from hgcli.guidance.collision_scaler import CollisionScaler
 from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.solver import GuidanceSolver
 from hgcli.guidance.trajectory import CommandGenerator
