@@ -9,8 +9,8 @@
 # The set-up installs exactly the versions in constraints.txt, so a check that passes today
 # passes on any day; the ranges in pyproject.toml are what a wheel install gets.
 # Needs nothing but sh and Python 3.11+; as root it installs the system packages it lacks
-# (libusb-1.0, EGL, GL and X11 libraries for open3d; python3-venv) with apt-get, otherwise it
-# says what to install.
+# (libusb-1.0, EGL, GL and X11 libraries for open3d; python3-venv; Debian's ROS 1, rviz and
+# Xvfb for the interop tests) with apt-get, otherwise it says what to install.
 set -eu
 cd "$(dirname "$0")"
 VENV=.venv
@@ -56,6 +56,22 @@ setup() {
     if [ -n "$missing" ]; then
         # shellcheck disable=SC2086
         apt_install $missing
+    fi
+    # The real ROS 1 the interop tests run the bags through (Debian 12 packages it; run as
+    # subprocesses of the system's python3). Without root the tests skip and say so.
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 &&
+        ! { command -v rosbag && command -v roscore && command -v rviz &&
+            command -v Xvfb && [ -d /usr/lib/python3/dist-packages/resource_retriever ] &&
+            [ -d /usr/lib/python3/dist-packages/tf2_msgs ]; } >/dev/null 2>&1; then
+        apt-get update -qq || true
+        if apt-cache show ros-core >/dev/null 2>&1; then
+            apt_install ros-core python3-rosbag python3-rospy python3-roslz4 \
+                ros-robot-state-publisher rviz python3-tf2-msgs python3-trajectory-msgs \
+                python3-std-msgs python3-sensor-msgs python3-visualization-msgs \
+                python3-geometry-msgs python3-resource-retriever xvfb
+        else
+            echo "note: apt offers no ros-core here (Debian 12 does): the ROS 1 tests will skip"
+        fi
     fi
     if ! [ -x "$BIN/python" ]; then
         if ! "$python" -m venv "$VENV" >/dev/null 2>&1; then

@@ -38,7 +38,7 @@ class RunConfig:
     formats: tuple[str, ...] = ("mcap", "rosbag2", "rosbag1")
     replay: bool = True
     rate_check: str = "4ms"
-    storage: str = "sqlite3"
+    storage: str = "mcap"
     max_rms_m: float = 0.01
     max_tracking_error_m: float = 0.05
     require_registration_ok: bool = True
@@ -62,13 +62,15 @@ class RunConfig:
 class RunOptions:
     """Everything a worker needs, picklable: the config file, the run config, the output
     folder (None: work in place), whether to overwrite a previous copy there, and how many
-    processes one input may use (export formats and the replay side by side)."""
+    processes one input may use (export formats and the replay side by side), and the
+    exports' start time (None: each session's own clock origin, else now)."""
 
     config_path: str | None
     run: RunConfig
     out_dir: str | None = None
     overwrite: bool = True
     workers: int = 1
+    start_ns: int | None = None
 
 
 @dataclass
@@ -215,7 +217,8 @@ def run_one(item: str, options: RunOptions, progress: ProgressFn | None = None
         from hgcli.io.export import CYCLES_S
 
         ecfg = section_from_mapping(ExportConfig, sections.get("export", {}), "export")
-        return {"cycle_s": CYCLES_S[cfg.rate_check], "cfg": ecfg, "storage": cfg.storage}
+        return {"cycle_s": CYCLES_S[cfg.rate_check], "cfg": ecfg, "storage": cfg.storage,
+                "start_ns": options.start_ns}
 
     def do_export() -> dict[str, Any]:
         from hgcli.io.export import export_session

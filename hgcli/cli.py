@@ -709,22 +709,27 @@ SessionArg = Annotated[Path, typer.Argument(metavar="SESSION", help="Session fol
 
 @app.command()
 def export(
-    session: SessionArg,
+    session: Annotated[Path | None, typer.Argument(metavar="SESSION", help="Session folder.",
+                                                   show_default=False)] = None,
     format_: Annotated[str, typer.Option("--format", "-f",
                                          help="mcap, rosbag2 or rosbag1.")] = "mcap",
     target: Annotated[str | None, typer.Option(
-        "--target", help="Driver the commands are for: ros1-rsi (kuka_rsi_hw_interface, "
-        "/position_trajectory_controller) or ros2-rsi (/joint_trajectory_controller); "
-        "default by format.")] = None,
+        "--target", help="Driver profile: ros1-rsi, ros2-kuka-drivers, ros2-jtc or a profile "
+        ".toml (see --list-targets); default ros1-rsi for rosbag1, else ros2-jtc.")] = None,
+    list_targets: Annotated[bool, typer.Option("--list-targets", help="Describe the driver "
+                                               "profiles and exit.")] = False,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Output file (rosbag2: "
                                              "folder); default SESSION/exports/.")] = None,
     start_time: Annotated[str | None, typer.Option(
-        "--start-time", help="Time of the recording's start: ns since the epoch or ISO 8601 "
-        "(default: the recording's own clock).")] = None,
-    rate_check: Annotated[str, typer.Option(
-        "--rate-check", help="Controller cycle to check against: 4ms (RSI) or 12ms.")] = "4ms",
-    storage: Annotated[str, typer.Option("--storage", help="rosbag2 storage: sqlite3 or "
-                                         "mcap.")] = "sqlite3",
+        "--start-time", help="Wall-clock time of the recording's start: ns since the epoch "
+        "or ISO 8601 (default: the recording's own, else now).")] = None,
+    rate_check: Annotated[str | None, typer.Option(
+        "--rate-check", help="Controller cycle to check against: 4ms (RSI) or 12ms "
+        "(default: the target's).")] = None,
+    storage: Annotated[str, typer.Option("--storage", help="rosbag2 storage: mcap or "
+                                         "sqlite3.")] = "mcap",
+    compression: Annotated[str, typer.Option("--compression", help="rosbag1 chunks: lz4, "
+                                             "bz2 or none.")] = "lz4",
     force: Annotated[bool, typer.Option("--force", help="Export even when the trajectory "
                                         "breaks the robot's limits.")] = False,
     config: ConfigOpt = None,
@@ -732,16 +737,31 @@ def export(
 ) -> None:
     """Export the trajectory and the scene as MCAP, ROS 2 or ROS 1 bags."""
     from hgcli.io.export import CYCLES_S, FORMATS
+    from hgcli.io.rosbag_export import COMPRESSIONS, STORAGES
 
+    if list_targets:
+        from hgcli.console import print_json, stdout_console
+        from hgcli.io.profiles import BUILTIN_PROFILES
+        from hgcli.io.tables import profiles_table
+
+        profiles = [p.to_dict() for p in BUILTIN_PROFILES.values()]
+        if json_out:
+            print_json({"targets": profiles})
+        else:
+            stdout_console().print(profiles_table(profiles))
+        return
+    if session is None:
+        raise typer.BadParameter("missing the SESSION argument", param_hint="SESSION")
     if format_ not in FORMATS:
         raise typer.BadParameter(f"--format must be one of {', '.join(FORMATS)}, got "
                                  f"{format_!r}")
-    if target not in (None, "ros1-rsi", "ros2-rsi"):
-        raise typer.BadParameter(f"--target must be ros1-rsi or ros2-rsi, got {target!r}")
-    if rate_check not in CYCLES_S:
+    if rate_check is not None and rate_check not in CYCLES_S:
         raise typer.BadParameter(f"--rate-check must be 4ms or 12ms, got {rate_check!r}")
-    if storage not in ("sqlite3", "mcap"):
-        raise typer.BadParameter(f"--storage must be sqlite3 or mcap, got {storage!r}")
+    if storage not in STORAGES:
+        raise typer.BadParameter(f"--storage must be mcap or sqlite3, got {storage!r}")
+    if compression not in COMPRESSIONS:
+        raise typer.BadParameter(f"--compression must be lz4, bz2 or none, got {compression!r}")
+    session_dir = session
 
     def body() -> None:
         from hgcli.config import load_section
@@ -751,11 +771,12 @@ def export(
         from hgcli.io.tables import export_tables
 
         cfg = load_section(ExportConfig, config, "export")
-        start = parse_start_time(start_time) if start_time is not None else 0
-        options: dict[str, Any] = {"target": target, "storage": storage}
-        report = export_session(session, [format_], out=out,
-                                start_ns=start, cycle_s=CYCLES_S[rate_check], force=force,
-                                cfg=cfg, **options)
+        start = parse_start_time(start_time) if start_time is not None else None
+        options: dict[str, Any] = {"target": target, "storage": storage,
+                                   "compression": compression}
+        report = export_session(session_dir, [format_], out=out, start_ns=start,
+                                cycle_s=CYCLES_S[rate_check] if rate_check else None,
+                                force=force, cfg=cfg, **options)
         if json_out:
             print_json(report.to_dict())
             return
@@ -806,6 +827,9 @@ def run(
         "from the true path (sessions with ground truth), m. [default: 0.05]")] = None,
     no_replay: Annotated[bool, typer.Option("--no-replay", help="Skip the rerun replay."
                                             )] = False,
+    start_time: Annotated[str | None, typer.Option(
+        "--start-time", help="Exports: wall-clock time of each recording's start, ns since "
+        "the epoch or ISO 8601 (default: the recording's own, else now).")] = None,
     config: ConfigOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
@@ -826,8 +850,11 @@ def run(
 
         # one input alone may use every core: its export formats and replay side by side
         alone = len(inputs) == 1 and scheduler is None
+        from hgcli.io.export import parse_start_time
+
         options = RunOptions(str(config) if config else None, cfg, str(out) if out else None,
-                             workers=(os.cpu_count() or 1) if alone else 1)
+                             workers=(os.cpu_count() or 1) if alone else 1,
+                             start_ns=parse_start_time(start_time) if start_time else None)
         report = _run_and_report([str(i) for i in inputs], options, jobs, scheduler, json_out)
         if not report["ok"]:
             raise typer.Exit(code=1)

@@ -27,12 +27,14 @@ from hgcli.io.messages import (
     CLEANED_CLOUD,
     SPATIAL_MESH_CLOUD,
     WORLD,
+    CommandTopics,
     ExportScene,
     RosVersion,
     Stream,
-    Target,
     build_streams,
 )
+from hgcli.io.profiles import DriverProfile, resolve_profile
+from hgcli.io.rosbag_export import Compression, Storage
 from hgcli.robot.model import RobotModel
 from hgcli.session.artifacts import Trajectory
 
@@ -41,8 +43,6 @@ I64 = NDArray[np.int64]
 Format = Literal["mcap", "rosbag2", "rosbag1"]
 FORMATS: tuple[Format, ...] = ("mcap", "rosbag2", "rosbag1")
 ROS_VERSION: dict[Format, RosVersion] = {"mcap": 2, "rosbag2": 2, "rosbag1": 1}
-DEFAULT_TARGET: dict[Format, Target] = {"mcap": "ros2-rsi", "rosbag2": "ros2-rsi",
-                                        "rosbag1": "ros1-rsi"}
 CYCLES_S = {"4ms": 0.004, "12ms": 0.012}
 CLEANED_CLOUD_FILE = "cleaned_cloud.npy"
 EXPORT_DIR = "exports"
@@ -184,6 +184,15 @@ def parse_start_time(text: str) -> int:
     return round(stamp.timestamp() * 1e6) * 1000
 
 
+def default_start_ns(clock_origin_ns: int | None) -> int:
+    """Where the export's clock starts without ``--start-time``: the recording's own
+    wall-clock start when the session knows it, else now. Never 0: ROS 1's player skips
+    every message stamped before (0 s, 1 ns), the latched ones with them."""
+    if clock_origin_ns is not None and clock_origin_ns > 0:
+        return clock_origin_ns
+    return time.time_ns()
+
+
 # ---- the scene ----------------------------------------------------------------------------
 def fixed_joints(robot: RobotModel) -> list[tuple[str, str, F64]]:
     """(parent, child, child2parent) of every fixed URDF joint between links of the robot."""
@@ -226,8 +235,10 @@ def control_points(positions: F64, control_point: str) -> F64:
 
 
 def build_scene(session_dir: Path, traj: Trajectory, robot: RobotModel, base2world: F64,
-                start_ns: int, cfg: ExportConfig) -> ExportScene:
-    """Everything a bag holds, in ROS frames and on the export clock (recording + start)."""
+                start_ns: int, cfg: ExportConfig, joint_names: Sequence[str] | None = None,
+                urdf: str | None = None) -> ExportScene:
+    """Everything a bag holds, in ROS frames and on the export clock (recording + start);
+    ``joint_names`` and ``urdf`` as the driver names them (default: the URDF's own)."""
     from hgcli.session.store import load_session
 
     t = np.asarray(traj.t_ns, np.int64) + start_ns
@@ -248,11 +259,12 @@ def build_scene(session_dir: Path, traj: Trajectory, robot: RobotModel, base2wor
     positions = np.asarray(hands.position, np.float64)
     rate = traj.rate_hz
     scene = ExportScene(
-        joint_names=tuple(traj.joint_names), t_ns=t, position=q,
+        joint_names=tuple(joint_names or traj.joint_names), t_ns=t, position=q,
         velocity=np.asarray(traj.velocity, np.float64),
         acceleration=np.asarray(traj.acceleration, np.float64),
         moving_tf=pairs, moving_transforms=moving, tf_t_ns=t[tf_idx], static_tf=tuple(static),
-        urdf=robot.urdf_path.read_text(encoding="utf-8"), clouds=tuple(clouds),
+        urdf=urdf if urdf is not None else robot.urdf_path.read_text(encoding="utf-8"),
+        clouds=tuple(clouds),
         chunk=max(1, round(cfg.command_chunk_s * rate)),
         horizon=max(1, round(cfg.command_horizon_s * rate)),
         commands_on_receipt=cfg.commands_on_receipt,
@@ -274,14 +286,16 @@ class ExportResult:
 
     format: Format
     path: Path
-    target: Target
+    target: str
     topics: dict[str, dict[str, Any]]
     bytes: int
     seconds: float
+    package: Path | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"format": self.format, "path": str(self.path), "target": self.target,
-                "topics": self.topics, "bytes": self.bytes, "seconds": self.seconds}
+                "topics": self.topics, "bytes": self.bytes, "seconds": self.seconds,
+                "package": str(self.package) if self.package else None}
 
 
 @dataclass(frozen=True)
@@ -312,8 +326,8 @@ def _size(path: Path) -> int:
 
 
 def write_format(streams: Sequence[Stream], fmt: Format, path: Path,
-                 storage: Literal["sqlite3", "mcap"] = "sqlite3",
-                 session_dir: Path | None = None) -> Path:
+                 storage: Storage = "mcap", session_dir: Path | None = None,
+                 distro: str = "jazzy", compression: Compression = "lz4") -> Path:
     """Write already-serialized streams in one format (ROS 2 streams for mcap/rosbag2).
 
     With ``session_dir`` an MCAP also carries the canonical session as attachments.
@@ -323,29 +337,30 @@ def write_format(streams: Sequence[Stream], fmt: Format, path: Path,
 
     if fmt == "mcap":
         if session_dir is None:
-            return write_mcap(streams, path)
+            return write_mcap(streams, path, distro=distro)
         from hgcli import __version__
         from hgcli.session.model import SCHEMA_VERSION
 
         meta = {"session_schema_version": str(SCHEMA_VERSION), "hgcli_version": __version__,
                 "session_prefix": SESSION_PREFIX}
         return write_mcap(streams, path, attachments=session_attachments(session_dir),
-                          metadata=meta)
+                          metadata=meta, distro=distro)
     if fmt == "rosbag2":
-        return write_rosbag2(streams, path, storage)
-    return write_rosbag1(streams, path)
+        return write_rosbag2(streams, path, storage, distro)
+    return write_rosbag1(streams, path, compression)
 
 
 def export_session(
     session_dir: Path | str,
     formats: Sequence[Format],
     *,
-    target: Target | None = None,
+    target: str | None = None,
     out: Path | str | None = None,
-    start_ns: int = 0,
-    cycle_s: float = 0.004,
+    start_ns: int | None = None,
+    cycle_s: float | None = None,
     force: bool = False,
-    storage: Literal["sqlite3", "mcap"] = "sqlite3",
+    storage: Storage = "mcap",
+    compression: Compression = "lz4",
     cfg: ExportConfig | None = None,
     robot: RobotModel | None = None,
 ) -> ExportReport:
@@ -353,8 +368,13 @@ def export_session(
 
     ``out`` is the output path when one format is asked (default:
     ``SESSION/exports/<name>.mcap``, ``<name>_rosbag2/``, ``<name>.bag``) or a folder for
-    several. ``target`` picks the command topic (default: by ROS version of the format).
+    several. ``target`` names the driver profile (:mod:`hgcli.io.profiles`; default by
+    the format's ROS version), whose cycle the check runs at unless ``cycle_s``.
+    ``start_ns`` puts the recording's first instant on the wall clock (default: the
+    session's own clock origin, else now). Beside each bag the robot's meshes are written
+    as a ROS package (:mod:`hgcli.io.description`).
     """
+    from hgcli.io.description import build_description, write_description_package
     from hgcli.robot import load_robot
     from hgcli.session.artifacts import load_registration, load_trajectory
     from hgcli.session.store import load_manifest
@@ -365,37 +385,51 @@ def export_session(
     manifest = load_manifest(d)
     traj = load_trajectory(d)
     model = robot if robot is not None else load_robot(manifest.robot)
+    # every profile is resolved and checked against the robot before anything is written
+    profiles = {fmt: resolve_profile(target, ROS_VERSION[fmt]) for fmt in formats}
+    names = {fmt: p.joint_names(model.joint_names) for fmt, p in profiles.items()}
     base2world = (load_registration(d).robot_base2world if (d / "registration.toml").exists()
                   else traj.robot_base2world)
-    report = check_trajectory(traj, model, cycle_s, cfg.limit_tolerance)
+    first = next(iter(profiles.values()), None)
+    check_cycle = cycle_s if cycle_s is not None else (first.cycle_s if first else 0.004)
+    report = check_trajectory(traj, model, check_cycle, cfg.limit_tolerance)
     if not report.ok and not force:
         raise refuse(report)
-    if start_ns + int(traj.t_ns[0]) < 0:
-        raise ExportError(f"--start-time {start_ns} puts messages before 1970",
+    start = start_ns if start_ns is not None else default_start_ns(manifest.clock_origin_ns)
+    if start + int(traj.t_ns[0]) < 0:
+        raise ExportError(f"--start-time {start} puts messages before 1970",
                           hint="pass a later --start-time")
-    scene = build_scene(d, traj, model, base2world, start_ns, cfg)
-    streams: dict[tuple[RosVersion, Target], list[Stream]] = {}
+    streams: dict[str, list[Stream]] = {}
     results = []
     for fmt in formats:
         t0 = time.perf_counter()
-        ros = ROS_VERSION[fmt]
-        tgt: Target = target or DEFAULT_TARGET[fmt]
-        if (ros, tgt) not in streams:  # mcap and rosbag2 share their serialized messages
-            streams[ros, tgt] = build_streams(scene, ros, tgt)
+        profile = profiles[fmt]
+        mapping = dict(zip(model.joint_names, names[fmt], strict=True))
+        desc = build_description(model, mapping, profile.package_name(model.name))
+        if profile.name not in streams:  # mcap and rosbag2 share their serialized messages
+            scene = build_scene(d, traj, model, base2world, start, cfg, names[fmt], desc.urdf)
+            streams[profile.name] = build_streams(scene, profile.ros_version,
+                                                  command_topics(profile))
         if out is None:
             path = default_path(d, manifest.name, fmt)
         elif len(formats) == 1:
             path = Path(out)
         else:
             path = Path(out) / default_path(d, manifest.name, fmt).name
-        write_format(streams[ros, tgt], fmt, path, storage, session_dir=d)
+        write_format(streams[profile.name], fmt, path, storage, session_dir=d,
+                     distro=profile.distro, compression=compression)
+        package = write_description_package(path.parent, desc, model.name)
         topics = {s.topic: {"type": s.msgtype, "count": len(s), "latched": s.latched}
-                  for s in streams[ros, tgt]}
-        results.append(ExportResult(fmt, path, tgt, topics, _size(path),
-                                    time.perf_counter() - t0))
+                  for s in streams[profile.name]}
+        results.append(ExportResult(fmt, path, profile.name, topics, _size(path),
+                                    time.perf_counter() - t0, package))
     return ExportReport(d, report, force and not report.ok, tuple(results),
                         time.perf_counter() - t_start)
 
+
+def command_topics(profile: DriverProfile) -> CommandTopics:
+    return CommandTopics(profile.trajectory_topic, profile.forward_topic,
+                         profile.zero_end_velocity)
 
 
 def submit_exports(pool: Any, session_dir: Path | str, formats: Sequence[Format], *,
@@ -407,6 +441,11 @@ def submit_exports(pool: Any, session_dir: Path | str, formats: Sequence[Format]
     ``out`` as for :func:`export_session`. Returns the futures.
     """
     d = Path(session_dir)
+    if options.get("start_ns") is None:
+        from hgcli.session.store import load_manifest
+
+        # one clock for every format, even when "now" is read in separate processes
+        options["start_ns"] = default_start_ns(load_manifest(d).clock_origin_ns)
     groups: dict[RosVersion, list[Format]] = {}
     for fmt in formats:
         groups.setdefault(ROS_VERSION[fmt], []).append(fmt)

@@ -1,7 +1,10 @@
 """Write streams as one MCAP file with ROS 2 CDR messages (Foxglove, ``ros2 bag play``).
 
 Schemas are ``ros2msg`` text from the rosbags typestore (what mcap-ros2-support decodes);
-latched topics carry their transient-local QoS in the channel metadata, as rosbag2 does.
+each channel carries its offered QoS (latched topics transient local) and its type's RIHS01
+hash (``topic_type_hash``) in its metadata, and a ``rosbag2`` metadata record names the
+distro and holds the bag's metadata, as rosbag2's own mcap plugin writes them (Humble reads
+``ROS_DISTRO``, Jazzy ``serialized_metadata``).
 The canonical session itself rides along as attachments (``hgcli-session/<relative path>``:
 ``session.toml``, the mesh, the track arrays, the ground truth when present) with an
 ``hgcli`` metadata record, so ``hgcli ingest`` can rebuild the session from the MCAP alone.
@@ -11,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -47,17 +51,23 @@ def session_attachments(session_dir: Path | str) -> list[tuple[str, bytes]]:
 
 def write_mcap(streams: Sequence[Stream], target: Path | str, *,
                attachments: Sequence[tuple[str, bytes]] = (),
-               metadata: Mapping[str, str] | None = None) -> Path:
+               metadata: Mapping[str, str] | None = None, distro: str = "jazzy",
+               bag_info: Mapping[str, Any] | None = None) -> Path:
     """Write ``streams`` (ROS 2 serialized) to ``target`` atomically; returns the path.
 
     ``attachments`` (relative path, bytes) are stored as ``hgcli-session/<path>``
     attachments and ``metadata`` as the ``hgcli`` metadata record (see
-    :func:`session_attachments`).
+    :func:`session_attachments`). ``bag_info`` is the rosbag2 metadata the ``rosbag2``
+    record holds (default: that of a bag of this one file).
     """
     from mcap.writer import CompressionType, Writer
 
+    from hgcli.io.rosbag_export import bag_metadata, dump_yaml
+
     target = Path(target)
     factory = MessageFactory(2)
+    info = bag_info if bag_info is not None else bag_metadata(streams, "mcap", target.name,
+                                                              distro)
     with atomic_path(target) as tmp, tmp.open("wb") as fh:
         writer = Writer(fh, compression=CompressionType.ZSTD, chunk_size=4 << 20)
         writer.start(profile="ros2", library="hgcli")
@@ -68,7 +78,8 @@ def write_mcap(streams: Sequence[Stream], target: Path | str, *,
                 text, _ = factory.msgdef(s.msgtype)
                 schemas[s.msgtype] = writer.register_schema(name=s.msgtype, encoding="ros2msg",
                                                             data=text.encode())
-            meta = {"offered_qos_profiles": offered_qos_yaml(s.latched)}
+            meta = {"offered_qos_profiles": offered_qos_yaml(s.latched),
+                    "topic_type_hash": factory.msgdef(s.msgtype)[1]}
             channels.append(writer.register_channel(topic=s.topic, message_encoding="cdr",
                                                     schema_id=schemas[s.msgtype],
                                                     metadata=meta))
@@ -84,6 +95,8 @@ def write_mcap(streams: Sequence[Stream], target: Path | str, *,
             media = "application/toml" if rel.endswith(".toml") else "application/octet-stream"
             writer.add_attachment(create_time=0, log_time=0, name=SESSION_PREFIX + rel,
                                   media_type=media, data=data)
+        writer.add_metadata("rosbag2", {"serialized_metadata": dump_yaml(dict(info)),
+                                        "ROS_DISTRO": distro})
         if metadata is not None:
             writer.add_metadata(METADATA_NAME, dict(metadata))
         writer.finish()

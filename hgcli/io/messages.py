@@ -25,14 +25,8 @@ from hgcli.io.skeleton import BONE_INDEX
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 RosVersion = Literal[1, 2]
-Target = Literal["ros1-rsi", "ros2-rsi"]
 
 JOINT_STATES = "/joint_states"
-FORWARD_COMMANDS = "/forward_position_controller/commands"
-TRAJECTORY_COMMANDS: dict[str, str] = {
-    "ros1-rsi": "/position_trajectory_controller/command",
-    "ros2-rsi": "/joint_trajectory_controller/joint_trajectory",
-}
 TF, TF_STATIC = "/tf", "/tf_static"
 ROBOT_DESCRIPTION = "/robot_description"
 SPATIAL_MESH_CLOUD = "/spatial_mesh/points"
@@ -237,16 +231,17 @@ def joint_states(f: MessageFactory, names: Sequence[str], t_ns: I64, position: F
     return _stream(JOINT_STATES, t_ns, rows, "sensor_msgs/msg/JointState")
 
 
-def forward_commands(f: MessageFactory, t_ns: I64, position: F64) -> Stream:
-    """std_msgs/Float64MultiArray per sample: the forward_position_controller's input."""
+def forward_commands(f: MessageFactory, topic: str, t_ns: I64, position: F64) -> Stream:
+    """std_msgs/Float64MultiArray per sample: a forward position controller's input."""
     tpl = f.default("std_msgs/msg/Float64MultiArray", data=np.zeros(position.shape[1]))
     rows = f.packer(tpl, [("data",)]).pack([position])
-    return _stream(FORWARD_COMMANDS, t_ns, rows, "std_msgs/msg/Float64MultiArray")
+    return _stream(topic, t_ns, rows, "std_msgs/msg/Float64MultiArray")
 
 
 def trajectory_commands(f: MessageFactory, topic: str, names: Sequence[str], t_ns: I64,
                         position: F64, velocity: F64, acceleration: F64, chunk: int,
-                        horizon: int, on_receipt: bool = True) -> Stream:
+                        horizon: int, on_receipt: bool = True,
+                        end_at_rest: bool = False) -> Stream:
     """trajectory_msgs/JointTrajectory every ``chunk`` samples, each ``horizon`` samples long.
 
     Each message is logged at the time of its first point and ``time_from_start`` counts
@@ -255,6 +250,11 @@ def trajectory_commands(f: MessageFactory, topic: str, names: Sequence[str], t_n
     as it arrives. Otherwise the stamp is the first point's time (for analysis, or a player
     publishing /clock to a controller on sim time). Consecutive messages overlap and agree,
     so a controller that replaces its trajectory with each new one follows the whole.
+
+    With ``end_at_rest`` each message's last point has zero velocity and acceleration, as
+    a joint_trajectory_controller with ``allow_nonzero_velocity_at_trajectory_end: false``
+    demands: the controller reaches that point only when the next message is a whole
+    chunk late, and then it stops there instead of running on.
     """
     m, n = position.shape
     if chunk < 1 or horizon < chunk:
@@ -282,8 +282,10 @@ def trajectory_commands(f: MessageFactory, topic: str, names: Sequence[str], t_n
         rel_sec, rel_nsec = _sec_nsec(t_ns[idx] - t_ns[group][:, None])
         cols: list[NDArray[Any]] = [sec, nsec]
         for j in range(k):
-            cols += [position[idx[:, j]], velocity[idx[:, j]], acceleration[idx[:, j]],
-                     rel_sec[:, j], rel_nsec[:, j]]
+            vel, acc = velocity[idx[:, j]], acceleration[idx[:, j]]
+            if end_at_rest and j == k - 1:
+                vel, acc = np.zeros_like(vel), np.zeros_like(acc)
+            cols += [position[idx[:, j]], vel, acc, rel_sec[:, j], rel_nsec[:, j]]
         if f.ros_version == 1:
             paths.append(("header", "seq"))
             cols.append(np.searchsorted(starts, group))
@@ -400,7 +402,19 @@ def hand_markers(f: MessageFactory, t_ns: I64, positions: F64, tracked: NDArray[
     return _stream(HAND_MARKERS, t_ns, rows, "visualization_msgs/msg/MarkerArray")
 
 
-def build_streams(scene: ExportScene, ros_version: RosVersion, target: Target) -> list[Stream]:
+@dataclass(frozen=True)
+class CommandTopics:
+    """Where a driver takes commands: the trajectory topic, the forward position
+    controller's topic (None: the driver has none, and none is written), and whether each
+    trajectory must end at rest."""
+
+    trajectory: str
+    forward: str | None = None
+    end_at_rest: bool = False
+
+
+def build_streams(scene: ExportScene, ros_version: RosVersion,
+                  commands: CommandTopics) -> list[Stream]:
     """Every topic of the export, serialized for ``ros_version``."""
     f = MessageFactory(ros_version)
     t0 = int(scene.t_ns[0])
@@ -408,10 +422,13 @@ def build_streams(scene: ExportScene, ros_version: RosVersion, target: Target) -
         robot_description(f, scene.urdf, t0),
         static_tf(f, scene.static_tf, t0),
         joint_states(f, scene.joint_names, scene.t_ns, scene.position, scene.velocity),
-        trajectory_commands(f, TRAJECTORY_COMMANDS[target], scene.joint_names, scene.t_ns,
+        trajectory_commands(f, commands.trajectory, scene.joint_names, scene.t_ns,
                             scene.position, scene.velocity, scene.acceleration, scene.chunk,
-                            scene.horizon, scene.commands_on_receipt),
-        forward_commands(f, scene.t_ns, scene.position),
+                            scene.horizon, scene.commands_on_receipt, commands.end_at_rest),
+    ]
+    if commands.forward is not None:
+        streams.append(forward_commands(f, commands.forward, scene.t_ns, scene.position))
+    streams += [
         moving_tf(f, scene.moving_tf, scene.tf_t_ns, scene.moving_transforms),
     ]
     streams += [point_cloud(f, topic, pts, t0) for topic, pts in scene.clouds]

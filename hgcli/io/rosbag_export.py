@@ -1,7 +1,18 @@
-"""Write streams as a ROS 2 bag (sqlite3 or mcap storage) or a ROS 1 ``.bag``, with rosbags.
+"""Write streams as a ROS 2 bag (mcap or sqlite3 storage) or a ROS 1 ``.bag``.
 
 Both writers refuse an existing path, so each bag is written beside its target under a
 temporary name and renamed into place at the end; on any error the temporary is removed.
+
+ROS 1 bags are written by rosbags, with chunks compressed the way ROS 1's own roslz4
+decodes them: LZ4 frames of independent blocks, with a content checksum and no stored
+content size (roslz4 refuses any other frame), or bz2, or none.
+
+A rosbag2 folder holds ``metadata.yaml`` (format version 8, which Humble and Jazzy both
+read: Humble takes any version and the fields it knows, Jazzy reads the QoS profiles of a
+version below 9 as one YAML string) and one storage file. The mcap storage file is written
+by :mod:`hgcli.io.mcap_export`, with the ``offered_qos_profiles`` and ``topic_type_hash``
+channel metadata and the ``rosbag2`` metadata record rosbag2's own mcap plugin writes; the
+sqlite3 one by rosbags. ``ros_distro`` names the distro the bag is for.
 """
 
 from __future__ import annotations
@@ -16,9 +27,13 @@ from typing import Any, Literal
 
 from hgcli.errors import ExportError
 from hgcli.io.messages import MessageFactory, Stream, time_order
-from hgcli.io.qos import offered_qos
+from hgcli.io.qos import offered_qos, offered_qos_yaml
 
-Storage = Literal["sqlite3", "mcap"]
+Storage = Literal["mcap", "sqlite3"]
+STORAGES: tuple[Storage, ...] = ("mcap", "sqlite3")
+Compression = Literal["lz4", "bz2", "none"]
+COMPRESSIONS: tuple[Compression, ...] = ("lz4", "bz2", "none")
+METADATA_VERSION = 8
 
 
 def _fail(target: Path, err: BaseException) -> ExportError:
@@ -60,23 +75,106 @@ def _staged(target: Path) -> Iterator[Path]:
         shutil.rmtree(stage, ignore_errors=True)
 
 
-def write_rosbag2(streams: Sequence[Stream], target: Path | str,
-                  storage: Storage = "sqlite3") -> Path:
-    """A rosbag2 folder (metadata.yaml + .db3 or .mcap) of ROS 2 serialized ``streams``."""
+def bag_metadata(streams: Sequence[Stream], storage: Storage, file_name: str,
+                 distro: str) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` of a bag holding ``streams`` in one file."""
+    factory = MessageFactory(2)
+    starts = [int(s.t_ns.min()) for s in streams if len(s)]
+    ends = [int(s.t_ns.max()) for s in streams if len(s)]
+    start = min(starts, default=0)
+    duration = max(ends, default=0) - start
+    count = sum(len(s) for s in streams)
+    return {
+        "version": METADATA_VERSION,
+        "storage_identifier": storage,
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": count,
+        "topics_with_message_count": [
+            {"topic_metadata": {"name": s.topic, "type": s.msgtype,
+                                "serialization_format": "cdr",
+                                "offered_qos_profiles": offered_qos_yaml(s.latched),
+                                "type_description_hash": factory.msgdef(s.msgtype)[1]},
+             "message_count": len(s)}
+            for s in streams],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [file_name],
+        "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start},
+                   "duration": {"nanoseconds": duration}, "message_count": count}],
+        "custom_data": None,
+        "ros_distro": distro,
+    }
+
+
+def dump_yaml(data: Any) -> str:
+    import io
+
+    from ruamel.yaml import YAML
+
+    yaml = YAML(typ="safe")
+    yaml.default_flow_style = False
+    out = io.StringIO()
+    yaml.dump(data, out)
+    return out.getvalue()
+
+
+def write_rosbag2(streams: Sequence[Stream], target: Path | str, storage: Storage = "mcap",
+                  distro: str = "jazzy") -> Path:
+    """A rosbag2 folder (metadata.yaml + .mcap or .db3) of ROS 2 serialized ``streams``."""
+    target = Path(target)
+    with _staged(target) as path:
+        path.mkdir()
+        suffix = ".mcap" if storage == "mcap" else ".db3"
+        name = f"{target.name}_0{suffix}"
+        info = bag_metadata(streams, storage, name, distro)
+        if storage == "mcap":
+            from hgcli.io.mcap_export import write_mcap
+
+            write_mcap(streams, path / name, distro=distro, bag_info=info)
+        else:
+            _write_sqlite3(streams, path, name, info)
+        (path / "metadata.yaml").write_text(
+            dump_yaml({"rosbag2_bagfile_information": info}), encoding="utf-8")
+    return target
+
+
+def _write_sqlite3(streams: Sequence[Stream], folder: Path, name: str,
+                   info: dict[str, Any]) -> None:
+    """The .db3 by rosbags (in a scratch folder: its writer makes the bag folder itself),
+    with the metadata row it stores rewritten to ours."""
+    import sqlite3
+
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    target = Path(target)
     factory = MessageFactory(2)
-    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-    with _staged(target) as path, Writer(path, version=8, storage_plugin=plugin) as writer:
+    scratch = folder / "rosbags"
+    with Writer(scratch, version=METADATA_VERSION,
+                storage_plugin=StoragePlugin.SQLITE3) as writer:
         conns = [writer.add_connection(s.topic, s.msgtype, typestore=factory.ts,
                                        offered_qos_profiles=offered_qos(s.latched))
                  for s in streams]
         _write_sorted(writer.write, conns, streams)
-    return target
+    db = folder / name
+    os.replace(scratch / "rosbags.db3", db)
+    shutil.rmtree(scratch)
+    with contextlib.closing(sqlite3.connect(db)) as conn:
+        conn.execute("UPDATE metadata SET metadata = ?", (dump_yaml(info).strip(),))
+        conn.commit()
 
 
-def write_rosbag1(streams: Sequence[Stream], target: Path | str) -> Path:
+def roslz4_frame(data: bytes) -> bytes:
+    """``data`` as one LZ4 frame roslz4 decodes: independent blocks, a content checksum,
+    no content size (ros_comm's utilities/roslz4/src/lz4s.c refuses the other choices)."""
+    import lz4.frame  # type: ignore[import-untyped]
+
+    out: bytes = lz4.frame.compress(data, block_linked=False, content_checksum=True,
+                                    store_size=False)
+    return out
+
+
+def write_rosbag1(streams: Sequence[Stream], target: Path | str,
+                  compression: Compression = "lz4") -> Path:
     """A ROS 1 ``.bag`` of ROS 1 serialized ``streams`` (latched topics marked latching)."""
     from rosbags.rosbag1 import Writer
 
@@ -84,7 +182,11 @@ def write_rosbag1(streams: Sequence[Stream], target: Path | str) -> Path:
     factory = MessageFactory(1)
     with _staged(target) as path:
         writer = Writer(path)
-        writer.set_compression(Writer.CompressionFormat.LZ4)
+        if compression == "lz4":
+            writer.set_compression(Writer.CompressionFormat.LZ4)
+            writer.compressor = roslz4_frame
+        elif compression == "bz2":
+            writer.set_compression(Writer.CompressionFormat.BZ2)
         with writer:
             conns = [writer.add_connection(s.topic, s.msgtype, typestore=factory.ts,
                                            callerid="/hgcli",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 
@@ -20,8 +21,13 @@ def export_tables(report: dict[str, Any]) -> list[Any]:
     safety = report["safety"]
     state = "ok" if safety["ok"] else ("FORCED past violations" if report["forced"]
                                        else "violations")
+    packages = sorted({str(Path(o["package"]).parent.parent) for o in report["outputs"]
+                       if o.get("package")})
+    caption = ("meshes as a ROS package: ROS_PACKAGE_PATH (ROS 1) or AMENT_PREFIX_PATH "
+               f"(ROS 2) = {', '.join(packages)}") if packages else None
     outs = Table(title=f"export of {report['session']} — safety check at "
-                       f"{safety['cycle_s'] * 1e3:g} ms: {state}", title_justify="left")
+                       f"{safety['cycle_s'] * 1e3:g} ms: {state}", title_justify="left",
+                 caption=caption, caption_justify="left")
     for col in ("format", "target", "path", "size", "seconds"):
         outs.add_column(col, justify="right" if col in ("size", "seconds") else "left")
     for o in report["outputs"]:
@@ -46,6 +52,24 @@ def export_tables(report: dict[str, Any]) -> list[Any]:
                         f"{v['t_ns'] / 1e9:.3f}", str(v["count"]))
         tables.append(bad)
     return tables
+
+
+def profiles_table(profiles: list[dict[str, Any]]) -> Any:
+    """The driver profiles ``hgcli export --target`` takes."""
+    from rich.table import Table
+
+    table = Table(title="export targets (--target)", title_justify="left")
+    for col in ("target", "ROS", "driver", "joints", "commands", "cycle", "end at rest"):
+        table.add_column(col, overflow="fold")
+    for p in profiles:
+        joints = p["joints"] if isinstance(p["joints"], str) else ", ".join(
+            p["joints"].values())
+        topics = p["trajectory_topic"] + (f"\n{p['forward_topic']}" if p["forward_topic"]
+                                          else "")
+        table.add_row(p["name"], f"{p['ros_version']} ({p['distro']})", p["summary"], joints,
+                      topics, f"{p['cycle_s'] * 1e3:g} ms",
+                      "yes" if p["zero_end_velocity"] else "no")
+    return table
 
 
 def replay_lines(result: dict[str, Any]) -> list[str]:

@@ -111,6 +111,7 @@ def ingest(inputs: Sequence[InputFile | Path | str], cfg: IngestConfig, out: Pat
     mesh, mesh_info = _merge_meshes(reads, cfg)
     hands, head, track_info = _tracks(reads, cfg, warnings)
     hand_rate, head_rate = _rate(hands.t_ns), _rate(head.t_ns)
+    clock_origin = _clock_origin(reads)
     name = cfg.name or out_dir.name
     extra_files: dict[str, bytes] = {}
     embedded = _embedded(reads)
@@ -126,6 +127,7 @@ def ingest(inputs: Sequence[InputFile | Path | str], cfg: IngestConfig, out: Pat
         if len(reads) == 1:
             hand_rate, head_rate = m.hand_rate_hz, m.head_rate_hz
         name = cfg.name or m.name
+        clock_origin = m.clock_origin_ns if clock_origin is None else clock_origin
         warnings = [*m.warnings, *warnings]
         extra_files = dict(embedded.extra_files)
     elif not cfg.seed and not cfg.seed_file:
@@ -144,6 +146,7 @@ def ingest(inputs: Sequence[InputFile | Path | str], cfg: IngestConfig, out: Pat
         hgcli_version=__version__,
         sources=tuple(r.source for r in reads),
         warnings=tuple(warnings),
+        clock_origin_ns=clock_origin,
     )
     session = Session(manifest=manifest, mesh=mesh, hands=hands, head=head)
     config_doc = dumps_toml({"ingest": config_to_dict(cfg)}).encode()
@@ -265,6 +268,22 @@ def _one(reads: list[_Read], kind: str) -> _Read | None:
         raise IngestError(f"more than one input holds {kind}: {names}",
                           hint="give one recording per kind (mesh, hands, head)")
     return having[0] if having else None
+
+
+# A recording whose first time stamp lies in these years was made on a wall clock (Unix
+# epoch ns); device clocks that count from boot or from the page's load are far below.
+WALL_CLOCK_NS = (946_684_800_000_000_000, 4_102_444_800_000_000_000)  # 2000-01-01, 2100-01-01
+
+
+def _clock_origin(reads: list[_Read]) -> int | None:
+    """The wall-clock time of the session's t = 0 (its earliest track sample), when the
+    tracks' clock is a wall clock; else None."""
+    firsts = [int(x.t_ns[0]) for r in reads for x in (r.hands, r.head)
+              if x is not None and len(x.t_ns)]
+    if not firsts:
+        return None
+    t0 = min(firsts)
+    return t0 if WALL_CLOCK_NS[0] <= t0 < WALL_CLOCK_NS[1] else None
 
 
 def _tracks(reads: list[_Read], cfg: IngestConfig,

@@ -120,6 +120,8 @@ class Manifest:
 
     ``seed_base2world`` is the pose of the seed hologram the user placed at the robot base
     (4x4); ``joints_at_seed`` the robot's joint values (rad or m) at that moment.
+    ``clock_origin_ns`` is the wall-clock time (ns since the Unix epoch) of the session's
+    t = 0 when the recording's clock was a wall clock, else None.
     """
 
     name: str
@@ -134,6 +136,7 @@ class Manifest:
     sources: tuple[SourceFile, ...] = ()
     warnings: tuple[str, ...] = ()
     schema_version: int = SCHEMA_VERSION
+    clock_origin_ns: int | None = None
 
 
 @dataclass(frozen=True)

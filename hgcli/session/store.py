@@ -89,11 +89,13 @@ def read_toml(path: Path, what: str) -> dict[str, Any]:
 
 
 def manifest_to_dict(m: Manifest, files: dict[str, dict[str, str]]) -> dict[str, Any]:
+    origin = {} if m.clock_origin_ns is None else {"clock_origin_ns": int(m.clock_origin_ns)}
     return {
         "schema_version": m.schema_version,
         "name": m.name,
         "created_by": m.created_by,
         "hgcli_version": m.hgcli_version or __version__,
+        **origin,
         "warnings": list(m.warnings),
         "robot": {
             "name": m.robot,
@@ -116,6 +118,16 @@ def _get(data: dict[str, Any], key: str, kind: type | tuple[type, ...], where: P
     value = data[key]
     if not isinstance(value, kind):
         raise SessionError(f"{where}: {MANIFEST} key {key!r} has the wrong type")
+    return value
+
+
+def _clock_origin(data: dict[str, Any], where: Path) -> int | None:
+    value = data.get("clock_origin_ns")
+    if value is None:
+        return None
+    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+        raise SessionError(f"{where}: {MANIFEST} key 'clock_origin_ns' must be a positive "
+                           f"integer (ns since the Unix epoch), got {value!r}")
     return value
 
 
@@ -147,6 +159,7 @@ def manifest_from_dict(data: dict[str, Any], where: Path) -> Manifest:
             sources=sources,
             warnings=tuple(str(w) for w in data.get("warnings", [])),
             schema_version=version,
+            clock_origin_ns=_clock_origin(data, where),
         )
     except (KeyError, TypeError, ValueError) as err:
         raise SessionError(f"{where}: {MANIFEST} is incomplete or malformed ({err})") from None

@@ -89,4 +89,11 @@
     <parent link="flange"/>
     <child link="tool0"/>
   </joint>
+  <!-- KUKA's $ROBROOT, as kuka_experimental's description defines it -->
+  <link name="base"/>
+  <joint name="base_link-base" type="fixed">
+    <origin xyz="0 0 0" rpy="0 0 0"/>
+    <parent link="base_link"/>
+    <child link="base"/>
+  </joint>
 </robot>

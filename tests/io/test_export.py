@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+import re
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ from tests.io.readback import read_mcap, read_rosbags
 from tests.io.scenario import BASE2WORLD, JOINTS, make_session, make_trajectory
 
 START = 1_765_700_000_123_456_789  # an arbitrary --start-time, ns
+FORWARD = "/forward_position_controller/commands"
 
 
 def test_recorded_command_stamps(tmp_path: Path) -> None:
@@ -59,7 +61,6 @@ def _stamp(msg: Any) -> int:
 
 EXPECTED_TYPES = {
     "/joint_states": "sensor_msgs/msg/JointState",
-    "/forward_position_controller/commands": "std_msgs/msg/Float64MultiArray",
     "/tf": "tf2_msgs/msg/TFMessage",
     "/tf_static": "tf2_msgs/msg/TFMessage",
     "/robot_description": "std_msgs/msg/String",
@@ -74,13 +75,17 @@ def test_topics_types_counts(exported: dict[str, Any], fmt: str) -> None:
     traj = exported["traj"]
     command = ("/position_trajectory_controller/command" if fmt == "rosbag1"
                else "/joint_trajectory_controller/joint_trajectory")
-    assert set(msgs) == {*EXPECTED_TYPES, command}
+    # kuka_rsi_hw_interface has no forward position controller; ros2-jtc's docs set one up
+    forward = {} if fmt == "rosbag1" else {FORWARD: "std_msgs/msg/Float64MultiArray"}
+    assert set(msgs) == {*EXPECTED_TYPES, command, *forward}
     types = ({t: c[0] for t, c in conns.items()} if fmt == "mcap"
              else {t: c.msgtype for t, c in conns.items()})
-    assert types == {**EXPECTED_TYPES, command: "trajectory_msgs/msg/JointTrajectory"}
+    assert types == {**EXPECTED_TYPES, command: "trajectory_msgs/msg/JointTrajectory",
+                     **forward}
     m = len(traj.t_ns)
     assert len(msgs["/joint_states"]) == m
-    assert len(msgs["/forward_position_controller/commands"]) == m
+    if forward:
+        assert len(msgs[FORWARD]) == m
     assert len(msgs[command]) == -(-m // 25)  # every 0.1 s at 250 Hz
     assert len(msgs["/tf"]) == 101  # 50 Hz over 2 s, first and last included
     assert len(msgs["/hands/markers"]) == 60  # the session's 30 Hz hand frames
@@ -99,8 +104,9 @@ def test_joint_states_values_and_times(exported: dict[str, Any], fmt: str) -> No
     assert all(tuple(m.name) == JOINTS for _, m in js)
     np.testing.assert_array_equal(np.array([m.position for _, m in js]), traj.position)
     np.testing.assert_array_equal(np.array([m.velocity for _, m in js]), traj.velocity)
-    fwd = np.array([m.data for _, m in msgs["/forward_position_controller/commands"]])
-    np.testing.assert_array_equal(fwd, traj.position)
+    if fmt != "rosbag1":
+        fwd = np.array([m.data for _, m in msgs[FORWARD]])
+        np.testing.assert_array_equal(fwd, traj.position)
 
 
 @pytest.mark.parametrize("fmt", ["mcap", "rosbag1"])
@@ -133,9 +139,25 @@ def test_tf_matches_forward_kinematics(exported: dict[str, Any], fmt: str) -> No
 
 
 def test_robot_description_and_clouds(exported: dict[str, Any]) -> None:
+    """The description is the robot's, its meshes in the package beside the bag: loaded
+    back through that package it is the same robot, mesh for mesh."""
     msgs, _ = exported["rosbag2"]
     urdf = msgs["/robot_description"][0][1].data
-    assert urdf == load_robot("kr5_arc").urdf_path.read_text()
+    uris = re.findall(r'filename="([^"]+)"', urdf)
+    assert uris and all(u.startswith("package://kuka_kr5_arc_hgcli_description/meshes/")
+                        for u in uris)
+    package = exported["report"].results[1].package
+    assert (package / "urdf" / "kuka_kr5_arc.urdf").read_text() == urdf
+    shipped = load_robot("kr5_arc")
+    again = load_robot(package / "urdf" / "kuka_kr5_arc.urdf",
+                       package_paths=[package.parent])
+    assert again.joint_names == shipped.joint_names
+    np.testing.assert_allclose(again.fk(traj_q := exported["traj"].position[100]),
+                               shipped.fk(traj_q))
+    for link, geoms in shipped.visuals.items():
+        for g, h in zip(geoms, again.visuals[link], strict=True):
+            assert g.path is not None and h.path is not None
+            assert h.path.read_bytes() == g.path.read_bytes()
     cloud = msgs["/spatial_mesh/points"][0][1]
     from hgcli.session.store import load_session
 
@@ -249,10 +271,10 @@ def test_commands_reproduce_trajectory_through_controller(exported: dict[str, An
 
 def test_forward_commands_through_position_controller(exported: dict[str, Any]) -> None:
     """A forward position controller at 4 ms applies the newest command each cycle."""
-    msgs, _ = exported["rosbag1"]
+    msgs, _ = exported["mcap"]
     traj = exported["traj"]
     robot = load_robot("kr5_arc")
-    cmds = msgs["/forward_position_controller/commands"]
+    cmds = msgs[FORWARD]
     times = np.array([t for t, _ in cmds])
     data = np.array([m.data for _, m in cmds])
     q = data[0].copy()
@@ -373,7 +395,7 @@ def test_export_parallel_writes_every_format(tmp_path: Path) -> None:
     report = export_parallel(d, ["mcap", "rosbag2", "rosbag1"], 2, out=tmp_path / "o")
     assert [r.format for r in report.results] == ["mcap", "rosbag2", "rosbag1"]
     assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["s.bag", "s.mcap",
-                                                                 "s_rosbag2"]
+                                                                 "s_rosbag2", "share"]
     msgs, _ = read_rosbags(tmp_path / "o" / "s.bag")
     assert len(msgs["/joint_states"]) == len(load_trajectory(d).t_ns)
 

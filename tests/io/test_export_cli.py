@@ -86,16 +86,50 @@ def test_usage_errors_exit_2(tmp_path: Path) -> None:
     d = make_session(tmp_path, trajectory=False)
     assert _run("export", str(d), "--format", "zip").exit_code == 2
     assert _run("export", str(d), "--rate-check", "1ms").exit_code == 2
-    assert _run("export", str(d), "--target", "ros3").exit_code == 2
+    assert _run("export", str(d), "--compression", "zip").exit_code == 2
+    assert _run("export", str(d), "--storage", "rocks").exit_code == 2
+    assert _run("export").exit_code == 2
 
 
-@pytest.mark.parametrize(("fmt", "where"), [
-    ("rosbag2", "rosbags.rosbag2.storage_sqlite3.Sqlite3Writer.write"),
-    ("rosbag1", "rosbags.rosbag1.Writer.write"),
-    ("mcap", "mcap.writer.Writer.add_message"),
+def test_unknown_target_and_profile_for_another_robot(tmp_path: Path) -> None:
+    """Bad targets: one line, exit 1, nothing written."""
+    d = make_session(tmp_path)
+    res = _run("export", str(d), "--target", "ros3")
+    assert res.exit_code == 1
+    assert "unknown target 'ros3'" in res.output and "--list-targets" in res.output
+    other = tmp_path / "ur.toml"
+    other.write_text('ros_version = 2\ndistro = "jazzy"\ncontroller = "jtc"\n'
+                     'trajectory_topic = "/jtc/joint_trajectory"\ncycle_s = 0.002\n'
+                     'zero_end_velocity = true\n[joints]\nshoulder_pan_joint = "a"\n')
+    res = _run("export", str(d), "--target", str(other))
+    assert res.exit_code == 1
+    assert "names joint(s) the robot lacks: shoulder_pan_joint" in res.output
+    res = _run("export", str(d), "--format", "rosbag1", "--target", "ros2-jtc")
+    assert res.exit_code == 1 and "for ROS 2" in res.output
+    for r in (res,):
+        assert "Traceback" not in r.output and len(r.output.strip().splitlines()) <= 2
+    assert _leftovers(d / "exports") == []
+
+
+def test_list_targets() -> None:
+    res = _run("export", "--list-targets", "--json")
+    assert res.exit_code == 0
+    targets = {t["name"]: t for t in json.loads(res.stdout)["targets"]}
+    assert set(targets) == {"ros1-rsi", "ros2-kuka-drivers", "ros2-jtc"}
+    assert list(targets["ros2-kuka-drivers"]["joints"].values()) == [
+        f"joint_{i}" for i in range(1, 7)]
+    table = _run("export", "--list-targets")
+    assert table.exit_code == 0 and "export targets (--target)" in table.output
+
+
+@pytest.mark.parametrize(("fmt", "where", "storage"), [
+    ("rosbag2", "rosbags.rosbag2.storage_sqlite3.Sqlite3Writer.write", "sqlite3"),
+    ("rosbag2", "mcap.writer.Writer.add_message", "mcap"),
+    ("rosbag1", "rosbags.rosbag1.Writer.write", "mcap"),
+    ("mcap", "mcap.writer.Writer.add_message", "mcap"),
 ])
 def test_full_disk(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fmt: str,
-                   where: str) -> None:
+                   where: str, storage: str) -> None:
     import importlib
 
     d = make_session(tmp_path)
@@ -111,7 +145,7 @@ def test_full_disk(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fmt: str,
         return original(*args, **kwargs)
 
     monkeypatch.setattr(cls, meth, full)
-    res = _run("export", str(d), "--format", fmt)
+    res = _run("export", str(d), "--format", fmt, "--storage", storage)
     assert res.exit_code == 1, res.output
     assert "No space left on device" in res.output and "Traceback" not in res.output
     assert _leftovers(d / "exports") == []

@@ -1,0 +1,114 @@
+"""The ROS 1 bags against the real ROS 1 (Debian 12's ros_comm): rosbag info and check,
+rosbag.Bag reading every message, and rosbag play into a roscore with a rospy listener."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from hgcli.io.export import export_session
+from hgcli.io.profiles import BUILTIN_PROFILES
+from hgcli.session.artifacts import load_trajectory
+from tests.io.ros1_env import require_ros1, ros_env, roscore, run_system_python
+from tests.io.scenario import make_session
+
+START = 1_765_700_000_000_000_000
+COMMAND = BUILTIN_PROFILES["ros1-rsi"].trajectory_topic
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    require_ros1()
+    root = tmp_path_factory.mktemp("ros1")
+    d = make_session(root)
+    paths = {}
+    for comp in ("lz4", "bz2", "none"):
+        rep = export_session(d, ["rosbag1"], out=root / f"s_{comp}.bag", start_ns=START,
+                             compression=comp)  # type: ignore[arg-type]
+        paths[comp] = rep.results[0].path
+    counts = {t: i["count"] for t, i in rep.results[0].topics.items()}
+    return {"dir": d, "root": root, "paths": paths, "counts": counts,
+            "traj": load_trajectory(d)}
+
+
+@pytest.mark.parametrize("comp", ["lz4", "bz2", "none"])
+def test_rosbag_info_and_check(bags: dict[str, Any], comp: str) -> None:
+    env = ros_env(bags["root"])
+    path = str(bags["paths"][comp])
+    info = subprocess.run(["rosbag", "info", "--yaml", path], env=env, capture_output=True,
+                          text=True, timeout=60, check=True).stdout
+    assert f"compression: {comp}" in info
+    topics = dict(re.findall(r"- topic: (\S+)\n\s+type: \S+\n\s+messages: (\d+)", info))
+    assert {t: int(n) for t, n in topics.items()} == bags["counts"]
+    assert re.search(r"^start: 1765700000\.0+$", info, re.M)
+    check = subprocess.run(["rosbag", "check", path], env=env, capture_output=True,
+                           text=True, timeout=120, check=False)
+    assert check.returncode == 0, check.stderr
+    out = check.stdout
+    assert "Cannot" not in out and "ERROR" not in out.upper()
+    # Any "migration" listed is between identical types (the same md5): the definitions
+    # differ from the installed ones only by the .msg files' comments.
+    for old, md5_old, new, md5_new in re.findall(
+            r"From:\s+(\S+) \[(\w+)\]\s+To:\s+(\S+) \[(\w+)\]", out):
+        assert (old, md5_old) == (new, md5_new)
+    assert "Bag file does not need any migrations" in out or "All rules defined" in out
+
+
+@pytest.mark.parametrize("comp", ["lz4", "bz2", "none"])
+def test_rosbag_api_reads_every_message(bags: dict[str, Any], comp: str) -> None:
+    res = run_system_python("read_bag.py", str(bags["paths"][comp]),
+                            env=ros_env(bags["root"]))
+    assert res.returncode == 0, res.stderr[-2000:]
+    got = json.loads(res.stdout)
+    assert {t: r["count"] for t, r in got.items()} == bags["counts"]
+    traj = bags["traj"]
+    js = got["/joint_states"]
+    assert js["names"] == [f"joint_a{i}" for i in range(1, 7)]
+    np.testing.assert_array_equal(js["log_ns"], traj.t_ns + START)
+    np.testing.assert_array_equal(js["stamp_ns"], traj.t_ns + START)
+    np.testing.assert_array_equal(np.array(js["positions"]), traj.position)
+    cmd = got[COMMAND]
+    assert cmd["type"] == "trajectory_msgs/JointTrajectory"
+    np.testing.assert_array_equal(np.array(cmd["positions"]), traj.position[::25])
+    assert min(min(r["log_ns"]) for r in got.values()) >= START  # nothing before TIME_MIN
+    assert "world>base_link" in got["/tf_static"]["names"]
+    assert "base_link>base" in got["/tf_static"]["names"]
+
+
+@pytest.mark.parametrize("comp", ["lz4", "none"])
+def test_rosbag_play_reaches_a_rospy_listener(bags: dict[str, Any], comp: str) -> None:
+    expected = bags["counts"][COMMAND]
+    home = bags["root"] / f"home_{comp}"
+    home.mkdir()
+    out = home / "got.json"
+    with roscore(home) as env:
+        listener = subprocess.Popen(
+            ["/usr/bin/python3", str(Path(__file__).parent / "ros1" / "listen.py"), COMMAND,
+             str(expected), str(out), "60"], env=env, stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True)
+        try:
+            assert listener.stdout is not None
+            assert listener.stdout.readline().strip() == "ready"
+            play = subprocess.run(["rosbag", "play", "-q", "-d", "1", str(bags["paths"][comp])],
+                                  env=env, capture_output=True, text=True, timeout=120,
+                                  check=False)
+            assert play.returncode == 0
+            assert "FATAL" not in play.stdout + play.stderr, play.stderr[-2000:]
+            listener.wait(timeout=90)
+        finally:
+            if listener.poll() is None:
+                listener.kill()
+    got = json.loads(out.read_text())
+    assert got["robot_description"], "the latched /robot_description never arrived"
+    assert got["tf_static"] and "world>base_link" in got["tf_static"][0]
+    assert len(got["trajectory"]) == expected
+    names = BUILTIN_PROFILES["ros1-rsi"].joint_names([f"joint_a{i}" for i in range(1, 7)])
+    assert all(m["names"] == list(names) for m in got["trajectory"])
+    np.testing.assert_array_equal([m["first"] for m in got["trajectory"]],
+                                  bags["traj"].position[::25])
