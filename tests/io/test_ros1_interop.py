@@ -112,3 +112,54 @@ def test_rosbag_play_reaches_a_rospy_listener(bags: dict[str, Any], comp: str) -
     assert all(m["names"] == list(names) for m in got["trajectory"])
     np.testing.assert_array_equal([m["first"] for m in got["trajectory"]],
                                   bags["traj"].position[::25])
+
+
+def _description(bags: dict[str, Any]) -> tuple[Path, Path]:
+    """The exported package and its URDF (the one /robot_description carries)."""
+    package = next((bags["root"] / "share").iterdir())
+    if package.name == "ament_index":
+        package = next(p for p in (bags["root"] / "share").iterdir() if p.name != "ament_index")
+    return package, package / "urdf" / "kuka_kr5_arc.urdf"
+
+
+def test_every_mesh_uri_resolves_through_resource_retriever(bags: dict[str, Any]) -> None:
+    """With ROS_PACKAGE_PATH at the exports folder, ROS 1's resource_retriever (rviz's
+    loader) fetches every mesh of /robot_description, byte for byte the robot's own."""
+    import hashlib
+
+    from hgcli.robot import load_robot
+
+    res = run_system_python("read_bag.py", str(bags["paths"]["none"]), env=ros_env(bags["root"]))
+    description = json.loads(res.stdout)["/robot_description"]["names"][0]
+    package, urdf = _description(bags)
+    assert urdf.read_text() == description
+    env = ros_env(bags["root"], ROS_PACKAGE_PATH=str(bags["root"]))
+    got = json.loads(run_system_python("resolve_meshes.py", str(urdf), env=env).stdout)
+    robot = load_robot("kr5_arc")
+    want = {}
+    for geoms in (*robot.visuals.values(), *robot.collisions.values()):
+        for g in geoms:
+            assert g.uri is not None and g.path is not None
+            want[f"package://{package.name}/{g.uri}"] = hashlib.sha256(
+                g.path.read_bytes()).hexdigest()
+    assert got == want
+    # and without the package on the path nothing resolves: the test can fail
+    bare = json.loads(run_system_python("resolve_meshes.py", str(urdf),
+                                        env=ros_env(bags["root"])).stdout)
+    assert all(v.startswith("error") for v in bare.values())
+
+
+def test_robot_state_publisher_loads_the_description(bags: dict[str, Any]) -> None:
+    _, urdf = _description(bags)
+    home = bags["root"] / "home_rsp"
+    home.mkdir()
+    names = ",".join(BUILTIN_PROFILES["ros1-rsi"].joint_names(
+        [f"joint_a{i}" for i in range(1, 7)]))
+    with roscore(home) as env:
+        res = run_system_python("static_frames.py", str(urdf), names, env=env)
+    assert res.returncode == 0, res.stderr[-2000:]
+    got = json.loads(res.stdout)
+    assert got["alive"], got["log"]
+    assert set(got["static"]) == {"base_link>base", "link_6>flange", "flange>tool0"}
+    assert set(got["moving"]) == {"base_link>link_1", "link_1>link_2", "link_2>link_3",
+                                  "link_3>link_4", "link_4>link_5", "link_5>link_6"}
