@@ -61,14 +61,15 @@ setup() {
     # subprocesses of the system's python3). Without root the tests skip and say so.
     if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 &&
         ! { command -v rosbag && command -v roscore && command -v rviz &&
-            command -v Xvfb && [ -d /usr/lib/python3/dist-packages/resource_retriever ] &&
+            command -v Xvfb && [ -x /usr/bin/import ] &&
+            [ -d /usr/lib/python3/dist-packages/resource_retriever ] &&
             [ -d /usr/lib/python3/dist-packages/tf2_msgs ]; } >/dev/null 2>&1; then
         apt-get update -qq || true
         if apt-cache show ros-core >/dev/null 2>&1; then
             apt_install ros-core python3-rosbag python3-rospy python3-roslz4 \
                 ros-robot-state-publisher rviz python3-tf2-msgs python3-trajectory-msgs \
                 python3-std-msgs python3-sensor-msgs python3-visualization-msgs \
-                python3-geometry-msgs python3-resource-retriever xvfb
+                python3-geometry-msgs python3-resource-retriever xvfb imagemagick
         else
             echo "note: apt offers no ros-core here (Debian 12 does): the ROS 1 tests will skip"
         fi

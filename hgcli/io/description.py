@@ -6,7 +6,7 @@ loads nothing. So each mesh that is not already in a ROS package is copied into 
 package written beside the bag, and the description points into it. The package sits in an
 install-prefix layout that both ROS versions find::
 
-    EXPORTS/share/PKG/package.xml, urdf/ROBOT.urdf, meshes/...
+    EXPORTS/share/PKG/package.xml, urdf/ROBOT.urdf, meshes/..., rviz/hgcli.rviz
     EXPORTS/share/ament_index/resource_index/packages/PKG
 
 ROS 1 finds it with ``ROS_PACKAGE_PATH=EXPORTS`` (rospack crawls down to the package.xml),
@@ -124,17 +124,92 @@ def _package_xml(package: str, robot_name: str) -> str:
 """
 
 
+_RVIZ = """Panels:
+  - Class: rviz/Displays
+    Name: Displays
+Visualization Manager:
+  Class: ""
+  Displays:
+    - Class: rviz/Grid
+      Enabled: true
+      Name: Grid
+      Plane Cell Count: 12
+      Value: true
+    - Alpha: 1
+      Class: rviz/RobotModel
+      Collision Enabled: false
+      Enabled: true
+      Name: RobotModel
+      Robot Description: robot_description
+      TF Prefix: ""
+      Update Interval: 0
+      Value: true
+      Visual Enabled: true
+    - Class: rviz/PointCloud2
+      Enabled: true
+      Name: spatial mesh
+      Size (m): 0.01
+      Style: Points
+      Topic: /spatial_mesh/points
+      Value: true
+    - Class: rviz/MarkerArray
+      Enabled: true
+      Marker Topic: /hands/markers
+      Name: hands
+      Value: true
+  Enabled: true
+  Global Options:
+    Background Color: 255; 255; 255
+    Default Light: true
+    Fixed Frame: world
+    Frame Rate: 10
+  Name: root
+  Tools: []
+  Value: true
+  Views:
+    Current:
+      Class: rviz/Orbit
+      Distance: 3.6
+      Focal Point:
+        X: {x:.3f}
+        Y: {y:.3f}
+        Z: {z:.3f}
+      Name: Current View
+      Near Clip Distance: 0.01
+      Pitch: 0.45
+      Target Frame: <Fixed Frame>
+      Yaw: 0.9
+    Saved: ~
+Window Geometry:
+  Height: 600
+  Hide Left Dock: false
+  Hide Right Dock: true
+  Width: 800
+  X: 0
+  Y: 0
+"""
+
+
+def rviz_config(focus: tuple[float, float, float]) -> str:
+    """A ROS 1 rviz configuration: the robot (from the ``robot_description`` parameter),
+    the scan and the hands, in ``world``, looking at ``focus`` (m, in ``world``)."""
+    return _RVIZ.replace("{x:.3f}", f"{focus[0]:.3f}").replace(
+        "{y:.3f}", f"{focus[1]:.3f}").replace("{z:.3f}", f"{focus[2]:.3f}")
+
+
 def package_dir(exports: Path, package: str) -> Path:
     return exports / SHARE / package
 
 
-def write_description_package(exports: Path, desc: Description, robot_name: str) -> Path:
-    """Write the package (package.xml, the URDF, the meshes) and the ament marker under
-    ``exports``; every file atomically, so two exports side by side may both write it.
-    Returns the package folder."""
+def write_description_package(exports: Path, desc: Description, robot_name: str,
+                              focus: tuple[float, float, float] = (0.0, 0.0, 0.5)) -> Path:
+    """Write the package (package.xml, the URDF, the meshes, an rviz configuration looking
+    at ``focus``) and the ament marker under ``exports``; every file atomically, so two
+    exports side by side may both write it. Returns the package folder."""
     folder = package_dir(exports, desc.package)
     write_text(folder / "package.xml", _package_xml(desc.package, robot_name))
     write_text(folder / "urdf" / f"{robot_name}.urdf", desc.urdf)
+    write_text(folder / "rviz" / "hgcli.rviz", rviz_config(focus))
     for rel, src in desc.meshes.items():
         try:
             data = src.read_bytes()

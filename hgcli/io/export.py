@@ -418,7 +418,10 @@ def export_session(
             path = Path(out) / default_path(d, manifest.name, fmt).name
         write_format(streams[profile.name], fmt, path, storage, session_dir=d,
                      distro=profile.distro, compression=compression)
-        package = write_description_package(path.parent, desc, model.name)
+        focus = base2world[:3, :3] @ np.array([0.5, 0.0, 0.5]) + base2world[:3, 3]
+        package = write_description_package(path.parent, desc, model.name,
+                                            (float(focus[0]), float(focus[1]),
+                                             float(focus[2])))
         topics = {s.topic: {"type": s.msgtype, "count": len(s), "latched": s.latched}
                   for s in streams[profile.name]}
         results.append(ExportResult(fmt, path, profile.name, topics, _size(path),

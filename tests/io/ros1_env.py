@@ -45,7 +45,7 @@ def require_ros1(*extra_tools: str) -> None:
         return
     line = (f"real ROS 1 not installed ({why}): run 'sh dev.sh setup' as root, which "
             "installs Debian's ros-core, python3-rosbag, python3-rospy, "
-            "ros-robot-state-publisher, rviz and xvfb")
+            "ros-robot-state-publisher, rviz, xvfb and imagemagick")
     if os.environ.get("CI"):
         pytest.fail(line)
     pytest.skip(line)

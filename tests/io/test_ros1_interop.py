@@ -163,3 +163,72 @@ def test_robot_state_publisher_loads_the_description(bags: dict[str, Any]) -> No
     assert set(got["static"]) == {"base_link>base", "link_6>flange", "flange>tool0"}
     assert set(got["moving"]) == {"base_link>link_1", "link_1>link_2", "link_2>link_3",
                                   "link_3>link_4", "link_4>link_5", "link_5>link_6"}
+
+
+def _orange_pixels(png: Path) -> tuple[int, tuple[int, int, int, int]]:
+    """How many pixels are KUKA orange (the links' material), and their bounding box."""
+    from PIL import Image
+
+    rgb = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    mask = (r > 120) & (r > g + 50) & (g > b + 20) & (b < 90)
+    ys, xs = np.nonzero(mask)
+    if not len(xs):
+        return 0, (0, 0, 0, 0)
+    return int(mask.sum()), (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
+
+
+def test_rviz_draws_the_robot_from_the_bag(bags: dict[str, Any]) -> None:
+    """rviz under Xvfb, with the exported package on ROS_PACKAGE_PATH, the description set
+    from the package as docs/outputs.md says, and the bag playing: the robot is drawn
+    (a silhouette of orange links), from the config the export writes."""
+    import os
+    import shutil
+    import time
+
+    require_ros1("rviz", "Xvfb", "import")
+    package, urdf = _description(bags)
+    home = bags["root"] / "home_rviz"
+    home.mkdir()
+    shot = home / "rviz.png"
+    xvfb = subprocess.Popen(["Xvfb", "-displayfd", "1", "-screen", "0", "800x600x24",
+                             "-nolisten", "tcp"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert xvfb.stdout is not None
+        display = f":{xvfb.stdout.readline().strip()}"
+        with roscore(home) as core:
+            env = {**core, "ROS_PACKAGE_PATH": str(bags["root"]), "DISPLAY": display,
+                   "LIBGL_ALWAYS_SOFTWARE": "1", "XDG_RUNTIME_DIR": str(home)}
+            subprocess.run(["rosparam", "set", "-t", str(urdf), "/robot_description"],
+                           env=env, check=True, timeout=30)
+            rviz = subprocess.Popen(["rviz", "-d", str(package / "rviz" / "hgcli.rviz")],
+                                    env=env, stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.DEVNULL, start_new_session=True)
+            play = subprocess.Popen(["rosbag", "play", "-l", "-q", str(bags["paths"]["lz4"])],
+                                    env=env, stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.DEVNULL, start_new_session=True)
+            try:
+                count, box = 0, (0, 0, 0, 0)
+                deadline = time.monotonic() + 90
+                while time.monotonic() < deadline and count < 3000:
+                    time.sleep(3)
+                    subprocess.run(["import", "-window", "root", str(shot)], env=env,
+                                   check=True, timeout=30)
+                    count, box = _orange_pixels(shot)
+                time.sleep(2)  # one more frame, so the picture shows the settled scene
+                subprocess.run(["import", "-window", "root", str(shot)], env=env,
+                               check=True, timeout=30)
+            finally:
+                for proc in (play, rviz):
+                    os.killpg(proc.pid, 15)
+                    proc.wait(timeout=20)
+    finally:
+        xvfb.terminate()
+        xvfb.wait(timeout=20)
+    if os.environ.get("HGCLI_RVIZ_SHOT"):  # docs/images/outputs_rviz.png is made this way
+        shutil.copy(shot, os.environ["HGCLI_RVIZ_SHOT"])
+    count, box = _orange_pixels(shot)
+    assert count >= 3000, f"rviz drew no robot ({count} orange pixels)"
+    x0, y0, x1, y1 = box
+    assert x0 > 340, "the silhouette is in the 3D view, not the panel"  # left dock: 340 px
+    assert 60 < x1 - x0 < 460 and 60 < y1 - y0 < 500
