@@ -79,22 +79,21 @@ class DriverProfile:
 BUILTIN_PROFILES: Mapping[str, DriverProfile] = {
     "ros1-rsi": DriverProfile(
         name="ros1-rsi",
-        summary="ROS 1 kuka_rsi_hw_interface (ROS-Industrial kuka_experimental), RSI at 4 ms",
+        summary="kuka_rsi_hw_interface (ROS-Industrial kuka_experimental)",
         ros_version=1, distro="noetic", controller="position_trajectory_controller",
         trajectory_topic="/position_trajectory_controller/command", forward_topic=None,
         cycle_s=0.004, zero_end_velocity=False,
         joints=tuple((j, j) for j in KR_JOINTS)),
     "ros2-kuka-drivers": DriverProfile(
         name="ros2-kuka-drivers",
-        summary="ROS 2 kroshu/kuka_drivers kuka_rsi_driver (controller_manager at 250 Hz)",
+        summary="kuka_rsi_driver (kroshu/kuka_drivers)",
         ros_version=2, distro="humble", controller="joint_trajectory_controller",
         trajectory_topic="/joint_trajectory_controller/joint_trajectory", forward_topic=None,
         cycle_s=0.004, zero_end_velocity=False,
         joints=tuple((j, f"joint_{i}") for i, j in enumerate(KR_JOINTS, 1))),
     "ros2-jtc": DriverProfile(
         name="ros2-jtc",
-        summary="any ros2_control driver: joint_trajectory_controller at Jazzy's defaults, "
-                "URDF joint names",
+        summary="any ros2_control driver, its controllers at Jazzy's defaults",
         ros_version=2, distro="jazzy", controller="joint_trajectory_controller",
         trajectory_topic="/joint_trajectory_controller/joint_trajectory",
         forward_topic="/forward_position_controller/commands", cycle_s=0.004,

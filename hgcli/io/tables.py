@@ -55,20 +55,23 @@ def export_tables(report: dict[str, Any]) -> list[Any]:
 
 
 def profiles_table(profiles: list[dict[str, Any]]) -> Any:
-    """The driver profiles ``hgcli export --target`` takes."""
+    """The driver profiles ``hgcli export --target`` takes, one row each."""
     from rich.table import Table
 
-    table = Table(title="export targets (--target)", title_justify="left")
-    for col in ("target", "ROS", "driver", "joints", "commands", "cycle", "end at rest"):
-        table.add_column(col, overflow="fold")
+    table = Table(title="export targets (--target)", title_justify="left", show_lines=True)
+    table.add_column("target", no_wrap=True)
+    table.add_column("profile", overflow="fold")
     for p in profiles:
         joints = p["joints"] if isinstance(p["joints"], str) else ", ".join(
             p["joints"].values())
-        topics = p["trajectory_topic"] + (f"\n{p['forward_topic']}" if p["forward_topic"]
-                                          else "")
-        table.add_row(p["name"], f"{p['ros_version']} ({p['distro']})", p["summary"], joints,
-                      topics, f"{p['cycle_s'] * 1e3:g} ms",
-                      "yes" if p["zero_end_velocity"] else "no")
+        forward = p["forward_topic"] or "none (the driver has no forward controller)"
+        table.add_row(p["name"], "\n".join([
+            f"ROS {p['ros_version']} ({p['distro']}): {p['summary']}",
+            f"joints: {joints}",
+            f"trajectories: {p['trajectory_topic']} ({p['controller']})",
+            f"controller cycle (the safety check's): {p['cycle_s'] * 1e3:g} ms",
+            f"forward positions: {forward}",
+            f"each trajectory ends at rest: {'yes' if p['zero_end_velocity'] else 'no'}"]))
     return table
 
 
