@@ -55,7 +55,8 @@ def make_trajectory(duration_s: float = 2.0, rate_hz: float = 250.0, scale: floa
         joint_names=JOINTS, link_names=robot.link_names, rate_hz=rate_hz, t_ns=t_ns,
         position=q, velocity=v, acceleration=a, gain=np.ones(m),
         frame_t_ns=frame_t.astype(np.int64), frame_target=known_motion(frame_t / 1e9)[0],
-        frame_link=np.where(np.arange(len(frame_t))[:, None] % 20 < 10, 3, -1).repeat(
+        frame_link=np.where(np.arange(len(frame_t))[:, None] % 20 < 10,
+                            robot.link_names.index("link_3"), -1).repeat(
             2, axis=1).astype(np.int16),
         events=(Event(int(t_ns[10]), "engage", 0, "link_3"),
                 Event(int(t_ns[-10]), "release", 0, "link_3")),
