@@ -152,12 +152,15 @@ def demo_lines(report: dict[str, Any]) -> list[str]:
             how = {
                 "mcap": [f"  open:  Foxglove (open the file), or: ros2 bag play {path}"],
                 "rosbag2": [f"  open:  ros2 bag play {path}",
-                            f"  drive: ros2 bag play {path} --topics {command}  (a ROS 2 "
-                            "KUKA RSI driver's joint_trajectory_controller)"],
+                            f"  drive: ros2 bag play {path} --topics {command}  (target "
+                            f"{out['target']}; 'hgcli export --list-targets' for others)"],
                 "rosbag1": [f"  open:  rosbag play {path}",
                             f"  drive: rosbag play {path} --topics {command}  "
-                            "(kuka_rsi_hw_interface)"],
+                            f"(target {out['target']})"],
             }[out["format"]]
+            if out.get("package"):
+                how.append(f"  meshes: ROS_PACKAGE_PATH or AMENT_PREFIX_PATH="
+                           f"{Path(out['package']).parent.parent}")
             lines += [f"[bold]{out['format']}[/]  {path}", *how]
     if lines:
         lines.append("topics, frames and driver set-up: docs/outputs.md")
