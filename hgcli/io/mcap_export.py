@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from hgcli.io.atomic import atomic_path
+from hgcli.io.bag_metadata import bag_metadata, dump_yaml
 from hgcli.io.messages import MessageFactory, Stream, time_order
 from hgcli.io.qos import offered_qos_yaml
 
@@ -61,8 +62,6 @@ def write_mcap(streams: Sequence[Stream], target: Path | str, *,
     record holds (default: that of a bag of this one file).
     """
     from mcap.writer import CompressionType, Writer
-
-    from hgcli.io.rosbag_export import bag_metadata, dump_yaml
 
     target = Path(target)
     factory = MessageFactory(2)

@@ -7,12 +7,11 @@ ROS 1 bags are written by rosbags, with chunks compressed the way ROS 1's own ro
 decodes them: LZ4 frames of independent blocks, with a content checksum and no stored
 content size (roslz4 refuses any other frame), or bz2, or none.
 
-A rosbag2 folder holds ``metadata.yaml`` (format version 8, which Humble and Jazzy both
-read: Humble takes any version and the fields it knows, Jazzy reads the QoS profiles of a
-version below 9 as one YAML string) and one storage file. The mcap storage file is written
-by :mod:`hgcli.io.mcap_export`, with the ``offered_qos_profiles`` and ``topic_type_hash``
-channel metadata and the ``rosbag2`` metadata record rosbag2's own mcap plugin writes; the
-sqlite3 one by rosbags. ``ros_distro`` names the distro the bag is for.
+A rosbag2 folder holds ``metadata.yaml`` (:mod:`hgcli.io.bag_metadata`) and one storage
+file. The mcap storage file is written by :mod:`hgcli.io.mcap_export`, with the
+``offered_qos_profiles`` and ``topic_type_hash`` channel metadata and the ``rosbag2``
+metadata record rosbag2's own mcap plugin writes; the sqlite3 one by rosbags, its stored
+metadata replaced by ours.
 """
 
 from __future__ import annotations
@@ -26,14 +25,14 @@ from pathlib import Path
 from typing import Any, Literal
 
 from hgcli.errors import ExportError
+from hgcli.io.bag_metadata import METADATA_VERSION, bag_metadata, dump_yaml
 from hgcli.io.messages import MessageFactory, Stream, time_order
-from hgcli.io.qos import offered_qos, offered_qos_yaml
+from hgcli.io.qos import offered_qos
 
 Storage = Literal["mcap", "sqlite3"]
 STORAGES: tuple[Storage, ...] = ("mcap", "sqlite3")
 Compression = Literal["lz4", "bz2", "none"]
 COMPRESSIONS: tuple[Compression, ...] = ("lz4", "bz2", "none")
-METADATA_VERSION = 8
 
 
 def _fail(target: Path, err: BaseException) -> ExportError:
@@ -73,50 +72,6 @@ def _staged(target: Path) -> Iterator[Path]:
         raise
     finally:
         shutil.rmtree(stage, ignore_errors=True)
-
-
-def bag_metadata(streams: Sequence[Stream], storage: Storage, file_name: str,
-                 distro: str) -> dict[str, Any]:
-    """The ``rosbag2_bagfile_information`` of a bag holding ``streams`` in one file."""
-    factory = MessageFactory(2)
-    starts = [int(s.t_ns.min()) for s in streams if len(s)]
-    ends = [int(s.t_ns.max()) for s in streams if len(s)]
-    start = min(starts, default=0)
-    duration = max(ends, default=0) - start
-    count = sum(len(s) for s in streams)
-    return {
-        "version": METADATA_VERSION,
-        "storage_identifier": storage,
-        "duration": {"nanoseconds": duration},
-        "starting_time": {"nanoseconds_since_epoch": start},
-        "message_count": count,
-        "topics_with_message_count": [
-            {"topic_metadata": {"name": s.topic, "type": s.msgtype,
-                                "serialization_format": "cdr",
-                                "offered_qos_profiles": offered_qos_yaml(s.latched),
-                                "type_description_hash": factory.msgdef(s.msgtype)[1]},
-             "message_count": len(s)}
-            for s in streams],
-        "compression_format": "",
-        "compression_mode": "",
-        "relative_file_paths": [file_name],
-        "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start},
-                   "duration": {"nanoseconds": duration}, "message_count": count}],
-        "custom_data": None,
-        "ros_distro": distro,
-    }
-
-
-def dump_yaml(data: Any) -> str:
-    import io
-
-    from ruamel.yaml import YAML
-
-    yaml = YAML(typ="safe")
-    yaml.default_flow_style = False
-    out = io.StringIO()
-    yaml.dump(data, out)
-    return out.getvalue()
 
 
 def write_rosbag2(streams: Sequence[Stream], target: Path | str, storage: Storage = "mcap",
