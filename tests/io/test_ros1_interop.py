@@ -66,6 +66,8 @@ def test_rosbag_api_reads_every_message(bags: dict[str, Any], comp: str) -> None
                             env=ros_env(bags["root"]))
     assert res.returncode == 0, res.stderr[-2000:]
     got = json.loads(res.stdout)
+    matches = got.pop("definitions_match")
+    assert matches and all(matches.values()), matches
     assert {t: r["count"] for t, r in got.items()} == bags["counts"]
     traj = bags["traj"]
     js = got["/joint_states"]
@@ -129,7 +131,8 @@ def test_every_mesh_uri_resolves_through_resource_retriever(bags: dict[str, Any]
 
     from hgcli.robot import load_robot
 
-    res = run_system_python("read_bag.py", str(bags["paths"]["none"]), env=ros_env(bags["root"]))
+    res = run_system_python("read_bag.py", str(bags["paths"]["none"]),
+                            env=ros_env(bags["root"]))
     description = json.loads(res.stdout)["/robot_description"]["names"][0]
     package, urdf = _description(bags)
     assert urdf.read_text() == description

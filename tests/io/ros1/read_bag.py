@@ -1,18 +1,40 @@
 """Run by Debian's /usr/bin/python3: ROS 1's own rosbag.Bag reads every message of a bag.
 
 Prints JSON: per topic the message count, the type and md5 ROS 1 reports, and the values
-the test compares (joint names and positions, trajectory joint names, header stamps).
+the test compares (joint names and positions, trajectory joint names, header stamps); and
+per type whether the bag's message definition is the installed one once comments,
+spacing and package prefixes of field types are set aside.
 """
 
 import json
+import re
 import sys
 
 import rosbag
+import roslib.message
+
+
+def canonical(text):
+    out = []
+    for raw in text.splitlines():
+        line = re.sub(r" ?= ?", "=", re.sub(r"\s+", " ", raw.split("#", 1)[0]).strip())
+        if line and not line.startswith(("MSG:", "=")):
+            line = re.sub(r"^\w+/", "", line)
+        if line:
+            out.append(line)
+    return out
+
+
+def definitions_match(bag):
+    return {c.datatype: canonical(c.msg_def) == canonical(
+        roslib.message.get_message_class(c.datatype)._full_text)
+        for c in bag._connections.values()}
 
 
 def main(path):
     out = {}
     with rosbag.Bag(path) as bag:
+        out["definitions_match"] = definitions_match(bag)
         for topic, msg, t in bag.read_messages():
             rec = out.setdefault(topic, {"count": 0, "type": msg._type, "md5": msg._md5sum,
                                          "log_ns": [], "stamp_ns": [], "names": None,
