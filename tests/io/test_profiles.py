@@ -163,3 +163,26 @@ def test_bad_profiles(tmp_path: Path, text: str, match: str) -> None:
 
 def test_old_target_name_still_works() -> None:
     assert resolve_profile("ros2-rsi", 2).name == "ros2-jtc"
+
+
+def test_a_robot_from_a_ros_package_keeps_its_uris(tmp_path: Path) -> None:
+    """Meshes given as package:// stay the user's; only relative ones are packaged."""
+    import shutil
+
+    from hgcli.io.description import build_description
+
+    shipped = load_robot("kr5_arc")
+    pkg = tmp_path / "my_kr5"
+    shutil.copytree(shipped.urdf_path.parent / "meshes", pkg / "meshes")
+    (pkg / "package.xml").write_text("<package><name>my_kr5</name></package>")
+    text = shipped.urdf_path.read_text().replace('filename="meshes/visual/',
+                                                 'filename="package://my_kr5/meshes/visual/')
+    (pkg / "kr5.urdf").write_text(text)
+    robot = load_robot(pkg / "kr5.urdf", package_paths=[tmp_path])
+    desc = build_description(robot, {}, "exported")
+    uris = re.findall(r'filename="([^"]+)"', desc.urdf)
+    assert {u.split("/meshes/")[0] for u in uris} == {"package://my_kr5",
+                                                       "package://exported"}
+    assert all("/visual/" in u for u in uris if u.startswith("package://my_kr5"))
+    assert sorted(desc.meshes) == sorted(f"meshes/collision/{p.name}" for p in
+                                         (pkg / "meshes" / "collision").iterdir())
