@@ -97,7 +97,8 @@ def test_rosbag_play_reaches_a_rospy_listener(bags: dict[str, Any], comp: str) -
         try:
             assert listener.stdout is not None
             assert listener.stdout.readline().strip() == "ready"
-            play = subprocess.run(["rosbag", "play", "-q", "-d", "1", str(bags["paths"][comp])],
+            # -d: time for the listener to connect to each newly advertised topic
+            play = subprocess.run(["rosbag", "play", "-q", "-d", "3", str(bags["paths"][comp])],
                                   env=env, capture_output=True, text=True, timeout=120,
                                   check=False)
             assert play.returncode == 0
