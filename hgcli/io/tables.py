@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 
@@ -20,8 +21,13 @@ def export_tables(report: dict[str, Any]) -> list[Any]:
     safety = report["safety"]
     state = "ok" if safety["ok"] else ("FORCED past violations" if report["forced"]
                                        else "violations")
+    packages = sorted({str(Path(o["package"]).parent.parent) for o in report["outputs"]
+                       if o.get("package")})
+    caption = ("meshes as a ROS package: ROS_PACKAGE_PATH (ROS 1) or AMENT_PREFIX_PATH "
+               f"(ROS 2) = {', '.join(packages)}") if packages else None
     outs = Table(title=f"export of {report['session']} — safety check at "
-                       f"{safety['cycle_s'] * 1e3:g} ms: {state}", title_justify="left")
+                       f"{safety['cycle_s'] * 1e3:g} ms: {state}", title_justify="left",
+                 caption=caption, caption_justify="left")
     for col in ("format", "target", "path", "size", "seconds"):
         outs.add_column(col, justify="right" if col in ("size", "seconds") else "left")
     for o in report["outputs"]:
@@ -46,6 +52,27 @@ def export_tables(report: dict[str, Any]) -> list[Any]:
                         f"{v['t_ns'] / 1e9:.3f}", str(v["count"]))
         tables.append(bad)
     return tables
+
+
+def profiles_table(profiles: list[dict[str, Any]]) -> Any:
+    """The driver profiles ``hgcli export --target`` takes, one row each."""
+    from rich.table import Table
+
+    table = Table(title="export targets (--target)", title_justify="left", show_lines=True)
+    table.add_column("target", no_wrap=True)
+    table.add_column("profile", overflow="fold")
+    for p in profiles:
+        joints = p["joints"] if isinstance(p["joints"], str) else ", ".join(
+            p["joints"].values())
+        forward = p["forward_topic"] or "none (the driver has no forward controller)"
+        table.add_row(p["name"], "\n".join([
+            f"ROS {p['ros_version']} ({p['distro']}): {p['summary']}",
+            f"joints: {joints}",
+            f"trajectories: {p['trajectory_topic']} ({p['controller']})",
+            f"controller cycle (the safety check's): {p['cycle_s'] * 1e3:g} ms",
+            f"forward positions: {forward}",
+            f"each trajectory ends at rest: {'yes' if p['zero_end_velocity'] else 'no'}"]))
+    return table
 
 
 def replay_lines(result: dict[str, Any]) -> list[str]:
@@ -125,12 +152,15 @@ def demo_lines(report: dict[str, Any]) -> list[str]:
             how = {
                 "mcap": [f"  open:  Foxglove (open the file), or: ros2 bag play {path}"],
                 "rosbag2": [f"  open:  ros2 bag play {path}",
-                            f"  drive: ros2 bag play {path} --topics {command}  (a ROS 2 "
-                            "KUKA RSI driver's joint_trajectory_controller)"],
+                            f"  drive: ros2 bag play {path} --topics {command}  (target "
+                            f"{out['target']}; 'hgcli export --list-targets' for others)"],
                 "rosbag1": [f"  open:  rosbag play {path}",
                             f"  drive: rosbag play {path} --topics {command}  "
-                            "(kuka_rsi_hw_interface)"],
+                            f"(target {out['target']})"],
             }[out["format"]]
+            if out.get("package"):
+                how.append(f"  meshes: ROS_PACKAGE_PATH or AMENT_PREFIX_PATH="
+                           f"{Path(out['package']).parent.parent}")
             lines += [f"[bold]{out['format']}[/]  {path}", *how]
     if lines:
         lines.append("topics, frames and driver set-up: docs/outputs.md")
