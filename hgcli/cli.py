@@ -350,6 +350,12 @@ def simulate(
         help="Headset height above the floor, m. (default: 1.65)")] = None,
     depth_range_m: Annotated[float | None, typer.Option(
         help="Farthest surface the depth camera meshes, m. (default: 3.5)")] = None,
+    scan_model: Annotated[str | None, typer.Option(
+        help="How the spatial mesh is made: sdf (the solids re-meshed) or tsdf (depth "
+             "frames with time-of-flight noise fused in a TSDF, as a headset does). "
+             "(default: sdf)")] = None,
+    tsdf_voxel_m: Annotated[float | None, typer.Option(
+        help="TSDF voxel of --scan-model tsdf, m. (default: 0.01)")] = None,
     hand_rate_hz: Annotated[float | None, typer.Option(
         help="Hand and head tracking rate, Hz (30 or 60). (default: 30)")] = None,
     hands: Annotated[int | None, typer.Option(
@@ -419,7 +425,8 @@ def simulate(
         "duration_s": duration_s, "seed_rng": seed_rng, "table": table,
         "table_distance_m": table_distance_m, "walls": walls,
         "wall_distance_m": wall_distance_m, "clutter": clutter, "tool": tool,
-        "cables": cables, "density": density, "triangles_per_m3": triangles_per_m3,
+        "cables": cables, "scan_model": scan_model, "tsdf_voxel_m": tsdf_voxel_m,
+        "density": density, "triangles_per_m3": triangles_per_m3,
         "samples": samples, "voxel_m": voxel_m, "min_voxel_m": min_voxel_m,
         "region_margin_m": region_margin_m, "vertex_noise_m": vertex_noise_m,
         "outlier_fraction": outlier_fraction, "occlusion": occlusion,

@@ -17,6 +17,9 @@ from hgcli.errors import ConfigError
 Density = Literal["big", "small", "custom"]
 ControlPoint = Literal["palm", "index_tip", "pinch"]
 Approach = Literal["side", "push"]
+#: How the spatial mesh is made: the union SDF re-meshed (``sdf``), or depth frames fused
+#: in a TSDF volume as HoloLens spatial mapping does (``tsdf``, hgcli/sim/tsdf_scan.py).
+ScanModel = Literal["sdf", "tsdf"]
 
 #: The paper's two spatial-mesh densities: (triangles per m³, samples per mesh).
 DENSITY_PRESETS: dict[str, tuple[float, int]] = {
@@ -50,6 +53,8 @@ class SimulateConfig:
     tool: bool = True                 # a welding torch on the flange the model lacks
     cables: bool = True               # a cable bundle along the arm the model lacks
     # ---- the spatial mesh ---------------------------------------------------------------
+    scan_model: ScanModel = "sdf"     # 'sdf' re-mesh or 'tsdf' fused depth frames
+    tsdf_voxel_m: float = 0.01        # m; TSDF voxel of the 'tsdf' scan model
     density: Density = "small"        # paper preset 'big' / 'small', or 'custom'
     triangles_per_m3: float = 0.0     # triangles per m³ (HoloLens level of detail; auto)
     samples: int = 0                  # points per mesh for registration (auto: preset)
@@ -105,6 +110,8 @@ class SimulateConfig:
             (self.samples >= 0, "samples must be >= 0"),
             (self.voxel_m == 0 or 0.002 <= self.voxel_m <= 0.2,
              "voxel_m must be between 0.002 and 0.2 m (or 0 for auto)"),
+            (self.scan_model in ("sdf", "tsdf"), "scan_model must be 'sdf' or 'tsdf'"),
+            (0.005 <= self.tsdf_voxel_m <= 0.05, "tsdf_voxel_m must be between 0.005 and 0.05 m"),
             (0.002 <= self.min_voxel_m <= 0.2, "min_voxel_m must be between 0.002 and 0.2 m"),
             (self.vertex_noise_m >= 0, "vertex_noise_m must be >= 0"),
             (0 <= self.outlier_fraction <= 0.5, "outlier_fraction must be within 0 … 0.5"),

@@ -396,11 +396,17 @@ def make_scan(cfg: SimulateConfig, *, robot: RobotModel | None = None) -> SimSca
                               f"outside the limits of robot {model.name!r}",
                               hint="change --joints-deg")
     cell = build_cell(cfg, model, joints, rng_for(cfg, 1))
-    mesh, labels, viewpoints, stats = scan_cell(cfg, cell, rng_for(cfg, 2))
+    if cfg.scan_model == "tsdf":
+        from hgcli.sim.tsdf_scan import tsdf_scan_cell
+
+        mesh, labels, viewpoints, stats = tsdf_scan_cell(cfg, cell, rng_for(cfg, 2))
+    else:
+        mesh, labels, viewpoints, stats = scan_cell(cfg, cell, rng_for(cfg, 2))
     seed = seed_pose(cfg, cell.robot_base2world, rng_for(cfg, 3))
     return SimScan(
         mesh=mesh, face_labels=labels, robot_base2world=cell.robot_base2world,
         seed_base2world=seed, joints=joints, joint_names=model.joint_names, robot=cfg.robot,
-        voxel_m=cfg.effective_voxel_m, triangles_per_m3=cfg.effective_triangles_per_m3,
+        voxel_m=cfg.tsdf_voxel_m if cfg.scan_model == "tsdf" else cfg.effective_voxel_m,
+        triangles_per_m3=cfg.effective_triangles_per_m3,
         samples=cfg.effective_samples, viewpoints=viewpoints, cell=cell, stats=stats,
     )
