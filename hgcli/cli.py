@@ -499,8 +499,9 @@ def register(
     max_rms: Annotated[float | None, typer.Option(
         "--max-rms", help="Fail (exit 1) when the paper's RMS metric exceeds this (m).")] = None,
     min_fitness: Annotated[float | None, typer.Option(
-        "--min-fitness", help="Fail (exit 1) when fitness is below this (0..1; "
-                              "0.5 when not given).")] = None,
+        "--min-fitness", help="Fail (exit 1) when fitness is below this (0..1). Without "
+                              "it the verdict gates on the fitness over the part of the "
+                              "robot the scan shows.")] = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Find the robot in the session's spatial mesh (robot_base2world).

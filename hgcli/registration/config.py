@@ -38,7 +38,10 @@ class RegisterConfig:
     # the model cloud: the robot at the joints recorded at seed time
     model_kind: MeshKind = "visual"
     model_samples: int = 6000
-    model_drop_down_facing: bool = True
+    # down-facing faces stay in: where the scan has them (a coarse re-mesh closes the arm's
+    # underside), a model without them is pulled down by 2 mm (small); where it has none,
+    # the robust kernel and the visibility-aware fitness leave them out (docs/register.md)
+    model_drop_down_facing: bool = False
     model_drop_hidden: bool = True
     # cleaning the scene
     crop: bool = True
@@ -85,10 +88,19 @@ class RegisterConfig:
     ambiguity_ratio: float = 0.95
     distinct_translation_m: float = 0.05
     distinct_rotation_deg: float = 10.0
-    # quality
+    # quality; the gates below were calibrated on the SDF scan model and are reported on
+    # the held-out TSDF model (bench/register_table1.py)
     fitness_threshold_m: float = 0.02
     tight_threshold_m: float = 0.006
+    coverage_radius_m: float = 0.03  # a model point is "seen" with a scene point this near
+    min_coverage: float = 0.3
+    min_visible_fitness: float = 0.75
+    min_visible_tight_fitness: float = 0.0
     max_bias_m: float = 0.005
+    max_bias_deg: float = 0.5
+    mismatch_min_coverage: float = 0.5  # the robot is found: the model may be the problem
+    mismatch_spread_m: float = 0.012
+    mismatch_link_fitness: float = 0.4
     max_link_spread_m: float = 0.008  # per-link offsets this far apart halve the confidence
     max_rms_m: float | None = None
     min_fitness: float | None = None
@@ -109,6 +121,8 @@ class RegisterConfig:
             "cluster_eps_m": self.cluster_eps_m, "fitness_threshold_m": self.fitness_threshold_m,
             "tight_threshold_m": self.tight_threshold_m, "max_bias_m": self.max_bias_m,
             "max_link_spread_m": self.max_link_spread_m,
+            "coverage_radius_m": self.coverage_radius_m, "max_bias_deg": self.max_bias_deg,
+            "mismatch_spread_m": self.mismatch_spread_m,
             "outlier_std_ratio": self.outlier_std_ratio,
         }
         for key, value in positive.items():
@@ -140,5 +154,12 @@ class RegisterConfig:
             raise ConfigError("[register] plane_min_fraction must be in [0, 1)")
         if self.max_rms_m is not None and self.max_rms_m <= 0:
             raise ConfigError("[register] max_rms_m must be > 0")
+        for key, share in {"min_coverage": self.min_coverage,
+                           "min_visible_fitness": self.min_visible_fitness,
+                           "min_visible_tight_fitness": self.min_visible_tight_fitness,
+                           "mismatch_min_coverage": self.mismatch_min_coverage,
+                           "mismatch_link_fitness": self.mismatch_link_fitness}.items():
+            if not 0 <= share <= 1:
+                raise ConfigError(f"[register] {key} must be in [0, 1], got {share}")
         if self.min_fitness is not None and not 0 <= self.min_fitness <= 1:
             raise ConfigError("[register] min_fitness must be in [0, 1]")

@@ -9,6 +9,13 @@
   away, so a sparse ``small`` cloud is not penalised for its spacing), and their RMSE.
 - ``tight_fitness``: the same within ``tight_threshold_m`` (about 1.5 x the scan noise): a
   pose 1 cm off keeps its fitness at 2 cm but loses it here.
+- visibility: a headset sees only part of the robot (not its underside, not what other
+  links or the table hide, not what the walk never faced), so a right pose scores a
+  fitness far below 1. ``coverage`` is the share of model points with any scene point
+  within ``coverage_radius_m`` (or 3 scene spacings): the part the scan could show.
+  ``visible_fitness`` and ``visible_tight_fitness`` are the fitnesses over that part only;
+  the verdict gates on them, so a right pose of a half-seen robot passes and a wrong pose
+  (which loses fitness where the scan does show surface) does not.
 - bias: from the pose, a robust point-to-plane least-squares step over all inliers says
   where the data would move the robot (``bias_m``, ``bias_deg``); per link, a
   translation-only step (``link_offsets``) shows whether links agree. A converged, right
@@ -113,6 +120,11 @@ def assess(scene: Cloud, model: Cloud, base2world: F64, link_names: tuple[str, .
     fit = float(ok.mean())
     inlier_rmse = float(np.sqrt(np.mean(plane[ok] ** 2))) if np.any(ok) else float("inf")
     tight = float(np.mean(near & (plane <= cfg.tight_threshold_m)))
+    covered = dist <= max(cfg.coverage_radius_m, 3.0 * spacing)
+    n_cov = max(int(covered.sum()), 1)
+    coverage = float(covered.mean())
+    visible_fit = float((ok & covered).sum() / n_cov)
+    visible_tight = float((near & covered & (plane <= cfg.tight_threshold_m)).sum() / n_cov)
     # the paper's metric: scene points near the registered robot to the robot's surface
     model_normals = model.normals @ base2world[:3, :3].T
     s_dist, s_idx = cKDTree(pts).query(scene.points, k=1, distance_upper_bound=PAPER_GATE_M,
@@ -126,7 +138,8 @@ def assess(scene: Cloud, model: Cloud, base2world: F64, link_names: tuple[str, .
         paper_rms = float("inf")
     metrics: dict[str, float] = {
         "rms_m": paper_rms, "model_rms_m": float(np.sqrt(np.mean(dist**2))), "fitness": fit,
-        "inlier_rmse_m": inlier_rmse, "tight_fitness": tight,
+        "inlier_rmse_m": inlier_rmse, "tight_fitness": tight, "coverage": coverage,
+        "visible_fitness": visible_fit, "visible_tight_fitness": visible_tight,
         "model_points": float(len(model)), "scene_points": float(len(scene)),
         "scene_spacing_m": float(spacing)}
     bias_t = bias_r = bias_err = float("nan")
@@ -142,38 +155,92 @@ def assess(scene: Cloud, model: Cloud, base2world: F64, link_names: tuple[str, .
         bias_err = float(np.linalg.norm(err[3:]))
         metrics["signed_residual_m"] = float(np.median(residual[ok]))
         link_steps = []
+        link_fits = []
         assert model.link is not None
+        # per link a wider gate than the pose's: a link whose mesh sits 2–5 cm off the
+        # robot's must show its whole offset, not the part the fitness gate lets through
+        wide = 2.0 * cfg.coverage_radius_m
         for li, name in enumerate(link_names):
-            sel = ok & (model.link == li)
+            mine = covered & (model.link == li)
+            if mine.sum() >= 40:
+                link_fits.append(float((ok & mine).sum() / mine.sum()))
+            sel = mine & (plane <= wide)
             if sel.sum() < 40:
                 continue
-            t, _ = robust_step(pts[sel], n[sel], residual[sel], cfg.fitness_threshold_m,
-                               translation_only=True)
+            t, _ = robust_step(pts[sel], n[sel], residual[sel], wide, translation_only=True)
             offsets[name] = [float(v) for v in t]
             link_steps.append(t)
         if len(link_steps) >= 2:
             arr = np.array(link_steps)
             spread = float(np.max(np.linalg.norm(arr - np.median(arr, axis=0), axis=1)))
+        if link_fits:
+            metrics["worst_link_visible_fitness"] = float(min(link_fits))
     metrics.update({"bias_m": bias_t, "bias_deg": bias_r, "bias_stderr_m": bias_err,
                     "link_spread_m": spread, "ambiguity": float(ambiguity)})
     return Quality(metrics, judge(metrics, cfg), offsets)
 
 
+#: What to do when the model is the problem (the verdict's reason says why it is).
+MODEL_ADVICE = ("register with the robot's real description, a ROS package with package:// "
+                "meshes (for the KR 5 arc ROS-Industrial's kuka_kr5_support): "
+                "--robot URDF -p DIR")
+
+
+def model_mismatch(metrics: dict[str, float], cfg: RegisterConfig) -> str | None:
+    """Why the model does not fit the scanned robot, or None.
+
+    The robot is found (most of the model lies where the scan has surface), yet its links
+    disagree: each link's own best translation differs from the others' by more than
+    ``mismatch_spread_m``, or some link finds too little of its surface in the scan. A bad
+    seed or a wrong pose shows instead as low coverage.
+    """
+    if metrics.get("coverage", 0.0) < cfg.mismatch_min_coverage:
+        return None
+    spread = metrics.get("link_spread_m", float("nan"))
+    worst = metrics.get("worst_link_visible_fitness", 1.0)
+    if np.isfinite(spread) and spread > cfg.mismatch_spread_m:
+        why = f"its links disagree by {1000 * spread:.0f} mm"
+    elif worst < cfg.mismatch_link_fitness:
+        why = f"a link finds only {100 * worst:.0f} % of its seen surface in the scan"
+    else:
+        return None
+    return f"the robot model does not fit the scanned robot ({why}): {MODEL_ADVICE}"
+
+
 def judge(metrics: dict[str, float], cfg: RegisterConfig) -> dict[str, Any]:
-    """The verdict: ok, a confidence in [0, 1] and the reasons against."""
+    """The verdict: ok, a confidence in [0, 1], the reasons against and warnings.
+
+    The gates (``min_coverage``, ``min_visible_fitness``, ``min_visible_tight_fitness``,
+    ``max_bias_m``, ``max_bias_deg``) were calibrated on the SDF scan model and are reported
+    on the TSDF one (bench/register_table1.py, docs/benchmarks.md).
+    """
     reasons: list[str] = []
     fit = metrics["fitness"]
     bias = metrics["bias_m"]
+    cov = metrics.get("coverage", 1.0)
+    vis = metrics.get("visible_fitness", fit)
+    vis_tight = metrics.get("visible_tight_fitness", metrics["tight_fitness"])
     if not np.isfinite(bias):
         reasons.append("too few model points match the scene to judge the pose")
-    min_fit = cfg.min_fitness if cfg.min_fitness is not None else 0.5
-    if fit < min_fit:
-        reasons.append(f"fitness {fit:.2f} < {min_fit:.2f}: the robot is not where the pose says")
+    if cfg.min_fitness is not None and fit < cfg.min_fitness:
+        reasons.append(f"fitness {fit:.2f} < {cfg.min_fitness:.2f}")
+    if cov < cfg.min_coverage:
+        reasons.append(f"only {100 * cov:.0f} % of the model lies where the scan has surface "
+                       f"(< {100 * cfg.min_coverage:.0f} %): the robot is not where the pose "
+                       "says, or the scan missed it")
+    elif vis < cfg.min_visible_fitness:
+        reasons.append(f"fitness over the part the scan shows {vis:.2f} < "
+                       f"{cfg.min_visible_fitness:.2f}: the robot is not where the pose says")
+    elif vis_tight < cfg.min_visible_tight_fitness:
+        reasons.append(f"tight fitness over the part the scan shows {vis_tight:.2f} < "
+                       f"{cfg.min_visible_tight_fitness:.2f}: the pose is off by about a "
+                       "centimetre")
     if np.isfinite(bias) and bias > cfg.max_bias_m:
         reasons.append(f"bias {1000 * bias:.1f} mm > {1000 * cfg.max_bias_m:.1f} mm: the data "
                        "pull the pose elsewhere")
-    if np.isfinite(metrics["bias_deg"]) and metrics["bias_deg"] > 0.5:
-        reasons.append(f"rotation bias {metrics['bias_deg']:.2f} deg > 0.5 deg")
+    if np.isfinite(metrics["bias_deg"]) and metrics["bias_deg"] > cfg.max_bias_deg:
+        reasons.append(f"rotation bias {metrics['bias_deg']:.2f} deg > "
+                       f"{cfg.max_bias_deg:.2f} deg")
     amb = metrics.get("ambiguity", 0.0)
     if amb >= cfg.ambiguity_ratio:
         reasons.append(f"ambiguous: another pose scores {100 * amb:.0f} % of the best")
@@ -181,12 +248,12 @@ def judge(metrics: dict[str, float], cfg: RegisterConfig) -> dict[str, Any]:
         reasons.append(f"rms {1000 * metrics['rms_m']:.1f} mm > gate "
                        f"{1000 * cfg.max_rms_m:.1f} mm")
     # confidence: each factor is 1 when clearly fine and falls towards 0 at its limit
-    f_fit = float(np.clip((fit - 0.3) / 0.4, 0.0, 1.0))
+    f_fit = float(np.clip((vis - cfg.min_visible_fitness + 0.2) / 0.3, 0.0, 1.0))
     # 1 up to half the bias limit, 0.5 at the limit, 0 at 1.5 x the limit
     f_bias = float(np.clip(1.5 - bias / cfg.max_bias_m, 0.0, 1.0)) if np.isfinite(bias) \
         else 0.0
     f_amb = float(np.clip((1.0 - amb) / (1.0 - 0.8), 0.0, 1.0))
-    f_tight = float(np.clip(metrics["tight_fitness"] / 0.4, 0.0, 1.0))
+    f_tight = float(np.clip(vis_tight / 0.5, 0.0, 1.0))
     # links that each want to move differently: the model's shape is not the robot's (or
     # the joints at seed time are off); the pose is then only as good as the model
     warnings: list[str] = []
@@ -194,13 +261,18 @@ def judge(metrics: dict[str, float], cfg: RegisterConfig) -> dict[str, Any]:
     f_spread = 1.0
     if np.isfinite(spread):
         f_spread = float(np.clip(1.5 - spread / cfg.max_link_spread_m, 0.0, 1.0))
-        if spread > 0.5 * cfg.max_link_spread_m:
-            warnings.append(f"links disagree by {1000 * spread:.1f} mm: the model may not "
-                            "match the robot (tool, cables, approximate meshes) or the "
-                            "joints at seed time")
+    # a model whose links disagree by more than a centimetre cannot promise a pose within
+    # one: refuse, and say that the model is the problem
+    mismatch = model_mismatch(metrics, cfg)
+    if mismatch is not None:
+        reasons.insert(0, mismatch)
+    elif np.isfinite(spread) and spread > 0.5 * cfg.max_link_spread_m:
+        warnings.append(f"links disagree by {1000 * spread:.1f} mm: the model may not "
+                        "match the robot (tool, cables, approximate meshes) or the "
+                        "joints at seed time")
     confidence = round(f_fit * f_bias * f_amb * f_spread * (0.5 + 0.5 * f_tight), 3)
     return {"ok": not reasons, "confidence": confidence, "reasons": reasons,
-            "warnings": warnings}
+            "warnings": warnings, "model_mismatch": mismatch is not None}
 
 
 def ground_truth_error(base2world: F64, true_base2world: F64) -> dict[str, float]:

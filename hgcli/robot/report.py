@@ -10,6 +10,26 @@ from numpy.typing import ArrayLike
 from hgcli.frames import matrix_to_quat_xyzw
 from hgcli.robot.model import RobotModel
 
+#: How far a built-in robot's geometry is from the real arm's (figures measured outside the
+#: project against ROS-Industrial's kuka_kr5_support meshes, at the same joints).
+GEOMETRY_NOTES: dict[str, str] = {
+    "kr5_arc": "geometry is approximate: hgcli's own meshes sized to the published extents, "
+               "not KUKA CAD; their surfaces lie a median 15 mm, p90 55-60 mm and p99 "
+               "115-170 mm from the real arm's at the same joints, so a real KR 5 arc does "
+               "not register with them (20-40 mm, 4-6 deg off). For a real arm use its real "
+               "description, ROS-Industrial's kuka_kr5_support: --robot URDF -p DIR",
+}
+
+
+def geometry_note(robot: RobotModel) -> str | None:
+    """The note on a built-in robot's approximate geometry, or None for any other URDF."""
+    from hgcli.robot.description import robots_dir
+
+    for name, note in GEOMETRY_NOTES.items():
+        if robot.urdf_path.resolve() == (robots_dir() / name / f"{name}.urdf").resolve():
+            return note
+    return None
+
 
 def describe(robot: RobotModel) -> dict[str, Any]:
     """Joints, limits, speeds, links and mesh sizes (JSON keys: docs/robots.md)."""
@@ -41,6 +61,7 @@ def describe(robot: RobotModel) -> dict[str, Any]:
             for j in robot.joints
         ],
         "links": links,
+        "geometry_note": geometry_note(robot),
     }
 
 
@@ -88,7 +109,12 @@ def show_table(info: dict[str, Any]) -> list[Any]:
     for lk in info["links"]:
         lt.add_row(lk["name"], str(lk["segment"]), str(lk["visual_triangles"]),
                    str(lk["collision_triangles"]))
-    return [jt, lt]
+    out: list[Any] = [jt, lt]
+    if info.get("geometry_note"):
+        from rich.text import Text
+
+        out.append(Text(f"note: {info['geometry_note']}", style="yellow"))
+    return out
 
 
 def fk_table(info: dict[str, Any]) -> Any:

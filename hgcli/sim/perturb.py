@@ -6,7 +6,9 @@ or extra. These are generated here from a robot description, written as a new UR
 its own meshes (so they load like any user's description), each with its surface
 deviation measured:
 
-- ``offset``: every link's mesh moved by ``amount`` m in a random direction of its own;
+- ``offset``: every moving link's mesh moved by ``amount`` m in a random direction of its
+  own (the base's stays: the pose is measured from it, and a base mesh off its frame is a
+  pose error no registration can see);
 - ``scale``: every link's mesh scaled by ``1 + amount`` about its link frame;
 - ``hull``: every link replaced by its convex hull (``amount`` unused);
 - ``simplify``: every link decimated (open3d quadric decimation) to ``amount`` x its faces;
@@ -56,12 +58,12 @@ class PerturbedModel:
     deviation: dict[str, float]
 
 
-def _perturb_link(kind: Perturbation, amount: float, name: str, mesh: trimesh.Trimesh,
-                  rng: np.random.Generator) -> trimesh.Trimesh:
+def _perturb_link(kind: Perturbation, amount: float, name: str, robot_base: str,
+                  mesh: trimesh.Trimesh, rng: np.random.Generator) -> trimesh.Trimesh:
     import trimesh
 
     out = mesh.copy()
-    if kind == "offset":
+    if kind == "offset" and name != robot_base:
         d = rng.normal(size=3)
         out.apply_translation(amount * d / np.linalg.norm(d))
     elif kind == "scale":
@@ -181,7 +183,7 @@ def perturbed_robot(robot: RobotModel | str, kind: Perturbation, amount: float, 
     mesh_dir.mkdir(parents=True, exist_ok=True)
     perturbed, files = {}, {}
     for name, mesh in original.items():
-        new = _perturb_link(kind, amount, name, mesh, rng)
+        new = _perturb_link(kind, amount, name, base.base_link, mesh, rng)
         path = mesh_dir / f"{name}.stl"
         new.export(str(path))
         perturbed[name] = new

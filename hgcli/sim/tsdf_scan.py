@@ -266,6 +266,11 @@ def tsdf_scan_cell(cfg: SimulateConfig, cell: Cell, rng: np.random.Generator, *,
     target_faces = int(area * cfg.effective_triangles_per_m3)
     fused = len(mesh.triangles)
     if target_faces < fused:
+        if target_faces < fused // 8:
+            # quadric decimation of a million triangles takes a minute: cluster vertices at
+            # half the target's triangle size first (seconds), then decimate the rest
+            mesh = mesh.simplify_vertex_clustering(
+                0.5 * np.sqrt(2.0 / cfg.effective_triangles_per_m3))
         mesh = mesh.simplify_quadric_decimation(max(target_faces, 4))
         mesh.remove_unreferenced_vertices()
     t2 = time.perf_counter()

@@ -52,3 +52,23 @@ def test_a_torch_and_cables_the_model_lacks(kr5, mismatched) -> None:
                         RegisterConfig(samples=mismatched.samples),
                         true_base2world=mismatched.robot_base2world)
     _check(reg, 0.010, 1.0)
+
+
+def test_a_model_that_does_not_fit_the_robot_says_so(kr5, matched, tmp_path) -> None:
+    """Links 4 cm off the robot's: refused, with the one line that names the model as the
+    problem and what to do; the matching model gets no such line."""
+    from hgcli.sim.perturb import perturbed_robot
+
+    wrong = perturbed_robot(kr5, "offset", 0.04, tmp_path, seed=2)
+    assert wrong.deviation["p90_m"] > 0.025  # the claim, checked against trimesh elsewhere
+    cfg = RegisterConfig(method="seeded", samples=matched.samples)
+    reg = register_scan(matched.mesh, wrong.robot, matched.joints, matched.seed_base2world,
+                        cfg, true_base2world=matched.robot_base2world)
+    assert not reg.success
+    assert reg.verdict["model_mismatch"]
+    first = reg.verdict["reasons"][0]
+    assert "does not fit the scanned robot" in first
+    assert "--robot URDF -p DIR" in first and "kuka_kr5_support" in first
+    right = register_scan(matched.mesh, kr5, matched.joints, matched.seed_base2world, cfg,
+                          true_base2world=matched.robot_base2world)
+    assert right.success and not right.verdict["model_mismatch"]
