@@ -45,6 +45,10 @@ def registration_table(reg: Registration, *, path: Path | None = None) -> Any:
     table.add_row("RMS (paper's metric)", _mm(m.get("rms_m", float("nan"))))
     fit, tight = m.get("fitness", float("nan")), m.get("tight_fitness", float("nan"))
     table.add_row("fitness / tight fitness", f"{fit:.3f} / {tight:.3f}")
+    table.add_row("seen by the scan: share / fitness / tight",
+                  f"{m.get('coverage', float('nan')):.3f} / "
+                  f"{m.get('visible_fitness', float('nan')):.3f} / "
+                  f"{m.get('visible_tight_fitness', float('nan')):.3f}")
     table.add_row("inlier RMSE", _mm(m.get("inlier_rmse_m", float("nan"))))
     table.add_row("bias estimate", f"{_mm(m.get('bias_m', float('nan')))}, "
                                    f"{m.get('bias_deg', float('nan')):.2f} deg; link spread "

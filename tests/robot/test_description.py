@@ -145,3 +145,10 @@ def test_named_materials_defined_at_robot_level_give_colours() -> None:
     # kr5_arc.urdf defines kuka_orange and kuka_black once and names them in each visual.
     assert robot.visuals["base_link"][0].rgba == pytest.approx((0.05, 0.05, 0.05, 1.0))
     assert robot.visuals["link_2"][0].rgba == pytest.approx((0.96, 0.47, 0.0, 1.0))
+
+
+def test_robot_show_says_the_built_in_geometry_is_approximate() -> None:
+    from hgcli.robot.report import describe
+
+    note = describe(load_robot("kr5_arc"))["geometry_note"]
+    assert "approximate" in note and "p90 55-60 mm" in note and "kuka_kr5_support" in note
