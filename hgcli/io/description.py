@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hgcli.errors import ExportError
-from hgcli.io.atomic import write_bytes, write_text
+from hgcli.atomic import write_bytes, write_text
 from hgcli.robot.model import RobotModel
 
 SHARE = "share"
