@@ -864,6 +864,149 @@ def demo() -> None:
     guarded(body)
 
 
+# ---- live: RSI -------------------------------------------------------------------------
+RsiOpt = Annotated[str, typer.Option("--rsi", metavar="ADDR:PORT", help="Listen for the "
+                                     "robot's RSI packets here (its IP_NUMBER and PORT).",
+                                     show_default=False)]
+
+
+@app.command()
+def drive(
+    session: SessionArg,
+    rsi: RsiOpt,
+    sentype: Annotated[str, typer.Option("--sentype", help="The SENTYPE of the robot's "
+                                         "ros_rsi_ethernet.xml.")] = "ImFree",
+    cycle_ms: Annotated[float, typer.Option("--cycle-ms", help="The RSI cycle in ms.")] = 4.0,
+    corr_limits: Annotated[str, typer.Option(
+        "--corr-limits", help="The AXISCORR window of the robot's ros_rsi.rsi.xml: ± degrees "
+                              "about the pose at connection, one number or six.")] = "90",
+    following: Annotated[float, typer.Option(
+        "--following-deg", help="Following error (command against AIPos) that stops.")] = 1.0,
+    following_delay: Annotated[int, typer.Option(
+        "--following-delay", help="Cycles AIPos lags behind AK beyond one.")] = 0,
+    approach_scale: Annotated[float, typer.Option(
+        "--approach-joint-scale", help="Share of joint speed for the approach.")] = 0.1,
+    approach_speed: Annotated[float, typer.Option(
+        "--approach-speed", help="Cartesian speed limit of the approach, m/s.")] = 0.05,
+    connect_timeout: Annotated[float, typer.Option(
+        "--connect-timeout", help="Seconds to wait for the robot's first packet.")] = 60.0,
+    yes: Annotated[bool, typer.Option("--yes", help="Move without asking (scripts).")]
+        = False,
+    json_out: JsonOpt = False,
+) -> None:
+    """Play the session's guided trajectory on a KUKA robot over RSI (docs/drive.md)."""
+    limits = tuple(parse_floats(corr_limits, "--corr-limits"))
+    if len(limits) not in (1, 6):
+        raise typer.BadParameter("--corr-limits takes one number or six")
+
+    def body() -> None:
+        from hgcli.console import print_json, stderr_console, stdout_console
+        from hgcli.live.rsi.drive import (
+            DriveOptions,
+            plan_lines,
+            report_lines,
+            run_drive,
+        )
+        from hgcli.live.rsi.endpoint import EndpointOptions, parse_address
+
+        host, port = parse_address(rsi)
+        opts = DriveOptions(
+            endpoint=EndpointOptions(host=host, port=port, sentype=sentype,
+                                     cycle_s=cycle_ms / 1e3, connect_timeout_s=connect_timeout),
+            corr_limits_deg=limits, approach_velocity_scale=approach_scale,
+            approach_speed_m_s=approach_speed, following_deg=following,
+            following_delay=following_delay)
+        err = stderr_console()
+
+        def confirm(plan: Any) -> bool:
+            for line in plan_lines(plan):
+                err.print(line, highlight=False)
+            return yes or typer.confirm("move the robot?", default=False, err=True)
+
+        result = run_drive(session, opts, confirm,
+                           on_status=lambda line: err.print(line, highlight=False))
+        if json_out:
+            print_json({"record": str(result.path), **result.report})
+        else:
+            console = stdout_console()
+            for line in report_lines(result.report, result.path):
+                console.print(line, highlight=False, soft_wrap=True)
+        if result.fault is not None:
+            from hgcli.errors import LiveError
+
+            raise LiveError(f"stopped: {result.fault.message}",
+                            hint=f"the robot braked to rest; the record is {result.path}")
+
+    guarded(body)
+
+
+@app.command("rsi-sim")
+def rsi_sim(
+    target: Annotated[str, typer.Option("--target", metavar="ADDR:PORT",
+                                        help="Where the PC listens.")] = "127.0.0.1:49152",
+    cycle_ms: Annotated[float, typer.Option("--cycle-ms", help="The RSI cycle in ms.")] = 4.0,
+    start: Annotated[str, typer.Option("--start", help="Start pose, six angles in degrees.")]
+        = "0,-90,90,0,90,0",
+    lag: Annotated[float, typer.Option("--lag", help="Axes follow AK as a first-order lag "
+                                       "of this many cycles (0: at once).")] = 0.0,
+    jitter_ms: Annotated[float, typer.Option("--jitter-ms", help="Send-time jitter, up to "
+                                             "this many ms.")] = 0.0,
+    drop: Annotated[float, typer.Option("--drop", help="Share of packets not sent.")] = 0.0,
+    duplicate: Annotated[float, typer.Option("--duplicate", help="Share of packets sent "
+                                             "twice.")] = 0.0,
+    ipoc_jump_at: Annotated[int, typer.Option("--ipoc-jump-at", help="Cycle at which IPOC "
+                                              "jumps ahead (-1: never).")] = -1,
+    timeout: Annotated[int, typer.Option("--timeout", help="Late answers after which RSI "
+                                         "shuts down.")] = 100,
+    stuck_axis: Annotated[int, typer.Option("--stuck-axis", help="Axis 1-6 that stops "
+                                            "following (0: none).")] = 0,
+    stuck_at: Annotated[int, typer.Option("--stuck-at", help="Cycle from which it is "
+                                          "stuck.")] = 0,
+    corr_limits: Annotated[float, typer.Option("--corr-limits", help="AXISCORRMON: ± degrees "
+                                               "of AK that stop RSI.")] = 90.0,
+    duration: Annotated[float, typer.Option("--duration", help="Seconds to run (0: until "
+                                            "RSI shuts down).")] = 0.0,
+    connect_timeout: Annotated[float, typer.Option(
+        "--connect-timeout", help="Seconds to send without an answer before giving up.")]
+        = 30.0,
+    empty_first: Annotated[bool, typer.Option("--empty-first", help="Open with an empty "
+                                              "frame, as RSI 2.3 and older.")] = False,
+    precision: Annotated[int, typer.Option("--precision", help="Decimals of the values "
+                                           "sent.")] = 4,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the random faults.")] = 0,
+    out: Annotated[Path | None, typer.Option("--out", help="Write what happened per cycle "
+                                             "to this .npz.")] = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """A simulated KR C4 on the robot's side of RSI, for dry runs (docs/drive.md)."""
+    pose = tuple(parse_floats(start, "--start"))
+
+    def body() -> None:
+        from hgcli.console import print_json, stdout_console
+        from hgcli.live.rsi.endpoint import parse_address
+        from hgcli.live.rsi.sim import SimOptions, run_sim
+
+        opts = SimOptions(target=parse_address(target), cycle_s=cycle_ms / 1e3,
+                          start_deg=pose, lag_cycles=lag, jitter_s=jitter_ms / 1e3, drop=drop,
+                          duplicate=duplicate, ipoc_jump_at=ipoc_jump_at, timeout=timeout,
+                          stuck_axis=stuck_axis, stuck_at=stuck_at,
+                          corr_limits_deg=corr_limits, duration_s=duration,
+                          connect_timeout_s=connect_timeout, empty_first=empty_first,
+                          precision=precision, seed=seed)
+        result = run_sim(opts)
+        if out is not None:
+            result.save(out)
+        summary = result.summary()
+        if json_out:
+            print_json(summary)
+            return
+        stdout_console().print(f"rsi-sim: {summary['reason']}; {summary['cycles']} cycles, "
+                               f"{summary['answered']} answered, {summary['late']} late",
+                               highlight=False)
+
+    guarded(body)
+
+
 def main() -> None:
     """Console-script entry point."""
     try:

@@ -55,3 +55,7 @@ class ExportError(HgcliError):
 
 class ReplayError(HgcliError):
     """A replay recording cannot be made."""
+
+
+class LiveError(HgcliError):
+    """A live link to a robot controller cannot start, or ended in a fault."""

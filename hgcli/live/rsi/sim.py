@@ -1,0 +1,250 @@
+"""``hgcli rsi-sim``: a simulated KR C4 on the robot's side of RSI, for dry runs and tests.
+
+It behaves as the controller does under ``RSI_ON(#ABSOLUTE)``: every cycle it sends a
+``<Rob>`` packet (AIPos, ASPos = the start pose, Delay, IPOC) to the PC and waits for the
+``<Sen>`` answer with the same IPOC until the next cycle begins. The axes then move to
+``ASPos + AK`` (within one cycle, or as a first-order lag of ``lag_cycles``), each within the
+robot's own joint limits and speed. An answer missing at the next cycle is late: it counts in
+Delay, the axes hold, and after ``timeout`` late answers RSI shuts down (counted over the
+whole run, which is stricter than counting only late answers in a row). An AK outside the
+AXISCORR window (``corr_limits_deg`` about the start) stops RSI as AXISCORRMON does.
+
+Faults on demand: send jitter, dropped and duplicated packets, an IPOC jump, an empty first
+frame (RSI 2.3 and older), a stuck axis (it stops following from a given cycle, for the
+following-error monitor). Before the PC's first answer the simulator keeps sending for at
+most ``connect_timeout_s`` without counting late answers (a convenience: a dry run can be
+started in either order). What it did is written to an npz file (see :class:`SimResult`).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import socket
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hgcli.errors import LiveError
+from hgcli.live.rsi.protocol import (
+    AXES,
+    DEFAULT_SENTYPE,
+    ProtocolError,
+    build_rob,
+    parse_sen,
+)
+
+KRL_START_DEG = (0.0, -90.0, 90.0, 0.0, 90.0, 0.0)   # the PTP before RSI_ON in the examples
+IPOC_START = 1_000_000
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """How the simulated controller behaves (``hgcli rsi-sim --help`` lists them)."""
+
+    target: tuple[str, int] = ("127.0.0.1", 49152)
+    bind: tuple[str, int] = ("127.0.0.1", 0)
+    robot: str = "kr5_arc"
+    cycle_s: float = 0.004
+    start_deg: tuple[float, ...] = KRL_START_DEG
+    lag_cycles: float = 0.0
+    jitter_s: float = 0.0
+    drop: float = 0.0
+    duplicate: float = 0.0
+    ipoc_jump_at: int = -1
+    timeout: int = 100
+    stuck_axis: int = 0
+    stuck_at: int = 0
+    corr_limits_deg: float = 90.0
+    duration_s: float = 0.0
+    connect_timeout_s: float = 30.0
+    empty_first: bool = False
+    precision: int = 4
+    sentype: str = DEFAULT_SENTYPE
+    seed: int = 0
+
+    def validate(self) -> None:
+        if len(self.start_deg) != AXES:
+            raise LiveError(f"--start takes {AXES} angles, got {len(self.start_deg)}")
+        for name in ("drop", "duplicate"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise LiveError(f"--{name} is a probability in [0, 1), got {getattr(self, name)}")
+        if not 0.001 <= self.cycle_s <= 0.1:
+            raise LiveError(f"--cycle-ms must be 1 to 100, got {self.cycle_s * 1e3:g}")
+        if self.timeout < 1 or self.lag_cycles < 0 or self.jitter_s < 0:
+            raise LiveError("--timeout must be 1 or more; --lag and --jitter 0 or more")
+        if not 0 <= self.stuck_axis <= AXES:
+            raise LiveError(f"--stuck-axis is 1..{AXES} (0: none), got {self.stuck_axis}")
+        if not 0.0 < self.corr_limits_deg <= 360.0:
+            raise LiveError(f"--corr-limits must be in (0, 360] degrees, got "
+                            f"{self.corr_limits_deg}")
+
+
+@dataclass
+class SimResult:
+    """What the simulated controller did, per cycle k: ``t_ns`` (send time from the start),
+    ``ipoc``, ``sent`` (False: dropped), ``answered`` (an answer with the IPOC came in time),
+    ``ak_deg`` (6,) the AK in force, ``axes_rad`` (6,) the axes reported in packet k
+    (full precision; the packet rounds them), and why it ended."""
+
+    reason: str
+    t_ns: np.ndarray
+    ipoc: np.ndarray
+    sent: np.ndarray
+    answered: np.ndarray
+    ak_deg: np.ndarray
+    axes_rad: np.ndarray
+    late: int
+    events: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict[str, object]:
+        return {"reason": self.reason, "cycles": len(self.t_ns), "late": self.late,
+                "answered": int(self.answered.sum()), "dropped": int((~self.sent).sum()),
+                "events": self.events}
+
+    def save(self, path: Path | str) -> None:
+        import io
+
+        from hgcli.io.atomic import write_bytes
+
+        buf = io.BytesIO()
+        np.savez_compressed(buf, t_ns=self.t_ns, ipoc=self.ipoc, sent=self.sent,
+                            answered=self.answered, ak_deg=self.ak_deg,
+                            axes_rad=self.axes_rad, late=np.int64(self.late),
+                            reason=np.str_(self.reason), events=np.array(self.events, str))
+        write_bytes(path, buf.getvalue())
+
+
+def _euler_deg(r: np.ndarray) -> tuple[float, float, float]:
+    """KUKA's A, B, C (Z, Y', X'' Euler angles) of a rotation matrix, degrees."""
+    a = math.atan2(r[1, 0], r[0, 0])
+    b = math.asin(max(-1.0, min(1.0, -r[2, 0])))
+    c = math.atan2(r[2, 1], r[2, 2])
+    return math.degrees(a), math.degrees(b), math.degrees(c)
+
+
+def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
+    """Run the simulated controller until RSI shuts down or ``duration_s`` passes.
+    ``stop``: an object with ``is_set()`` (a threading.Event) that ends it early."""
+    from hgcli.robot import load_robot
+
+    opts.validate()
+    robot = load_robot(opts.robot)
+    if robot.dof != AXES:
+        raise LiveError(f"rsi-sim simulates a 6-axis arm; {robot.name} has {robot.dof} axes")
+    rng = random.Random(opts.seed)
+    cycle_ns = round(opts.cycle_s * 1e9)
+    ipoc_step = max(1, round(opts.cycle_s * 1e3))            # IPOC counts milliseconds
+    start = np.asarray(opts.start_deg, np.float64)
+    lo_deg, hi_deg = np.degrees(robot.lower), np.degrees(robot.upper)
+    vstep_deg = np.degrees(robot.max_velocity) * opts.cycle_s
+    if np.any(start < lo_deg) or np.any(start > hi_deg):
+        raise LiveError(f"the start pose {start.tolist()} deg is outside {robot.name}'s limits")
+    start_list = start.tolist()
+    follow = 1.0 if opts.lag_cycles == 0 else 1.0 - math.exp(-1.0 / opts.lag_cycles)
+    axes = start.copy()
+    ak = np.zeros(AXES)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind(opts.bind)
+    except OSError as err:
+        raise LiveError(f"rsi-sim cannot bind {opts.bind[0]}:{opts.bind[1]}: "
+                        f"{err.strerror}") from None
+    rows: list[tuple[int, int, bool, bool]] = []
+    ak_rows: list[np.ndarray] = []
+    axes_rows: list[np.ndarray] = []
+    events: list[str] = []
+    late = 0
+    connected = False
+    reason = "duration reached"
+    ipoc = IPOC_START
+    k = 0
+    t0 = time.perf_counter_ns()
+    due = t0
+    end_ns = t0 + round(opts.duration_s * 1e9) if opts.duration_s > 0 else None
+    connect_end = t0 + round(opts.connect_timeout_s * 1e9)
+    if opts.empty_first:
+        sock.sendto(b"<Rob TYPE=\"KUKA\"></Rob>", opts.target)
+    try:
+        while True:
+            if stop is not None and stop.is_set():    # type: ignore[attr-defined]
+                reason = "stopped"
+                break
+            if end_ns is not None and due >= end_ns:
+                break
+            if not connected and due > connect_end:
+                reason = "no answer from the PC"
+                break
+            if k == opts.ipoc_jump_at:
+                ipoc += 1_000_000
+                events.append(f"cycle {k}: IPOC jumped by 1000000")
+            send_at = due + (round(rng.uniform(0, opts.jitter_s) * 1e9) if opts.jitter_s else 0)
+            while (now := time.perf_counter_ns()) < send_at:
+                time.sleep(max(0.0, (send_at - now) * 1e-9 - 5e-5) if send_at - now > 10**5
+                           else 0)
+            reported = axes.copy()
+            sent = rng.random() >= opts.drop
+            if sent:
+                t = robot.fk(np.radians(reported))
+                rist = (*(t[:3, 3] * 1e3), *_euler_deg(t[:3, :3]))
+                packet = build_rob(reported.tolist(), start_list, late, ipoc, rist, opts.precision)
+                sock.sendto(packet, opts.target)
+                if rng.random() < opts.duplicate:
+                    sock.sendto(packet, opts.target)
+            answered = False
+            deadline = due + cycle_ns
+            while sent:
+                left = (deadline - time.perf_counter_ns()) * 1e-9
+                if left <= 0:
+                    break
+                sock.settimeout(left)
+                try:
+                    data = sock.recv(65536)
+                except TimeoutError:
+                    break
+                except ConnectionRefusedError:   # nobody listens yet
+                    continue
+                try:
+                    _, got, got_ipoc = parse_sen(data)
+                except ProtocolError as err:
+                    events.append(f"cycle {k}: bad answer: {err}")
+                    continue
+                if got_ipoc == ipoc:
+                    answered = True
+                    ak = np.asarray(got, np.float64)
+                    break
+            rows.append((due - t0, ipoc, sent, answered))
+            ak_rows.append(ak.copy())
+            axes_rows.append(np.radians(reported))
+            if answered:
+                connected = True
+            elif connected:
+                late += 1
+                if late >= opts.timeout:
+                    reason = f"RSI timeout: {late} late answers"
+                    break
+            if np.any(np.abs(ak) > opts.corr_limits_deg + 1e-9):
+                j = int(np.argmax(np.abs(ak)))
+                reason = (f"AXISCORRMON: A{j + 1} correction {ak[j]:.3f} deg past "
+                          f"{opts.corr_limits_deg:g}")
+                break
+            goal = np.clip(start + ak, lo_deg, hi_deg)
+            move = np.clip((goal - axes) * follow, -vstep_deg, vstep_deg)
+            if opts.stuck_axis and k >= opts.stuck_at:
+                move[opts.stuck_axis - 1] = 0.0
+            axes = axes + move
+            k += 1
+            ipoc += ipoc_step
+            due += cycle_ns
+            if time.perf_counter_ns() > due + cycle_ns:        # the simulator itself fell
+                due = time.perf_counter_ns()                  # behind: resume the clock
+    finally:
+        sock.close()
+    n = len(rows)
+    arr = np.array(rows, dtype=np.int64).reshape(n, 4)
+    return SimResult(reason=reason, t_ns=arr[:, 0], ipoc=arr[:, 1], sent=arr[:, 2] > 0,
+                     answered=arr[:, 3] > 0,
+                     ak_deg=np.array(ak_rows).reshape(n, AXES),
+                     axes_rad=np.array(axes_rows).reshape(n, AXES), late=late, events=events)
