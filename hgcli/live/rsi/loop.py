@@ -15,7 +15,8 @@ thread for a recorded trajectory, the guidance for live use). Each packet the lo
 A violation, a stop request (Ctrl-C) or a dry feed switches to the **brake**: the collinear
 stop of :mod:`hgcli.guidance.stop` from the last command sent (its velocity and
 acceleration from the last two steps), sampled one cycle at a time through the boundary,
-then held at rest. Every packet is answered meanwhile; the loop ends ``hold_cycles`` after
+then held (a brake the boundary had to cut comes to rest at the acceleration limit: the
+loop counts rest only once the step sent is zero). Every packet is answered meanwhile; the loop ends ``hold_cycles`` after
 rest (and stops answering: the controller's Timeout then ends RSI with the robot at rest),
 or when the robot stops sending.
 """
@@ -255,7 +256,7 @@ class RsiLoop:
             rec.measured.append(measured)
             rec.command.append(q)
             rec.ak_deg.append(ak)
-            if self.phase == REST:
+            if self.phase == REST and float(np.max(np.abs(self.boundary.step))) <= REST_STEP:
                 if rest_since is None:
                     rest_since = len(rec.ipoc)
                     self._event("at_rest", "", "at rest")

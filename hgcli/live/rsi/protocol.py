@@ -108,6 +108,8 @@ def parse_rob(data: bytes) -> RobPacket:
     body = whole.group(1)
     ipoc = _IPOC.search(body)
     if ipoc is None:
+        if size < EMPTY_PACKET_BYTES:
+            raise ProtocolError("empty", f"an empty {size}-byte frame")
         raise ProtocolError("no_ipoc", "a <Rob> packet without <IPOC>")
     delay = _DELAY.search(body)
     return RobPacket(_axes(body, "AIPos"), _axes(body, "ASPos"),
