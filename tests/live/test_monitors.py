@@ -93,6 +93,7 @@ def test_stuck_axis_caught_within_three_cycles() -> None:
     q = KRL_START.copy()
     measured = q.copy()
     stuck_at = 40
+    frozen = 0.0
     for k in range(100):
         speed = min(k, 20) * 0.002 / 20         # A2 ramps up to 0.5 rad/s, then cruises
         if k >= 1:

@@ -16,9 +16,9 @@ A violation, a stop request (Ctrl-C) or a dry feed switches to the **brake**: th
 stop of :mod:`hgcli.guidance.stop` from the last command sent (its velocity and
 acceleration from the last two steps), sampled one cycle at a time through the boundary,
 then held (a brake the boundary had to cut comes to rest at the acceleration limit: the
-loop counts rest only once the step sent is zero). Every packet is answered meanwhile; the loop ends ``hold_cycles`` after
-rest (and stops answering: the controller's Timeout then ends RSI with the robot at rest),
-or when the robot stops sending.
+loop counts rest only once the step sent is zero). Every packet is answered meanwhile; the
+loop ends ``hold_cycles`` after rest (and stops answering: the controller's Timeout then
+ends RSI with the robot at rest), or when the robot stops sending.
 """
 
 from __future__ import annotations
