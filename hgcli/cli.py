@@ -892,6 +892,9 @@ def drive(
         "--connect-timeout", help="Seconds to wait for the robot's first packet.")] = 60.0,
     yes: Annotated[bool, typer.Option("--yes", help="Move without asking (scripts).")]
         = False,
+    priority: Annotated[int, typer.Option(
+        "--priority", help="Answer under Linux SCHED_FIFO at this priority (1-99; needs the "
+                           "right to). 0: normal.")] = 0,
     json_out: JsonOpt = False,
 ) -> None:
     """Play the session's guided trajectory on a KUKA robot over RSI (docs/drive.md)."""
@@ -915,7 +918,7 @@ def drive(
                                      cycle_s=cycle_ms / 1e3, connect_timeout_s=connect_timeout),
             corr_limits_deg=limits, approach_velocity_scale=approach_scale,
             approach_speed_m_s=approach_speed, following_deg=following,
-            following_delay=following_delay)
+            following_delay=following_delay, priority=priority)
         err = stderr_console()
 
         def confirm(plan: Any) -> bool:
@@ -974,6 +977,9 @@ def rsi_sim(
     precision: Annotated[int, typer.Option("--precision", help="Decimals of the values "
                                            "sent.")] = 4,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the random faults.")] = 0,
+    priority: Annotated[int, typer.Option("--priority", help="Run under SCHED_FIFO at this "
+                                          "priority, as a controller would (0: normal).")]
+        = 0,
     out: Annotated[Path | None, typer.Option("--out", help="Write what happened per cycle "
                                              "to this .npz.")] = None,
     json_out: JsonOpt = False,
@@ -992,7 +998,7 @@ def rsi_sim(
                           stuck_axis=stuck_axis, stuck_at=stuck_at,
                           corr_limits_deg=corr_limits, duration_s=duration,
                           connect_timeout_s=connect_timeout, empty_first=empty_first,
-                          precision=precision, seed=seed)
+                          precision=precision, seed=seed, priority=priority)
         result = run_sim(opts)
         if out is not None:
             result.save(out)

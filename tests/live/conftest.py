@@ -6,7 +6,7 @@ import shutil
 import socket
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -86,7 +86,7 @@ class SimProcess:
         self.out = out
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "hgcli", "rsi-sim", "--target", f"127.0.0.1:{port}",
-             "--out", str(out), "--json", "--connect-timeout", "60", *args],
+             "--out", str(out), "--json", "--connect-timeout", "60", "--priority", "20", *args],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
     def result(self, timeout: float = 120.0) -> dict[str, np.ndarray]:
@@ -104,14 +104,14 @@ class SimProcess:
 
 
 @pytest.fixture
-def sim(tmp_path: Path) -> Iterator[type[SimProcess]]:
+def sim(tmp_path: Path) -> Iterator[Callable[..., SimProcess]]:
+    """Starts ``rsi-sim`` sending to a port, with extra options; killed at the end."""
     started: list[SimProcess] = []
 
-    class Started(SimProcess):
-        def __init__(self, port: int, *args: str) -> None:
-            super().__init__(port, tmp_path / f"sim{len(started)}.npz", *args)
-            started.append(self)
+    def start(port: int, *args: str) -> SimProcess:
+        started.append(SimProcess(port, tmp_path / f"sim{len(started)}.npz", *args))
+        return started[-1]
 
-    yield Started
+    yield start
     for s in started:
         s.kill()

@@ -38,6 +38,7 @@ from hgcli.live.monitors import (
     Violation,
     corr_window,
 )
+from hgcli.live.priority import raise_priority
 from hgcli.live.rsi.endpoint import EndpointOptions, RsiEndpoint
 from hgcli.live.rsi.loop import PHASES, CommandFeed, LoopResult, RsiLoop
 from hgcli.robot.model import F64
@@ -197,19 +198,6 @@ def plan_approach(robot: Any, zones: Any, measured: F64, start: F64, cycle_s: fl
             raise LiveError("the approach does not come to rest in 10 minutes")
 
 
-def raise_priority(priority: int) -> bool:
-    """Put the calling thread under SCHED_FIFO (Linux); False when not allowed or 0."""
-    import os
-
-    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
-        return False
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(priority, 99)))
-    except OSError:
-        return False
-    return True
-
-
 def run_drive(session_dir: Path | str, opts: DriveOptions,
               confirm: Callable[[DrivePlan], bool],
               on_status: Callable[[str], None] | None = None) -> DriveResult:
@@ -288,12 +276,26 @@ def _drive(d: Path, opts: DriveOptions, confirm: Callable[[DrivePlan], bool],
         approach_cycles = 0
         errors: list[BaseException] = []
 
+        # Waited for through an Event: a KeyboardInterrupt inside Thread.join can leave
+        # the thread looking finished while it still runs.
+        done = threading.Event()
+
         def serve() -> None:
             raise_priority(opts.priority)
             try:
                 result_box.append(loop.run())
             except BaseException as err:   # surfaced below, after the thread ends
                 errors.append(err)
+            finally:
+                done.set()
+
+        def wait_done() -> None:
+            while True:
+                try:
+                    if done.wait(0.1):
+                        return
+                except KeyboardInterrupt:
+                    loop.request_stop("interrupted (Ctrl-C)")
 
         thread = threading.Thread(target=serve, name="rsi", daemon=True)
         thread.start()
@@ -311,7 +313,7 @@ def _drive(d: Path, opts: DriveOptions, confirm: Callable[[DrivePlan], bool],
                 plan = DrivePlan(measured, rows[0], len(approach) * cycle_s,
                                  len(rows) * cycle_s,
                                  float(np.max(np.abs(rows[0] - aspos0))), robot.joint_names)
-                if not thread.is_alive():
+                if done.is_set():
                     raise LiveError("the robot stopped sending while the approach was planned")
                 if not confirm(plan):
                     loop.request_stop("not confirmed")
@@ -322,17 +324,12 @@ def _drive(d: Path, opts: DriveOptions, confirm: Callable[[DrivePlan], bool],
                     status("moving: Ctrl-C brakes to rest")
             except LiveError as err:
                 loop.request_stop(str(err))
-                thread.join()
+                wait_done()
                 raise
-            while thread.is_alive():
-                try:
-                    thread.join(0.1)
-                except KeyboardInterrupt:
-                    loop.request_stop("interrupted (Ctrl-C)")
+            wait_done()
         except KeyboardInterrupt:
             loop.request_stop("interrupted (Ctrl-C)")
-            while thread.is_alive():
-                thread.join(0.1)
+            wait_done()
         if errors:
             raise LiveError(f"the RSI loop failed: {type(errors[0]).__name__}: "
                             f"{errors[0]}") from errors[0]

@@ -197,7 +197,10 @@ class RsiEndpoint:
                 if sender != self.robot:
                     self.stats.foreign += 1
                     continue
-                self.stats.stale += 1
+                if more == data:
+                    self.stats.duplicate += 1     # the same packet twice: answered once
+                else:
+                    self.stats.stale += 1
                 data, arrival = more, time.perf_counter_ns()
         finally:
             self._sock.settimeout(self.opts.lost_cycles * self.opts.cycle_s)

@@ -214,10 +214,12 @@ class RsiLoop:
         while True:
             if got is None:
                 reason = "the robot stopped sending"
-                if self.phase not in (REST,) or rest_since is None:
-                    self._event("link_lost", "", f"no packet for "
-                                f"{ep.opts.lost_cycles * self.dt * 1e3:.0f} ms while "
-                                f"{PHASES[self.phase]}")
+                if rest_since is None:
+                    lost = Violation("link_lost", "", f"the robot sent no packet for "
+                                     f"{ep.opts.lost_cycles * self.dt * 1e3:.0f} ms while "
+                                     f"{PHASES[self.phase]} (RSI stopped on the robot)")
+                    self.fault = self.fault or lost
+                    self._event(lost.check, "", lost.message)
                 break
             packet, arrival = got
             if packet.aipos is not None:

@@ -11,9 +11,11 @@ AXISCORR window (``corr_limits_deg`` about the start) stops RSI as AXISCORRMON d
 
 Faults on demand: send jitter, dropped and duplicated packets, an IPOC jump, an empty first
 frame (RSI 2.3 and older), a stuck axis (it stops following from a given cycle, for the
-following-error monitor). Before the PC's first answer the simulator keeps sending for at
-most ``connect_timeout_s`` without counting late answers (a convenience: a dry run can be
-started in either order). What it did is written to an npz file (see :class:`SimResult`).
+following-error monitor); their cycles count from the PC's first answer. Before it the
+simulator keeps sending for at most ``connect_timeout_s`` without counting late answers (a
+convenience: a dry run can be started in either order). Whether an answer came in time is
+judged by its kernel arrival stamp, so a simulator held up by a loaded machine does not
+count the PC late for its own delay. What it did is written to an npz file (see :class:`SimResult`).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from __future__ import annotations
 import math
 import random
 import socket
+import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from hgcli.errors import LiveError
+from hgcli.live.priority import raise_priority
 from hgcli.live.rsi.protocol import (
     AXES,
     DEFAULT_SENTYPE,
@@ -36,6 +40,7 @@ from hgcli.live.rsi.protocol import (
     parse_sen,
 )
 
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
 KRL_START_DEG = (0.0, -90.0, 90.0, 0.0, 90.0, 0.0)   # the PTP before RSI_ON in the examples
 IPOC_START = 1_000_000
 
@@ -64,6 +69,7 @@ class SimOptions:
     precision: int = 4
     sentype: str = DEFAULT_SENTYPE
     seed: int = 0
+    priority: int = 0
 
     def validate(self) -> None:
         if len(self.start_deg) != AXES:
@@ -125,6 +131,27 @@ def _euler_deg(r: np.ndarray) -> tuple[float, float, float]:
     return math.degrees(a), math.degrees(b), math.degrees(c)
 
 
+_STAMP = struct.Struct("@qq")
+
+
+def _receive(sock: socket.socket, timeout_s: float) -> tuple[bytes, int] | None:
+    """The next datagram and its kernel arrival time (ns, CLOCK_REALTIME), waiting at most
+    ``timeout_s`` (already queued ones are read even past it: whether an answer was in time
+    is judged by its arrival, not by when this process got to read it)."""
+    sock.settimeout(max(timeout_s, 0.0) or None)
+    if timeout_s <= 0:
+        sock.setblocking(False)
+    try:
+        data, anc, _, _ = sock.recvmsg(65536, 256)
+    except (TimeoutError, BlockingIOError, ConnectionRefusedError, InterruptedError):
+        return None
+    for level, kind, raw in anc:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+            sec, nsec = _STAMP.unpack(raw[:_STAMP.size])
+            return data, sec * 1_000_000_000 + nsec
+    return data, time.time_ns()
+
+
 def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
     """Run the simulated controller until RSI shuts down or ``duration_s`` passes.
     ``stop``: an object with ``is_set()`` (a threading.Event) that ends it early."""
@@ -152,16 +179,20 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
     except OSError as err:
         raise LiveError(f"rsi-sim cannot bind {opts.bind[0]}:{opts.bind[1]}: "
                         f"{err.strerror}") from None
+    sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    raise_priority(opts.priority)
     rows: list[tuple[int, int, bool, bool]] = []
     ak_rows: list[np.ndarray] = []
     axes_rows: list[np.ndarray] = []
     events: list[str] = []
     late = 0
     connected = False
+    k0 = 1 << 62              # the cycle of the first answer: fault cycles count from it
     reason = "duration reached"
     ipoc = IPOC_START
     k = 0
     t0 = time.perf_counter_ns()
+    rt_offset = time.time_ns() - t0          # kernel stamps are on the real-time clock
     due = t0
     end_ns = t0 + round(opts.duration_s * 1e9) if opts.duration_s > 0 else None
     connect_end = t0 + round(opts.connect_timeout_s * 1e9)
@@ -177,7 +208,7 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
             if not connected and due > connect_end:
                 reason = "no answer from the PC"
                 break
-            if k == opts.ipoc_jump_at:
+            if k - k0 == opts.ipoc_jump_at:
                 ipoc += 1_000_000
                 events.append(f"cycle {k}: IPOC jumped by 1000000")
             send_at = due + (round(rng.uniform(0, opts.jitter_s) * 1e9) if opts.jitter_s else 0)
@@ -195,31 +226,27 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
                     sock.sendto(packet, opts.target)
             answered = False
             deadline = due + cycle_ns
-            while sent:
-                left = (deadline - time.perf_counter_ns()) * 1e-9
-                if left <= 0:
+            while sent and not answered:
+                got = _receive(sock, (deadline - time.perf_counter_ns()) * 1e-9)
+                if got is None:
                     break
-                sock.settimeout(left)
-                try:
-                    data = sock.recv(65536)
-                except TimeoutError:
-                    break
-                except ConnectionRefusedError:   # nobody listens yet
+                data, stamp = got
+                if stamp - rt_offset > deadline:     # it came in after the cycle ended
                     continue
                 try:
-                    _, got, got_ipoc = parse_sen(data)
+                    _, values, got_ipoc = parse_sen(data)
                 except ProtocolError as err:
                     events.append(f"cycle {k}: bad answer: {err}")
                     continue
                 if got_ipoc == ipoc:
                     answered = True
-                    ak = np.asarray(got, np.float64)
-                    break
+                    ak = np.asarray(values, np.float64)
             rows.append((due - t0, ipoc, sent, answered))
             ak_rows.append(ak.copy())
             axes_rows.append(np.radians(reported))
             if answered:
-                connected = True
+                if not connected:
+                    connected, k0 = True, k
             elif connected:
                 late += 1
                 if late >= opts.timeout:
@@ -232,7 +259,7 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
                 break
             goal = np.clip(start + ak, lo_deg, hi_deg)
             move = np.clip((goal - axes) * follow, -vstep_deg, vstep_deg)
-            if opts.stuck_axis and k >= opts.stuck_at:
+            if opts.stuck_axis and k - k0 >= opts.stuck_at:
                 move[opts.stuck_axis - 1] = 0.0
             axes = axes + move
             k += 1
