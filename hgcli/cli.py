@@ -589,10 +589,15 @@ def guide(
         "--priority", help="With --realtime: run under Linux SCHED_FIFO at this priority "
                            "(1-99, as robot drivers do; needs the right to). 0: normal.")]
         = 0,
+    rsi: Annotated[str | None, typer.Option(
+        "--rsi", metavar="ADDR:PORT", help="With --realtime: command a KUKA robot over RSI, "
+        "on its clock, from its measured joints (docs/drive.md).")] = None,
     config: ConfigOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Turn the recorded hands into joint commands for the registered robot."""
+    if rsi is not None:
+        realtime = True
     pose = None
     if base_pose is not None:
         pose = parse_floats(base_pose, "--base-pose")
@@ -644,9 +649,23 @@ def guide(
             err = stderr_console()
             live_input = stream is not None and (stream == "stdin"
                                                  or stream.startswith("udp://"))
+            make_clock = None
+            if rsi is not None:
+                from hgcli.live.rsi.drive import DriveOptions
+                from hgcli.live.rsi.endpoint import EndpointOptions, parse_address
+                from hgcli.live.rsi.guide_link import RsiClock
+
+                host, port = parse_address(rsi)
+                link = DriveOptions(endpoint=EndpointOptions(host=host, port=port,
+                                                             cycle_s=cfg.cycle_ns * 1e-9),
+                                    priority=priority)
+
+                def make_clock(robot: Any, zones: Any) -> Any:
+                    return RsiClock(robot, zones, link)
+
             live = run_realtime(session, cfg, opts, base2world=b2w, robot=model,
                                 on_ready=(lambda line: err.print(line, highlight=False))
-                                if live_input else None)
+                                if live_input else None, make_clock=make_clock)
             path = save_trajectory(session, live.trajectory)
             if json_out:
                 print_json({"trajectory": str(path), **live.report})

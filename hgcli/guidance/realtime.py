@@ -39,7 +39,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TextIO
+from typing import TYPE_CHECKING, Any, Protocol, TextIO
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -88,6 +88,18 @@ class RealtimeOptions:
             if not (value >= 0.0 and np.isfinite(value)):
                 raise GuidanceError(f"real-time option {name} must be a finite number >= 0, "
                                     f"got {value}")
+
+
+class CycleClock(Protocol):
+    """A controller that clocks the command loop (``guide --realtime --rsi``): ``connect``
+    starts its link and returns its measured joints (the start), ``wait`` blocks until it
+    takes another command (False: the link ended), ``emit`` hands it the next command,
+    ``close`` brakes and ends the link, returning its report."""
+
+    def connect(self, seed: F64) -> F64: ...
+    def wait(self) -> bool: ...
+    def emit(self, q: F64) -> None: ...
+    def close(self, reason: str) -> dict[str, Any]: ...
 
 
 @dataclass(frozen=True)
@@ -178,12 +190,15 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                  base2world: ArrayLike | None = None, robot: RobotModel | None = None,
                  stdin: TextIO | None = None,
                  on_status: Callable[[str], None] | None = None,
-                 on_ready: Callable[[str], None] | None = None) -> RealtimeResult:
+                 on_ready: Callable[[str], None] | None = None,
+                 make_clock: Callable[[RobotModel, Any], CycleClock] | None = None
+                 ) -> RealtimeResult:
     """Guide the session's robot live; the caller saves ``result.trajectory``.
 
     ``on_ready`` is called with a line naming the input once everything is loaded and
     warm and the clock starts (a sender can start then: UDP lines sent earlier are only
-    queued by the socket); ``on_status`` with a summary line at the end."""
+    queued by the socket); ``on_status`` with a summary line at the end. ``make_clock``
+    (robot, zones) gives a controller's clock to run on instead of the loop's own."""
     from hgcli.config import config_to_dict
     from hgcli.frames import check_transform
     from hgcli.guidance.hooks import attach_hooks
@@ -259,6 +274,13 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     if hooks.checker is not None:
         hooks.checker.check(q0, q0)
     _warm_generator(model, cfg, q0, solver.zones)
+    clock = make_clock(model, solver.zones) if make_clock is not None else None
+    if clock is not None:
+        # Connected only now that everything is warm; the guidance starts from the
+        # controller's measured joints, not the session's seed.
+        q0 = model.check_joints(clock.connect(q0), what="the robot's measured joints")
+        solver.reset(q0)
+        gen = CommandGenerator(model, cfg, q0, solver.zones)
 
     cycle = cfg.cycle_ns
     shared = _Shared()
@@ -430,8 +452,10 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                     time.sleep(0.001)
                     continue
             due = start + k * cycle
-            now = time.perf_counter_ns()
-            if now < due:
+            if clock is not None:
+                if not clock.wait():
+                    break
+            elif (now := time.perf_counter_ns()) < due:
                 time.sleep((due - now) * 1e-9)
             now_traj = origin["t"] + k * cycle
             while shared.statuses:
@@ -455,6 +479,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                 if scale != gen.speed_scale:   # (most cycles: unchanged, skip the call)
                     gen.set_speed_scale(scale)
             p, v, a = gen.step()
+            if clock is not None:
+                clock.emit(p)
             if shared.braking and not gen.braking:
                 shared.reset_q = gen.p.copy()
                 shared.braking = False
@@ -490,6 +516,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        link_report = (clock.close("interrupted (Ctrl-C)" if interrupted else "guidance ended")
+                       if clock is not None else None)
         stop_flag.set()
         sys.setswitchinterval(old_switch)
         _restore_priority(scheduling)
@@ -562,6 +590,9 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     if hooks.checker is not None:
         report.update(hooks.summary())
     report["warnings"] = start_warnings
+    if link_report is not None:
+        report["rsi"] = link_report
+        report["warnings"] = start_warnings + list(link_report.get("warnings", []))
     summary = {"frames": len(fr), "commands": len(rows), "rate_hz": 1e9 / cycle,
                "events": {kind: sum(e.kind == kind for e in all_events)
                           for kind in sorted({e.kind for e in all_events})},

@@ -54,6 +54,7 @@ class CommandFeed:
         self.released = threading.Event()
         self.finished = False          # the producer has put its last command
         self.error: BaseException | None = None
+        self.taken = threading.Event()   # set at every command taken (for a producer)
 
     def put(self, rows: F64) -> None:
         """Commands (m, n) for the next m cycles."""
@@ -69,9 +70,11 @@ class CommandFeed:
         if not self.released.is_set():
             return None
         try:
-            return self._rows.popleft()
+            row = self._rows.popleft()
         except IndexError:
             return None
+        self.taken.set()
+        return row
 
     def __len__(self) -> int:
         return len(self._rows)

@@ -1,0 +1,59 @@
+"""``guide --realtime --rsi``: a shipped session replayed, guided on rsi-sim's clock."""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hgcli.guidance.config import GuideConfig
+from hgcli.guidance.realtime import RealtimeOptions, run_realtime
+from hgcli.guidance.speed import max_point_speeds
+from hgcli.guidance.zones import build_zones
+from hgcli.live.rsi.drive import DriveOptions
+from hgcli.live.rsi.endpoint import EndpointOptions
+from hgcli.live.rsi.guide_link import RsiClock
+from hgcli.robot.model import RobotModel
+from hgcli.session.artifacts import load_ground_truth
+from hgcli.session.store import load_manifest
+
+from .conftest import SHIPPED, SimProcess, free_port
+
+
+def test_guidance_follows_a_shipped_session_within_limits(
+        tmp_path: Path, kr5: RobotModel, sim: Callable[..., SimProcess]) -> None:
+    session = tmp_path / "s"
+    shutil.copytree(SHIPPED, session)
+    gt = load_ground_truth(session)
+    assert gt is not None
+    seed = np.asarray(load_manifest(session).joints_at_seed)
+    # The robot stands 2 degrees off the seed on A1: guidance starts where it is.
+    start = np.degrees(seed) + np.array([2.0, 0, 0, 0, 0, 0])
+    port = free_port()
+    robot = sim(port, "--start", ",".join(f"{v:.6f}" for v in start), "--connect-timeout", "300")
+    link = DriveOptions(endpoint=EndpointOptions(host="127.0.0.1", port=port), priority=10)
+
+    def make_clock(model: Any, zones: Any) -> RsiClock:
+        return RsiClock(model, zones, link)
+
+    live = run_realtime(session, GuideConfig(), RealtimeOptions(duration_s=12.0, priority=10),
+                        base2world=gt.robot_base2world, make_clock=make_clock)
+    out = robot.result()
+    rsi = live.report["rsi"]
+    assert rsi["fault"] is None and rsi["at_rest"], rsi
+    traj = live.trajectory.position
+    assert float(np.max(np.abs(traj[0] - np.radians(start)))) < 1e-3   # from the robot's pose
+    moved = np.degrees(np.ptp(traj, axis=0)).max()
+    assert moved > 2.0                                   # the hands did push the robot
+    commanded = np.radians(start + out["ak_deg"][out["answered"]])
+    step = np.diff(commanded, axis=0)
+    assert np.all(commanded >= kr5.lower) and np.all(commanded <= kr5.upper)
+    assert np.all(np.abs(step) <= kr5.max_velocity * 0.004 * (1 + 1e-6))
+    zones = build_zones(kr5, 0.04)
+    speeds = max_point_speeds(np.ascontiguousarray(commanded[1:]), step / 0.004,
+                              kr5.segment_origins.copy(), kr5.axes.copy(),
+                              kr5.is_prismatic.copy(), zones.check_points, zones.check_segment)
+    assert float(speeds.max()) <= 0.25 * (1 + 1e-6)
