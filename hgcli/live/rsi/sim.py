@@ -11,11 +11,12 @@ AXISCORR window (``corr_limits_deg`` about the start) stops RSI as AXISCORRMON d
 
 Faults on demand: send jitter, dropped and duplicated packets, an IPOC jump, an empty first
 frame (RSI 2.3 and older), a stuck axis (it stops following from a given cycle, for the
-following-error monitor); their cycles count from the PC's first answer. Before it the
-simulator keeps sending for at most ``connect_timeout_s`` without counting late answers (a
-convenience: a dry run can be started in either order). Whether an answer came in time is
-judged by its kernel arrival stamp, so a simulator held up by a loaded machine does not
-count the PC late for its own delay. What it did is written to an npz file (see :class:`SimResult`).
+following-error monitor); their cycles, and the duration, count from the PC's first answer.
+Before it the simulator keeps sending for at most ``connect_timeout_s`` without counting
+late answers (a convenience: a dry run can be started in either order). Whether an answer
+came in time is judged by its kernel arrival stamp, so a simulator held up by a loaded
+machine does not count the PC late for its own delay. What it did is written to an npz
+file (see :class:`SimResult`).
 """
 
 from __future__ import annotations
@@ -194,7 +195,7 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
     t0 = time.perf_counter_ns()
     rt_offset = time.time_ns() - t0          # kernel stamps are on the real-time clock
     due = t0
-    end_ns = t0 + round(opts.duration_s * 1e9) if opts.duration_s > 0 else None
+    end_ns: int | None = None              # the duration counts from the first answer
     connect_end = t0 + round(opts.connect_timeout_s * 1e9)
     if opts.empty_first:
         sock.sendto(b"<Rob TYPE=\"KUKA\"></Rob>", opts.target)
@@ -247,6 +248,8 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
             if answered:
                 if not connected:
                     connected, k0 = True, k
+                    if opts.duration_s > 0:
+                        end_ns = due + round(opts.duration_s * 1e9)
             elif connected:
                 late += 1
                 if late >= opts.timeout:

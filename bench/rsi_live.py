@@ -1,0 +1,137 @@
+"""Live guidance over RSI: a replayed session guided on rsi-sim's clock, for N minutes.
+
+The 60 Hz recording of bench/realtime_latency.py (the right hand dragging the tool along a
+slow Lissajous figure, a 50 ms dropout every 20 s) is replayed in real time into
+``run_realtime`` with the RSI clock: ``hgcli rsi-sim`` in its own process (SCHED_FIFO 20,
+lag-free, Timeout high so a loaded run is measured to its end, stopping 3 s after the
+guidance) sends a packet every 4 ms and
+the PC answers each one from commands computed ahead. Reported: the answer time (receive to
+send, on the PC), the late answers the simulated robot counted (an answer not in by the next
+cycle, judged by the kernel's arrival stamp), and the parse + reply time of the protocol
+alone. ``--load N`` runs N busy processes alongside (a competing CPU load).
+
+    .venv/bin/python bench/rsi_live.py [--minutes 10] [--load 0] [--priority 10]
+        [--name rsi_live]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from realtime_latency import long_session
+
+from hgcli.guidance.config import GuideConfig
+from hgcli.guidance.realtime import RealtimeOptions, run_realtime
+from hgcli.live.rsi.drive import DriveOptions
+from hgcli.live.rsi.endpoint import EndpointOptions
+from hgcli.live.rsi.guide_link import RsiClock
+from hgcli.live.rsi.protocol import build_rob, parse_rob, sen_template
+from hgcli.session.store import load_manifest
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def protocol_us(count: int = 20000) -> dict[str, float]:
+    """Parse a full <Rob> packet and build its answer: wall and CPU time per packet."""
+    packet = build_rob([0.1, -90.2, 90.3, 0.4, 90.5, 0.6], [0, -90, 90, 0, 90, 0], 3,
+                       4208123456, (445.1, 0.2, 900.3, 0.4, 90.5, 0.6))
+    template = sen_template()
+    wall, cpu = time.perf_counter_ns(), time.thread_time_ns()
+    for _ in range(count):
+        p = parse_rob(packet)
+        assert p.aipos is not None
+        template % (*p.aipos, p.ipoc)
+    return {"packet_bytes": len(packet),
+            "wall_us": (time.perf_counter_ns() - wall) / count / 1e3,
+            "cpu_us": (time.thread_time_ns() - cpu) / count / 1e3}
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def robot_late(sim: dict[str, Any]) -> int:
+    """Late answers while the PC was answering (the end, when it stops, is not counted)."""
+    answered = np.flatnonzero(sim["answered"])
+    if len(answered) == 0:
+        return 0
+    span = slice(int(answered[0]), int(answered[-1]) + 1)
+    return int(np.count_nonzero(sim["sent"][span] & ~sim["answered"][span]))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--load", type=int, default=0, help="busy processes alongside")
+    ap.add_argument("--priority", type=int, default=10)
+    ap.add_argument("--name", default="rsi_live")
+    args = ap.parse_args()
+    proto = protocol_us()
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+            for _ in range(args.load)]
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            session = long_session(Path(tmp) / "long", args.minutes)
+            seed = np.degrees(load_manifest(session).joints_at_seed)
+            port = free_port()
+            sim_out = Path(tmp) / "sim.npz"
+            sim = subprocess.Popen(
+                [sys.executable, "-m", "hgcli", "rsi-sim", "--target", f"127.0.0.1:{port}",
+                 "--start", ",".join(f"{v:.6f}" for v in seed), "--timeout", "1000000",
+                 "--duration", f"{args.minutes * 60.0 + 3.0:.1f}",
+                 "--priority", "20", "--connect-timeout", "600", "--out", str(sim_out),
+                 "--json"], stdout=subprocess.PIPE, text=True)
+            link = DriveOptions(endpoint=EndpointOptions(host="127.0.0.1", port=port),
+                                priority=args.priority, hold_cycles=5)
+            opts = RealtimeOptions(priority=args.priority, duration_s=args.minutes * 60.0)
+            started = time.perf_counter()
+            res = run_realtime(session, GuideConfig(), opts,
+                               make_clock=lambda robot, zones: RsiClock(robot, zones, link))
+            wall = time.perf_counter() - started
+            sim.wait(timeout=600)
+            with np.load(sim_out) as npz:
+                simulated = {k: npz[k] for k in npz.files}
+    finally:
+        for p in busy:
+            p.kill()
+            p.wait()
+    rep = res.report
+    rsi = rep["rsi"]
+    late = robot_late(simulated)
+    out = {"minutes": args.minutes, "competing_processes": args.load,
+           "priority": args.priority, "load_average_1min": os.getloadavg()[0],
+           "wall_s_including_setup": wall, "protocol_parse_and_reply": proto,
+           "answer_time": rsi["answer_time"], "cycles": rsi["cycles"],
+           "robot_late_answers": late, "slow_answers_over_cycle": rsi["slow_answers"],
+           "rsi_fault": rsi["fault"], "link": {k: v for k, v in rsi["link"].items()
+                                               if k != "warnings"},
+           "frames": rep["frames"], "commands": rep["commands"], "safety": rep["safety"],
+           "loop_late_cycles": rep["late_cycles"], "scheduling": rep["scheduling"]}
+    at = rsi["answer_time"]
+    print(f"parse + reply: {proto['wall_us']:.1f} us wall, {proto['cpu_us']:.1f} us CPU")
+    print(f"answer time: median {at['median_us']:.0f} us, p99 {at['p99_us']:.0f} us, p99.9 "
+          f"{at['p999_us']:.0f} us, max {at['max_us']:.0f} us over {rsi['cycles']} cycles")
+    print(f"late answers counted by the robot: {late}; fault: {rsi['fault']}; load average "
+          f"{out['load_average_1min']:.1f}, {args.load} competing processes")
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / f"{args.name}.json").write_text(json.dumps(out, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
