@@ -61,6 +61,8 @@ if TYPE_CHECKING:
     from hgcli.guidance.setup import GuideInputs
     from hgcli.session.artifacts import Trajectory
 
+    ClockFactory = Callable[[RobotModel, Any], CycleClock]   # (robot, zones) -> clock
+
 __all__ = ["RealtimeOptions", "RealtimeResult", "RealtimeRun", "report_lines", "run_realtime"]
 WORKER_JOIN_S = 2.0        # s; the frame worker's time to see the stop
 OUTPUT_JOIN_S = 10.0       # s; the output worker's time to write what is queued
@@ -185,7 +187,7 @@ class RealtimeRun:
     def __init__(self, session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOptions, *,
                  base2world: ArrayLike | None = None, robot: RobotModel | None = None,
                  stdin: TextIO | None = None, source: FrameSource | None = None,
-                 clock: CycleClock | None = None) -> None:
+                 make_clock: ClockFactory | None = None) -> None:
         from hgcli.guidance.realtime_clock import TimerClock
         from hgcli.guidance.realtime_loop import Records, Shared
         from hgcli.guidance.realtime_sources import Origin, make_source
@@ -204,7 +206,10 @@ class RealtimeRun:
         self.source: FrameSource = source or make_source(
             opts.source, inp.session.hands, speed=opts.speed,
             idle_timeout_s=opts.idle_timeout_s, max_rate_hz=opts.max_rate_hz, stdin=stdin)
-        self.clock: CycleClock = clock or TimerClock(cfg.cycle_ns)
+        self.clock: CycleClock = (make_clock(inp.model, inp.solver.zones)
+                                  if make_clock is not None else TimerClock(cfg.cycle_ns))
+        self.q_start: F64 = inp.q0
+        self.link_report: dict[str, Any] | None = None
         self.outputs = _outputs(opts, inp)
         self.origin = Origin()
         self.shared = Shared()
@@ -225,6 +230,17 @@ class RealtimeRun:
         if inp.hooks.checker is not None:
             inp.hooks.checker.check(inp.q0, inp.q0)
         warm_generator(inp.model, self.cfg, inp.q0, inp.solver.zones)
+
+    def connect(self) -> None:
+        """Start the clock's controller link, now that everything is warm; a robot's
+        measured joints replace the session's seed as where the guidance starts."""
+        inp = self.inputs
+        q = inp.model.check_joints(self.clock.connect(inp.q0),
+                                   what="the robot's measured joints")
+        if not np.array_equal(q, inp.q0):
+            inp.solver.reset(q)
+            self.q_start = q
+            self.frame_worker, self.command_loop = self._parts()
 
     def start_workers(self, on_ready: Callable[[str], None] | None = None) -> None:
         """Tune the interpreter, start the clock (a replay's) and the worker threads."""
@@ -253,9 +269,10 @@ class RealtimeRun:
 
         inp, cfg = self.inputs, self.cfg
         hooks = inp.hooks
-        worker = FrameWorker(inp.solver, hooks.checker, hooks.gain, float(cfg.gain), inp.q0,
+        q0 = self.q_start
+        worker = FrameWorker(inp.solver, hooks.checker, hooks.gain, float(cfg.gain), q0,
                              self.shared, self.records)
-        gen = CommandGenerator(inp.model, cfg, inp.q0, inp.solver.zones)
+        gen = CommandGenerator(inp.model, cfg, q0, inp.solver.zones)
         loop = CommandLoop(gen, Watchdog(cfg.watchdog_s), hooks.scaler, cfg, self.clock,
                            self.origin, self.shared, self.records, self.outputs,
                            settle_s=self.opts.settle_s, deadline_ns=None)
@@ -268,6 +285,9 @@ class RealtimeRun:
     def stop_workers(self) -> None:
         """Stop the input and the workers, send the last commands out, restore the
         interpreter's settings, and close the outputs."""
+        reason = ("interrupted (Ctrl-C)" if self.command_loop.state.interrupted
+                  else "guidance ended")
+        self.link_report = self.clock.close(reason)
         self.stop_flag.set()
         if self.tuning is not None:
             self.tuning.restore()
@@ -352,6 +372,9 @@ class RealtimeRun:
         if inp.hooks.checker is not None:
             report.update(inp.hooks.summary())
         report["warnings"] = list(inp.warnings)
+        if self.link_report is not None:
+            report["rsi"] = self.link_report
+            report["warnings"] += list(self.link_report.get("warnings", []))
         return report
 
 
@@ -374,15 +397,18 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                  base2world: ArrayLike | None = None, robot: RobotModel | None = None,
                  stdin: TextIO | None = None,
                  on_status: Callable[[str], None] | None = None,
-                 on_ready: Callable[[str], None] | None = None) -> RealtimeResult:
+                 on_ready: Callable[[str], None] | None = None,
+                 make_clock: ClockFactory | None = None) -> RealtimeResult:
     """Guide the session's robot live; the caller saves ``result.trajectory``.
 
     ``on_ready`` is called with a line naming the input once everything is loaded and
     warm and the clock starts (a sender can start then: UDP lines sent earlier are only
-    queued by the socket); ``on_status`` with a summary line at the end."""
+    queued by the socket); ``on_status`` with a summary line at the end. ``make_clock``
+    (robot, zones) gives a controller's clock (``--rsi``) in place of the timer."""
     run = RealtimeRun(session_dir, cfg, opts, base2world=base2world, robot=robot,
-                      stdin=stdin)
+                      stdin=stdin, make_clock=make_clock)
     run.warm()
+    run.connect()
     run.start_workers(on_ready)
     try:
         run.loop()

@@ -9,13 +9,15 @@ to the recorded trajectory, the live MCAP file and the viewer.
 A robot driver that owns the clock implements the same three calls: over KUKA RSI each
 packet received from the controller is one cycle (``wait`` returns when it arrived),
 ``deliver`` sends the cycle's command back as the answer to that packet, and a command
-not answered within the controller's window is late.
+not answered within the controller's window is late. Such a clock ``connect``s after the
+warm-up (the guidance then starts from the robot's measured joints), its ``wait`` returns
+None once the link has ended, and ``close`` brings the robot to rest and reports.
 """
 
 from __future__ import annotations
 
 import time
-from typing import Protocol
+from typing import Any, Protocol
 
 from hgcli.robot.model import F64
 
@@ -23,11 +25,17 @@ from hgcli.robot.model import F64
 class CycleClock(Protocol):
     """The controller cycle's timing (see the module docstring)."""
 
+    def connect(self, seed: F64) -> F64:
+        """Start the controller's link (after the warm-up); the joints (n,) the guidance
+        starts from: a robot's measured ones, or ``seed`` where there is no robot."""
+        ...
+
     def start(self, start_ns: int) -> None:
         """The loop's first cycle is due at perf-counter time ``start_ns``."""
 
-    def wait(self, k: int) -> int:
-        """Return when cycle ``k`` is to be computed, with its due time (perf ns)."""
+    def wait(self, k: int) -> int | None:
+        """Return when cycle ``k`` is to be computed, with its due time (perf ns); None
+        once the controller's link has ended."""
         ...
 
     def deliver(self, k: int, position: F64, velocity: F64, acceleration: F64) -> None:
@@ -36,6 +44,10 @@ class CycleClock(Protocol):
     def is_late(self, due_ns: int, done_ns: int) -> bool:
         """Whether a command computed at ``done_ns`` for a cycle due at ``due_ns`` came
         too late."""
+        ...
+
+    def close(self, reason: str) -> dict[str, Any] | None:
+        """Bring the controller to rest and end its link; its report (None: no link)."""
         ...
 
 
@@ -47,10 +59,13 @@ class TimerClock:
         self.cycle_ns = cycle_ns
         self.start_ns = 0
 
+    def connect(self, seed: F64) -> F64:
+        return seed
+
     def start(self, start_ns: int) -> None:
         self.start_ns = start_ns
 
-    def wait(self, k: int) -> int:
+    def wait(self, k: int) -> int | None:
         due = self.start_ns + k * self.cycle_ns
         now = time.perf_counter_ns()
         if now < due:
@@ -62,3 +77,6 @@ class TimerClock:
 
     def is_late(self, due_ns: int, done_ns: int) -> bool:
         return done_ns > due_ns + self.cycle_ns
+
+    def close(self, reason: str) -> dict[str, Any] | None:
+        return None

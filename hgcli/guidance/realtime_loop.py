@@ -254,16 +254,19 @@ class CommandLoop:
                 return
             while True:
                 done = self.cycle()
-                if self.finished(done):
+                if done is None or self.finished(done):
                     break
         except KeyboardInterrupt:
             self.state.interrupted = True
 
-    def cycle(self) -> int:
-        """One controller cycle: wait for it, compute, record; returns when it was done."""
+    def cycle(self) -> int | None:
+        """One controller cycle: wait for it, compute, record; returns when it was done
+        (None: the controller's link ended)."""
         st, gen, shared = self.state, self.gen, self.shared
         k = st.k
         due = self.clock.wait(k)
+        if due is None:
+            return None
         now_traj = self.origin.t + k * self.cycle_ns
         self._take_frames()
         self._watch(k, now_traj)
