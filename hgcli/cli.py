@@ -88,6 +88,35 @@ def parse_floats(text: str, what: str) -> list[float]:
         raise typer.BadParameter(f"{what} takes comma-separated numbers, got {text!r}") from None
 
 
+def _compile(groups: Any, force: bool = False) -> Any:
+    """Compile the cold guidance kernels of ``groups`` (all of them with ``force``): one
+    line on stderr, then a progress bar (on a terminal). Returns the warm-up report."""
+    from hgcli.guidance.warmup import cold_groups, estimate_s, warm
+
+    cold = list(groups) if force else cold_groups(groups)
+    if not cold:
+        return warm(())
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from hgcli.console import stderr_console
+
+    err = stderr_console()
+    err.print(f"compiling guidance kernels ({', '.join(cold)}), once per install: "
+              f"~{estimate_s(cold):.0f} s", highlight=False, soft_wrap=True)
+    with Progress("{task.description}", BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), console=err, transient=True) as bar:
+        task = bar.add_task("compiling", total=None)
+        return warm(cold, force=True, progress=lambda step, done, total: bar.update(
+            task, description=step, completed=done, total=total))
+
+
+def _compile_first(mode: str, collision: bool, realtime: bool) -> None:
+    """Before a guide run: compile what it needs when that is not cached yet."""
+    from hgcli.guidance.warmup import groups_for
+
+    _compile(groups_for(mode, collision, realtime))
+
+
 def _version(value: bool) -> None:
     if value:
         typer.echo(f"hgcli {__version__}")
@@ -632,6 +661,7 @@ def guide(
         if pose is not None:
             b2w = xyz_yaw_to_transform(pose[0], pose[1], pose[2], math.radians(pose[3]))
         model = _load(robot, package_path, None) if robot else None
+        _compile_first(cfg.mode, cfg.collision.enabled, realtime)
         if realtime:
             from hgcli.guidance.realtime import RealtimeOptions, report_lines, run_realtime
 
@@ -766,12 +796,83 @@ def export(
     guarded(body)
 
 
+@app.command()
+def check(
+    session: SessionArg,
+    json_out: JsonOpt = False,
+) -> None:
+    """Hash every file of a session against the manifest and artifacts that list it.
+
+    Stages trust a file whose size, times and inode are unchanged since it was last
+    verified; this hashes every file regardless. Exits 1 when a file is missing or corrupt.
+    """
+
+    def body() -> None:
+        from hgcli.console import print_json, stdout_console
+        from hgcli.session.check import check_session
+
+        result = check_session(session)
+        if json_out:
+            print_json(result.to_dict())
+        else:
+            console = stdout_console()
+            for where, f in result.files:
+                state = "ok" if f.ok else f"[bold red]{f.problem}[/]"
+                console.print(f"{f.rel} ({where}): {state}", highlight=False)
+            for line in result.problems:
+                console.print(f"[bold red]problem:[/] {line}", highlight=False)
+            console.print(f"{session}: {'every file verified' if result.ok else 'NOT OK'}",
+                          highlight=False)
+        if not result.ok:
+            raise typer.Exit(code=1)
+
+    guarded(body)
+
+
+@app.command()
+def warmup(
+    force: Annotated[bool, typer.Option("--force", help="Compile again even when the "
+                                        "kernels are cached.")] = False,
+    json_out: JsonOpt = False,
+) -> None:
+    """Compile every guidance kernel now (joint, ee, collision, real time), once per install.
+
+    Run by 'sh dev.sh setup'; after a wheel install, run it once so that the first
+    'guide' does not pay the compile time. The cache is beside the package when that is
+    writable, else in the user's cache folder (or NUMBA_CACHE_DIR).
+    """
+
+    def body() -> None:
+        from hgcli.console import print_json, stdout_console
+        from hgcli.guidance.warmup import GROUPS
+
+        report = _compile(GROUPS, force)
+        if json_out:
+            print_json(report.to_dict())
+            return
+        out = stdout_console()
+        if not report.groups:
+            out.print(f"guidance kernels already compiled (cache: {report.cache_dir})",
+                      highlight=False)
+        for group, seconds in report.seconds.items():
+            out.print(f"compiled {group} kernels in {seconds:.1f} s", highlight=False)
+        if report.groups:
+            out.print(f"cache: {report.cache_dir}", highlight=False)
+
+    guarded(body)
+
+
 def _run_and_report(items: list[str], options: Any, jobs: int, scheduler: str | None,
                     json_out: bool) -> dict[str, Any]:
     from hgcli.batch import STAGES, run_batch
+    from hgcli.config import load_section
     from hgcli.console import print_json, stdout_console
+    from hgcli.guidance.config import GuideConfig
     from hgcli.io.tables import StageProgress, run_errors, run_table
 
+    gcfg = load_section(GuideConfig, Path(options.config_path) if options.config_path
+                        else None, "guide")
+    _compile_first(gcfg.mode, gcfg.collision.enabled, False)
     stages = STAGES if options.run.replay else STAGES[:-1]
     if json_out:
         report = run_batch(items, options, jobs=jobs, scheduler=scheduler)

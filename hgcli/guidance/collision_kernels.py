@@ -12,22 +12,14 @@ other threads' Python (frame check p99 about 0.28 ms, against 0.15 ms holding it
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.guidance._jit import jit
+
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
-Fn = TypeVar("Fn", bound=Callable[..., Any])
-
-
-def jit(fn: Fn) -> Fn:
-    """numba's ``njit(cache=True)``, the function's type kept for mypy."""
-    from numba import njit
-
-    return cast(Fn, njit(cache=True)(fn))
 
 
 @jit

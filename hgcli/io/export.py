@@ -34,7 +34,7 @@ from hgcli.io.messages import (
     build_streams,
 )
 from hgcli.robot.model import RobotModel
-from hgcli.session.artifacts import Trajectory
+from hgcli.session.artifacts import Trajectory, load_cleaned_cloud
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -44,7 +44,6 @@ ROS_VERSION: dict[Format, RosVersion] = {"mcap": 2, "rosbag2": 2, "rosbag1": 1}
 DEFAULT_TARGET: dict[Format, Target] = {"mcap": "ros2-rsi", "rosbag2": "ros2-rsi",
                                         "rosbag1": "ros1-rsi"}
 CYCLES_S = {"4ms": 0.004, "12ms": 0.012}
-CLEANED_CLOUD_FILE = "cleaned_cloud.npy"
 EXPORT_DIR = "exports"
 
 
@@ -241,9 +240,9 @@ def build_scene(session_dir: Path, traj: Trajectory, robot: RobotModel, base2wor
     clouds: list[tuple[str, F64]] = []
     if cfg.clouds:
         clouds.append((SPATIAL_MESH_CLOUD, session.mesh.vertices))
-        cleaned = session_dir / CLEANED_CLOUD_FILE
-        if cleaned.is_file():
-            clouds.append((CLEANED_CLOUD, np.load(cleaned, allow_pickle=False)))
+        cleaned = load_cleaned_cloud(session_dir)
+        if cleaned is not None:
+            clouds.append((CLEANED_CLOUD, cleaned))
     hands = session.hands
     positions = np.asarray(hands.position, np.float64)
     rate = traj.rate_hz

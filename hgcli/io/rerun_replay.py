@@ -283,7 +283,8 @@ def _events(log: _Logger, traj: Trajectory, t0: int) -> None:
 
 def _cleaned_cloud(session_mesh: Any, robot: RobotModel, manifest: Any,
                    reg: Registration) -> F64:
-    """The scene cloud registration worked on, recomputed with its configuration."""
+    """The scene cloud registration worked on, recomputed with its configuration (for a
+    registration that did not keep it)."""
     from hgcli.config import section_from_mapping
     from hgcli.registration.config import RegisterConfig
     from hgcli.registration.pipeline import Timer, prepare
@@ -310,6 +311,7 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
     from hgcli.io.atomic import atomic_path
     from hgcli.robot import load_robot
     from hgcli.session.artifacts import (
+        load_cleaned_cloud,
         load_ground_truth,
         load_registration,
         load_trajectory,
@@ -351,7 +353,9 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
         cloud = np.asarray(session.mesh.vertices)
         if reg is not None:
             try:
-                cloud = _cleaned_cloud(session.mesh, model, manifest, reg)
+                kept = load_cleaned_cloud(d)
+                cloud = kept if kept is not None else _cleaned_cloud(
+                    session.mesh, model, manifest, reg)
                 log.static("world/cleaned_cloud", rr.Points3D(
                     cloud, colors=(80, 200, 255), radii=0.002))
             except Exception as err:  # the registration stage may not be built yet

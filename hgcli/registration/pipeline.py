@@ -268,7 +268,8 @@ def register_scan(mesh: SpatialMesh, robot: RobotModel, joints: ArrayLike,
     verdict["link_offsets_m"] = q.link_offsets
     return Registration(robot_base2world=best.pose, method=method, success=bool(q.verdict["ok"]),
                         metrics=q.metrics, verdict=verdict, ground_truth_error=gt,
-                        timing_s=timer.times, config=config_to_dict(cfg))
+                        timing_s=timer.times, config=config_to_dict(cfg),
+                        cleaned_cloud=np.asarray(prep.scene.points, np.float64))
 
 
 def register_session(session_dir: Path | str, cfg: RegisterConfig, *,
@@ -299,4 +300,4 @@ def register_session(session_dir: Path | str, cfg: RegisterConfig, *,
     return Registration(robot_base2world=reg.robot_base2world, method=reg.method,
                         success=reg.success, metrics=reg.metrics, verdict=reg.verdict,
                         ground_truth_error=reg.ground_truth_error, timing_s=timing,
-                        config=reg.config)
+                        config=reg.config, cleaned_cloud=reg.cleaned_cloud)

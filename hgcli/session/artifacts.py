@@ -1,7 +1,8 @@
 """What stages write into a session directory, and read back: the contracts between stages.
 
 - ``ground_truth.toml`` (+ ``ground_truth/*.npy``): written by ``simulate``.
-- ``registration.toml``: written by ``register``.
+- ``registration.toml`` + ``cleaned_cloud.npy``: written by ``register`` (the cloud it
+  matched, so replay and export need not clean the scan again; its SHA-256 in the TOML).
 - ``trajectory.toml`` + ``trajectory.npz``: written by ``guide``; records the SHA-256 of the
   registration it was computed from, so a later ``register`` makes it stale.
 Layouts are documented in docs/session-format.md.
@@ -21,13 +22,15 @@ from numpy.typing import NDArray
 from hgcli.errors import SessionError
 from hgcli.frames import check_transform
 from hgcli.io.atomic import write_bytes
-from hgcli.session.store import dumps_toml, read_toml, sha256_file
+from hgcli.session.store import dumps_toml, read_toml
+from hgcli.session.verify import sha256_file, verify_files
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 
 GROUND_TRUTH = "ground_truth.toml"
 REGISTRATION = "registration.toml"
+CLEANED_CLOUD = "cleaned_cloud.npy"
 TRAJECTORY_META = "trajectory.toml"
 TRAJECTORY_DATA = "trajectory.npz"
 ARTIFACT_SCHEMA = 1
@@ -139,7 +142,9 @@ class Registration:
 
     ``metrics`` holds numbers (``rms_m``, ``fitness``, ``inlier_rmse_m``, ...), ``verdict``
     the quality judgement (``ok``, ``confidence``, ``reasons``), ``timing_s`` seconds per
-    step, ``config`` the effective register configuration.
+    step, ``config`` the effective register configuration. ``cleaned_cloud`` (P, 3): the
+    cropped, cleaned scene points (world, m) the pose was matched to, when just computed
+    (saved beside the TOML; read back with :func:`load_cleaned_cloud`).
     """
 
     robot_base2world: F64
@@ -150,6 +155,7 @@ class Registration:
     ground_truth_error: dict[str, float] | None = None
     timing_s: dict[str, float] = field(default_factory=dict)
     config: dict[str, Any] = field(default_factory=dict)
+    cleaned_cloud: F64 | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -166,9 +172,46 @@ class Registration:
 
 
 def save_registration(session_dir: Path | str, reg: Registration) -> Path:
-    path = Path(session_dir) / REGISTRATION
-    write_bytes(path, dumps_toml(reg.to_dict()).encode())
+    """Write the cleaned cloud (when the registration has one), then registration.toml
+    naming its SHA-256; a cloud left from an earlier registration is removed."""
+    import hashlib
+
+    d = Path(session_dir)
+    doc = reg.to_dict()
+    cloud = d / CLEANED_CLOUD
+    if reg.cleaned_cloud is not None:
+        buf = io.BytesIO()
+        np.save(buf, np.ascontiguousarray(reg.cleaned_cloud, np.float64), allow_pickle=False)
+        write_bytes(cloud, buf.getvalue())
+        doc["cleaned_cloud"] = {"path": CLEANED_CLOUD,
+                                "sha256": hashlib.sha256(buf.getvalue()).hexdigest()}
+    path = d / REGISTRATION
+    write_bytes(path, dumps_toml(doc).encode())
+    if reg.cleaned_cloud is None:
+        cloud.unlink(missing_ok=True)
     return path
+
+
+def load_cleaned_cloud(session_dir: Path | str) -> F64 | None:
+    """The cleaned scene cloud (P, 3) the registration kept, checked against the SHA-256
+    registration.toml records; None when the registration kept none (older sessions)."""
+    d = Path(session_dir)
+    path = d / REGISTRATION
+    if not path.exists():
+        return None
+    entry = read_toml(path, "the registration").get("cleaned_cloud")
+    if not isinstance(entry, dict) or "path" not in entry:
+        return None
+    rel = str(entry["path"])
+    verify_files(d, {rel: str(entry.get("sha256"))}, what=REGISTRATION,
+                 hint="run 'hgcli register' again")
+    try:
+        cloud = np.load(d / rel, allow_pickle=False)
+    except (OSError, ValueError) as err:
+        raise SessionError(f"{d / rel}: not a readable .npy array ({err})") from None
+    if cloud.ndim != 2 or cloud.shape[1] != 3:
+        raise SessionError(f"{d / rel}: shape {cloud.shape}, expected (P, 3)")
+    return np.asarray(cloud, np.float64)
 
 
 def load_registration(session_dir: Path | str) -> Registration:
@@ -287,9 +330,9 @@ def load_trajectory(session_dir: Path | str, *, check_fresh: bool = True) -> Tra
     data_path = d / str(meta.get("data", {}).get("path", TRAJECTORY_DATA))
     if not data_path.is_file():
         raise SessionError(f"{data_path}: file is missing")
-    if sha256_file(data_path) != meta.get("data", {}).get("sha256"):
-        raise SessionError(f"{data_path}: file is corrupt (SHA-256 differs from {path.name})",
-                           hint="run 'hgcli guide' again")
+    verify_files(d, {str(meta.get("data", {}).get("path", TRAJECTORY_DATA)):
+                     str(meta.get("data", {}).get("sha256"))},
+                 what=path.name, hint="run 'hgcli guide' again")
     if check_fresh:
         current = registration_sha256(d)
         recorded = str(meta.get("registration_sha256", ""))

@@ -47,7 +47,8 @@ from hgcli.session.model import (
 )
 from hgcli.session.normalise import normalise_hands, normalise_head, normalise_mesh
 from hgcli.session.seed import read_seed_file, seed_pose
-from hgcli.session.store import dumps_toml, save_session, sha256_file
+from hgcli.session.store import dumps_toml, save_session
+from hgcli.session.verify import sha256_file
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]

@@ -8,7 +8,6 @@ is wrong and how.
 
 from __future__ import annotations
 
-import hashlib
 import shutil
 import tomllib
 from pathlib import Path
@@ -32,6 +31,7 @@ from hgcli.session.model import (
     SpatialMesh,
 )
 from hgcli.session.ply import ply_bytes, read_hgcli_ply
+from hgcli.session.verify import Stamp, sha256_file, stamp_of, stamps_enabled, verify_files
 
 MANIFEST = "session.toml"
 MESH_FILE = "spatial_mesh.ply"
@@ -47,15 +47,6 @@ HEAD_ARRAYS = {
     "position": (np.float32, (3,)),
     "orientation": (np.float32, (4,)),
 }
-
-
-def sha256_file(path: Path, chunk: int = 1 << 22) -> str:
-    """Hex SHA-256 of a file, read in chunks."""
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        while block := fh.read(chunk):
-            h.update(block)
-    return h.hexdigest()
 
 
 def dumps_toml(data: dict[str, Any]) -> str:
@@ -269,11 +260,18 @@ def load_manifest(session_dir: Path | str) -> Manifest:
     return manifest_from_dict(read_toml(d / MANIFEST, "the session manifest"), d)
 
 
+# The last session loaded memory-mapped and verified, by folder, with the stamps of its
+# manifest and files: the stages of one ``hgcli run`` share it instead of loading it again.
+_last_loaded: dict[str, tuple[tuple[Stamp, ...], Session]] = {}
+
+
 def load_session(session_dir: Path | str, *, verify: bool = True, mmap: bool = True) -> Session:
     """Load and validate a session directory.
 
-    With ``verify`` every file's SHA-256 is checked against the manifest. With ``mmap`` the
-    track arrays are memory-mapped rather than read into memory.
+    With ``verify`` every file's SHA-256 is checked against the manifest (once per file and
+    stat stamp: :mod:`hgcli.session.verify`). With ``mmap`` the track arrays are
+    memory-mapped rather than read into memory; such a session is kept, and returned again
+    while none of its files changed.
     """
     d = Path(session_dir)
     manifest = load_manifest(d)
@@ -291,13 +289,23 @@ def load_session(session_dir: Path | str, *, verify: bool = True, mmap: bool = T
         path = d / str(entry.get("path", ""))
         if not path.is_file():
             raise SessionError(f"{path}: file is missing (listed in {MANIFEST} as {role})")
-        if verify and sha256_file(path) != entry.get("sha256"):
-            raise SessionError(f"{path}: file is corrupt (SHA-256 differs from {MANIFEST})",
-                               hint="re-create the session with ingest or simulate")
+    if verify:
+        verify_files(d, {str(files[r]["path"]): str(files[r].get("sha256")) for r in
+                         sorted(required)}, hint="re-create the session with ingest or simulate")
+    key = str(d.resolve())
+    stamps = tuple(stamp_of(d / str(files[r]["path"])) for r in sorted(required))
+    stamps = (stamp_of(d / MANIFEST), *stamps)
+    kept = _last_loaded.get(key)
+    if mmap and kept is not None and kept[0] == stamps and stamps_enabled():
+        return kept[1]
     mesh = load_mesh(d / str(files["spatial_mesh"]["path"]))
     hands = HandTrack(**{k: _load_npy(d / str(files[f"hands_{k}"]["path"]), mmap)
                          for k in HAND_ARRAYS})
     head = HeadTrack(**{k: _load_npy(d / str(files[f"head_{k}"]["path"]), mmap)
                         for k in HEAD_ARRAYS})
     validate_tracks(hands, head, d)
-    return Session(manifest=manifest, mesh=mesh, hands=hands, head=head)
+    session = Session(manifest=manifest, mesh=mesh, hands=hands, head=head)
+    if mmap and verify:
+        _last_loaded.clear()
+        _last_loaded[key] = (stamps, session)
+    return session
