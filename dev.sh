@@ -70,6 +70,9 @@ setup() {
         "$BIN/python" -m pip install -q -c constraints.txt -e '.[dev]'
         touch "$stamp"
     fi
+    # numba compiles the guidance kernels on first use (about a minute): pay it here, once;
+    # when they are cached this is a cheap check.
+    "$BIN/hgcli" warmup
 }
 
 checks() {

@@ -851,13 +851,11 @@ def warmup(
             print_json(report.to_dict())
             return
         out = stdout_console()
-        if not report.groups:
-            out.print(f"guidance kernels already compiled (cache: {report.cache_dir})",
-                      highlight=False)
         for group, seconds in report.seconds.items():
-            out.print(f"compiled {group} kernels in {seconds:.1f} s", highlight=False)
-        if report.groups:
-            out.print(f"cache: {report.cache_dir}", highlight=False)
+            out.print(f"compiled the {group} kernels in {seconds:.1f} s", highlight=False)
+        done = "compiled" if report.groups else "already compiled"
+        out.print(f"guidance kernels {done} (cache: {report.cache_dir})", highlight=False,
+                  soft_wrap=True)
 
     guarded(body)
 

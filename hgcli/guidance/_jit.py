@@ -12,6 +12,7 @@ cheap "must compile" check of the warm-up looks there.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import sys
 import tempfile
@@ -45,7 +46,8 @@ def kernel_cache_dir() -> Path:
 
     ``NUMBA_CACHE_DIR`` when the user set it; else ``__pycache__`` beside the kernels when
     writable; else the user's cache folder, which then becomes ``NUMBA_CACHE_DIR``. numba
-    keeps a kernel of ``DIR/x.py`` in ``NUMBA_CACHE_DIR`` + ``DIR``.
+    keeps the kernels of ``.../guidance/x.py`` in ``NUMBA_CACHE_DIR/guidance_SHA1`` (the
+    SHA-1 of the folder's absolute path, so two installs never share files).
     """
     given = os.environ.get("NUMBA_CACHE_DIR")
     if not given:
@@ -56,7 +58,9 @@ def kernel_cache_dir() -> Path:
         numba = sys.modules.get("numba")
         if numba is not None:  # loaded before us: its config read the environment already
             numba.config.CACHE_DIR = given
-    return Path(given) / HERE.relative_to(HERE.anchor)
+    folder = Path(__file__).absolute().parent  # absolute, not resolved: as numba does
+    digest = hashlib.sha1(str(folder).encode()).hexdigest()
+    return Path(given) / f"{folder.name}_{digest}"
 
 
 _configured: list[Path] = []
