@@ -815,14 +815,19 @@ def check(
         if json_out:
             print_json(result.to_dict())
         else:
+            from rich.markup import escape
+
             console = stdout_console()
             for where, f in result.files:
-                state = "ok" if f.ok else f"[bold red]{f.problem}[/]"
-                console.print(f"{f.rel} ({where}): {state}", highlight=False)
+                state = "ok" if f.ok else f"[bold red]{escape(f.problem)}[/]"
+                console.print(f"{escape(f.rel)} ({where}): {state}", highlight=False,
+                              soft_wrap=True)
             for line in result.problems:
-                console.print(f"[bold red]problem:[/] {line}", highlight=False)
-            console.print(f"{session}: {'every file verified' if result.ok else 'NOT OK'}",
-                          highlight=False)
+                console.print(f"[bold red]problem:[/] {escape(line)}", highlight=False,
+                              soft_wrap=True)
+            console.print(f"{escape(str(session))}: "
+                          f"{'every file verified' if result.ok else 'NOT OK'}",
+                          highlight=False, soft_wrap=True)
         if not result.ok:
             raise typer.Exit(code=1)
 
