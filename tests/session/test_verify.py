@@ -150,3 +150,23 @@ def test_cleaned_cloud_is_kept_with_its_hash_and_checked(tmp_path: Path,
                                       success=True))
     assert not (d / "cleaned_cloud.npy").exists()
     assert load_cleaned_cloud(d) is None
+
+
+def test_a_stage_refuses_a_trajectory_rewritten_after_it_was_verified(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from hgcli.session.artifacts import load_trajectory, save_trajectory
+    from tests.session.test_artifacts import _trajectory
+
+    d = save_session(tiny_session(), tmp_path / "s")
+    save_trajectory(d, _trajectory(""))
+    load_trajectory(d)  # verified: its stamp is recorded
+    before = verify.verification_counts()["hashed"]
+    load_trajectory(d)
+    assert verify.verification_counts()["hashed"] == before  # trusted, not hashed again
+    _flip_same_size_same_mtime(d / "trajectory.npz")
+    with pytest.raises(SessionError, match=r"trajectory\.npz: file is corrupt"):
+        load_trajectory(d)
+    _fresh_process(monkeypatch)
+    with pytest.raises(SessionError, match=r"trajectory\.npz: file is corrupt"):
+        load_trajectory(d)
+    assert [f.rel for _, f in check_session(d).files if not f.ok] == ["trajectory.npz"]
