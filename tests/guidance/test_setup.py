@@ -32,7 +32,10 @@ NAMES_WARNING = "the session's joint names differ from the robot's; matched by o
 
 
 def _files(d: Path) -> set[str]:
-    return {p.name for p in d.iterdir()}
+    """The session's files, but the verification stamps a read may leave (not an output)."""
+    from hgcli.session.verify import SIDECAR
+
+    return {p.name for p in d.iterdir()} - {SIDECAR}
 
 
 @pytest.fixture(scope="module")
