@@ -8,16 +8,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
-from hgcli.guidance.collision import (
-    CollisionChecker,
-    CollisionConfig,
+from hgcli.guidance.collision import CollisionChecker, CollisionConfig, link_spheres
+from hgcli.guidance.collision_scaler import CollisionScaler
+from hgcli.guidance.collision_scene import (
     DistanceField,
     environment_points,
     floating_fragments,
-    link_spheres,
     sample_mesh,
 )
-from hgcli.guidance.collision_scaler import CollisionScaler
 from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.solver import GuidanceSolver
 from hgcli.guidance.trajectory import CommandGenerator
