@@ -36,7 +36,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.ee_drag import EeDragHook
 from hgcli.guidance.hooks import attach_hooks
-from hgcli.guidance.solver import EeRequest, GuidanceSolver
+from hgcli.guidance.solver import GuidanceSolver
+from hgcli.guidance.types import EeRequest
 from hgcli.robot import load_robot
 from hgcli.session.artifacts import load_registration
 from hgcli.session.store import load_session
