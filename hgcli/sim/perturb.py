@@ -30,15 +30,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
+from hgcli.arrays import F64
 from hgcli.errors import SimulationError
 from hgcli.robot import RobotModel, load_robot
 
 if TYPE_CHECKING:
     import trimesh
 
-F64 = NDArray[np.float64]
 Perturbation = Literal["offset", "scale", "hull", "simplify", "missing", "extra"]
 PERTURBATIONS: tuple[Perturbation, ...] = ("offset", "scale", "hull", "simplify", "missing",
                                            "extra")

@@ -34,6 +34,7 @@ from hgcli.robot import RobotModel, load_robot
 from hgcli.session.model import SpatialMesh
 from hgcli.sim.cell import FLOOR, LABELS, OUTLIER, ROBOT, WALL, Box, Cell, build_cell
 from hgcli.sim.config import SimulateConfig
+from hgcli.sim.stations import floating_outliers, scan_viewpoints
 
 BLOCK = 32  # cells per block side
 
@@ -244,25 +245,6 @@ def _weld_seams(verts: F64, faces: NDArray[np.int64], origin: F64,
 
 
 # ---- what the headset saw -----------------------------------------------------------------
-def scan_viewpoints(cfg: SimulateConfig, cell: Cell) -> F64:
-    """(V, 3) head positions along an arc around the robot's front, inside the walls."""
-    b2w = cell.robot_base2world
-    n = cfg.scan_viewpoints
-    half = np.radians(cfg.scan_arc_deg) / 2.0
-    ang = np.linspace(-half, half, n) if n > 1 else np.zeros(1)
-    local = np.stack([cfg.scan_radius_m * np.cos(ang), cfg.scan_radius_m * np.sin(ang),
-                      np.zeros(n)], axis=1)
-    if cfg.walls:
-        local[:, :2] = np.maximum(local[:, :2], -cfg.wall_distance_m + 0.3)
-    world = local @ b2w[:3, :3].T + b2w[:3, 3]
-    world[:, 2] = cfg.head_height_m
-    # A viewpoint that landed inside the table or clutter moves up above it.
-    d, _ = cell.analytic_sdf(world)
-    world[d < 0.2, 2] += 0.6
-    out: F64 = world
-    return out
-
-
 def visible_faces(verts: F64, faces: NDArray[np.int64], viewpoints: F64, depth_range: float,
                   cluster: float) -> NDArray[np.bool_]:
     """(F,) whether any viewpoint sees each triangle.
@@ -314,21 +296,6 @@ def visible_faces(verts: F64, faces: NDArray[np.int64], viewpoints: F64, depth_r
     return out
 
 
-def _outliers(verts: F64, faces: NDArray[np.int64], count: int, size: float,
-              rng: np.random.Generator) -> tuple[F64, NDArray[np.int64]]:
-    """``count`` small triangles floating 5 to 30 cm off random surface points."""
-    pick = rng.integers(0, len(faces), count)
-    tri = verts[faces[pick]]
-    cen = tri.mean(axis=1)
-    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-15)
-    centre = cen + nrm * rng.uniform(0.05, 0.3, (count, 1))
-    corners = centre[:, None, :] + rng.normal(0.0, size, (count, 3, 3))
-    v = corners.reshape(-1, 3)
-    f = np.arange(3 * count, dtype=np.int64).reshape(-1, 3)
-    return v, f
-
-
 def scan_cell(cfg: SimulateConfig, cell: Cell, rng: np.random.Generator) -> tuple[
         SpatialMesh, NDArray[np.uint8], F64, dict[str, Any]]:
     """The spatial mesh of a cell: (mesh, face labels (F,), viewpoints (V, 3), stats)."""
@@ -359,7 +326,7 @@ def scan_cell(cfg: SimulateConfig, cell: Cell, rng: np.random.Generator) -> tupl
         verts = verts + rng.normal(0.0, cfg.vertex_noise_m, verts.shape)
     n_out = round(cfg.outlier_fraction * len(faces))
     if n_out > 0:
-        ov, of = _outliers(verts, faces, n_out, max(h, 0.02) / 2.0, rng)
+        ov, of = floating_outliers(verts, faces, n_out, max(h, 0.02) / 2.0, rng)
         faces = np.concatenate([faces, of + len(verts)])
         verts = np.concatenate([verts, ov])
         labels = np.concatenate([labels, np.full(n_out, OUTLIER, np.uint8)])

@@ -28,12 +28,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.arrays import F64
 from hgcli.errors import SimulationError
 from hgcli.session.model import SpatialMesh
 from hgcli.sim.cell import OUTLIER, ROBOT, ROBOT_EXTRA, Cell
 from hgcli.sim.config import SimulateConfig
-
-F64 = NDArray[np.float64]
+from hgcli.sim.stations import floating_outliers, scan_viewpoints
 
 #: Frames per scan station: the head walks from one station to the next in this many.
 FRAMES_PER_STATION = 3
@@ -222,7 +222,6 @@ def tsdf_scan_cell(cfg: SimulateConfig, cell: Cell, rng: np.random.Generator, *,
     """The TSDF spatial mesh of a cell: (mesh, face labels (F,), head positions (V, 3), stats)."""
     import open3d as o3d
 
-    from hgcli.sim.scan import _outliers, scan_viewpoints
 
     camera = camera or DepthCamera()
     noise = noise or TofNoise()
@@ -279,7 +278,7 @@ def tsdf_scan_cell(cfg: SimulateConfig, cell: Cell, rng: np.random.Generator, *,
     labels = _labels(rc, verts[faces].mean(axis=1))
     n_out = round(cfg.outlier_fraction * len(faces))
     if n_out > 0:
-        ov, of = _outliers(verts, faces, n_out, max(h, 0.02) / 2.0, rng)
+        ov, of = floating_outliers(verts, faces, n_out, max(h, 0.02) / 2.0, rng)
         faces = np.concatenate([faces, of + len(verts)])
         verts = np.concatenate([verts, ov])
         labels = np.concatenate([labels, np.full(n_out, OUTLIER, np.uint8)])
