@@ -23,8 +23,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from hgcli.errors import ExportError
 from hgcli.atomic import write_bytes, write_text
+from hgcli.errors import ExportError
 from hgcli.robot.model import RobotModel
 
 SHARE = "share"
