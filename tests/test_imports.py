@@ -29,7 +29,7 @@ PACKAGE_RANK = {
     "hgcli.registration": 4, "hgcli.sim": 4,
     "hgcli.io": 5,
     "hgcli.guidance": 6,
-    "hgcli.batch": 7,
+    "hgcli.batch": 7, "hgcli.live": 7,
     "hgcli.cli": 8,
     "hgcli.__main__": 9,
 }
@@ -43,7 +43,7 @@ GUIDANCE_LAYERS = {
     2: {"solver", "trajectory", "safety", "collision", "collision_kernels", "collision_scene",
         "collision_scaler", "ee_kernels", "ee_drag", "hooks"},
     3: {"", "setup", "offline", "pipeline", "fidelity", "report", "stream", "realtime",
-        "realtime_clock", "realtime_loop", "realtime_report", "realtime_sources"},
+        "realtime_clock", "realtime_loop", "realtime_report", "realtime_sources", "warmup"},
 }
 # The bottom of guidance imports nothing of guidance but the jit wrapper.
 GUIDANCE_LEAVES = {"config", "types"}

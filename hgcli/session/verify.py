@@ -86,13 +86,14 @@ def _read_sidecar(session_dir: Path) -> dict[str, tuple[Stamp, str]]:
 
 
 def _write_sidecar(session_dir: Path, entries: dict[str, tuple[Stamp, str]]) -> None:
+    import tomli_w
+
     from hgcli.atomic import write_bytes
-    from hgcli.session.store import dumps_toml
 
     files = {rel: {"sha256": sha, "size": s[0], "mtime_ns": s[1], "ctime_ns": s[2],
                    "inode": s[3], "device": s[4]} for rel, (s, sha) in sorted(entries.items())}
     try:
-        write_bytes(session_dir / SIDECAR, dumps_toml(
+        write_bytes(session_dir / SIDECAR, tomli_w.dumps(
             {"schema_version": SIDECAR_SCHEMA, "files": files}).encode())
     except Exception:  # a read-only session is still usable: it is hashed every time
         return
