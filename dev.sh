@@ -64,6 +64,17 @@ setup() {
             "$python" -m venv "$VENV"
         fi
     fi
+    # The headset page: its JS from npm (package-lock.json) bundled by esbuild into the
+    # package (hgcli/live/web/static, shipped in the wheel); Debian's chromium and
+    # chromedriver run it headless in the tests and the benchmark.
+    page=hgcli/live/web/page
+    for pair in chromium:chromium chromedriver:chromium-driver node:nodejs npm:npm; do
+        command -v "${pair%%:*}" >/dev/null 2>&1 || apt_install "${pair#*:}"
+    done
+    if ! [ -f hgcli/live/web/static/app.js ] || [ "$page/package-lock.json" -nt hgcli/live/web/static/app.js ] ||
+        [ -n "$(find "$page/src" -newer hgcli/live/web/static/app.js)" ]; then
+        (cd "$page" && npm ci --no-audit --no-fund --loglevel=error && npm run --silent build)
+    fi
     stamp=$VENV/.installed
     if ! [ -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ constraints.txt -nt "$stamp" ]; then
         "$BIN/python" -m pip install -q "pip==$PIP_VERSION"

@@ -39,7 +39,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TextIO
+from typing import TYPE_CHECKING, Any, Protocol, TextIO
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -88,6 +88,29 @@ class RealtimeOptions:
             if not (value >= 0.0 and np.isfinite(value)):
                 raise GuidanceError(f"real-time option {name} must be a finite number >= 0, "
                                     f"got {value}")
+
+
+class FrameFeed(Protocol):
+    """A live source that decodes its own frames (hgcli.live: the headset page, hl2ss).
+
+    ``frames`` holds objects with ``t_ns``, ``arrival_ns``, ``position``, ``orientation``,
+    ``flags`` (as :class:`hgcli.guidance.stream.StreamFrame`) and ``line`` (the source's
+    frame number, handed back to ``on_command``); None ends the stream."""
+
+    frames: queue.Queue[Any]
+
+    def start(self) -> None: ...
+
+    def stop(self) -> None: ...
+
+    def stats(self) -> dict[str, Any]: ...
+
+
+#: ``on_command(frame_line, engaged_link, position, gain, stop)``, every cycle, on the
+#: command loop's thread (so it must only hand over): the newest frame the command used
+#: (-1 before any), its engaged link (-1 none), the commanded joints, the gain, and
+#: ``"watchdog"`` / ``"collision"`` while such a stop holds, else ``""``.
+CommandHook = Callable[[int, int, F64, float, str], None]
 
 
 @dataclass(frozen=True)
@@ -178,12 +201,16 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                  base2world: ArrayLike | None = None, robot: RobotModel | None = None,
                  stdin: TextIO | None = None,
                  on_status: Callable[[str], None] | None = None,
-                 on_ready: Callable[[str], None] | None = None) -> RealtimeResult:
+                 on_ready: Callable[[str], None] | None = None,
+                 feed: FrameFeed | None = None,
+                 on_command: CommandHook | None = None) -> RealtimeResult:
     """Guide the session's robot live; the caller saves ``result.trajectory``.
 
     ``on_ready`` is called with a line naming the input once everything is loaded and
     warm and the clock starts (a sender can start then: UDP lines sent earlier are only
-    queued by the socket); ``on_status`` with a summary line at the end."""
+    queued by the socket); ``on_status`` with a summary line at the end. ``feed`` replaces
+    ``opts.source`` by a live source that decodes its own frames; ``on_command`` sees each
+    command as it goes out."""
     from hgcli.config import config_to_dict
     from hgcli.frames import check_transform
     from hgcli.guidance.hooks import attach_hooks
@@ -221,7 +248,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                             hint="guide the session with the robot it was recorded with")
     q0 = np.clip(np.asarray(man.joints_at_seed, np.float64), model.lower, model.upper)
     hands = session.hands
-    replay = opts.source == "session"
+    replay = opts.source == "session" and feed is None
     if replay and len(hands) == 0:
         raise GuidanceError(f"{d}: the session has no hand frames to replay",
                             hint="or feed a live stream with --stream")
@@ -234,7 +261,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     source = None
     parser = None
     paced_file = False
-    if not replay:
+    if not replay and feed is None:
         from hgcli.guidance.stream import LineSource, StreamParser
 
         # A file is a captured stream: replayed paced by its time stamps, so no flood.
@@ -272,6 +299,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     out_q: queue.Queue[tuple[I64, F64, F64, F64] | None] = queue.Queue()
     origin: dict[str, int] = {}
     first_cmd_pending: dict[int, int] = {}          # seq -> arrival, awaiting a command
+    frame_lines: list[tuple[int, int]] = []         # seq -> the source's line, link
 
     def traj_time(perf_ns: int) -> int:
         return origin["t"] + (perf_ns - origin["wall"])
@@ -281,7 +309,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     last_clear = hooks.checker.clearance(q0) if hooks.checker is not None else None
     collision_state = ["free"]
 
-    def process(t_ns: int, arrival: int, pos: Any, flags: Any, ori: Any) -> None:
+    def process(t_ns: int, arrival: int, pos: Any, flags: Any, ori: Any, line: int = -1
+                ) -> None:
         nonlocal last_target, last_clear
         began = time.perf_counter_ns()
         if shared.reset_q is not None:
@@ -314,6 +343,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
         shared.latest = (seq, last_target, gain, arrival)
         handed = time.perf_counter_ns()
         frames_rec.add([t_ns, arrival, *last_target, res.engaged_link[0], res.engaged_link[1]])
+        frame_lines.append((line, int(res.engaged_link[0])))
         latency.add([handed - arrival, began - arrival, after_check - checked])
         if res.events:
             with ev_lock:
@@ -335,6 +365,19 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                         time.sleep(min((due - now) * 1e-9, 0.05))
                     process(int(hands.t_ns[i]), due, hands.position[i], hands.flags[i],
                             ori[i])
+            elif feed is not None:
+                while not stop_flag.is_set():
+                    try:
+                        item = feed.frames.get(timeout=0.02)
+                    except queue.Empty:
+                        continue
+                    if item is None:
+                        break
+                    if "t" not in origin:
+                        origin["wall"] = item.arrival_ns
+                        origin["t"] = item.t_ns
+                    process(item.t_ns, item.arrival_ns, item.position, item.flags,
+                            item.orientation, item.line)
             else:
                 assert source is not None and parser is not None
                 idle_ns = int(opts.idle_timeout_s * 1e9)
@@ -402,10 +445,12 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     outputs = threading.Thread(target=output_worker, name="outputs", daemon=True)
     if source is not None:
         source.start()
+    if feed is not None:
+        feed.start()
     worker.start()
     outputs.start()
     if on_ready is not None:
-        on_ready(f"ready: reading {opts.source}" if source is not None
+        on_ready(f"ready: reading {opts.source}" if source is not None or feed is not None
                  else "ready: replaying the session's hands")
     seen_seq = -1
     current_gain = float(cfg.gain)
@@ -471,6 +516,11 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
             if first_cmd_pending:
                 for seq in [s for s in list(first_cmd_pending) if s <= seen_seq]:
                     to_command.append(done - first_cmd_pending.pop(seq))
+            if on_command is not None:
+                line, link = frame_lines[seen_seq] if seen_seq >= 0 else (-1, -1)
+                on_command(line, link, p, current_gain,
+                           "watchdog" if gen.braking or shared.braking
+                           else "collision" if collision_state[0] == "stop" else "")
             k += 1
             if k - batch_from >= OUTPUT_BATCH and (writer is not None or viewer is not None):
                 rows = cmd.view()[batch_from:k]
@@ -498,6 +548,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
             gc.enable()
         if source is not None:
             source.stop()
+        if feed is not None:
+            feed.stop()
         worker.join(timeout=2.0)
         if k > batch_from and (writer is not None or viewer is not None):
             rows = cmd.view()[batch_from:k]
@@ -559,6 +611,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     }
     if parser is not None:
         report["stream"] = parser.stats.to_dict()
+    if feed is not None:
+        report["stream"] = feed.stats()
     if hooks.checker is not None:
         report.update(hooks.summary())
     report["warnings"] = start_warnings

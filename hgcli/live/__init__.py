@@ -1,0 +1,1 @@
+"""Live sources and sinks: the headset page, hl2ss, RSI."""

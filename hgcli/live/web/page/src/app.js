@@ -1,0 +1,367 @@
+// The headset page of `hgcli live`: streams the hands every XR frame, shows the robot
+// hologram posed by the commands that come back, its zones and the guidance state, and
+// lets the user place the seed (pinch-grab, drop, turn with the other hand) and register.
+// The wire format is in docs/live.md (and hgcli/live/web/protocol.py).
+import * as THREE from 'three';
+import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+
+const KIND_FRAME = 1;
+const JOINTS = [
+  'wrist',
+  'thumb-metacarpal', 'thumb-phalanx-proximal', 'thumb-phalanx-distal', 'thumb-tip',
+  'index-finger-metacarpal', 'index-finger-phalanx-proximal',
+  'index-finger-phalanx-intermediate', 'index-finger-phalanx-distal', 'index-finger-tip',
+  'middle-finger-metacarpal', 'middle-finger-phalanx-proximal',
+  'middle-finger-phalanx-intermediate', 'middle-finger-phalanx-distal', 'middle-finger-tip',
+  'ring-finger-metacarpal', 'ring-finger-phalanx-proximal',
+  'ring-finger-phalanx-intermediate', 'ring-finger-phalanx-distal', 'ring-finger-tip',
+  'pinky-finger-metacarpal', 'pinky-finger-phalanx-proximal',
+  'pinky-finger-phalanx-intermediate', 'pinky-finger-phalanx-distal', 'pinky-finger-tip',
+];
+const HEADER_BYTES = 16;
+const HAND_FLOATS = JOINTS.length * 8;
+const PINCH_M = 0.015;        // thumb tip to index tip: a pinch
+const GRAB_M = 0.25;          // a pinch this close to the hologram's base grabs it
+const MESH_EVERY_MS = 2000;   // detected meshes are sent at most this often
+
+// What the page saw and did; tests and the benchmark read it (window.hgcli).
+const status = {
+  framesSent: 0, commands: 0, lastCommand: null, latenciesMs: [], role: 'connecting',
+  meshesSent: 0, registration: null, errors: [], qMin: null, qMax: null,
+};
+window.hgcli = {
+  status,
+  // A hook run first in each XR frame (IWER replays); returning false skips the frame.
+  beforeFrame: null,
+  // With ?hold the page streams nothing until a test releases it (hgcli.hold = false).
+  hold: new URLSearchParams(location.search).has('hold'),
+  hologramAngles: () => hologramAngles(),
+  referenceSpace: () => renderer.xr.getReferenceSpace(),
+};
+
+const statusEl = document.getElementById('state');
+const infoEl = document.getElementById('info');
+const enterBtn = document.getElementById('enter');
+const registerBtn = document.getElementById('register');
+
+function show() {
+  const c = status.lastCommand;
+  const lines = [`role: ${status.role}`, `frames sent: ${status.framesSent}`];
+  if (c) {
+    lines.push(`engaged: ${c.link ?? 'none'}`, `gain: ${c.gain.toFixed(2)}`,
+      `limits: ${c.limits.length ? c.limits.join(', ') : 'ok'}`,
+      `stop: ${c.stop || 'none'}`);
+  }
+  if (status.registration) {
+    const r = status.registration;
+    lines.push(`registration: ${r.verdict} (${(100 * r.confidence).toFixed(0)} %)`);
+  }
+  statusEl.textContent = lines.join('\n');
+}
+
+// ---- the scene ------------------------------------------------------------------------
+const renderer = new THREE.WebGLRenderer({ antialias: false, alpha: true,
+  preserveDrawingBuffer: true });
+renderer.setSize(window.innerWidth, window.innerHeight);
+renderer.xr.enabled = true;
+renderer.xr.setReferenceSpaceType('local-floor');
+document.body.appendChild(renderer.domElement);
+const scene = new THREE.Scene();
+const camera = new THREE.PerspectiveCamera(60, window.innerWidth / window.innerHeight,
+  0.01, 50);
+camera.position.set(2.2, 1.9, 2.4);
+camera.lookAt(0, 0.7, 0);
+scene.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2.5));
+const sun = new THREE.DirectionalLight(0xffffff, 1.5);
+sun.position.set(2, 4, 3);
+scene.add(sun);
+const LINK_MATERIAL = new THREE.MeshStandardMaterial({ color: 0xff8c00, roughness: 0.6 });
+const root = new THREE.Group();     // base pose in the page's space (placed by the seed)
+scene.add(root);
+const meshGroup = new THREE.Group();
+scene.add(meshGroup);
+
+let info = null;
+const jointNodes = [];
+const zoneNodes = new Map();
+
+function matrixFromRowMajor(values) {
+  return new THREE.Matrix4().fromArray(values).transpose();
+}
+
+function placeRoot(base2xr) {
+  matrixFromRowMajor(base2xr).decompose(root.position, root.quaternion, root.scale);
+}
+
+async function loadRobot() {
+  info = await (await fetch('robot.json')).json();
+  const gltf = await new GLTFLoader().loadAsync('robot.glb');
+  // The tree is in the robot's base frame (z up); base2xr places it in local-floor.
+  root.add(gltf.scene);
+  gltf.scene.traverse((o) => {
+    if (o.isMesh && o.name.startsWith('hg_link_')) o.material = LINK_MATERIAL;
+  });
+  info.joints.forEach((joint, i) => {
+    const node = gltf.scene.getObjectByName(`hg_joint_${i}`);
+    jointNodes.push({ node, axis: new THREE.Vector3(...joint.axis).normalize(), joint });
+  });
+  for (const name of info.zones) {
+    const node = gltf.scene.getObjectByName(`hg_zone_${name}`);
+    if (node) {
+      node.traverse((o) => {
+        if (o.isMesh) {
+          o.material = new THREE.MeshBasicMaterial({ color: 0x50a0ff, transparent: true,
+            opacity: 0.2, depthWrite: false });
+        }
+      });
+      zoneNodes.set(name, node);
+    }
+  }
+  placeRoot(info.base2xr);
+  if (info.q) setJoints(info.q);
+}
+
+function setJoints(q) {
+  jointNodes.forEach(({ node, axis, joint }, i) => {
+    if (joint.type === 'prismatic') {
+      node.position.copy(axis).multiplyScalar(q[i]);
+    } else {
+      node.quaternion.setFromAxisAngle(axis, q[i]);
+    }
+  });
+}
+
+// The joint values the hologram shows, read back from its nodes.
+function hologramAngles() {
+  return jointNodes.map(({ node, axis, joint }) => {
+    if (joint.type === 'prismatic') return node.position.dot(axis);
+    const qn = node.quaternion;
+    const s = qn.x * axis.x + qn.y * axis.y + qn.z * axis.z;
+    return 2 * Math.atan2(s, qn.w);
+  });
+}
+
+function highlight(link) {
+  for (const [name, node] of zoneNodes) {
+    node.traverse((o) => {
+      if (o.material) o.material.opacity = name === link ? 0.55 : 0.2;
+    });
+  }
+}
+
+// ---- the link to hgcli ----------------------------------------------------------------
+let ws = null;
+const sentAt = new Map();           // frame seq -> performance.now() when sent
+
+function connect() {
+  const scheme = location.protocol === 'https:' ? 'wss' : 'ws';
+  ws = new WebSocket(`${scheme}://${location.host}/ws`);
+  ws.binaryType = 'arraybuffer';
+  ws.onopen = () => {
+    ws.send(JSON.stringify({ type: 'hello', page: 'hgcli-live/1', joints: JOINTS }));
+  };
+  ws.onmessage = (event) => onMessage(JSON.parse(event.data));
+  ws.onclose = () => {
+    status.role = 'disconnected';
+    show();
+    setTimeout(connect, 500);   // a dropped link comes back by itself
+  };
+}
+
+function onMessage(msg) {
+  if (msg.type === 'welcome') {
+    status.role = msg.role;
+  } else if (msg.type === 'command') {
+    const now = performance.now();
+    const t = sentAt.get(msg.seq);
+    if (t !== undefined) {
+      status.latenciesMs.push(now - t);
+      sentAt.delete(msg.seq);
+    }
+    status.commands += 1;
+    status.lastCommand = msg;
+    status.qMin = status.qMin ? status.qMin.map((v, i) => Math.min(v, msg.q[i])) : msg.q.slice();
+    status.qMax = status.qMax ? status.qMax.map((v, i) => Math.max(v, msg.q[i])) : msg.q.slice();
+    setJoints(msg.q);
+    highlight(msg.link);
+  } else if (msg.type === 'registration') {
+    status.registration = msg;
+    if (msg.base2xr) placeRoot(msg.base2xr);
+  } else if (msg.type === 'error') {
+    status.errors.push(msg.text);
+  }
+  show();
+}
+
+function sendJson(obj) {
+  if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify(obj));
+}
+
+function rootMatrixRowMajor() {
+  root.updateMatrix();
+  return root.matrix.clone().transpose().toArray();
+}
+
+registerBtn.onclick = () => {
+  sendJson({ type: 'seed', base2xr: rootMatrixRowMajor() });
+  sendJson({ type: 'register' });
+};
+
+// ---- XR frames ------------------------------------------------------------------------
+let seq = 0;
+let refSpace = null;
+const buffer = new ArrayBuffer(HEADER_BYTES + 4 * (7 + 2 * HAND_FLOATS));
+const view = new DataView(buffer);
+const floats = new Float32Array(buffer, HEADER_BYTES);
+
+function writePose(offset, transform) {
+  const p = transform.position;
+  const o = transform.orientation;
+  floats[offset] = p.x; floats[offset + 1] = p.y; floats[offset + 2] = p.z;
+  floats[offset + 3] = o.x; floats[offset + 4] = o.y; floats[offset + 5] = o.z;
+  floats[offset + 6] = o.w;
+}
+
+function handJoints(frame, hand, offset) {
+  for (let j = 0; j < JOINTS.length; j++) {
+    const pose = frame.getJointPose(hand.get(JOINTS[j]), refSpace);
+    if (!pose) return false;
+    writePose(offset + 8 * j, pose.transform);
+    floats[offset + 8 * j + 7] = pose.radius ?? 0.0;
+  }
+  return true;
+}
+
+const pinches = { left: null, right: null };
+let grab = null;
+
+function seedGestures(frame, hands) {
+  // Pinch near the base grabs the hologram; it follows the pinch; the other hand's pinch
+  // turns it about the vertical; letting go drops it.
+  for (const side of ['left', 'right']) {
+    const hand = hands[side];
+    let at = null;
+    if (hand) {
+      const thumb = frame.getJointPose(hand.get('thumb-tip'), refSpace);
+      const index = frame.getJointPose(hand.get('index-finger-tip'), refSpace);
+      if (thumb && index) {
+        const a = thumb.transform.position;
+        const b = index.transform.position;
+        const d = Math.hypot(a.x - b.x, a.y - b.y, a.z - b.z);
+        if (d < PINCH_M) at = new THREE.Vector3((a.x + b.x) / 2, (a.y + b.y) / 2, (a.z + b.z) / 2);
+      }
+    }
+    pinches[side] = at;
+  }
+  if (!grab) {
+    for (const side of ['left', 'right']) {
+      const p = pinches[side];
+      if (p && p.distanceTo(root.position) < GRAB_M && !status.lastCommand?.link) {
+        grab = { side, offset: root.position.clone().sub(p), turnFrom: null,
+          yaw0: new THREE.Euler().setFromQuaternion(root.quaternion, 'YXZ').y };
+      }
+    }
+    return;
+  }
+  const p = pinches[grab.side];
+  if (!p) { grab = null; return; }
+  root.position.copy(p).add(grab.offset);
+  const other = pinches[grab.side === 'left' ? 'right' : 'left'];
+  if (other) {
+    const angle = Math.atan2(-(other.z - p.z), other.x - p.x);
+    if (grab.turnFrom === null) grab.turnFrom = angle;
+    const yaw = grab.yaw0 + angle - grab.turnFrom;
+    const tilt = new THREE.Euler().setFromQuaternion(root.quaternion, 'YXZ');
+    root.quaternion.setFromEuler(new THREE.Euler(tilt.x, yaw, tilt.z, 'YXZ'));
+  } else if (grab.turnFrom !== null) {
+    grab.yaw0 = new THREE.Euler().setFromQuaternion(root.quaternion, 'YXZ').y;
+    grab.turnFrom = null;
+  }
+}
+
+let meshSentAt = -Infinity;
+const meshSeen = new Map();
+
+function sendMeshes(frame, time) {
+  const meshes = frame.detectedMeshes;
+  if (!meshes || time - meshSentAt < MESH_EVERY_MS) return;
+  let changed = false;
+  for (const mesh of meshes) {
+    if (meshSeen.get(mesh) !== mesh.lastChangedTime) changed = true;
+  }
+  if (!changed) return;
+  const out = [];
+  for (const mesh of meshes) {
+    const pose = frame.getPose(mesh.meshSpace, refSpace);
+    if (!pose) continue;
+    meshSeen.set(mesh, mesh.lastChangedTime);
+    out.push({ vertices: Array.from(mesh.vertices), indices: Array.from(mesh.indices),
+      pose: Array.from(pose.transform.matrix), label: mesh.semanticLabel ?? null });
+  }
+  if (out.length) {
+    sendJson({ type: 'mesh', meshes: out });
+    status.meshesSent += 1;
+    meshSentAt = time;
+  }
+}
+
+function onXRFrame(time, frame) {
+  const hook = window.hgcli.beforeFrame;
+  if (!frame || window.hgcli.hold || (hook && hook(time, frame) === false)) {
+    renderer.render(scene, camera);
+    return;
+  }
+  refSpace = renderer.xr.getReferenceSpace();
+  const viewer = frame.getViewerPose(refSpace);
+  const hands = {};
+  for (const source of frame.session.inputSources) {
+    if (source.hand) hands[source.handedness] = source.hand;
+  }
+  if (viewer && ws && ws.readyState === WebSocket.OPEN && status.role === 'driver') {
+    writePose(0, viewer.transform);
+    let mask = 0;
+    let offset = 7;
+    for (const [bit, side] of [[1, 'left'], [2, 'right']]) {
+      if (hands[side] && handJoints(frame, hands[side], offset)) {
+        mask |= bit;
+        offset += HAND_FLOATS;
+      }
+    }
+    seq += 1;
+    view.setUint8(0, KIND_FRAME);
+    view.setUint8(1, mask);
+    view.setUint16(2, JOINTS.length, true);
+    view.setUint32(4, seq, true);
+    view.setFloat64(8, frame.predictedDisplayTime ?? time, true);
+    ws.send(new Uint8Array(buffer, 0, HEADER_BYTES + 4 * offset));
+    sentAt.set(seq, performance.now());
+    if (sentAt.size > 1000) sentAt.delete(sentAt.keys().next().value);
+    status.framesSent += 1;
+    seedGestures(frame, hands);
+    sendMeshes(frame, time);
+  }
+  renderer.render(scene, camera);
+}
+
+async function enterXR() {
+  const xr = navigator.xr;
+  if (!xr) { infoEl.textContent = 'This browser has no WebXR (see docs/live.md).'; return; }
+  const mode = await xr.isSessionSupported('immersive-ar') ? 'immersive-ar' : 'immersive-vr';
+  const session = await xr.requestSession(mode, {
+    requiredFeatures: ['local-floor', 'hand-tracking'],
+    optionalFeatures: ['mesh-detection', 'dom-overlay'],
+    domOverlay: { root: document.getElementById('overlay') },
+  });
+  await renderer.xr.setSession(session);
+  infoEl.textContent = `in ${mode}`;
+  session.addEventListener('end', () => { infoEl.textContent = 'XR session ended'; });
+}
+
+enterBtn.onclick = () => enterXR().catch((err) => {
+  status.errors.push(String(err));
+  infoEl.textContent = `cannot start XR: ${err}`;
+});
+
+renderer.setAnimationLoop(onXRFrame);
+window.hgcli.enterXR = enterXR;
+window.hgcli.ready = loadRobot().then(() => { connect(); show(); });

@@ -1,0 +1,45 @@
+// IWER (Meta's WebXR emulation runtime) in place of a headset, for tests and the
+// benchmark: the page loads it only with ?emulate in its URL. It installs an emulated
+// Quest 3 with hand input and the synthetic environment module, replays a capture in the
+// ActionRecorder layout one recorded frame per XR frame, and can load a room for mesh
+// detection.
+import { XRDevice, metaQuest3 } from 'iwer';
+import { SyntheticEnvironmentModule } from '@iwer/sem';
+
+const device = new XRDevice(metaQuest3, { stereoEnabled: false });
+// Chromium has a WebXR runtime of its own (with no headset behind it): replace it.
+device.installRuntime({ forceInstall: true });
+device.installSEM(SyntheticEnvironmentModule);
+device.primaryInputMode = 'hand';
+
+let player = null;
+let remaining = 0;
+
+window.hgcliEmulation = {
+  device,
+  // Replay `capture` ({schema, frames}): each XR frame shows the next recorded frame
+  // exactly (no interpolation); the XR session ends after the last one.
+  replay(capture, refSpace) {
+    // stepFrames(1) moves to the next frame before applying it, so a copy of the first
+    // frame goes in front; the device also advances a player by wall-clock time each
+    // frame, which a tiny rate makes a no-op, so stepFrames alone decides the frame.
+    const first = capture.frames[0].slice();
+    first[0] -= 1;
+    const recording = { schema: capture.schema, frames: [first, ...capture.frames] };
+    player = device.createActionPlayer(refSpace, recording, { playbackRate: 1e-9 });
+    remaining = capture.frames.length;
+  },
+  beforeFrame(time, frame) {
+    if (!player || !frame) return true;
+    if (remaining <= 0) {
+      player = null;
+      frame.session.end();
+      return false;
+    }
+    player.stepFrames(1);
+    remaining -= 1;
+    return true;
+  },
+  get replaying() { return player !== null; },
+  loadRoom(sceneJson) { device.sem.loadEnvironment(sceneJson); },
+};
