@@ -134,10 +134,12 @@ class FrameDecoder:
     """Binary frames in, :class:`LiveFrame` out (or None, counted); one per connection
     series, so the clock check spans reconnections.
 
-    ``max_rate_hz`` / ``burst``: the token bucket against a flooding page (0: off).
+    ``max_rate_hz`` / ``burst``: the token bucket against a flooding page (0: off). The
+    bucket runs on arrival times, which a busy server (or network) bunches up, so the
+    burst allows 32 frames at once: a stall of over 100 ms at 240 Hz.
     """
 
-    def __init__(self, *, max_rate_hz: float = 240.0, burst: int = 8) -> None:
+    def __init__(self, *, max_rate_hz: float = 240.0, burst: int = 32) -> None:
         self.stats = DecodeStats()
         self.max_rate_hz = max_rate_hz
         self.burst = float(burst)
@@ -167,12 +169,12 @@ class FrameDecoder:
                             f"{MAX_FRAME_BYTES}; dropped")
             return None
         if len(data) < HEADER.size:
-            return self._malformed(n, f"{len(data)} bytes is shorter than a frame header")
+            return self._drop_malformed(n, f"{len(data)} bytes is shorter than a frame header")
         kind, mask, joints, seq, t_ms = HEADER.unpack_from(data)
         hands = (mask & 1) + (mask >> 1 & 1)
         want = HEADER.size + HEAD_FLOATS * 4 + hands * HAND_BYTES
         if kind != KIND_FRAME or mask > 3 or joints != N_WEBXR or len(data) != want:
-            return self._malformed(n, f"kind {kind}, mask {mask}, {joints} joints, "
+            return self._drop_malformed(n, f"kind {kind}, mask {mask}, {joints} joints, "
                                       f"{len(data)} bytes (expected kind 1, 25 joints, "
                                       f"{want} bytes)")
         if len(self._order) != N_WEBXR:
@@ -193,7 +195,7 @@ class FrameDecoder:
         norms = np.einsum("...i,...i->...", q, q)
         head_norm = float(values[3:7] @ values[3:7])
         if abs(head_norm - 1.0) > 2e-2 or not (np.abs(norms - 1.0) <= 2e-2).all():
-            return self._malformed(n, "a quaternion is not of unit length")
+            return self._drop_malformed(n, "a quaternion is not of unit length")
         t_ns = round(t_ms * 1e6)
         if self._last_t is not None and t_ns <= self._last_t:
             if t_ns == self._last_t:
@@ -230,9 +232,11 @@ class FrameDecoder:
         return LiveFrame(t_ns, arrival_ns, seq, position, orientation, radius, flags,
                          head_world)
 
-    def _malformed(self, n: int, why: str) -> None:
+    def _drop_malformed(self, n: int, why: str) -> LiveFrame | None:
+        """Count a malformed frame; None, for ``decode`` to return."""
         self.stats.malformed += 1
         self.stats.warn(f"message {n}: {why}; dropped")
+        return None
 
     def _take_token(self, now: int) -> bool:
         if self.max_rate_hz <= 0:

@@ -172,8 +172,7 @@ class PageServer:
             self._loop.run_until_complete(self._runner.setup())
             site = web.TCPSite(self._runner, host, port, ssl_context=self._ssl)
             self._loop.run_until_complete(site.start())
-            sockets = site._server.sockets if site._server is not None else ()  # type: ignore[union-attr]
-            self.port = int(next(iter(sockets)).getsockname()[1])
+            self.port = int(self._runner.addresses[0][1])
         except (OSError, RuntimeError) as err:
             self._error = err
             self._ready.set()

@@ -27,6 +27,9 @@ window.hgcliEmulation = {
     first[0] -= 1;
     const recording = { schema: capture.schema, frames: [first, ...capture.frames] };
     player = device.createActionPlayer(refSpace, recording, { playbackRate: 1e-9 });
+    // Playing from now on, so the session takes the player's inputs at the next frame's
+    // start (stepFrames alone would switch them only after that frame began).
+    player.play();
     remaining = capture.frames.length;
   },
   beforeFrame(time, frame) {
