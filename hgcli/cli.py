@@ -669,6 +669,81 @@ def guide(
 
 
 @app.command()
+def live(
+    out: Annotated[Path, typer.Argument(metavar="OUT", help="New folder for the live "
+                                        "session (hands, head, mesh, seed, trajectory).",
+                                        show_default=False)],
+    start: Annotated[Path, typer.Option(
+        "--from", help="Session to start from: robot, joint state, spatial mesh and "
+                       "registration.", show_default=False)],
+    base_pose: Annotated[str | None, typer.Option(
+        "--base-pose", help="Robot base in world as x,y,z,yaw (m, m, m, degrees) instead "
+                            "of the starting session's registration.")] = None,
+    robot: Annotated[str | None, typer.Option(
+        "--robot", help="Robot (built-in name or URDF) instead of the session's.")] = None,
+    package_path: PackagePathOpt = None,
+    mode: Annotated[str | None, typer.Option(
+        "--mode", help="joint, ee or auto (as for guide).")] = None,
+    collision: Annotated[bool | None, typer.Option(
+        "--collision/--no-collision", help="Slow and stop motion near the scanned cell.",
+        show_default=False)] = None,
+    host: Annotated[str | None, typer.Option(
+        "--host", help="Address to serve on (default: all, or 127.0.0.1 with --http).")]
+        = None,
+    port: Annotated[int, typer.Option("--port", help="Port to serve on.")] = 8443,
+    http: Annotated[bool, typer.Option(
+        "--http", help="Plain HTTP (a browser on this machine only: WebXR needs HTTPS "
+                       "elsewhere).")] = False,
+    duration: Annotated[float, typer.Option(
+        "--duration", help="Stop after this many seconds (0: at Ctrl-C).")] = 0.0,
+    config: ConfigOpt = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Serve the headset page: its hands drive the robot live, recorded as a session."""
+    pose = parse_floats(base_pose, "--base-pose") if base_pose is not None else None
+    if pose is not None and len(pose) != 4:
+        raise typer.BadParameter("--base-pose takes x,y,z,yaw (4 numbers)")
+    if mode is not None and mode not in ("joint", "ee", "auto"):
+        raise typer.BadParameter(f"--mode takes joint, ee or auto, got {mode!r}")
+
+    def body() -> None:
+        import math
+
+        from hgcli.config import config_to_dict, load_section, replace_checked
+        from hgcli.console import print_json, stderr_console, stdout_console
+        from hgcli.frames import xyz_yaw_to_transform
+        from hgcli.guidance import GuideConfig
+        from hgcli.guidance.realtime import RealtimeOptions, report_lines
+        from hgcli.live.web.run import run_live
+        from hgcli.live.web.tls import lan_address, server_context
+
+        cfg = replace_checked(load_section(GuideConfig, config, "guide"), "guide", mode=mode)
+        if collision is not None:
+            cfg = replace_checked(cfg, "guide", collision={
+                **config_to_dict(cfg)["collision"], "enabled": collision})
+        b2w = (xyz_yaw_to_transform(pose[0], pose[1], pose[2], math.radians(pose[3]))
+               if pose is not None else None)
+        bind = host or ("127.0.0.1" if http else "0.0.0.0")
+        shown = lan_address() if bind == "0.0.0.0" else bind
+        err = stderr_console()
+        result = run_live(out, start, cfg, RealtimeOptions(duration_s=duration),
+                          base2world=b2w, robot=_load(robot, package_path, None)
+                          if robot else None, host=bind, port=port,
+                          ssl_context=None if http else server_context(shown),
+                          on_ready=lambda url: err.print(
+                              f"open {url.replace(bind, shown, 1)} on the headset "
+                              "(Ctrl-C ends)", highlight=False))
+        if json_out:
+            print_json({"session": str(result.session), **result.report})
+            return
+        console = stdout_console()
+        for line in report_lines(result.report, result.session / "trajectory.toml"):
+            console.print(line, highlight=False)
+
+    guarded(body)
+
+
+@app.command()
 def replay(
     session: SessionArg,
     save: Annotated[Path | None, typer.Option(
