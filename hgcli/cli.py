@@ -568,8 +568,8 @@ def guide(
         "--realtime", help="Process frames as they arrive and command at the controller "
                            "rate (paced replay of the session, or --stream).")] = False,
     stream: Annotated[str | None, typer.Option(
-        "--stream", help="Live hand input for --realtime: stdin, udp://HOST:PORT or a file "
-                         "of CSV / JSON lines.")] = None,
+        "--stream", help="Live hand input for --realtime: stdin, udp://HOST:PORT, a file "
+                         "of CSV / JSON lines, or hl2ss://HOST[:PORT] (HoloLens 2).")] = None,
     speed: Annotated[float, typer.Option(
         "--speed", help="Replay pace for --realtime without --stream (1 = real time).")]
         = 1.0,
@@ -644,9 +644,14 @@ def guide(
             err = stderr_console()
             live_input = stream is not None and (stream == "stdin"
                                                  or stream.startswith("udp://"))
+            feed = None
+            if stream is not None and stream.startswith("hl2ss://"):
+                from hgcli.live.hl2ss import Hl2ssFeed
+
+                feed, live_input = Hl2ssFeed(stream, idle_timeout_s=idle_timeout), True
             live = run_realtime(session, cfg, opts, base2world=b2w, robot=model,
                                 on_ready=(lambda line: err.print(line, highlight=False))
-                                if live_input else None)
+                                if live_input else None, feed=feed)
             path = save_trajectory(session, live.trajectory)
             if json_out:
                 print_json({"trajectory": str(path), **live.report})
