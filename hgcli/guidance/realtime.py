@@ -340,10 +340,10 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
         seq = frames_rec.n
         shared.statuses.append((arrival, res.status))
         first_cmd_pending[seq] = arrival
+        frame_lines.append((line, int(res.engaged_link[0])))  # before the command loop sees seq
         shared.latest = (seq, last_target, gain, arrival)
         handed = time.perf_counter_ns()
         frames_rec.add([t_ns, arrival, *last_target, res.engaged_link[0], res.engaged_link[1]])
-        frame_lines.append((line, int(res.engaged_link[0])))
         latency.add([handed - arrival, began - arrival, after_check - checked])
         if res.events:
             with ev_lock:

@@ -21,7 +21,8 @@ const FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic',
   const profile = fs.mkdtempSync(path.join(os.tmpdir(), 'hgcli-chromium-'));
   const browser = await chromium.launchPersistentContext(profile, {
     executablePath: process.env.HGCLI_CHROMIUM || '/usr/bin/chromium',
-    headless: true, args: FLAGS, viewport: { width: 960, height: 640 },
+    headless: true, args: [...FLAGS, ...(config.extraFlags || [])],
+    viewport: config.viewport || { width: 960, height: 640 },
   });
   try {
     const page = browser.pages()[0] || await browser.newPage();
@@ -29,7 +30,7 @@ const FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic',
     process.on('exit', () => { if (process.exitCode) console.error(logs.join('\n')); });
     page.on('console', (m) => logs.push(`${m.type()}: ${m.text()}`));
     page.on('pageerror', (e) => logs.push(`pageerror: ${e.message}`));
-    await page.goto(`${config.url}?emulate&hold`);
+    await page.goto(`${config.url}?emulate&hold${config.nodraw ? '&nodraw' : ''}`);
     await page.waitForFunction(() => window.hgcli && window.hgcliEmulation);
     await page.evaluate(() => window.hgcli.ready);
     await page.waitForFunction(() => window.hgcli.status.role === 'driver');

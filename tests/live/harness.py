@@ -86,12 +86,15 @@ class LiveRun:
 
 
 def drive_page(url: str, capture: dict[str, Any], tmp: Path, *, room: Any = None,
-               screenshot: Path | None = None, timeout_s: float = 240.0) -> dict[str, Any]:
-    """Replay ``capture`` through the page in headless chromium; what the page saw."""
+               screenshot: Path | None = None, timeout_s: float = 240.0,
+               **extra: Any) -> dict[str, Any]:
+    """Replay ``capture`` through the page in headless chromium; what the page saw.
+    ``extra``: more driver settings (``viewport``, ``extraFlags``, ``timeoutMs``)."""
     need_browser()
     config = tmp / "drive.json"
     config.write_text(json.dumps({"url": url, "capture": capture, "room": room,
-                                  "screenshot": str(screenshot) if screenshot else None}))
+                                  "screenshot": str(screenshot) if screenshot else None,
+                                  **extra}))
     env = dict(os.environ, HGCLI_PAGE_DIR=str(PAGE_DIR), HGCLI_CHROMIUM=CHROMIUM)
     proc = subprocess.run(["node", str(DRIVER), str(config)], capture_output=True,
                           text=True, env=env, timeout=timeout_s, check=False)

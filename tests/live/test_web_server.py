@@ -100,9 +100,13 @@ def test_a_flooding_page_is_rate_limited(start, tmp_path) -> None:  # type: igno
     result = run.finish()
     st = result.report["stream"]
     assert st["rate_limited"] > 0
-    assert st["frames"] + st["rate_limited"] == n
-    # What got through is what the bucket allows: its burst plus 240 Hz over the time.
-    assert st["frames"] <= 32 + 240 * elapsed + 1
+    assert st["frames"] + st["rate_limited"] == st["messages"] <= n
+    # What got through is what the buckets allow: on the frames' own clock, 8 frames of
+    # burst plus 240 Hz over the 1.5 s the frame times span; on arrival, 240 plus 240 Hz
+    # over the sending time.
+    span_s = (times[-1] - times[0]) * 1e-9
+    assert st["frames"] <= min(8 + 240 * span_s, 240 + 240 * elapsed) + 1
+    assert st["frames"] >= 8 + 240 * span_s * 0.5
 
 
 def test_a_second_page_is_a_viewer_and_never_a_source(start, tmp_path) -> None:  # type: ignore[no-untyped-def]

@@ -134,17 +134,18 @@ class FrameDecoder:
     """Binary frames in, :class:`LiveFrame` out (or None, counted); one per connection
     series, so the clock check spans reconnections.
 
-    ``max_rate_hz`` / ``burst``: the token bucket against a flooding page (0: off). The
-    bucket runs on arrival times, which a busy server (or network) bunches up, so the
-    burst allows 32 frames at once: a stall of over 100 ms at 240 Hz.
+    ``max_rate_hz``: the flood limit (0: off), as two token buckets: one on the frames'
+    own times (``burst`` frames), so a page cannot send frames denser than that however
+    they arrive, and one on arrival times with a burst of ``arrival_burst`` frames, so
+    a page cannot send faster than that either, yet frames a busy server or network
+    bunches up (a second's worth at 240 Hz) are not lost.
     """
 
-    def __init__(self, *, max_rate_hz: float = 240.0, burst: int = 32) -> None:
+    def __init__(self, *, max_rate_hz: float = 240.0, burst: int = 8,
+                 arrival_burst: int = 240) -> None:
         self.stats = DecodeStats()
         self.max_rate_hz = max_rate_hz
-        self.burst = float(burst)
-        self._tokens = float(burst)
-        self._refilled_ns: int | None = None
+        self._buckets = [_Bucket(max_rate_hz, burst), _Bucket(max_rate_hz, arrival_burst)]
         self._last_t: int | None = None
         self._order: NDArray[np.intp] = np.arange(1, N_HAND_JOINTS, dtype=np.intp)
 
@@ -205,7 +206,7 @@ class FrameDecoder:
             self.stats.warn(f"message {n}: time {t_ns} ns is not after the last frame's "
                             f"({self._last_t} ns); dropped")
             return None
-        if not self._take_token(arrival_ns):
+        if self.max_rate_hz > 0 and not _take_both(self._buckets, (t_ns, arrival_ns)):
             self.stats.rate_limited += 1
             self.stats.warn(f"message {n}: frames arrive faster than "
                             f"{self.max_rate_hz:g} Hz; dropped")
@@ -238,17 +239,35 @@ class FrameDecoder:
         self.stats.warn(f"message {n}: {why}; dropped")
         return None
 
-    def _take_token(self, now: int) -> bool:
-        if self.max_rate_hz <= 0:
-            return True
-        if self._refilled_ns is not None:
-            self._tokens = min(self.burst, self._tokens
-                               + (now - self._refilled_ns) * 1e-9 * self.max_rate_hz)
-        self._refilled_ns = now
-        if self._tokens >= 1.0:
-            self._tokens -= 1.0
-            return True
+
+
+class _Bucket:
+    """A token bucket: ``rate_hz`` tokens a second, at most ``burst`` saved up."""
+
+    def __init__(self, rate_hz: float, burst: int) -> None:
+        self.rate_hz = rate_hz
+        self.burst = float(burst)
+        self.tokens = float(burst)
+        self.refilled_ns: int | None = None
+
+    def refill(self, now_ns: int) -> bool:
+        """Add the tokens earned since the last call; whether one is there to take."""
+        if self.refilled_ns is not None:
+            self.tokens = min(self.burst, self.tokens
+                              + max(now_ns - self.refilled_ns, 0) * 1e-9 * self.rate_hz)
+        self.refilled_ns = now_ns
+        return self.tokens >= 1.0
+
+
+def _take_both(buckets: list[_Bucket], now_ns: tuple[int, int]) -> bool:
+    """A token from each bucket, or from none (a frame one bucket refuses costs the
+    other nothing)."""
+    ready = [b.refill(t) for b, t in zip(buckets, now_ns, strict=True)]
+    if not all(ready):
         return False
+    for b in buckets:
+        b.tokens -= 1.0
+    return True
 
 
 def encode_frame(seq: int, t_ms: float, head: Any, hands: dict[int, Any],

@@ -35,6 +35,9 @@ window.hgcli = {
   beforeFrame: null,
   // With ?hold the page streams nothing until a test releases it (hgcli.hold = false).
   hold: new URLSearchParams(location.search).has('hold'),
+  // With ?nodraw the page draws nothing in XR frames (the benchmark: software WebGL
+  // would otherwise measure the renderer, not the link); the hologram is still posed.
+  draw: !new URLSearchParams(location.search).has('nodraw'),
   hologramAngles: () => hologramAngles(),
   referenceSpace: () => renderer.xr.getReferenceSpace(),
 };
@@ -340,7 +343,7 @@ function onXRFrame(time, frame) {
     seedGestures(frame, hands);
     sendMeshes(frame, time);
   }
-  renderer.render(scene, camera);
+  if (window.hgcli.draw) renderer.render(scene, camera);
 }
 
 async function enterXR() {
