@@ -340,7 +340,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
         seq = frames_rec.n
         shared.statuses.append((arrival, res.status))
         first_cmd_pending[seq] = arrival
-        frame_lines.append((line, int(res.engaged_link[0])))  # before the command loop sees seq
+        # (before the command loop sees seq; the link either hand holds, -1 for none)
+        frame_lines.append((line, int(max(res.engaged_link))))
         shared.latest = (seq, last_target, gain, arrival)
         handed = time.perf_counter_ns()
         frames_rec.add([t_ns, arrival, *last_target, res.engaged_link[0], res.engaged_link[1]])

@@ -61,7 +61,7 @@ def capture(t_ns: np.ndarray, right_world: np.ndarray, seed: int = 7) -> dict[st
         rel[:, :3] = _rotate(inv, joints[:, :3] - ray_p)
         rel[:, 3:7] = _quat_mul(inv, joints[:, 3:7])
         rel[:, 7] = joints[:, 7]
-        head = [0.0, 1.6, 0.5, 0.0, 0.0, 0.0, 1.0]
+        head = [0.2, 1.5, 2.2, 0.0, 0.0, 0.0, 1.0]   # 2 m in front of the base
         frames.append([round(float(t) * 1e-6, 3), *head,
                        [0, *np.round(np.concatenate([ray_p, ray_q]), 4).tolist(),
                         np.round(rel, 4).reshape(-1).tolist()]])

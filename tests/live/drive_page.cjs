@@ -49,6 +49,17 @@ const FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic',
       window.hgcli.beforeFrame = (t, f) => window.hgcliEmulation.beforeFrame(t, f);
       window.hgcli.hold = false;
     }, config.capture);
+    if (config.screenshotAfterFrames) {
+      // Held (frames not streamed, the replay paused) while the picture is taken.
+      await page.waitForFunction((n) => {
+        if (window.hgcli.status.framesSent < n) return false;
+        window.hgcli.hold = true;
+        return true;
+      }, config.screenshotAfterFrames, { timeout: 120000, polling: 'raf' });
+      await page.waitForTimeout(300);
+      await page.screenshot({ path: config.screenshotMid });
+      await page.evaluate(() => { window.hgcli.hold = false; });
+    }
     await page.waitForFunction(() => !window.hgcliEmulation.replaying, null,
       { timeout: config.timeoutMs || 120000, polling: 100 });
     const replayMs = Date.now() - t0;

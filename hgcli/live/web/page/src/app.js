@@ -60,6 +60,7 @@ function show() {
     lines.push(`registration: ${r.verdict} (${(100 * r.confidence).toFixed(0)} %)`);
   }
   statusEl.textContent = lines.join('\n');
+  drawPanel(lines, c);
 }
 
 // ---- the scene ------------------------------------------------------------------------
@@ -84,6 +85,44 @@ scene.add(root);
 const meshGroup = new THREE.Group();
 scene.add(meshGroup);
 
+// The state in the 3D scene too (a headset may not show the DOM overlay): a canvas
+// texture on a panel above the robot's base.
+const panelCanvas = document.createElement('canvas');
+panelCanvas.width = 512;
+panelCanvas.height = 256;
+const panelTexture = new THREE.CanvasTexture(panelCanvas);
+const panel = new THREE.Mesh(new THREE.PlaneGeometry(0.9, 0.45),
+  new THREE.MeshBasicMaterial({ map: panelTexture, transparent: true }));
+scene.add(panel);
+
+function drawPanel(lines, command) {
+  const g = panelCanvas.getContext('2d');
+  g.clearRect(0, 0, 512, 256);
+  g.fillStyle = command?.stop ? 'rgba(160, 20, 20, 0.8)' : 'rgba(0, 0, 0, 0.6)';
+  g.fillRect(0, 0, 512, 256);
+  g.fillStyle = '#fff';
+  g.font = '28px sans-serif';
+  lines.slice(0, 7).forEach((line, i) => g.fillText(line, 16, 36 + 34 * i));
+  panelTexture.needsUpdate = true;
+}
+
+// The streamed joints, drawn as small dots (what hgcli sees of the hands).
+const dots = new THREE.InstancedMesh(new THREE.SphereGeometry(0.01, 6, 4),
+  new THREE.MeshBasicMaterial({ color: 0x40ff80 }), 2 * JOINTS.length);
+dots.frustumCulled = false;
+scene.add(dots);
+const dotMatrix = new THREE.Matrix4();
+
+function showDots(count) {
+  for (let i = 0; i < count; i++) {
+    const o = 7 + 8 * i;
+    dotMatrix.makeTranslation(floats[o], floats[o + 1], floats[o + 2]);
+    dots.setMatrixAt(i, dotMatrix);
+  }
+  dots.count = count;
+  dots.instanceMatrix.needsUpdate = true;
+}
+
 let info = null;
 const jointNodes = [];
 const zoneNodes = new Map();
@@ -94,6 +133,7 @@ function matrixFromRowMajor(values) {
 
 function placeRoot(base2xr) {
   matrixFromRowMajor(base2xr).decompose(root.position, root.quaternion, root.scale);
+  panel.position.copy(root.position).add(new THREE.Vector3(-0.9, 1.3, 0));
 }
 
 async function loadRobot() {
@@ -340,6 +380,9 @@ function onXRFrame(time, frame) {
     sentAt.set(seq, performance.now());
     if (sentAt.size > 1000) sentAt.delete(sentAt.keys().next().value);
     status.framesSent += 1;
+    showDots((offset - 7) / 8);
+    panel.lookAt(viewer.transform.position.x, viewer.transform.position.y,
+      viewer.transform.position.z);
     seedGestures(frame, hands);
     sendMeshes(frame, time);
   }
