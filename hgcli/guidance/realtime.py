@@ -56,8 +56,14 @@ from hgcli.robot.model import F64, RobotModel
 if TYPE_CHECKING:
     from hgcli.guidance.config import GuideConfig
     from hgcli.guidance.realtime_clock import CycleClock
-    from hgcli.guidance.realtime_loop import CommandLoop, FrameWorker, OutputWorker, Records
-    from hgcli.guidance.realtime_sources import FrameSource
+    from hgcli.guidance.realtime_loop import (
+        CommandHook,
+        CommandLoop,
+        FrameWorker,
+        OutputWorker,
+        Records,
+    )
+    from hgcli.guidance.realtime_sources import FrameFeed, FrameSource
     from hgcli.guidance.setup import GuideInputs
     from hgcli.session.artifacts import Trajectory
 
@@ -187,7 +193,8 @@ class RealtimeRun:
     def __init__(self, session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOptions, *,
                  base2world: ArrayLike | None = None, robot: RobotModel | None = None,
                  stdin: TextIO | None = None, source: FrameSource | None = None,
-                 make_clock: ClockFactory | None = None) -> None:
+                 make_clock: ClockFactory | None = None,
+                 on_command: CommandHook | None = None) -> None:
         from hgcli.guidance.realtime_clock import TimerClock
         from hgcli.guidance.realtime_loop import Records, Shared
         from hgcli.guidance.realtime_sources import Origin, make_source
@@ -195,6 +202,7 @@ class RealtimeRun:
 
         opts.validate()
         self.cfg, self.opts = cfg, opts
+        self.on_command = on_command
         self.replay = source is None and opts.source == "session"
         # In memory, not memory-mapped: numba types read-only (mapped) arrays apart from
         # writable ones, so mapped frames would compile a second kernel in the first engaged
@@ -275,7 +283,8 @@ class RealtimeRun:
         gen = CommandGenerator(inp.model, cfg, q0, inp.solver.zones)
         loop = CommandLoop(gen, Watchdog(cfg.watchdog_s), hooks.scaler, cfg, self.clock,
                            self.origin, self.shared, self.records, self.outputs,
-                           settle_s=self.opts.settle_s, deadline_ns=None)
+                           settle_s=self.opts.settle_s, deadline_ns=None,
+                           on_command=self.on_command)
         return worker, loop
 
     def loop(self) -> None:
@@ -398,15 +407,22 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                  stdin: TextIO | None = None,
                  on_status: Callable[[str], None] | None = None,
                  on_ready: Callable[[str], None] | None = None,
-                 make_clock: ClockFactory | None = None) -> RealtimeResult:
+                 make_clock: ClockFactory | None = None, feed: FrameFeed | None = None,
+                 on_command: CommandHook | None = None) -> RealtimeResult:
     """Guide the session's robot live; the caller saves ``result.trajectory``.
 
     ``on_ready`` is called with a line naming the input once everything is loaded and
     warm and the clock starts (a sender can start then: UDP lines sent earlier are only
     queued by the socket); ``on_status`` with a summary line at the end. ``make_clock``
-    (robot, zones) gives a controller's clock (``--rsi``) in place of the timer."""
+    (robot, zones) gives a controller's clock (``--rsi``) in place of the timer; ``feed``
+    a live input that decodes its own frames in place of ``opts.source``; ``on_command``
+    sees each command as it goes out."""
+    from hgcli.guidance.realtime_sources import FeedSource
+
+    source = FeedSource(feed, opts.source) if feed is not None else None
     run = RealtimeRun(session_dir, cfg, opts, base2world=base2world, robot=robot,
-                      stdin=stdin, make_clock=make_clock)
+                      stdin=stdin, source=source, make_clock=make_clock,
+                      on_command=on_command)
     run.warm()
     run.connect()
     run.start_workers(on_ready)

@@ -15,6 +15,7 @@ import queue
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -39,6 +40,11 @@ if TYPE_CHECKING:
     from hgcli.session.artifacts import Event
 
 OUTPUT_BATCH = 12          # cycles per batch for the output worker (48 ms at 250 Hz)
+#: ``on_command(frame_line, engaged_link, position, gain, stop)``, every cycle, on the
+#: command loop's thread (so it must only hand over): the source's number of the newest
+#: frame the command used (-1 before any), its engaged link (-1: none), the commanded
+#: joints, the gain, and ``"watchdog"`` / ``"collision"`` while such a stop holds, else "".
+CommandHook = Callable[[int, int, F64, float, str], None]
 ORIGIN_POLL_S = 0.001      # s; the loop's poll for a stream's first frame
 
 
@@ -67,6 +73,7 @@ class Shared:
     statuses: deque[tuple[int, int]] = field(default_factory=deque)  # arrival ns, status
     reset_q: F64 | None = None
     braking: bool = False
+    collision_stop: bool = False
     done: bool = False
     error: BaseException | None = None
 
@@ -80,6 +87,7 @@ class Records:
         self.latency = Grow(3, np.int64)   # arrival -> handed over, -> started; collision
         self.to_command: list[int] = []                # arrival -> first command toward it
         self.first_cmd_pending: dict[int, int] = {}    # seq -> arrival, awaiting a command
+        self.frame_lines: list[tuple[int, int]] = []   # seq -> source's frame number, link
         self.commands = Grow(3 * n + 1, np.float64)    # position, velocity, accel., gain
         self.cycles = Grow(2, np.int64)                # compute time ns, late flag
         self.events: list[Event] = []
@@ -128,6 +136,8 @@ class FrameWorker:
         arrival = frame.arrival_ns
         shared.statuses.append((arrival, res.status))
         rec.first_cmd_pending[seq] = arrival
+        # before the command loop can see seq: the link either hand holds (-1: none)
+        rec.frame_lines.append((frame.line, int(max(res.engaged_link))))
         shared.latest = (seq, self.last_target, gain, arrival)
         handed = time.perf_counter_ns()
         rec.frames.add([frame.t_ns, arrival, *self.last_target, res.engaged_link[0],
@@ -152,6 +162,7 @@ class FrameWorker:
                     t_ns, "collision_stop", -1, c.link,
                     f"target cut back at {c.distance * 1e3:.0f} mm from {c.other}"))
         self.collision_state = verdict.status
+        self.shared.collision_stop = verdict.status == "stop"
         if verdict.status == "stop":
             target = verdict.q
             self.solver.q[:] = target
@@ -225,13 +236,14 @@ class CommandLoop:
     def __init__(self, gen: CommandGenerator, dog: Watchdog, scaler: CollisionScaler | None,
                  cfg: GuideConfig, clock: CycleClock, origin: Origin, shared: Shared,
                  records: Records, outputs: OutputWorker, *, settle_s: float,
-                 deadline_ns: int | None) -> None:
+                 deadline_ns: int | None, on_command: CommandHook | None = None) -> None:
         self.gen, self.dog, self.scaler, self.cfg = gen, dog, scaler, cfg
         self.clock, self.origin, self.shared, self.records = clock, origin, shared, records
         self.outputs = outputs
         self.cycle_ns = cfg.cycle_ns
         self.settle_s = settle_s
         self.deadline_ns = deadline_ns
+        self.on_command = on_command
         self.state = LoopState(gain=float(cfg.gain))
 
     def wait_for_origin(self) -> bool:
@@ -284,9 +296,20 @@ class CommandLoop:
             st.stops.append({"from_last_valid_frame_s": rest_ns * 1e-9,
                              "bound_s": self.cfg.watchdog_s + gen.braking_time_bound()})
             st.brake_started = None
+        if self.on_command is not None:
+            self._tell(p)
         done = time.perf_counter_ns()
         self._record(due, done, p, v, a)
         return done
+
+    def _tell(self, p: F64) -> None:
+        """The cycle's command to the ``on_command`` hook, with what it came from."""
+        st, shared = self.state, self.shared
+        assert self.on_command is not None
+        line, link = self.records.frame_lines[st.seen_seq] if st.seen_seq >= 0 else (-1, -1)
+        stop = ("watchdog" if self.gen.braking or shared.braking
+                else "collision" if shared.collision_stop else "")
+        self.on_command(line, link, p, st.gain, stop)
 
     def _take_frames(self) -> None:
         """Feed the watchdog the frames' statuses; take the newest target."""

@@ -10,8 +10,10 @@ today:
   :mod:`hgcli.guidance.stream` (a file is a captured stream: replayed paced by its time
   stamps, without the flood limit). The stream's first frame starts the trajectory clock.
 
-A new source (the headset page's WebSocket, the hl2ss stream) implements the same four
-members and is chosen in :func:`make_source`; nothing else in the loop changes.
+- :class:`FeedSource`: a live input that decodes its own frames (:class:`FrameFeed`:
+  the headset page's WebSocket, the hl2ss stream, in :mod:`hgcli.live`).
+
+A new source implements the same four members; nothing else in the loop changes.
 
 :class:`Origin` is where the trajectory clock meets ours: trajectory time ``t`` at our
 ``wall``. It is set once, by the loop at its start when the source knows its first time
@@ -39,13 +41,14 @@ MAX_SLEEP_S = 0.05     # s; longest sleep of a paced source (so a stop is seen s
 class HandFrame(NamedTuple):
     """One frame for the solver: ``t_ns`` on the sender's (the recording's) clock,
     ``arrival_ns`` on ours, ``position`` (2, 26, 3) world m, ``flags`` (2, 26) OpenXR bits,
-    ``orientation`` (2, 26, 4) xyzw."""
+    ``orientation`` (2, 26, 4) xyzw, and the source's frame number ``line`` (-1: none)."""
 
     t_ns: int
     arrival_ns: int
     position: NDArray[Any]
     flags: NDArray[Any]
     orientation: NDArray[Any]
+    line: int = -1          # the source's own frame number (a feed's), handed back per cycle
 
 
 class Origin:
@@ -184,6 +187,53 @@ class LineStream:
                 last_line = arrival
             yield HandFrame(frame.t_ns, arrival, frame.position, frame.flags,
                             frame.orientation)
+
+
+class FrameFeed(Protocol):
+    """A live input that decodes its own frames (:mod:`hgcli.live`: the headset page,
+    hl2ss): ``frames`` holds objects with the fields of :class:`HandFrame` (``line``:
+    the input's own frame number); None ends the stream."""
+
+    frames: queue.Queue[Any]
+
+    def start(self) -> None: ...
+
+    def stop(self) -> None: ...
+
+    def stats(self) -> dict[str, Any]: ...
+
+
+class FeedSource:
+    """A :class:`FrameFeed` as the loop's frame source; its first frame starts the
+    trajectory clock."""
+
+    start_t_ns: int | None = None
+
+    def __init__(self, feed: FrameFeed, name: str = "the live input") -> None:
+        self.feed = feed
+        self.ready_line = f"ready: reading {name}"
+
+    def open(self) -> None:
+        self.feed.start()
+
+    def close(self) -> None:
+        self.feed.stop()
+
+    def stats(self) -> dict[str, Any] | None:
+        return self.feed.stats()
+
+    def frames(self, origin: Origin, stop: threading.Event) -> Iterator[HandFrame]:
+        while not stop.is_set():
+            try:
+                item = self.feed.frames.get(timeout=POLL_S)
+            except queue.Empty:
+                continue
+            if item is None:
+                return
+            if not origin.known:
+                origin.set(item.arrival_ns, item.t_ns)
+            yield HandFrame(item.t_ns, item.arrival_ns, item.position, item.flags,
+                            item.orientation, item.line)
 
 
 def make_source(spec: str, hands: HandTrack, *, speed: float, idle_timeout_s: float,
