@@ -35,7 +35,11 @@ def test_guide_follows_a_push_and_writes_the_trajectory(tmp_path: Path,
 
 
 def _files(d: Path) -> set[str]:
-    return {p.name for p in d.iterdir()}
+    """The session's files, without the verification sidecar (a cache of stamps that any
+    stage reading the session may write, not an output)."""
+    from hgcli.session.verify import SIDECAR
+
+    return {p.name for p in d.iterdir()} - {SIDECAR}
 
 
 def test_session_without_registration_says_run_register(tmp_path: Path,

@@ -11,14 +11,16 @@ from typer.testing import CliRunner
 
 from hgcli.cli import app
 from hgcli.session.store import load_manifest, load_session
+from hgcli.session.verify import SIDECAR
 
 SESSIONS = Path(__file__).resolve().parents[2] / "sessions"
 NAMES = ("kr5_push_a1", "kr5_tool_drag")
 
 
 def _files(folder: Path) -> dict[str, bytes]:
+    # verified.toml is a cache of stat stamps a stage writes when it reads the session
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
-            if p.is_file()}
+            if p.is_file() and p.name != SIDECAR}
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -14,14 +14,16 @@ from typer.testing import CliRunner
 from hgcli.cli import app
 from hgcli.session.artifacts import load_ground_truth
 from hgcli.session.store import load_session
+from hgcli.session.verify import SIDECAR
 from hgcli.sim import SimulateConfig, simulate
 
 runner = CliRunner()
 
 
 def _digest(folder: Path) -> dict[str, str]:
+    """SHA-256 of every file but verified.toml (stamps a stage writes when it reads)."""
     return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
+            for p in sorted(folder.rglob("*")) if p.is_file() and p.name != SIDECAR}
 
 
 def test_two_runs_with_the_same_seed_are_byte_identical(tmp_path: Path) -> None:
