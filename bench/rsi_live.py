@@ -4,11 +4,12 @@ The 60 Hz recording of bench/realtime_latency.py (the right hand dragging the to
 slow Lissajous figure, a 50 ms dropout every 20 s) is replayed in real time into
 ``run_realtime`` with the RSI clock: ``hgcli rsi-sim`` in its own process (SCHED_FIFO 20,
 lag-free, Timeout high so a loaded run is measured to its end, stopping 3 s after the
-guidance) sends a packet every 4 ms and
-the PC answers each one from commands computed ahead. Reported: the answer time (receive to
-send, on the PC), the late answers the simulated robot counted (an answer not in by the next
-cycle, judged by the kernel's arrival stamp), and the parse + reply time of the protocol
-alone. ``--load N`` runs N busy processes alongside (a competing CPU load).
+guidance) sends a packet every 4 ms and the PC answers each one from commands computed
+ahead; the AXISCORR window is opened to ±350 deg, so only the joint limits bound the
+drag. Reported: the answer time (receive to send, on the PC), the late answers the simulated
+robot counted (an answer not in by the next cycle, judged by the kernel's arrival stamp),
+and the parse + reply time of the protocol alone. ``--load N`` runs N busy processes
+alongside (a competing CPU load).
 
     .venv/bin/python bench/rsi_live.py [--minutes 10] [--load 0] [--priority 10]
         [--name rsi_live]
@@ -95,10 +96,12 @@ def main() -> None:
                 [sys.executable, "-m", "hgcli", "rsi-sim", "--target", f"127.0.0.1:{port}",
                  "--start", ",".join(f"{v:.6f}" for v in seed), "--timeout", "1000000",
                  "--duration", f"{args.minutes * 60.0 + 3.0:.1f}",
-                 "--priority", "20", "--connect-timeout", "600", "--out", str(sim_out),
+                 "--corr-limits", "350", "--priority", "20", "--connect-timeout", "600",
+                 "--out", str(sim_out),
                  "--json"], stdout=subprocess.PIPE, text=True)
             link = DriveOptions(endpoint=EndpointOptions(host="127.0.0.1", port=port),
-                                priority=args.priority, hold_cycles=5)
+                                priority=args.priority, hold_cycles=5,
+                                corr_limits_deg=(350.0,))
             opts = RealtimeOptions(priority=args.priority, duration_s=args.minutes * 60.0)
             started = time.perf_counter()
             res = run_realtime(session, GuideConfig(), opts,
@@ -115,6 +118,7 @@ def main() -> None:
     rsi = rep["rsi"]
     late = robot_late(simulated)
     out = {"minutes": args.minutes, "competing_processes": args.load,
+           "sim_end": str(simulated["reason"]),
            "priority": args.priority, "load_average_1min": os.getloadavg()[0],
            "wall_s_including_setup": wall, "protocol_parse_and_reply": proto,
            "answer_time": rsi["answer_time"], "cycles": rsi["cycles"],

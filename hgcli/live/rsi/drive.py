@@ -38,7 +38,7 @@ from hgcli.live.monitors import (
     Violation,
     corr_window,
 )
-from hgcli.live.priority import raise_priority
+from hgcli.live.priority import priority_raised, raise_priority
 from hgcli.live.rsi.endpoint import EndpointOptions, RsiEndpoint
 from hgcli.live.rsi.loop import PHASES, CommandFeed, LoopResult, RsiLoop
 from hgcli.robot.model import F64
@@ -242,7 +242,9 @@ def run_drive(session_dir: Path | str, opts: DriveOptions,
     was_enabled = gc.isenabled()
     gc.disable()
     try:
-        return _drive(d, opts, confirm, status, robot, zones, rows, cfg.cartesian_speed_limit_m_s)
+        with priority_raised(opts.priority):
+            return _drive(d, opts, confirm, status, robot, zones, rows,
+                          cfg.cartesian_speed_limit_m_s)
     finally:
         sys.setswitchinterval(old_switch)
         gc.unfreeze()

@@ -21,6 +21,7 @@ file (see :class:`SimResult`).
 
 from __future__ import annotations
 
+import gc
 import math
 import random
 import socket
@@ -197,6 +198,12 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
     due = t0
     end_ns: int | None = None              # the duration counts from the first answer
     connect_end = t0 + round(opts.connect_timeout_s * 1e9)
+    # The per-cycle rows would make the collector scan a growing heap now and then (a pause
+    # of a controller that never pauses): collect once, then leave it off while running.
+    gc.collect()
+    gc.freeze()
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
     if opts.empty_first:
         sock.sendto(b"<Rob TYPE=\"KUKA\"></Rob>", opts.target)
     try:
@@ -272,6 +279,9 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
                 due = time.perf_counter_ns()                  # behind: resume the clock
     finally:
         sock.close()
+        gc.unfreeze()
+        if gc_was_enabled:
+            gc.enable()
     n = len(rows)
     arr = np.array(rows, dtype=np.int64).reshape(n, 4)
     return SimResult(reason=reason, t_ns=arr[:, 0], ipoc=arr[:, 1], sent=arr[:, 2] > 0,
