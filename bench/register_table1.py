@@ -70,6 +70,10 @@ GRID: dict[str, tuple[float, ...]] = {
 PERTURBED = (("offset", 0.005), ("offset", 0.01), ("offset", 0.02), ("offset", 0.035),
              ("offset", 0.05), ("hull", 0.0), ("simplify", 0.1), ("missing", 0.25),
              ("extra", 0.08), ("scale", 0.03))
+#: the gates as they were before the run that set today's defaults (for the comparison)
+BEFORE: dict[str, Any] = {"min_coverage": 0.3, "min_visible_fitness": 0.75,
+                          "min_visible_tight_fitness": 0.0, "max_bias_m": 0.005,
+                          "max_bias_deg": 0.5}
 GOOD = (0.005, 0.5)
 BAD = (0.010, 1.0)
 
@@ -139,7 +143,8 @@ def probes(scan: Any, robot: Any, density: str, rng: np.random.Generator,
         pose[:3, 3] += t * d / np.linalg.norm(d)
         q = assess(prep.scene, prep.model, pose, robot.link_names, cfg, spacing=prep.spacing)
         out.append({"t_err_m": float(np.linalg.norm(pose[:3, 3] - scan.robot_base2world[:3, 3])),
-                    "r_err_deg": deg, "metrics": {k: q.metrics.get(k) for k in METRIC_KEYS},
+                    "r_err_deg": deg, "density": density,
+                    "metrics": {k: q.metrics.get(k) for k in METRIC_KEYS},
                     "verdict_ok": bool(q.verdict["ok"])})
     return out
 
@@ -152,20 +157,23 @@ def _bad(r: dict[str, Any]) -> bool:
     return bool(r["t_err_m"] >= BAD[0] or r["r_err_deg"] >= BAD[1])
 
 
-def _accepts(r: dict[str, Any], cfg: RegisterConfig) -> bool:
-    m = {k: (float("nan") if v is None else v) for k, v in r["metrics"].items()}
+def _judged(r: dict[str, Any], cfg: RegisterConfig) -> dict[str, Any] | None:
+    """The verdict on a row's stored metrics, with the gates of ``cfg`` at its density."""
+    m = {k: (float("nan") if v is None else v) for k, v in (r.get("metrics") or {}).items()}
     if not m or not np.isfinite(m.get("fitness", float("nan"))):
-        return False
+        return None
     m.setdefault("worst_link_visible_fitness", 1.0)
-    return bool(judge(m, cfg)["ok"])
+    return judge(m, dataclasses.replace(cfg, density=r.get("density", "big")))
+
+
+def _accepts(r: dict[str, Any], cfg: RegisterConfig) -> bool:
+    v = _judged(r, cfg)
+    return bool(v is not None and v["ok"])
 
 
 def _mismatch(r: dict[str, Any], cfg: RegisterConfig) -> bool:
-    m = {k: (float("nan") if v is None else v) for k, v in r["metrics"].items()}
-    if not m or not np.isfinite(m.get("fitness", float("nan"))):
-        return False
-    m.setdefault("worst_link_visible_fitness", 1.0)
-    return bool(judge(m, cfg)["model_mismatch"])
+    v = _judged(r, cfg)
+    return bool(v is not None and v["model_mismatch"])
 
 
 def confusion(rows: list[dict[str, Any]], cfg: RegisterConfig) -> dict[str, Any]:
@@ -205,6 +213,41 @@ def calibrate(rows: list[dict[str, Any]]) -> dict[str, float]:
         return middle
     best = ties[len(ties) // 2]
     return dict(zip(GRID, best, strict=True))
+
+
+def rejudge(res: dict[str, Any]) -> None:
+    """Judge a result file's stored metrics with today's defaults (in place)."""
+    cfg = RegisterConfig()
+    cells = int(res["cells"])
+    for probes_ in res["probe_rows"].values():
+        per = len(probes_) // 2
+        for k, r in enumerate(probes_):
+            r.setdefault("density", "big" if k < per else "small")
+    for key, rows in res["rows"].items():
+        for r in rows:
+            r.setdefault("density", key.split("/")[1])
+
+    def verdict_rows(model: str) -> list[dict[str, Any]]:
+        return [r for k, v in res["rows"].items() if k.startswith(model + "/")
+                and k.split("/")[2] in ("hgcli", "global") for r in v
+                if not r.get("error")] + res["probe_rows"][model]
+
+    gates = {k: getattr(cfg, k) for k in GRID}
+    res["calibration"]["defaults_now"] = gates
+    res["calibration"]["confusion_now"] = {
+        f"{m} ({'calibration' if m == 'sdf' else 'held out'}), today's defaults":
+            confusion(verdict_rows(m), cfg) for m in ("sdf", "tsdf")}
+    for d in res["deviation"]:
+        for r in d["rows"]:
+            r["verdict_ok"] = _accepts(r, cfg)
+            r["model_mismatch"] = _mismatch(r, cfg)
+        d["summary"]["verdict_ok_rate"] = float(np.mean([r["verdict_ok"] for r in d["rows"]]))
+        d["summary"]["model_mismatch_rate"] = float(np.mean([r["model_mismatch"]
+                                                             for r in d["rows"]]))
+        d["wrong_accepted"] = sum(r["verdict_ok"] and _bad(r) for r in d["rows"])
+        d["right_refused"] = sum(not r["verdict_ok"] and _good(r) for r in d["rows"])
+    res["rejudged"] = True
+    del cells
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -276,21 +319,35 @@ def markdown(res: dict[str, Any]) -> str:
               "A pose is *right* within 5 mm and 0.5°, *wrong* at 10 mm or 1° and more.", "",
               "| rows | right | right refused | wrong | wrong accepted | between | between "
               "accepted |", "|---|---|---|---|---|---|---|"]
-    for name, c in cal["confusion"].items():
+    for key, c in cal["confusion"].items():
+        name = key.replace("shipped defaults", "the gates before this calibration")
         lines.append(f"| {name} | {c['good']} | {c['good_refused']} "
                      f"({100 * c['good_refused'] / max(c['good'], 1):.1f} %) | {c['bad']} | "
                      f"{c['bad_accepted']} | {c['between']} | {c['between_accepted']} |")
+    for key, c in cal.get("confusion_now", {}).items():
+        lines.append(f"| {key} | {c['good']} | {c['good_refused']} "
+                     f"({100 * c['good_refused'] / max(c['good'], 1):.1f} %) | {c['bad']} | "
+                     f"{c['bad_accepted']} | {c['between']} | {c['between_accepted']} |")
+    if res.get("rejudged"):
+        lines += ["", "Rows marked \"today's defaults\", and the verdict columns of the "
+                  "deviation table, are the stored metrics judged again with the "
+                  "`[register]` defaults as shipped (`--from-json … --rejudge`): " +
+                  ", ".join(f"`{k} = {v:g}`" for k, v in cal["defaults_now"].items()) +
+                  ", and the model-mismatch rule's limits set from the sdf rows' right "
+                  "poses (their worst link's seen fitness, per density)."]
     lines += ["", "### Success against model deviation (tsdf scans, big, hgcli seeded)", "",
               "| model | p90 deviation (mm) | median / p99 (mm) | trials | ≤ 10 mm / 1° | t err "
-              "median (mm) | verdict ok | wrong accepted | 'model does not fit' |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "median (mm) | verdict ok | wrong accepted | right refused | 'model does not "
+              "fit' |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for d in res["deviation"]:
         s = d["summary"]
         lines.append(f"| {d['kind']} {d['amount']:g} | {_mm(d['p90_m'])} | "
                      f"{_mm(d['median_m'])} / {_mm(d['p99_m'])} | {s['trials']} | "
                      f"{_pct(s['within_10mm_1deg'])} | "
                      f"{_mm(s['t_err_median_m'])} | {_pct(s['verdict_ok_rate'])} | "
-                     f"{d['wrong_accepted']} | {_pct(s['model_mismatch_rate'])} |")
+                     f"{d['wrong_accepted']} | {d.get('right_refused', '—')} | "
+                     f"{_pct(s['model_mismatch_rate'])} |")
     lines += ["", f"Machine: {res['machine']}; whole run {res['wall_s'] / 60:.0f} min. Raw "
               "numbers: `bench/results/register_table1.json`."]
     return "\n".join(lines)
@@ -330,9 +387,16 @@ def main() -> None:
     ap.add_argument("--no-docs", action="store_true")
     ap.add_argument("--rng", type=int, default=7)
     ap.add_argument("--from-json", type=Path, help="only render a result file into the docs")
+    ap.add_argument("--rejudge", action="store_true",
+                    help="with --from-json: judge the stored metrics again with today's "
+                         "[register] defaults (no registration runs again)")
     args = ap.parse_args()
     if args.from_json:
-        write_docs(markdown(json.loads(args.from_json.read_text())), args.docs)
+        res = json.loads(args.from_json.read_text())
+        if args.rejudge:
+            rejudge(res)
+            args.from_json.write_text(json.dumps(_rounded(res), separators=(",", ":")) + "\n")
+        write_docs(markdown(res), args.docs)
         return
     if args.quick:
         args.cells, args.seeds, args.probes = 1, 2, 8
@@ -358,15 +422,17 @@ def main() -> None:
                     tsdf_big.append(scan)
                 truth = scan.robot_base2world
                 key = f"{scan_model}/{density}"
-                floor = run(scan, robot, truth, density, **FLOOR)
+                floor = run(scan, robot, truth, density, **FLOOR) | {"density": density}
                 rows.setdefault(f"{key}/floor", []).append(floor)
                 floors.setdefault(key, []).append(floor["t_err_m"])
-                rows.setdefault(f"{key}/global", []).append(run(scan, robot, None, density))
+                rows.setdefault(f"{key}/global", []).append(
+                    run(scan, robot, None, density) | {"density": density})
                 for _ in range(args.seeds):
                     seed, dist, deg = draw_seed(truth, rng)
                     for name, opts in METHODS.items():
                         row = run(scan, robot, seed, density, **opts)
-                        row.update({"seed_dist_m": dist, "seed_deg": deg, "cell": i})
+                        row.update({"seed_dist_m": dist, "seed_deg": deg, "cell": i,
+                                    "density": density})
                         rows.setdefault(f"{key}/{name}", []).append(row)
                 probe_rows[scan_model] += probes(scan, robot, density, rng, args.probes)
                 print(f"{key} cell {i + 1}/{args.cells} done, "
@@ -383,7 +449,8 @@ def main() -> None:
     cfg = dataclasses.replace(RegisterConfig(), **chosen)
     conf = {f"{m} (calibration)" if m == "sdf" else f"{m} (held out)": confusion(
         verdict_rows(m), cfg) for m in ("sdf", "tsdf")}
-    conf["tsdf, shipped defaults"] = confusion(verdict_rows("tsdf"), RegisterConfig())
+    conf["tsdf, the gates before this calibration"] = confusion(
+        verdict_rows("tsdf"), dataclasses.replace(RegisterConfig(), **BEFORE))
     # the deviation curve, on the held-out scan model
     deviation = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -404,7 +471,8 @@ def main() -> None:
                               "summary": summarise(drows),
                               "wrong_accepted": sum(r["verdict_ok"] and _bad(r) for r in drows),
                               "rows": [{k: r.get(k) for k in ("t_err_m", "r_err_deg",
-                                                              "verdict_ok", "metrics")}
+                                                              "verdict_ok", "metrics",
+                                                              "model_mismatch")}
                                        for r in drows]})
             print(f"deviation {kind} {amount}: p90 {1000 * pm.deviation['p90_m']:.1f} mm, "
                   f"{time.perf_counter() - t_start:.0f} s", flush=True)
@@ -423,7 +491,8 @@ def main() -> None:
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, shared",
         "wall_s": time.perf_counter() - t_start,
         "rows": {k: [{f: r.get(f) for f in ("t_err_m", "r_err_deg", "signed_m", "verdict_ok",
-                                            "seed_dist_m", "seed_deg", "error", "metrics")}
+                                            "seed_dist_m", "seed_deg", "error", "metrics",
+                                            "density")}
                      for r in v] for k, v in rows.items()},
         "probe_rows": probe_rows,
     }

@@ -93,14 +93,17 @@ class RegisterConfig:
     fitness_threshold_m: float = 0.02
     tight_threshold_m: float = 0.006
     coverage_radius_m: float = 0.03  # a model point is "seen" with a scene point this near
-    min_coverage: float = 0.3
-    min_visible_fitness: float = 0.75
-    min_visible_tight_fitness: float = 0.0
+    min_coverage: float = 0.45
+    min_visible_fitness: float = 0.7
+    min_visible_tight_fitness: float = 0.4
     max_bias_m: float = 0.005
-    max_bias_deg: float = 0.5
+    max_bias_deg: float = 0.3
     mismatch_min_coverage: float = 0.5  # the robot is found: the model may be the problem
+    # a sparse (small) scan's links scatter more with the right model: its own limits
     mismatch_spread_m: float = 0.012
-    mismatch_link_fitness: float = 0.4
+    mismatch_spread_small_m: float = 0.03
+    mismatch_link_fitness: float = 0.7
+    mismatch_link_fitness_small: float = 0.45
     max_link_spread_m: float = 0.008  # per-link offsets this far apart halve the confidence
     max_rms_m: float | None = None
     min_fitness: float | None = None
@@ -123,6 +126,7 @@ class RegisterConfig:
             "max_link_spread_m": self.max_link_spread_m,
             "coverage_radius_m": self.coverage_radius_m, "max_bias_deg": self.max_bias_deg,
             "mismatch_spread_m": self.mismatch_spread_m,
+            "mismatch_spread_small_m": self.mismatch_spread_small_m,
             "outlier_std_ratio": self.outlier_std_ratio,
         }
         for key, value in positive.items():
@@ -158,7 +162,9 @@ class RegisterConfig:
                            "min_visible_fitness": self.min_visible_fitness,
                            "min_visible_tight_fitness": self.min_visible_tight_fitness,
                            "mismatch_min_coverage": self.mismatch_min_coverage,
-                           "mismatch_link_fitness": self.mismatch_link_fitness}.items():
+                           "mismatch_link_fitness": self.mismatch_link_fitness,
+                           "mismatch_link_fitness_small":
+                               self.mismatch_link_fitness_small}.items():
             if not 0 <= share <= 1:
                 raise ConfigError(f"[register] {key} must be in [0, 1], got {share}")
         if self.min_fitness is not None and not 0 <= self.min_fitness <= 1:

@@ -191,16 +191,21 @@ def model_mismatch(metrics: dict[str, float], cfg: RegisterConfig) -> str | None
 
     The robot is found (most of the model lies where the scan has surface), yet its links
     disagree: each link's own best translation differs from the others' by more than
-    ``mismatch_spread_m``, or some link finds too little of its surface in the scan. A bad
-    seed or a wrong pose shows instead as low coverage.
+    ``mismatch_spread_m``, or some link finds less than ``mismatch_link_fitness`` of its
+    seen surface in the scan (the ``_small`` limits for a sparse scan, at most 32,000
+    samples, calibrated on the SDF scans' right poses). A bad seed or a wrong pose shows
+    instead as low coverage.
     """
     if metrics.get("coverage", 0.0) < cfg.mismatch_min_coverage:
         return None
     spread = metrics.get("link_spread_m", float("nan"))
     worst = metrics.get("worst_link_visible_fitness", 1.0)
-    if np.isfinite(spread) and spread > cfg.mismatch_spread_m:
+    sparse = cfg.sample_count <= 32_000
+    max_spread = cfg.mismatch_spread_small_m if sparse else cfg.mismatch_spread_m
+    min_link = cfg.mismatch_link_fitness_small if sparse else cfg.mismatch_link_fitness
+    if np.isfinite(spread) and spread > max_spread:
         why = f"its links disagree by {1000 * spread:.0f} mm"
-    elif worst < cfg.mismatch_link_fitness:
+    elif worst < min_link:
         why = f"a link finds only {100 * worst:.0f} % of its seen surface in the scan"
     else:
         return None
