@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import _thread
 import math
+import signal
 import socket
 import threading
 from collections.abc import Callable
@@ -153,6 +154,15 @@ def test_a_trajectory_past_the_correction_window_never_moves(
 
 
 def test_ctrl_c_brakes_to_rest(moving_session: Path, sim: Callable[..., SimProcess]) -> None:
+    # A test worker may ignore SIGINT; a user's shell does not.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _ctrl_c_run(moving_session, sim)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _ctrl_c_run(moving_session: Path, sim: Callable[..., SimProcess]) -> None:
     port = free_port()
     robot = sim(port)
 

@@ -33,7 +33,10 @@ def test_guidance_follows_a_shipped_session_within_limits(
     # The robot stands 2 degrees off the seed on A1: guidance starts where it is.
     start = np.degrees(seed) + np.array([2.0, 0, 0, 0, 0, 0])
     port = free_port()
-    robot = sim(port, "--start", ",".join(f"{v:.6f}" for v in start), "--connect-timeout", "300")
+    # A loaded test machine answers late now and then; the check here is the limits, so
+    # the simulated robot tolerates that and ends 2 s after the guidance does.
+    robot = sim(port, "--start", ",".join(f"{v:.6f}" for v in start), "--connect-timeout",
+                "300", "--timeout", "100000", "--duration", "14")
     link = DriveOptions(endpoint=EndpointOptions(host="127.0.0.1", port=port), priority=10)
 
     def make_clock(model: Any, zones: Any) -> RsiClock:
