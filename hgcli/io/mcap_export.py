@@ -33,14 +33,22 @@ def session_attachments(session_dir: Path | str) -> list[tuple[str, bytes]]:
     """
     import tomllib
 
+    from hgcli.errors import ExportError
+    from hgcli.io.containment import inside
+
     d = Path(session_dir)
-    manifest = (d / "session.toml").read_bytes()
-    files = tomllib.loads(manifest.decode()).get("files", {})
-    out = [("session.toml", manifest)]
-    out += [(str(e["path"]), (d / str(e["path"])).read_bytes()) for e in files.values()]
+
+    def read(rel: str) -> tuple[str, bytes]:
+        # A link out of the session (ground_truth/x.npy -> /etc/passwd) is refused, not
+        # embedded: an export carries the session and nothing else.
+        return rel, inside(d, rel, f"{d}: cannot export", error=ExportError).read_bytes()
+
+    out = [read("session.toml")]
+    files = tomllib.loads(out[0][1].decode()).get("files", {})
+    out += [read(str(e["path"])) for e in files.values()]
     if (d / "ground_truth.toml").is_file():
-        out.append(("ground_truth.toml", (d / "ground_truth.toml").read_bytes()))
-        out += [(f"ground_truth/{p.name}", p.read_bytes())
+        out.append(read("ground_truth.toml"))
+        out += [read(f"ground_truth/{p.name}")
                 for p in sorted((d / "ground_truth").glob("*.npy"))]
     return out
 

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from hgcli.errors import SessionError
 from hgcli.frames import check_transform
 from hgcli.io.atomic import write_bytes
+from hgcli.io.containment import inside
 from hgcli.session.store import dumps_toml, read_toml, sha256_file
 
 F64 = NDArray[np.float64]
@@ -118,7 +119,8 @@ def load_ground_truth(session_dir: Path | str) -> GroundTruth | None:
         return None
     doc = read_toml(path, "the ground truth")
     try:
-        arrays = {k: np.load(d / rel, allow_pickle=False) for k, rel in doc["arrays"].items()}
+        arrays = {k: np.load(inside(d, str(rel), f"{path} [arrays] {k}", error=SessionError),
+                             allow_pickle=False) for k, rel in doc["arrays"].items()}
         return GroundTruth(
             robot_base2world=check_transform(doc["robot_base2world"], "robot_base2world"),
             contacts=tuple(Contact(**c) for c in doc.get("contacts", [])),
@@ -284,7 +286,8 @@ def load_trajectory(session_dir: Path | str, *, check_fresh: bool = True) -> Tra
     if not path.exists():
         raise SessionError(f"{d}: the session has no trajectory", hint="run 'hgcli guide' first")
     meta = read_toml(path, "the trajectory")
-    data_path = d / str(meta.get("data", {}).get("path", TRAJECTORY_DATA))
+    data_path = inside(d, str(meta.get("data", {}).get("path", TRAJECTORY_DATA)),
+                       f"{path} [data] path", error=SessionError)
     if not data_path.is_file():
         raise SessionError(f"{data_path}: file is missing")
     if sha256_file(data_path) != meta.get("data", {}).get("sha256"):

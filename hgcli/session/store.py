@@ -21,6 +21,7 @@ from hgcli import __version__
 from hgcli.errors import SessionError
 from hgcli.frames import matrix_to_quat_xyzw, pose_to_transform
 from hgcli.io.atomic import atomic_dir
+from hgcli.io.containment import inside, relative_path
 from hgcli.session.model import (
     N_HAND_JOINTS,
     SCHEMA_VERSION,
@@ -200,6 +201,8 @@ def save_session(session: Session, out_dir: Path | str, *, overwrite: bool = Fal
     mesh = session.mesh
     if len(mesh.faces) == 0 or not np.all(np.isfinite(mesh.vertices)):
         raise SessionError(f"{out}: the spatial mesh is empty or not finite")
+    for rel in extra_files or {}:  # before anything is written: a bad name writes nothing
+        relative_path(rel, f"{out}: extra file", error=SessionError)
     with atomic_dir(out, overwrite=overwrite) as tmp:
         files: dict[str, dict[str, str]] = {}
         (tmp / MESH_FILE).write_bytes(ply_bytes(mesh.vertices, mesh.faces))
@@ -286,18 +289,20 @@ def load_session(session_dir: Path | str, *, verify: bool = True, mmap: bool = T
     missing = sorted(required - set(files))
     if missing:
         raise SessionError(f"{d}: {MANIFEST} [files] lacks {', '.join(missing)}")
+    paths: dict[str, Path] = {}
     for role in sorted(required):
         entry = files[role]
-        path = d / str(entry.get("path", ""))
+        if not isinstance(entry, dict):
+            raise SessionError(f"{d}: {MANIFEST} [files] {role} is malformed")
+        path = paths[role] = inside(d, str(entry.get("path", "")),
+                                    f"{d / MANIFEST} [files] {role}", error=SessionError)
         if not path.is_file():
             raise SessionError(f"{path}: file is missing (listed in {MANIFEST} as {role})")
         if verify and sha256_file(path) != entry.get("sha256"):
             raise SessionError(f"{path}: file is corrupt (SHA-256 differs from {MANIFEST})",
                                hint="re-create the session with ingest or simulate")
-    mesh = load_mesh(d / str(files["spatial_mesh"]["path"]))
-    hands = HandTrack(**{k: _load_npy(d / str(files[f"hands_{k}"]["path"]), mmap)
-                         for k in HAND_ARRAYS})
-    head = HeadTrack(**{k: _load_npy(d / str(files[f"head_{k}"]["path"]), mmap)
-                        for k in HEAD_ARRAYS})
+    mesh = load_mesh(paths["spatial_mesh"])
+    hands = HandTrack(**{k: _load_npy(paths[f"hands_{k}"], mmap) for k in HAND_ARRAYS})
+    head = HeadTrack(**{k: _load_npy(paths[f"head_{k}"], mmap) for k in HEAD_ARRAYS})
     validate_tracks(hands, head, d)
     return Session(manifest=manifest, mesh=mesh, hands=hands, head=head)

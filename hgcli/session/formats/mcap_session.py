@@ -57,7 +57,27 @@ def _attachments(path: Path) -> dict[str, bytes]:
         # start) on a cut or damaged file: all mean the same to the user
         raise fail(path, f"is a truncated or corrupt MCAP ({type(err).__name__}: {err})",
                    hint="export it again with 'hgcli export --format mcap'") from None
+    for rel in found:
+        _safe(path, rel)
     return found
+
+
+def _safe(path: Path, rel: str) -> str:
+    """``rel`` when it is a plain path inside a session; the whole file is refused otherwise,
+    so a crafted attachment name can never make ingest write outside its --out."""
+    from hgcli.errors import IngestError
+    from hgcli.io.containment import relative_path
+
+    relative_path(rel, f"{path}: attachment {PREFIX}{rel}", error=IngestError)
+    return rel
+
+
+def _ground_truth_file(rel: str) -> bool:
+    """The ground truth is its table and flat ``ground_truth/*.npy`` arrays, nothing else."""
+    if rel == "ground_truth.toml":
+        return True
+    parts = rel.split("/")
+    return len(parts) == 2 and parts[0] == "ground_truth" and parts[1].endswith(".npy")
 
 
 def _npy(path: Path, rel: str, data: bytes) -> np.ndarray:
@@ -92,7 +112,7 @@ def read(path: Path, options: ReadOptions) -> Recording:
     for role, entry in listed.items():
         if not isinstance(entry, dict) or "path" not in entry or "sha256" not in entry:
             raise fail(path, f"attachment {PREFIX}{MANIFEST}: [files] {role} is malformed")
-        rel = str(entry["path"])
+        rel = _safe(path, str(entry["path"]))
         if rel not in files:
             raise fail(path, f"attachment {PREFIX}{rel} is missing",
                        hint="export the session again with 'hgcli export --format mcap'")
@@ -124,8 +144,7 @@ def read(path: Path, options: ReadOptions) -> Recording:
                      flags=arr["hands_flags"])
     head = RawHead(t_ns=arr["head_t_ns"], position=arr["head_position"],
                    orientation=arr["head_orientation"])
-    extra = {rel: data for rel, data in files.items()
-             if rel == "ground_truth.toml" or rel.startswith("ground_truth/")}
+    extra = {rel: data for rel, data in files.items() if _ground_truth_file(rel)}
     return Recording(
         source_frame="rep103", units_m=1.0, mesh=RawMesh(vertices=mesh[0], faces=mesh[1]),
         hands=hands, head=head,
