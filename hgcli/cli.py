@@ -613,6 +613,7 @@ def guide(
 
         from hgcli.config import config_to_dict, load_section, replace_checked
         from hgcli.console import print_json, stdout_console
+        from hgcli.errors import GuidanceError
         from hgcli.frames import xyz_yaw_to_transform
         from hgcli.guidance import GuideConfig, guide_session
         from hgcli.session.artifacts import save_trajectory
@@ -633,7 +634,12 @@ def guide(
             b2w = xyz_yaw_to_transform(pose[0], pose[1], pose[2], math.radians(pose[3]))
         model = _load(robot, package_path, None) if robot else None
         if realtime:
-            from hgcli.guidance.realtime import RealtimeOptions, report_lines, run_realtime
+            from hgcli.guidance.realtime import (
+                RealtimeOptions,
+                RealtimeStoppedError,
+                report_lines,
+                run_realtime,
+            )
 
             opts = RealtimeOptions(source=stream or "session", speed=speed, mcap=mcap,
                                    connect=connect, duration_s=duration,
@@ -644,9 +650,15 @@ def guide(
             err = stderr_console()
             live_input = stream is not None and (stream == "stdin"
                                                  or stream.startswith("udp://"))
-            live = run_realtime(session, cfg, opts, base2world=b2w, robot=model,
-                                on_ready=(lambda line: err.print(line, highlight=False))
-                                if live_input else None)
+            try:
+                live = run_realtime(session, cfg, opts, base2world=b2w, robot=model,
+                                    on_ready=(lambda line: err.print(line, highlight=False))
+                                    if live_input else None)
+            except RealtimeStoppedError as stopped:  # what went out is kept, whatever ended it
+                sent = save_trajectory(session, stopped.result.trajectory)
+                raise GuidanceError(f"{stopped.message}; the "
+                                    f"{len(stopped.result.trajectory.t_ns)} commands sent "
+                                    f"are saved in {sent}") from None
             path = save_trajectory(session, live.trajectory)
             if json_out:
                 print_json({"trajectory": str(path), **live.report})

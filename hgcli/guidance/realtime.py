@@ -99,6 +99,15 @@ class RealtimeResult:
     report: dict[str, Any]
 
 
+class RealtimeStoppedError(GuidanceError):
+    """Guidance ended by an error after commands went out: ``result`` holds what was
+    commanded up to then, for the caller to save like a normal result."""
+
+    def __init__(self, message: str, result: RealtimeResult) -> None:
+        super().__init__(message)
+        self.result = result
+
+
 @dataclass
 class _Shared:
     """What the frame worker hands the command loop (reference swaps are atomic)."""
@@ -231,16 +240,15 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     start_warnings = hooks.start_warnings(q0)
     gen = CommandGenerator(model, cfg, q0, solver.zones)
     dog = Watchdog(cfg.watchdog_s)
+    watchdog_ns = round(cfg.watchdog_s * 1e9)
     source = None
     parser = None
     paced_file = False
     if not replay:
-        from hgcli.guidance.stream import LineSource, StreamParser
+        from hgcli.guidance.stream import open_stream
 
-        # A file is a captured stream: replayed paced by its time stamps, so no flood.
-        paced_file = opts.source != "stdin" and not opts.source.startswith("udp://")
-        parser = StreamParser(max_rate_hz=0.0 if paced_file else opts.max_rate_hz)
-        source = LineSource(opts.source, stdin=stdin)
+        parser, source, paced_file = open_stream(opts.source, max_rate_hz=opts.max_rate_hz,
+                                                 max_age_s=cfg.watchdog_s, stdin=stdin)
     writer = None
     if opts.mcap is not None:
         from hgcli.io.live_mcap import LiveMcapWriter
@@ -306,6 +314,10 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                 target = verdict.q
                 solver.q[:] = target
         after_check = time.perf_counter_ns()
+        if parser is not None and not paced_file and (
+                time.perf_counter_ns() - arrival > watchdog_ns):
+            parser.stats.stale += 1   # late past the watchdog time: never acted on
+            return
         last_target = np.array(target, np.float64)
         gain = hooks.gain.last if hooks.gain is not None else float(cfg.gain)
         seq = frames_rec.n
@@ -489,6 +501,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                     break
     except KeyboardInterrupt:
         interrupted = True
+    except Exception as loop_err:  # saved below with what was commanded, then reported
+        shared.error = shared.error or loop_err
     finally:
         stop_flag.set()
         sys.setswitchinterval(old_switch)
@@ -510,11 +524,13 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
             writer.close()
         if viewer is not None:
             viewer.close()
+    failure = None
     if shared.error is not None:
         err = shared.error
-        if isinstance(err, GuidanceError):
-            raise err
-        raise GuidanceError(f"real-time guidance stopped: {type(err).__name__}: {err}") from err
+        failure = err if isinstance(err, GuidanceError) else GuidanceError(
+            f"real-time guidance stopped: {type(err).__name__}: {err}")
+        if "t" not in origin:  # nothing was commanded
+            raise failure from err
     if "t" not in origin:
         raise GuidanceError(f"the hand stream {opts.source!r} sent no frame",
                             hint="check the sender, the address and the line format "
@@ -574,6 +590,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
         frame_link=fr[:, 2 + n:].astype(np.int16), events=tuple(all_events),
         summary=summary, config=config_to_dict(cfg), robot_base2world=b2w,
         registration_sha256=reg_sha)
+    if failure is not None:
+        raise RealtimeStoppedError(str(failure), RealtimeResult(traj, report)) from shared.error
     if on_status is not None:
         on_status(f"{len(fr)} frames, {len(rows)} commands, {late} late cycles")
     return RealtimeResult(traj, report)

@@ -17,10 +17,19 @@ The first non-empty, non-comment line decides: ``{`` means JSON lines. Coordinat
 the same unit and axis conversion as ``hgcli ingest``, into the session's world frame.
 
 What is wrong in a live stream never stops it: a malformed line (bad number, wrong column
-count, bad JSON, wrong shape) is counted and skipped; a frame whose time is not after the
-last accepted one (out of order or duplicate) is dropped and counted; frames arriving faster
-than ``max_rate_hz`` (a token bucket with ``burst`` frames) are dropped and counted as
-rate limited. The first few problems are kept as warnings with their line numbers.
+count, bad JSON, wrong shape, a line longer than ``MAX_LINE_CHARS``, JSON nested deeper than
+``MAX_JSON_DEPTH`` (checked before decoding, so no line can exhaust the stack), a coordinate
+beyond ``MAX_COORDINATE_M`` or a time beyond ``MAX_ABS_T_NS``) is counted and skipped; a
+frame whose time is not after the last accepted one (out of order or duplicate) is dropped
+and counted; a frame whose time runs ahead of the receive clock by more than
+``max_time_jump_s`` since the last accepted frame (a far-future stamp that would otherwise
+make every later frame look out of order) is dropped and counted as a time jump; frames
+arriving faster than ``max_rate_hz`` (a token bucket with ``burst`` frames) are dropped and
+counted as rate limited. The first few problems are kept as warnings with their line numbers.
+
+A live source's queue is bounded and drops the oldest line when full, and a line older than
+``max_age_s`` when taken is dropped too: a flood costs frames, never a backlog of stale hand
+data (:class:`LineQueue`).
 """
 
 from __future__ import annotations
@@ -28,10 +37,12 @@ from __future__ import annotations
 import json
 import math
 import queue
+import re
 import socket
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,6 +68,12 @@ UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 FRAMES: tuple[SourceFrame, ...] = ("rep103", "yup_rh", "unity")
 SIDES = ("left", "right")
 MAX_WARNINGS = 20
+MAX_LINE_CHARS = 1 << 18          # a 26-joint two-hand JSON frame is about 8 KB
+MAX_JSON_DEPTH = 8                # a frame nests 4 deep (object, hand, list, joint)
+MAX_COORDINATE_M = 1000.0         # far beyond any room; larger values are garbage
+MAX_QUATERNION_COMPONENT = 10.0   # unit quaternions, with room for unnormalised senders
+MAX_ABS_T_NS = 1 << 62            # keeps every time sum and difference inside int64
+QUEUE_LINES = 64
 
 
 @dataclass(frozen=True)
@@ -82,7 +99,10 @@ class StreamStats:
     malformed: int = 0
     out_of_order: int = 0
     duplicate: int = 0
+    time_jumps: int = 0
     rate_limited: int = 0
+    queue_dropped: int = 0
+    stale: int = 0
     warnings: list[str] = field(default_factory=list)
 
     def warn(self, text: str) -> None:
@@ -92,7 +112,9 @@ class StreamStats:
     def to_dict(self) -> dict[str, Any]:
         return {"lines": self.lines, "frames": self.frames, "malformed": self.malformed,
                 "out_of_order": self.out_of_order, "duplicate": self.duplicate,
-                "rate_limited": self.rate_limited, "warnings": list(self.warnings)}
+                "time_jumps": self.time_jumps, "rate_limited": self.rate_limited,
+                "queue_dropped": self.queue_dropped, "stale": self.stale,
+                "warnings": list(self.warnings)}
 
 
 class _MalformedError(Exception):
@@ -103,12 +125,19 @@ class StreamParser:
     """Lines in, :class:`StreamFrame` out; keeps the format, the clock and the counters.
 
     ``max_rate_hz`` / ``burst``: the token bucket against floods (0 turns it off);
+    ``max_time_jump_s``: how far a frame's time may run ahead of the receive clock since
+    the last accepted frame (0 turns the check off); ``max_age_s``: a frame older than this
+    (perf-counter time since ``arrival_ns``) once parsed is dropped as stale (0: off);
     ``source_frame`` / ``units``: override what the stream's header says.
     """
 
     def __init__(self, *, max_rate_hz: float = 240.0, burst: int = 8,
+                 max_time_jump_s: float = 1.0, max_age_s: float = 0.0,
                  source_frame: SourceFrame | None = None, units: str | None = None) -> None:
         self.stats = StreamStats()
+        self.max_time_jump_ns = round(max_time_jump_s * 1e9)
+        self.max_age_ns = round(max_age_s * 1e9)
+        self._last_arrival = 0
         self.max_rate_hz = max_rate_hz
         self.burst = float(burst)
         self._tokens = float(burst)
@@ -122,6 +151,7 @@ class StreamParser:
         self._csv_width = 0
         self._time_scale = 1
         self._last_t: int | None = None
+        self._json_started = False         # a JSON header is only read as the first line
         self._meta: dict[str, str] = {}
 
     # ---- lines ---------------------------------------------------------------------------
@@ -134,6 +164,9 @@ class StreamParser:
         if not text:
             return None
         try:
+            if len(text) > MAX_LINE_CHARS:
+                raise _MalformedError(f"{len(text)} characters, more than the "
+                                      f"{MAX_LINE_CHARS} a frame can need")
             if self.kind is None:
                 if text.startswith("#"):
                     self._comment(text)
@@ -166,12 +199,24 @@ class StreamParser:
                 self.stats.warn(f"line {number}: time {t_ns} ns is before the last frame's "
                                 f"({self._last_t} ns); dropped")
             return None
+        if self._last_t is not None and self.max_time_jump_ns > 0 and (
+                (t_ns - self._last_t) - (now - self._last_arrival) > self.max_time_jump_ns):
+            self.stats.time_jumps += 1
+            self.stats.warn(f"line {number}: time {t_ns} ns jumps "
+                            f"{(t_ns - self._last_t) * 1e-9:.3g} s ahead of the last frame "
+                            f"in {(now - self._last_arrival) * 1e-9:.3g} s of receive time; "
+                            "dropped")
+            return None
+        if self.max_age_ns and time.perf_counter_ns() - now > self.max_age_ns:
+            self.stats.stale += 1
+            return None
         if not self._take_token(now):
             self.stats.rate_limited += 1
             self.stats.warn(f"line {number}: frames arrive faster than {self.max_rate_hz:g} "
                             "Hz; dropped")
             return None
         self._last_t = t_ns
+        self._last_arrival = now
         self.stats.frames += 1
         return StreamFrame(t_ns, now, pos, ori, flags, number)
 
@@ -243,10 +288,11 @@ class StreamParser:
                 t = float(cells[0])
                 if not math.isfinite(t):
                     raise ValueError(cells[0])
-                t_ns = round(t * self._time_scale)
+                t_ns = round(min(max(t, -1e200), 1e200) * self._time_scale)
             values = np.array([float(c) if c.strip() else np.nan for c in cells], np.float64)
         except ValueError as err:
             raise _MalformedError(f"not a number ({err})") from None
+        _check_time(t_ns)
         pos = np.full((2, N_HAND_JOINTS, 3), np.nan)
         ori = np.full((2, N_HAND_JOINTS, 4), np.nan)
         for h, j, c in self._csv_pos:
@@ -261,12 +307,18 @@ class StreamParser:
 
     # ---- JSON lines ----------------------------------------------------------------------
     def _json_line(self, text: str) -> tuple[int, F32, F32, U8] | None:
+        if not _nesting_within(text, MAX_JSON_DEPTH):
+            raise _MalformedError(f"JSON nested deeper than {MAX_JSON_DEPTH} levels")
         try:
             obj = json.loads(text)
         except ValueError as err:
             raise _MalformedError(f"not JSON ({err})") from None
         if not isinstance(obj, dict):
             raise _MalformedError("a JSON line must be an object")
+        first, self._json_started = not self._json_started, True
+        if obj.get("format") == "hgcli-hands" and not first:
+            # Units or axes switched under a moving robot would teleport the hand.
+            raise _MalformedError("a header after the first line; ignored")
         if obj.get("format") == "hgcli-hands":
             for key in ("units", "frame"):
                 if key in obj:
@@ -275,10 +327,12 @@ class StreamParser:
             return None
         if "t_ns" in obj and isinstance(obj["t_ns"], int) and not isinstance(obj["t_ns"], bool):
             t_ns = int(obj["t_ns"])
-        elif "t_s" in obj and isinstance(obj["t_s"], (int, float)) and math.isfinite(obj["t_s"]):
-            t_ns = round(float(obj["t_s"]) * 1e9)
+        elif ("t_s" in obj and isinstance(obj["t_s"], (int, float))
+              and not isinstance(obj["t_s"], bool) and math.isfinite(obj["t_s"])):
+            t_ns = round(min(max(float(obj["t_s"]), -1e200), 1e200) * 1e9)
         else:
             raise _MalformedError("no time (an integer t_ns or a number t_s)")
+        _check_time(t_ns)
         pos = np.full((2, N_HAND_JOINTS, 3), np.nan)
         ori = np.full((2, N_HAND_JOINTS, 4), np.nan)
         palm: list[int] = []
@@ -306,6 +360,13 @@ class StreamParser:
                 ) -> tuple[F32, F32, U8]:
         from hgcli.session.formats.joints import derive_palm
 
+        # Bounds before any arithmetic: a 1e308 would overflow in the conversion (and print
+        # numpy's warning); no headset reports a joint a kilometre away.
+        with np.errstate(invalid="ignore"):
+            if np.any(np.abs(pos) * self.units_m > MAX_COORDINATE_M):
+                raise _MalformedError(f"a coordinate beyond {MAX_COORDINATE_M:g} m")
+            if np.any(np.abs(ori) > MAX_QUATERNION_COMPONENT):
+                raise _MalformedError("an orientation that is not a quaternion")
         ok_p = np.all(np.isfinite(pos), axis=-1)
         ok_q = np.all(np.isfinite(ori), axis=-1) & ok_p
         flags = (np.where(ok_p, POSITION_VALID | POSITION_TRACKED, 0)
@@ -315,7 +376,38 @@ class StreamParser:
         for h in palm:
             radius = np.zeros(N_HAND_JOINTS, np.float32)
             derive_palm(world[h], quat[h], radius, flags[h])
+        valid_p = (flags & POSITION_VALID).astype(bool)
+        valid_q = (flags & ORIENTATION_VALID).astype(bool)
+        if not (np.all(np.isfinite(world[valid_p])) and np.all(np.isfinite(quat[valid_q]))):
+            raise _MalformedError("values that are not finite after conversion")
         return world, quat, flags
+
+
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
+_NOT_BRACKET = re.compile(r"[^\[\]{}]+")
+
+
+def _nesting_within(text: str, limit: int) -> bool:
+    """True when the JSON text nests at most ``limit`` deep (a scan, no recursion).
+
+    Brackets inside strings do not count; the scan runs over the brackets alone, so it is
+    cheap next to decoding, and it stops at the first level too deep."""
+    if text.count("[") + text.count("{") <= limit:
+        return True
+    depth = 0
+    for ch in _NOT_BRACKET.sub("", _JSON_STRING.sub("", text)):
+        if ch in "[{":
+            depth += 1
+            if depth > limit:
+                return False
+        else:
+            depth -= 1
+    return True
+
+
+def _check_time(t_ns: int) -> None:
+    if not -MAX_ABS_T_NS < t_ns < MAX_ABS_T_NS:
+        raise _MalformedError(f"time {t_ns} ns is out of range")
 
 
 def _joint_array(value: Any, width: int, what: str) -> NDArray[np.float64]:
@@ -329,7 +421,7 @@ def _joint_array(value: Any, width: int, what: str) -> NDArray[np.float64]:
             raise _MalformedError(f"{what}[{k}] must be {width} numbers or null")
         try:
             out[k] = [float(v) for v in item]
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise _MalformedError(f"{what}[{k}] must be {width} numbers or null") from None
     return out
 
@@ -339,16 +431,95 @@ Line = tuple[int, str]
 END = (-1, "")
 
 
+class LineQueue:
+    """The lines between a reader thread and the frame worker, bounded.
+
+    A live queue (``drop_oldest``) never blocks its reader: when full, the oldest line goes,
+    and a line older than ``max_age_ns`` (perf-counter ns since it arrived) when taken is
+    dropped as stale, so a flood can cost frames but never leaves the robot acting on hand
+    data older than the watchdog time. The stream's leading comments and its first other
+    line (the CSV header, or a JSON header or first frame) are kept whatever comes after
+    them: without them no later line can be read. A file's queue blocks its reader instead
+    (a captured stream is replayed whole). ``END`` is never dropped. ``get`` raises
+    ``queue.Empty`` on a timeout, like ``queue.Queue``.
+    """
+
+    def __init__(self, maxlen: int = QUEUE_LINES, *, drop_oldest: bool = True,
+                 max_age_ns: int = 0, stats: StreamStats | None = None) -> None:
+        self.maxlen = maxlen
+        self.drop_oldest = drop_oldest
+        self.max_age_ns = max_age_ns
+        self.stats = stats if stats is not None else StreamStats()
+        self._head: deque[Line] = deque()    # the leading lines: never dropped
+        self._items: deque[Line] = deque()
+        self._leading = True
+        self._cond = threading.Condition()
+        self._closed = False
+
+    def close(self) -> None:
+        """Stop taking lines (a blocked reader returns)."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    def put(self, item: Line) -> None:
+        with self._cond:
+            if self._closed:
+                return
+            if self._leading and item is not END:
+                text = item[1].strip().lstrip("\ufeff")
+                self._leading = not text or text.startswith("#")
+                self._head.append(item)
+            elif self.drop_oldest:
+                while len(self._items) >= self.maxlen:
+                    self._items.popleft()
+                    self.stats.queue_dropped += 1
+                self._items.append(item)
+            else:
+                while len(self._items) >= self.maxlen and not self._closed:
+                    self._cond.wait(0.05)
+                self._items.append(item)
+            self._cond.notify_all()
+
+    def get(self, timeout: float | None = None) -> Line:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self._cond:
+            while True:
+                if self._head:
+                    return self._head.popleft()
+                if not self._items:
+                    left = None if deadline is None else deadline - time.monotonic()
+                    if left is not None and left <= 0:
+                        raise queue.Empty
+                    self._cond.wait(left)
+                    continue
+                item = self._items.popleft()
+                self._cond.notify_all()
+                if (self.max_age_ns and item[0] >= 0
+                        and time.perf_counter_ns() - item[0] > self.max_age_ns):
+                    self.stats.stale += 1
+                    continue
+                return item
+
+    def qsize(self) -> int:
+        return len(self._head) + len(self._items)
+
+
 class LineSource:
     """A reader thread putting ``(arrival_ns, line)`` on :attr:`lines` (``END`` when done).
 
     ``spec``: ``stdin``, ``udp://HOST:PORT`` (bind and receive; a datagram may hold several
     lines), or a path of a file to read once (tests, replays of a captured stream).
+    ``max_age_s``: live lines older than this when taken are dropped (the watchdog time;
+    0 keeps them); ``stats``: where the queue counts what it dropped (the parser's).
     """
 
-    def __init__(self, spec: str, *, stdin: TextIO | None = None) -> None:
+    def __init__(self, spec: str, *, stdin: TextIO | None = None, max_age_s: float = 0.0,
+                 stats: StreamStats | None = None) -> None:
         self.spec = spec
-        self.lines: queue.Queue[Line] = queue.Queue()
+        live = spec == "stdin" or spec.startswith("udp://")
+        self.lines = LineQueue(drop_oldest=live, max_age_ns=round(max_age_s * 1e9) if live
+                               else 0, stats=stats)
         self._stop = threading.Event()
         self._sock: socket.socket | None = None
         self.address: tuple[str, int] | None = None
@@ -383,6 +554,7 @@ class LineSource:
 
     def stop(self) -> None:
         self._stop.set()
+        self.lines.close()
         if self._sock is not None:
             self._thread.join(timeout=1.0)
             self._sock.close()
@@ -423,6 +595,23 @@ def parse_udp(spec: str) -> tuple[str, int]:
         raise GuidanceError(f"hand stream {spec!r}: expected udp://HOST:PORT, e.g. "
                             "udp://127.0.0.1:9870")
     return host or "127.0.0.1", int(port)
+
+
+def open_stream(spec: str, *, max_rate_hz: float, max_age_s: float,
+                stdin: TextIO | None = None) -> tuple[StreamParser, LineSource, bool]:
+    """The parser and source of a live stream, and whether it is a captured file.
+
+    A file is replayed paced by its own time stamps: no flood limit and no receive-clock
+    check (its lines are read ahead of their time). Live lines (stdin, UDP) older than half
+    of ``max_age_s`` (the watchdog time) when taken from the queue or once parsed are
+    dropped, so a frame handed on, with the solver's step on top, is never older than it.
+    """
+    paced_file = spec != "stdin" and not spec.startswith("udp://")
+    age = 0.0 if paced_file else 0.5 * max_age_s
+    parser = StreamParser(max_rate_hz=0.0 if paced_file else max_rate_hz,
+                          max_time_jump_s=0.0 if paced_file else 1.0, max_age_s=age)
+    source = LineSource(spec, stdin=stdin, max_age_s=age, stats=parser.stats)
+    return parser, source, paced_file
 
 
 def iter_frames(parser: StreamParser, lines: Iterator[str]) -> Iterator[StreamFrame]:

@@ -97,7 +97,8 @@ def test_stdin_stream_in_the_documented_csv_layout(drag_session) -> None:  # typ
     # Piped in all at once, the lines come faster than any headset: the flood limit
     # passes a burst and then the rate; every line is either a frame or rate limited.
     assert st["malformed"] == 0 and st["frames"] >= 8
-    assert st["frames"] + st["rate_limited"] == len(rows)
+    assert (st["frames"] + st["rate_limited"] + st["queue_dropped"] + st["stale"]
+            == len(rows))
 
 
 def _free_port() -> int:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 import tomli_w
-from typer.testing import CliRunner
+from typer.testing import CliRunner, Result
 
 from hgcli.cli import app
 from hgcli.errors import SessionError
@@ -37,8 +37,8 @@ def _evil_mcap(root: Path, extra: list[tuple[str, bytes]]) -> Path:
     return path
 
 
-def _one_error_line(res: object) -> str:
-    out = getattr(res, "output")
+def _one_error_line(res: Result) -> str:
+    out = res.output
     lines = [ln for ln in out.splitlines() if ln.strip()]
     assert len(lines) == 1, out
     assert lines[0].startswith("error:"), out
@@ -60,8 +60,7 @@ def test_ingest_refuses_an_attachment_that_climbs_out(tmp_path: Path, name: str)
     assert res.exit_code == 1, res.output
     assert "not a plain relative path" in _one_error_line(res)
     assert not out.exists()
-    victims = [p for p in tmp_path.rglob("victim.txt")]
-    assert victims == []
+    assert list(tmp_path.rglob("victim.txt")) == []
     assert not list(work.glob("deep/.s.*")) and not list(work.glob(".s.*"))
 
 
