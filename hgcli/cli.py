@@ -589,6 +589,10 @@ def guide(
         "--priority", help="With --realtime: run under Linux SCHED_FIFO at this priority "
                            "(1-99, as robot drivers do; needs the right to). 0: normal.")]
         = 0,
+    unsafe_speed: Annotated[bool, typer.Option(
+        "--unsafe-speed", help="Allow [guide] cartesian_speed_limit_m_s above the 0.25 m/s "
+        "of hand guiding (reported, recorded, and refused by export without --force).")]
+        = False,
     config: ConfigOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
@@ -611,16 +615,25 @@ def guide(
     def body() -> None:
         import math
 
-        from hgcli.config import config_to_dict, load_section, replace_checked
+        from hgcli.config import (
+            config_to_dict,
+            load_config_file,
+            replace_checked,
+            section_from_mapping,
+        )
         from hgcli.console import print_json, stdout_console
         from hgcli.errors import GuidanceError
         from hgcli.frames import xyz_yaw_to_transform
         from hgcli.guidance import GuideConfig, guide_session
         from hgcli.session.artifacts import save_trajectory
 
-        cfg = replace_checked(load_section(GuideConfig, config, "guide"), "guide", gain=gain,
-                              control_point=control_point, engage=engage, rate_hz=rate,
-                              mode=mode)
+        # The override joins the file's keys before they are checked: a limit above hand
+        # guiding is refused when the section is built.
+        section = {**load_config_file(config).get("guide", {}),
+                   **({"unsafe_speed": True} if unsafe_speed else {})}
+        cfg = replace_checked(section_from_mapping(GuideConfig, section, "guide"), "guide",
+                              gain=gain, control_point=control_point, engage=engage,
+                              rate_hz=rate, mode=mode)
         nested = config_to_dict(cfg)
         cfg = replace_checked(
             cfg, "guide",
@@ -633,6 +646,17 @@ def guide(
         if pose is not None:
             b2w = xyz_yaw_to_transform(pose[0], pose[1], pose[2], math.radians(pose[3]))
         model = _load(robot, package_path, None) if robot else None
+        from hgcli.robot.model import HAND_GUIDING_SPEED_M_S
+
+        if cfg.cartesian_speed_limit_m_s > HAND_GUIDING_SPEED_M_S and cfg.unsafe_speed:
+            from hgcli.console import stderr_console
+
+            stderr_console().print(
+                f"[bold red]UNSAFE SPEED:[/] the Cartesian limit is "
+                f"{cfg.cartesian_speed_limit_m_s * 1e3:.0f} mm/s, above the "
+                f"{HAND_GUIDING_SPEED_M_S * 1e3:.0f} mm/s of hand guiding (--unsafe-speed; "
+                "recorded in the trajectory, export refuses it without --force)",
+                highlight=False, soft_wrap=True)
         if realtime:
             from hgcli.guidance.realtime import (
                 RealtimeOptions,

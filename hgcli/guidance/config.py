@@ -16,6 +16,7 @@ from hgcli.errors import ConfigError
 from hgcli.guidance.collision import CollisionConfig
 from hgcli.guidance.ee_drag import EeDragConfig
 from hgcli.guidance.scaling import ScalingConfig
+from hgcli.robot.model import HAND_GUIDING_SPEED_M_S
 
 ControlPoint = Literal["palm", "index_tip", "pinch"]
 Engage = Literal["touch", "pinch"]
@@ -58,6 +59,7 @@ class GuideConfig:
     # ---- the controller -----------------------------------------------------------------
     rate_hz: float = 250.0                 # Hz; controller rate (KUKA RSI 4 ms; 83.33 = 12 ms)
     cartesian_speed_limit_m_s: float = 0.25  # m/s; on the tool and every point of every link
+    unsafe_speed: bool = False             # allow a limit above 0.25 m/s (loudly reported)
     speed_margin: float = 0.9              # plan for this share of the Cartesian limit
     velocity_scale: float = 1.0            # share of the robot's joint speed limits used
     acceleration_scale: float = 1.0        # share of the robot's acceleration limits used
@@ -87,6 +89,12 @@ class GuideConfig:
             if getattr(self, name) < 0.0:
                 raise ConfigError(f"[guide] {name}: must be 0 or more, "
                                   f"got {getattr(self, name)!r}")
+        if self.cartesian_speed_limit_m_s > HAND_GUIDING_SPEED_M_S and not self.unsafe_speed:
+            raise ConfigError(
+                f"[guide] cartesian_speed_limit_m_s: {self.cartesian_speed_limit_m_s:g} m/s is "
+                f"above the {HAND_GUIDING_SPEED_M_S:g} m/s hand-guiding limit",
+                hint="lower it; raising it needs 'hgcli guide --unsafe-speed', which is "
+                     "recorded in the trajectory and refused by export unless --force")
         if not 0.0 <= self.gain <= 10.0:
             raise ConfigError(f"[guide] gain: must be between 0 and 10, got {self.gain!r}")
         if self.pinch_off_m < self.pinch_on_m:

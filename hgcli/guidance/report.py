@@ -27,6 +27,9 @@ def summary_table(traj: Trajectory, path: Path) -> Any:
     limit = traj.config["cartesian_speed_limit_m_s"] * 1e3
     table.add_row("fastest link point", f"{safety['max_link_speed_m_s'] * 1e3:.0f} mm/s "
                                         f"(limit {limit:.0f})")
+    if traj.config.get("unsafe_speed"):
+        table.add_row("[bold red]UNSAFE SPEED[/]", f"--unsafe-speed: limit {limit:.0f} mm/s; "
+                      "export refuses this trajectory without --force")
     fid = s.get("fidelity")
     if fid and "median_m" in fid:
         table.add_row("fidelity", f"median {fid['median_m'] * 1e3:.1f} mm, p95 "

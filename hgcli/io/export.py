@@ -33,7 +33,7 @@ from hgcli.io.messages import (
     Target,
     build_streams,
 )
-from hgcli.robot.model import RobotModel
+from hgcli.robot.model import HAND_GUIDING_SPEED_M_S, RobotModel
 from hgcli.session.artifacts import Trajectory
 
 F64 = NDArray[np.float64]
@@ -154,6 +154,23 @@ def check_trajectory(traj: Trajectory, robot: RobotModel, cycle_s: float,
                 worst[key] = v
     found += sorted(worst.values(), key=lambda v: v.t_ns)
     return SafetyReport(cycle_s, len(ticks), tuple(found), peak)
+
+
+def unsafe_speed(traj: Trajectory) -> str | None:
+    """How the trajectory exceeds the hand-guiding speed, or None when it does not.
+
+    Its recorded configuration (an ``--unsafe-speed`` run, or a limit above 0.25 m/s) and
+    its recorded fastest link point both count: either means a person's hand was next to a
+    robot moving faster than hand guiding allows."""
+    limit = float(traj.config.get("cartesian_speed_limit_m_s", HAND_GUIDING_SPEED_M_S))
+    fastest = float(traj.summary.get("safety", {}).get("max_link_speed_m_s", 0.0))
+    if bool(traj.config.get("unsafe_speed")) or limit > HAND_GUIDING_SPEED_M_S:
+        return (f"with --unsafe-speed: Cartesian limit {limit:g} m/s, above the "
+                f"{HAND_GUIDING_SPEED_M_S:g} m/s of hand guiding")
+    if fastest > HAND_GUIDING_SPEED_M_S * 1.001:
+        return (f"at {fastest * 1e3:.0f} mm/s, above the {HAND_GUIDING_SPEED_M_S * 1e3:.0f} "
+                "mm/s of hand guiding")
+    return None
 
 
 def refuse(report: SafetyReport) -> ExportError:
@@ -370,6 +387,11 @@ def export_session(
     report = check_trajectory(traj, model, cycle_s, cfg.limit_tolerance)
     if not report.ok and not force:
         raise refuse(report)
+    over = unsafe_speed(traj)
+    if over is not None and not force:
+        raise ExportError(f"the trajectory was guided {over}",
+                          hint="guide it again within the limit, or pass --force to export "
+                               "it anyway")
     if start_ns + int(traj.t_ns[0]) < 0:
         raise ExportError(f"--start-time {start_ns} puts messages before 1970",
                           hint="pass a later --start-time")

@@ -57,6 +57,10 @@ class JointSpec:
     max_jerk: float
 
 
+#: The Cartesian speed of hand guiding (ISO 10218-1's reduced speed), m/s: a configuration
+#: may lower it, and raise it only with ``hgcli guide --unsafe-speed``.
+HAND_GUIDING_SPEED_M_S = 0.25
+
 @dataclass(frozen=True)
 class RobotModel:
     """A robot description reduced to the chain hgcli guides.
@@ -76,7 +80,7 @@ class RobotModel:
     link_offset: dict[str, F64]
     visuals: dict[str, tuple[Geometry, ...]]
     collisions: dict[str, tuple[Geometry, ...]]
-    cartesian_speed_limit: float = 0.25
+    cartesian_speed_limit: float = HAND_GUIDING_SPEED_M_S
     _axes: F64 = field(init=False, repr=False)
     _prismatic: NDArray[np.bool_] = field(init=False, repr=False)
 
