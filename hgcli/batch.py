@@ -15,7 +15,7 @@ import shutil
 import time
 import traceback
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -61,14 +61,18 @@ class RunConfig:
 @dataclass(frozen=True)
 class RunOptions:
     """Everything a worker needs, picklable: the config file, the run config, the output
-    folder (None: work in place), whether to overwrite a previous copy there, and how many
-    processes one input may use (export formats and the replay side by side)."""
+    folder (None: work in place), whether to replace a previous result there (never by
+    default: a run deletes nothing it did not make), how many processes one input may use
+    (export formats and the replay side by side), whether to wait for a session another
+    process holds, and each input's folder name in ``out_dir`` (unique per batch)."""
 
     config_path: str | None
     run: RunConfig
     out_dir: str | None = None
-    overwrite: bool = True
+    overwrite: bool = False
     workers: int = 1
+    wait: bool = False                              # for a session another process writes
+    out_names: tuple[tuple[str, str], ...] = ()     # input -> its folder in out_dir
 
 
 @dataclass
@@ -128,8 +132,30 @@ def run_one(item: str, options: RunOptions, progress: ProgressFn | None = None
     """Run the pipeline on one session folder or raw recording; never raises.
 
     Returns the report of this input: its stages (each ``ok``, ``seconds``, ``result`` or
-    ``error``), its gates and whether it passed.
+    ``error``), its gates and whether it passed. The session it writes is locked from
+    before its first write to the end (:mod:`hgcli.session.lock`).
     """
+    import contextlib
+
+    with contextlib.ExitStack() as held:
+        return _run_one(item, options, progress, held)
+
+
+def _locked(session_dir: Path, options: RunOptions, held: Any, stages: dict[str, Any]
+            ) -> bool:
+    """Take the session's lock into ``held``; False (an ingest error) when it is in use."""
+    from hgcli.session.lock import session_lock
+
+    try:
+        held.enter_context(session_lock(session_dir, wait=options.wait))
+    except HgcliError as err:
+        stages["ingest"] = asdict(StageResult(False, 0.0, error=str(err)))
+        return False
+    return True
+
+
+def _run_one(item: str, options: RunOptions, progress: ProgressFn | None, held: Any
+             ) -> dict[str, Any]:
     from hgcli.config import load_config_file, section_from_mapping
 
     t_start = time.perf_counter()
@@ -155,7 +181,10 @@ def run_one(item: str, options: RunOptions, progress: ProgressFn | None = None
             stages["ingest"] = asdict(StageResult(
                 False, 0.0, error=f"{src}: a raw recording needs --out DIR for its session"))
             return _finish(report, t_start, cfg)
-        session_dir = Path(options.out_dir) / (src.stem if src.is_file() else src.name)
+        session_dir = Path(options.out_dir) / dict(options.out_names).get(
+            item, src.stem if src.is_file() else src.name)
+        if not _locked(session_dir, options, held, stages):
+            return _finish(report, t_start, cfg)
 
         def do_ingest() -> dict[str, Any]:
             from hgcli.session.ingest import ingest
@@ -174,17 +203,22 @@ def run_one(item: str, options: RunOptions, progress: ProgressFn | None = None
         if progress:
             progress(label, "ingest", "done")
         if options.out_dir is not None:
-            session_dir = Path(options.out_dir) / src.name
-            if session_dir.resolve() != src.resolve():
-                try:
-                    if session_dir.exists() and options.overwrite:
-                        shutil.rmtree(session_dir)
-                    shutil.copytree(src, session_dir)
-                except OSError as err:
-                    stages["ingest"] = asdict(StageResult(
-                        False, 0.0, error=f"cannot copy {src} to {session_dir}: "
-                        f"{err.strerror or err}"))
-                    return _finish(report, t_start, cfg)
+            session_dir = Path(options.out_dir) / dict(options.out_names).get(item, src.name)
+        if not _locked(session_dir, options, held, stages):
+            return _finish(report, t_start, cfg)
+        if session_dir.resolve() != src.resolve():
+            from hgcli.io.atomic import atomic_dir
+
+            try:
+                # Copied whole or not at all, over an old copy only when asked; links are
+                # copied as links, so a link out of the session stays one (and is refused).
+                with atomic_dir(session_dir, overwrite=options.overwrite) as tmp:
+                    shutil.copytree(src, tmp, symlinks=True, dirs_exist_ok=True)
+            except (OSError, HgcliError) as err:
+                reason = err.strerror if isinstance(err, OSError) else str(err)
+                stages["ingest"] = asdict(StageResult(
+                    False, 0.0, error=f"cannot copy {src} to {session_dir}: {reason or err}"))
+                return _finish(report, t_start, cfg)
     report["session"] = str(session_dir)
 
     def do_register() -> dict[str, Any]:
@@ -325,7 +359,7 @@ def run_batch(items: Sequence[str], options: RunOptions, *, jobs: int = 1,
     items = [str(Path(i).resolve()) for i in items]
     if options.out_dir is not None:
         out = Path(options.out_dir).resolve()
-        options = RunOptions(options.config_path, options.run, str(out), options.overwrite)
+        options = replace(options, out_dir=str(out), out_names=output_names(items))
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as err:
@@ -343,6 +377,23 @@ def run_batch(items: Sequence[str], options: RunOptions, *, jobs: int = 1,
     return {"ok": all(r["ok"] for r in reports), "sessions": reports,
             "passed": sum(r["ok"] for r in reports), "failed": sum(not r["ok"] for r in reports),
             "seconds": time.perf_counter() - t0, **how}
+
+
+def output_names(items: Sequence[str]) -> tuple[tuple[str, str], ...]:
+    """A folder name per input, unique in the batch: ``x/cell`` and ``y/cell`` become
+    ``cell`` and ``cell-2`` (in input order), so no input's results replace another's."""
+    taken: set[str] = set()
+    names = []
+    for item in items:
+        src = Path(item)
+        base = src.stem if src.is_file() else src.name
+        name, k = base, 1
+        while name in taken:
+            k += 1
+            name = f"{base}-{k}"
+        taken.add(name)
+        names.append((item, name))
+    return tuple(names)
 
 
 def _run_pool(items: Sequence[str], options: RunOptions, jobs: int,

@@ -48,6 +48,8 @@ TipOpt = Annotated[str | None, typer.Option("--tip", help="Tip link of the chain
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print a JSON report for scripts.")]
 ConfigOpt = Annotated[Path | None, typer.Option("--config", "-c", metavar="FILE",
                                                  help="TOML config file with stage sections.")]
+WaitOpt = Annotated[bool, typer.Option("--wait", help="When another hgcli writes the session, "
+                                       "wait for it instead of failing.")]
 
 
 def fail(err: BaseException) -> NoReturn:
@@ -70,10 +72,24 @@ def fail(err: BaseException) -> NoReturn:
     raise typer.Exit(code=1) from None
 
 
-def guarded(fn: Callable[[], R]) -> R:
-    """Run a command body, turning errors into one clear line."""
+def guarded(fn: Callable[[], R], *, lock: Path | None = None, wait: bool = False,
+            new: bool = False) -> R:
+    """Run a command body, turning errors into one clear line.
+
+    ``lock``: the session the command writes, held locked for the body (``new``: it may not
+    exist yet; otherwise a missing session is the error, before anything else is read).
+    """
     try:
-        return fn()
+        if lock is None:
+            return fn()
+        from hgcli.errors import SessionError
+        from hgcli.session.lock import session_lock
+
+        if not new and not lock.is_dir():
+            raise SessionError(f"{lock}: no such session directory",
+                               hint="give a folder made by 'hgcli ingest' or 'hgcli simulate'")
+        with session_lock(lock, wait=wait):
+            return fn()
     except (typer.Exit, typer.Abort, KeyboardInterrupt):
         raise
     except Exception as err:  # the CLI edge: every error becomes one line
@@ -222,6 +238,7 @@ def ingest(
                             ] = False,
     package_path: PackagePathOpt = None,
     config: ConfigOpt = None,
+    wait: WaitOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Turn headset recordings (spatial mesh, hands, head) into a canonical session."""
@@ -274,7 +291,7 @@ def ingest(
         for table in summary_tables(result.summary):
             console.print(table)
 
-    guarded(body)
+    guarded(body, lock=None if list_formats else out, wait=wait, new=True)
 
 
 @app.command()
@@ -404,6 +421,7 @@ def simulate(
              "(default: 0.002)")] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace OUT if it exists.")] = False,
     config: ConfigOpt = None,
+    wait: WaitOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Write a synthetic session of a robot cell, with ground truth.
@@ -469,7 +487,7 @@ def simulate(
         else:
             stdout_console().print(summary_table(info))
 
-    guarded(body)
+    guarded(body, lock=out, wait=wait, new=True)
 
 
 @app.command()
@@ -494,6 +512,7 @@ def register(
     min_fitness: Annotated[float | None, typer.Option(
         "--min-fitness", help="Fail (exit 1) when fitness is below this (0..1; "
                               "0.5 when not given).")] = None,
+    wait: WaitOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Find the robot in the session's spatial mesh (robot_base2world).
@@ -529,7 +548,7 @@ def register(
                                    highlight=False, soft_wrap=True)
             raise typer.Exit(code=1)
 
-    guarded(body)
+    guarded(body, lock=session, wait=wait)
 
 
 @app.command()
@@ -594,6 +613,7 @@ def guide(
         "of hand guiding (reported, recorded, and refused by export without --force).")]
         = False,
     config: ConfigOpt = None,
+    wait: WaitOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Turn the recorded hands into joint commands for the registered robot."""
@@ -701,7 +721,7 @@ def guide(
 
         stdout_console().print(summary_table(traj, path))
 
-    guarded(body)
+    guarded(body, lock=session, wait=wait)
 
 
 @app.command()
@@ -716,6 +736,7 @@ def replay(
     spawn: Annotated[bool, typer.Option("--spawn", help="Start a local rerun viewer and "
                                         "stream to it.")] = False,
     config: ConfigOpt = None,
+    wait: WaitOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Replay a session and its results into rerun (.rrd or a live viewer)."""
@@ -736,7 +757,7 @@ def replay(
         for line in replay_lines(result.to_dict()):
             console.print(line, highlight=False)
 
-    guarded(body)
+    guarded(body, lock=session, wait=wait)
 
 
 SessionArg = Annotated[Path, typer.Argument(metavar="SESSION", help="Session folder.",
@@ -764,6 +785,7 @@ def export(
     force: Annotated[bool, typer.Option("--force", help="Export even when the trajectory "
                                         "breaks the robot's limits.")] = False,
     config: ConfigOpt = None,
+    wait: WaitOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Export the trajectory and the scene as MCAP, ROS 2 or ROS 1 bags."""
@@ -799,7 +821,7 @@ def export(
         for table in export_tables(report.to_dict()):
             console.print(table)
 
-    guarded(body)
+    guarded(body, lock=session, wait=wait)
 
 
 def _run_and_report(items: list[str], options: Any, jobs: int, scheduler: str | None,
@@ -842,7 +864,10 @@ def run(
         "from the true path (sessions with ground truth), m. [default: 0.05]")] = None,
     no_replay: Annotated[bool, typer.Option("--no-replay", help="Skip the rerun replay."
                                             )] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace results a previous run left "
+                                        "in --out (never replaced otherwise).")] = False,
     config: ConfigOpt = None,
+    wait: WaitOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Run the whole pipeline on sessions or raw recordings (batch-friendly).
@@ -863,7 +888,8 @@ def run(
         # one input alone may use every core: its export formats and replay side by side
         alone = len(inputs) == 1 and scheduler is None
         options = RunOptions(str(config) if config else None, cfg, str(out) if out else None,
-                             workers=(os.cpu_count() or 1) if alone else 1)
+                             overwrite=force, workers=(os.cpu_count() or 1) if alone else 1,
+                             wait=wait)
         report = _run_and_report([str(i) for i in inputs], options, jobs, scheduler, json_out)
         if not report["ok"]:
             raise typer.Exit(code=1)
