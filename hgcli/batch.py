@@ -11,6 +11,7 @@ function runs locally and on remote workers that see the same shared storage.
 
 from __future__ import annotations
 
+import os
 import shutil
 import time
 import traceback
@@ -290,7 +291,8 @@ def _export_and_replay_side_by_side(session_dir: Path, cfg: RunConfig, workers: 
     from hgcli.io.export import combine_reports, submit_exports
 
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                             initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
         futures = submit_exports(pool, session_dir, list(cfg.formats),  # type: ignore[arg-type]
                                  **export_options)
         if progress:
@@ -306,6 +308,24 @@ def _export_and_replay_side_by_side(session_dir: Path, cfg: RunConfig, workers: 
         stages["export"]["seconds"] = time.perf_counter() - t0
         if progress:
             progress(label, "export", "done" if stages["export"]["ok"] else "failed")
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Worker initializer: the kernel kills this process when its parent dies.
+
+    A killed ``hgcli run`` (SIGKILL, a CI timeout) cannot tear its pool down, and its
+    workers used to go on writing exports into the session, then hang. Linux's
+    ``PR_SET_PDEATHSIG`` ends them with the parent; a parent already gone ends them now."""
+    import ctypes
+    import signal
+
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the pool's own shutdown must do
+        return
+    if os.getppid() != parent_pid:
+        os._exit(1)
 
 
 def _finish(report: dict[str, Any], t_start: float, run: RunConfig) -> dict[str, Any]:
@@ -403,8 +423,9 @@ def _run_pool(items: Sequence[str], options: RunOptions, jobs: int,
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     ctx = mp.get_context("spawn")  # fork would copy open3d/numba thread pools
-    with ctx.Manager() as manager, ProcessPoolExecutor(max_workers=jobs,
-                                                        mp_context=ctx) as pool:
+    with ctx.Manager() as manager, ProcessPoolExecutor(
+            max_workers=jobs, mp_context=ctx, initializer=die_with_parent,
+            initargs=(os.getpid(),)) as pool:
         q = manager.Queue()
         sink = _QueueProgress(q) if progress else None
         futures = {pool.submit(run_one, i, options, sink): i for i in items}

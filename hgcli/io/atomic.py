@@ -68,6 +68,78 @@ def write_text(target: Path | str, text: str) -> None:
     write_bytes(target, text.encode("utf-8"))
 
 
+_RENAME_EXCHANGE = 2  # linux/fs.h
+
+
+def exchange(a: Path, b: Path) -> bool:
+    """Swap two existing paths in one step (Linux ``renameat2(RENAME_EXCHANGE)``).
+
+    False when the system or file system cannot (then nothing changed)."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd = -100
+    done = renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), _RENAME_EXCHANGE)
+    if done == 0:
+        return True
+    errno = ctypes.get_errno()
+    if errno in (22, 38, 95):  # EINVAL, ENOSYS, EOPNOTSUPP: not on this file system
+        return False
+    raise OSError(errno, os.strerror(errno), str(b))
+
+
+def replace_dir(new: Path, target: Path) -> None:
+    """Put the folder ``new`` at ``target`` and remove what was there.
+
+    An existing ``target`` is swapped with ``new`` in one step, so at every instant one of
+    the two complete folders is at ``target``; the old one is then deleted from where
+    ``new`` was. Where the swap is not available, the old folder is renamed aside first
+    (:func:`recover` puts it back if the process dies between the two renames)."""
+    if not target.exists():
+        os.replace(new, target)
+        return
+    if exchange(new, target):
+        shutil.rmtree(new, ignore_errors=True)
+        return
+    old = target.with_name(f".{target.name}.old-{os.getpid()}")
+    os.replace(target, old)
+    os.replace(new, target)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def recover(target: Path) -> list[Path]:
+    """Clean what an interrupted writer left beside ``target``; returns what was removed.
+
+    Call it only while holding ``target``'s lock (no writer is running): every temporary
+    ``.NAME.*.tmp`` is then stale. A ``.NAME.old-PID`` is the previous complete folder of
+    a writer killed between its two renames: it is put back when ``target`` is missing."""
+    removed: list[Path] = []
+    parent = target.parent
+    if not parent.is_dir():
+        return removed
+    for old in sorted(parent.glob(f".{target.name}.old-*")):
+        if not target.exists():
+            os.replace(old, target)
+            continue
+        shutil.rmtree(old, ignore_errors=True)
+        removed.append(old)
+    stale = list(parent.glob(f".{target.name}.*.tmp"))
+    if target.is_dir():
+        stale += [p for p in target.rglob(".*.tmp") if not p.is_symlink()]
+    for tmp in stale:
+        if tmp.is_dir() and not tmp.is_symlink():
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            tmp.unlink(missing_ok=True)
+        removed.append(tmp)
+    return removed
+
+
 @contextlib.contextmanager
 def atomic_dir(target: Path | str, *, overwrite: bool = False) -> Iterator[Path]:
     """Yield a temporary folder; it replaces ``target`` when the block succeeds.
@@ -86,13 +158,7 @@ def atomic_dir(target: Path | str, *, overwrite: bool = False) -> Iterator[Path]
         raise _fail(target, err) from None
     try:
         yield tmp
-        if target.exists():
-            old = target.with_name(f".{target.name}.old-{os.getpid()}")
-            os.replace(target, old)
-            os.replace(tmp, target)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, target)
+        replace_dir(tmp, target)
     except OSError as err:
         shutil.rmtree(tmp, ignore_errors=True)
         raise _fail(target, err) from None

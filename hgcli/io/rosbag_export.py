@@ -9,12 +9,14 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import sqlite3
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
 from hgcli.errors import ExportError
+from hgcli.io.atomic import replace_dir
 from hgcli.io.messages import MessageFactory, Stream, time_order
 from hgcli.io.qos import offered_qos
 
@@ -39,14 +41,13 @@ def _staged(target: Path) -> Iterator[Path]:
     try:
         inner = stage / target.name
         yield inner
-        if target.is_dir():
-            shutil.rmtree(target)
-        elif target.exists():
-            target.unlink()
-        os.replace(inner, target)
+        if target.is_dir() and not target.is_symlink():
+            replace_dir(inner, target)  # the old bag stays until the new one is in place
+        else:
+            os.replace(inner, target)
     except ExportError:
         raise
-    except OSError as err:
+    except (OSError, sqlite3.Error) as err:  # a full disk reaches sqlite3 first
         raise _fail(target, err) from None
     except Exception as err:
         from rosbags.rosbag1 import WriterError as Writer1Error

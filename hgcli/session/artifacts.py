@@ -2,8 +2,8 @@
 
 - ``ground_truth.toml`` (+ ``ground_truth/*.npy``): written by ``simulate``.
 - ``registration.toml``: written by ``register``.
-- ``trajectory.toml`` + ``trajectory.npz``: written by ``guide``; records the SHA-256 of the
-  registration it was computed from, so a later ``register`` makes it stale.
+- ``trajectory.toml`` + ``trajectory-<hash>.npz``: written by ``guide``; records the SHA-256
+  of the registration it was computed from, so a later ``register`` makes it stale.
 Layouts are documented in docs/session-format.md.
 """
 
@@ -246,7 +246,12 @@ _TRAJ_ARRAYS = ("t_ns", "position", "velocity", "acceleration", "gain",
 
 
 def save_trajectory(session_dir: Path | str, traj: Trajectory) -> Path:
-    """Write trajectory.npz then trajectory.toml (the latter names the former's SHA-256)."""
+    """Write the arrays, then trajectory.toml naming them; the toml's rename commits.
+
+    The arrays go to a file named by their SHA-256 (``trajectory-<12 hex>.npz``), beside
+    the previous trajectory's, which stays whole and current until the one rename of
+    ``trajectory.toml``; then arrays no toml names any more are deleted. A kill at any
+    point leaves the old trajectory or the new one loadable, never a mix."""
     d = Path(session_dir)
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -258,12 +263,14 @@ def save_trajectory(session_dir: Path | str, traj: Trajectory) -> Path:
             np.save(member, np.ascontiguousarray(arr), allow_pickle=False)
             zf.writestr(f"{key}.npy", member.getvalue())
     data = buf.getvalue()
-    write_bytes(d / TRAJECTORY_DATA, data)
     import hashlib
 
+    digest = hashlib.sha256(data).hexdigest()
+    data_name = f"trajectory-{digest[:12]}.npz"
+    write_bytes(d / data_name, data)
     meta = {
         "schema_version": ARTIFACT_SCHEMA,
-        "data": {"path": TRAJECTORY_DATA, "sha256": hashlib.sha256(data).hexdigest()},
+        "data": {"path": data_name, "sha256": digest},
         "joint_names": list(traj.joint_names),
         "link_names": list(traj.link_names),
         "rate_hz": traj.rate_hz,
@@ -276,6 +283,9 @@ def save_trajectory(session_dir: Path | str, traj: Trajectory) -> Path:
     }
     path = d / TRAJECTORY_META
     write_bytes(path, dumps_toml(meta).encode())
+    for old in [d / TRAJECTORY_DATA, *d.glob("trajectory-*.npz")]:
+        if old.name != data_name and old.is_file() and not old.is_symlink():
+            old.unlink(missing_ok=True)
     return path
 
 

@@ -6,7 +6,8 @@ run's *failed* results, a trajectory torn between two ``guide``). The lock is an
 also guards a session that does not exist yet (``ingest``) and survives the rename that
 replaces the folder whole. The kernel releases it when its holder exits, however it
 exits, so a crashed run never leaves a session locked; the file itself holds the holder's
-PID for the message a second writer gets.
+PID for the message a second writer gets. Taking the lock also cleans what a killed
+writer left (temporaries, or an old folder renamed aside: :func:`hgcli.io.atomic.recover`).
 """
 
 from __future__ import annotations
@@ -62,6 +63,9 @@ def session_lock(session_dir: Path | str, *, wait: bool = False) -> Iterator[Pat
             fcntl.flock(fd, fcntl.LOCK_EX)
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        from hgcli.io.atomic import recover
+
+        recover(Path(session_dir))  # no writer runs: what a killed one left is stale
         yield path
     finally:
         os.close(fd)  # releases the lock

@@ -24,7 +24,7 @@ from hgcli.session.artifacts import (
     save_registration,
     save_trajectory,
 )
-from hgcli.session.store import save_session
+from hgcli.session.store import read_toml, save_session
 from tests.session.factory import tiny_session
 
 
@@ -82,7 +82,7 @@ def test_trajectory_round_trip_and_staleness(session_dir: Path) -> None:
 
 def test_corrupt_trajectory_data_is_refused(session_dir: Path) -> None:
     save_trajectory(session_dir, _trajectory(""))
-    p = session_dir / "trajectory.npz"
+    p = session_dir / read_toml(session_dir / "trajectory.toml", "t")["data"]["path"]
     p.write_bytes(p.read_bytes()[:-10])
     with pytest.raises(SessionError, match="corrupt"):
         load_trajectory(session_dir)
