@@ -34,6 +34,7 @@ from hgcli.session.formats.base import (
     RawHead,
     RawMesh,
     ReadOptions,
+    too_many,
 )
 from hgcli.session.ingest_config import METRES_PER_UNIT, IngestConfig
 from hgcli.session.model import (
@@ -105,6 +106,8 @@ def ingest(inputs: Sequence[InputFile | Path | str], cfg: IngestConfig, out: Pat
     warnings: list[str] = []
     robot_warnings: list[str] = []
     # The cheap checks of what the user typed first, then the recordings.
+    for f in files:
+        _check_size(f.path, cfg)
     seed = seed_pose(cfg)
     robot_spec, joint_names, joints = _robot(cfg, robot_warnings)
     reads = [_read_one(f, cfg, warnings) for f in files]
@@ -185,6 +188,18 @@ def _choice(path: Path, what: str, value: str, allowed: tuple[str, ...]) -> str:
     return value
 
 
+def _check_size(path: Path, cfg: IngestConfig) -> None:
+    if not path.is_file():
+        raise IngestError(f"{path}: no such file" if not path.exists() else
+                          f"{path}: is not a regular file")
+    size = path.stat().st_size
+    if size > cfg.max_file_mb * 1e6:
+        raise IngestError(f"{path}: {size / 1e6:,.0f} MB, more than the limit of "
+                          f"{cfg.max_file_mb:,.0f} MB for one input",
+                          hint="raise [ingest] max_file_mb in a --config file if this "
+                               "machine has the memory")
+
+
 def _read_one(item: InputFile, cfg: IngestConfig, warnings: list[str]) -> _Read:
     path = item.path
     if not path.is_file():
@@ -196,8 +211,19 @@ def _read_one(item: InputFile, cfg: IngestConfig, warnings: list[str]) -> _Read:
     name = item.format or cfg.format
     importer = get_importer(name) if name else detect(path)
     options = ReadOptions(units_m=METRES_PER_UNIT[units] if units else None,
-                          source_frame=_frame_named(source_frame))
+                          source_frame=_frame_named(source_frame),
+                          max_triangles=cfg.max_triangles, max_frames=cfg.max_frames,
+                          max_json_depth=cfg.max_json_depth)
     rec = importer.read(path, options)
+    for what, count, bound, key in (
+            ("triangles", len(rec.mesh.faces) if rec.mesh else 0, cfg.max_triangles,
+             "max_triangles"),
+            ("hand frames", len(rec.hands.t_ns) if rec.hands else 0, cfg.max_frames,
+             "max_frames"),
+            ("head frames", len(rec.head.t_ns) if rec.head else 0, cfg.max_frames,
+             "max_frames")):
+        if count > bound:  # formats that cannot be counted before they are read
+            raise too_many(path, what, count, bound, key)
     warnings.extend(rec.warnings)
     frame = _frame_for(rec.source_frame, source_frame, up_axis)
     units_m = options.units_m if options.units_m is not None else rec.units_m

@@ -41,8 +41,17 @@ class IngestConfig:
     max_duplicate_share: float = 0.01
     long_dropout_s: float = 0.5
     name: str = ""
+    # Bounds on what one input may cost, checked before the memory is spent (defaults
+    # keep the worst input well inside a 24 GB machine).
+    max_file_mb: float = 2048.0        # any input file
+    max_triangles: int = 10_000_000    # a spatial mesh (HoloLens 2 scans: well under 1 M)
+    max_frames: int = 1_000_000        # hand or head frames of one recording (3 h at 90 Hz)
+    max_json_depth: int = 64           # nesting of a JSON capture
 
     def validate(self) -> None:
+        for key in ("max_file_mb", "max_triangles", "max_frames", "max_json_depth"):
+            if not getattr(self, key) > 0:
+                raise ConfigError(f"[ingest] {key} must be positive")
         if self.seed and len(self.seed) != 4:
             raise ConfigError(f"[ingest] seed takes 4 values x, y, z, yaw_deg, got "
                               f"{len(self.seed)}")

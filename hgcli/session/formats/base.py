@@ -131,6 +131,40 @@ class ReadOptions:
 
     units_m: float | None = None
     source_frame: SourceFrame | None = None
+    max_triangles: int = 10_000_000
+    max_frames: int = 1_000_000
+    max_json_depth: int = 64
+
+
+def too_many(path: Path, what: str, count: int, limit: int, key: str) -> IngestError:
+    """The error for an input beyond a configured bound ([ingest] ``key``)."""
+    return fail(path, f"has {count:,} {what}, more than the limit of {limit:,}",
+                hint=f"raise [ingest] {key} in a --config file if this machine has the "
+                     "memory, or reduce the input")
+
+
+def json_outline(data: bytes, chunk: int = 1 << 24) -> tuple[int, int]:
+    """(deepest nesting, lists opened at depth 3) of JSON bytes, without decoding them.
+
+    Depth 3 is where a capture ``{"frames": [[...], ...]}`` keeps its frames.
+
+    A scan of the brackets in chunks (numpy, bounded memory): cheap next to ``json.loads``,
+    so a capture too deep or with too many frames is refused before it costs gigabytes.
+    Brackets inside strings count too; the captures this is for have numbers only."""
+    depth = 0
+    deepest = 0
+    third = 0
+    buf = np.frombuffer(data, np.uint8)
+    for start in range(0, len(buf), chunk):
+        c = buf[start:start + chunk]
+        opens_list = c == 91
+        step = (opens_list | (c == 123)).astype(np.int32) - ((c == 93) | (c == 125))
+        level = np.cumsum(step, dtype=np.int32) + depth
+        if len(level):
+            deepest = max(deepest, int(level.max()))
+            third += int(np.count_nonzero(opens_list & (level == 3)))
+            depth = int(level[-1])
+    return deepest, third
 
 
 Sniffer = Callable[[bytes, Path], bool]

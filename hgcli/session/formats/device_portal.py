@@ -26,6 +26,7 @@ from hgcli.session.formats.base import (
     Recording,
     fail,
     read_bytes,
+    too_many,
 )
 
 _OBJECT = re.compile(rb"^o Object\.?\d*\s*$", re.MULTILINE)
@@ -178,7 +179,14 @@ def _faces(path: Path, lines: list[str], v_idx: list[int], f_idx: list[int],
 
 
 def read(path: Path, options: ReadOptions) -> Recording:
-    mesh = parse_obj(path, read_bytes(path))
+    data = read_bytes(path)
+    faces = data.count(b"\nf ") + data.startswith(b"f ")  # a face line has 1+ triangles
+    if faces > options.max_triangles:
+        raise too_many(path, "faces", faces, options.max_triangles, "max_triangles")
+    mesh = parse_obj(path, data)
+    if len(mesh.faces) > options.max_triangles:
+        raise too_many(path, "triangles", len(mesh.faces), options.max_triangles,
+                       "max_triangles")
     return Recording(source_frame="yup_rh", units_m=1.0, mesh=mesh,
                      details={"objects": mesh.parts})
 

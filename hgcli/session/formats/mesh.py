@@ -24,6 +24,7 @@ from hgcli.session.formats.base import (
     ReadOptions,
     Recording,
     fail,
+    too_many,
 )
 from hgcli.session.ply import read_hgcli_ply
 
@@ -74,10 +75,34 @@ def read(path: Path, options: ReadOptions) -> Recording:
     if kind not in DEFAULT_FRAME:
         raise fail(path, "is not a mesh file this importer knows (OBJ, PLY, GLB, glTF, STL, "
                    "OFF)", "byte 0")
+    faces_declared = _declared_faces(path, kind, head)
+    if faces_declared > options.max_triangles:
+        raise too_many(path, "faces", faces_declared, options.max_triangles, "max_triangles")
     verts, faces, parts = _load(path, kind)
     return Recording(source_frame=DEFAULT_FRAME[kind], units_m=1.0,
                      mesh=RawMesh(vertices=verts, faces=faces, parts=parts),
                      details={"type": kind})
+
+
+def _declared_faces(path: Path, kind: str, head: bytes) -> int:
+    """The face count a mesh file states or shows, found without loading it (0: unknown).
+
+    OBJ: its ``f`` lines, counted in chunks; PLY: the header's ``element face``; binary STL:
+    the count after its 80-byte header. Loading a mesh costs far more memory than its file,
+    so the limit is checked on this first."""
+    if kind == "ply":
+        found = re.search(rb"element\s+face\s+(\d+)", head.split(b"end_header")[0])
+        return int(found.group(1)) if found else 0
+    if kind == "stl" and not head.lstrip().startswith(b"solid") and len(head) >= 84:
+        return int.from_bytes(head[80:84], "little")
+    if kind != "obj":
+        return 0
+    count, last = 0, b"\n"
+    with path.open("rb") as fh:
+        while block := fh.read(1 << 24):
+            count += (last + block).count(b"\nf ")
+            last = block[-1:]
+    return count
 
 
 def _load(path: Path, kind: str) -> tuple[np.ndarray, np.ndarray, int]:

@@ -28,7 +28,10 @@ from hgcli.session.formats.base import (
     ReadOptions,
     Recording,
     fail,
+    json_outline,
+    read_bytes,
     read_text,
+    too_many,
     untracked_hands,
 )
 from hgcli.session.formats.joints import KNOWN_SETS, WEBXR_JOINTS, WEBXR_TO_OPENXR, derive_palm
@@ -49,7 +52,14 @@ def sniff(head: bytes, path: Path) -> bool:
     return bool(_KEYS.search(head) and _FRAMES.search(head))
 
 
-def _load(path: Path) -> dict[str, Any]:
+def _load(path: Path, options: ReadOptions) -> dict[str, Any]:
+    depth, lists = json_outline(read_bytes(path))
+    if depth > options.max_json_depth:
+        raise fail(path, f"JSON nests {depth} deep, more than the limit of "
+                   f"{options.max_json_depth}", hint="raise [ingest] max_json_depth in a "
+                   "--config file if the file is right")
+    if lists > options.max_frames:  # a frame is a list in 'frames' (schema entries count too)
+        raise too_many(path, "frames", lists, options.max_frames, "max_frames")
     text = read_text(path)
     module = _MODULE.match(text)
     if module:
@@ -107,7 +117,7 @@ def _numbers(path: Path, values: Any, count: int, what: str, k: int) -> np.ndarr
 
 
 def read(path: Path, options: ReadOptions) -> Recording:
-    doc = _load(path)
+    doc = _load(path, options)
     schema = _schema(path, doc["schema"])
     frames = doc["frames"]
     n = len(frames)
