@@ -6,7 +6,8 @@ run's *failed* results, a trajectory torn between two ``guide``). The lock is an
 also guards a session that does not exist yet (``ingest``) and survives the rename that
 replaces the folder whole. The kernel releases it when its holder exits, however it
 exits, so a crashed run never leaves a session locked; the file itself holds the holder's
-PID for the message a second writer gets. Taking the lock also cleans what a killed
+PID for the message a second writer gets, and is removed as the holder leaves (a killed
+holder leaves it, unlocked). Taking the lock also cleans what a killed
 writer left (temporaries, or an old folder renamed aside: :func:`hgcli.io.atomic.recover`).
 """
 
@@ -44,23 +45,22 @@ def session_lock(session_dir: Path | str, *, wait: bool = False) -> Iterator[Pat
     ``wait`` the call blocks until that process is done.
     """
     path = lock_path(session_dir)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
-    except OSError as err:
-        raise SessionError(f"{Path(session_dir)}: cannot create its lock {path} "
-                           f"({err.strerror or err})",
-                           hint="check that the session's folder is writable") from None
-    try:
+    while True:
+        fd = _open(path, session_dir)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             if not wait:
+                os.close(fd)
                 pid = holder(session_dir)
                 who = f"PID {pid}" if pid else "another process"
                 raise SessionError(f"{Path(session_dir)}: the session is in use by {who}",
                                    hint="wait until it is done, or pass --wait") from None
             fcntl.flock(fd, fcntl.LOCK_EX)
+        if _same_file(fd, path):
+            break
+        os.close(fd)  # the holder removed the file as it left: lock the new one
+    try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         from hgcli.io.atomic import recover
@@ -68,4 +68,27 @@ def session_lock(session_dir: Path | str, *, wait: bool = False) -> Iterator[Pat
         recover(Path(session_dir))  # no writer runs: what a killed one left is stale
         yield path
     finally:
+        # Removed while still held, so the folder is left as it was; a waiter on the old
+        # file sees it is gone (above) and takes the lock on a new one.
+        with contextlib.suppress(OSError):
+            path.unlink()
         os.close(fd)  # releases the lock
+
+
+def _open(path: Path, session_dir: Path | str) -> int:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+    except OSError as err:
+        raise SessionError(f"{Path(session_dir)}: cannot create its lock {path} "
+                           f"({err.strerror or err})",
+                           hint="check that the session's folder is writable") from None
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        return False
+    own = os.fstat(fd)
+    return (st.st_dev, st.st_ino) == (own.st_dev, own.st_ino)
