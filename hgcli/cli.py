@@ -48,6 +48,8 @@ TipOpt = Annotated[str | None, typer.Option("--tip", help="Tip link of the chain
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print a JSON report for scripts.")]
 ConfigOpt = Annotated[Path | None, typer.Option("--config", "-c", metavar="FILE",
                                                  help="TOML config file with stage sections.")]
+WaitOpt = Annotated[bool, typer.Option("--wait", help="When another hgcli writes the session, "
+                                       "wait for it instead of failing.")]
 
 
 def fail(err: BaseException) -> NoReturn:
@@ -70,10 +72,24 @@ def fail(err: BaseException) -> NoReturn:
     raise typer.Exit(code=1) from None
 
 
-def guarded(fn: Callable[[], R]) -> R:
-    """Run a command body, turning errors into one clear line."""
+def guarded(fn: Callable[[], R], *, lock: Path | None = None, wait: bool = False,
+            new: bool = False) -> R:
+    """Run a command body, turning errors into one clear line.
+
+    ``lock``: the session the command writes, held locked for the body (``new``: it may not
+    exist yet; otherwise a missing session is the error, before anything else is read).
+    """
     try:
-        return fn()
+        if lock is None:
+            return fn()
+        from hgcli.errors import SessionError
+        from hgcli.session.lock import session_lock
+
+        if not new and not lock.is_dir():
+            raise SessionError(f"{lock}: no such session directory",
+                               hint="give a folder made by 'hgcli ingest' or 'hgcli simulate'")
+        with session_lock(lock, wait=wait):
+            return fn()
     except (typer.Exit, typer.Abort, KeyboardInterrupt):
         raise
     except Exception as err:  # the CLI edge: every error becomes one line
@@ -251,6 +267,7 @@ def ingest(
                             ] = False,
     package_path: PackagePathOpt = None,
     config: ConfigOpt = None,
+    wait: WaitOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Turn headset recordings (spatial mesh, hands, head) into a canonical session."""
@@ -303,7 +320,7 @@ def ingest(
         for table in summary_tables(result.summary):
             console.print(table)
 
-    guarded(body)
+    guarded(body, lock=None if list_formats else out, wait=wait, new=True)
 
 
 @app.command()
@@ -439,6 +456,7 @@ def simulate(
              "(default: 0.002)")] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace OUT if it exists.")] = False,
     config: ConfigOpt = None,
+    wait: WaitOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Write a synthetic session of a robot cell, with ground truth.
@@ -505,7 +523,7 @@ def simulate(
         else:
             stdout_console().print(summary_table(info))
 
-    guarded(body)
+    guarded(body, lock=out, wait=wait, new=True)
 
 
 @app.command()
@@ -531,6 +549,7 @@ def register(
         "--min-fitness", help="Fail (exit 1) when fitness is below this (0..1). Without "
                               "it the verdict gates on the fitness over the part of the "
                               "robot the scan shows.")] = None,
+    wait: WaitOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Find the robot in the session's spatial mesh (robot_base2world).
@@ -566,7 +585,7 @@ def register(
                                    highlight=False, soft_wrap=True)
             raise typer.Exit(code=1)
 
-    guarded(body)
+    guarded(body, lock=session, wait=wait)
 
 
 @app.command()
@@ -629,7 +648,12 @@ def guide(
     rsi: Annotated[str | None, typer.Option(
         "--rsi", metavar="ADDR:PORT", help="With --realtime: command a KUKA robot over RSI, "
         "on its clock, from its measured joints (docs/drive.md).")] = None,
+    unsafe_speed: Annotated[bool, typer.Option(
+        "--unsafe-speed", help="Allow [guide] cartesian_speed_limit_m_s above the 0.25 m/s "
+        "of hand guiding (reported, recorded, and refused by export without --force).")]
+        = False,
     config: ConfigOpt = None,
+    wait: WaitOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Turn the recorded hands into joint commands for the registered robot."""
@@ -653,15 +677,25 @@ def guide(
     def body() -> None:
         import math
 
-        from hgcli.config import config_to_dict, load_section, replace_checked
+        from hgcli.config import (
+            config_to_dict,
+            load_config_file,
+            replace_checked,
+            section_from_mapping,
+        )
         from hgcli.console import print_json, stdout_console
+        from hgcli.errors import GuidanceError
         from hgcli.frames import xyz_yaw_to_transform
         from hgcli.guidance import GuideConfig, guide_session
         from hgcli.session.artifacts import save_trajectory
 
-        cfg = replace_checked(load_section(GuideConfig, config, "guide"), "guide", gain=gain,
-                              control_point=control_point, engage=engage, rate_hz=rate,
-                              mode=mode)
+        # The override joins the file's keys before they are checked: a limit above hand
+        # guiding is refused when the section is built.
+        section = {**load_config_file(config).get("guide", {}),
+                   **({"unsafe_speed": True} if unsafe_speed else {})}
+        cfg = replace_checked(section_from_mapping(GuideConfig, section, "guide"), "guide",
+                              gain=gain, control_point=control_point, engage=engage,
+                              rate_hz=rate, mode=mode)
         nested = config_to_dict(cfg)
         cfg = replace_checked(
             cfg, "guide",
@@ -674,9 +708,25 @@ def guide(
         if pose is not None:
             b2w = xyz_yaw_to_transform(pose[0], pose[1], pose[2], math.radians(pose[3]))
         model = _load(robot, package_path, None) if robot else None
+        from hgcli.robot.model import HAND_GUIDING_SPEED_M_S
+
+        if cfg.cartesian_speed_limit_m_s > HAND_GUIDING_SPEED_M_S and cfg.unsafe_speed:
+            from hgcli.console import stderr_console
+
+            stderr_console().print(
+                f"[bold red]UNSAFE SPEED:[/] the Cartesian limit is "
+                f"{cfg.cartesian_speed_limit_m_s * 1e3:.0f} mm/s, above the "
+                f"{HAND_GUIDING_SPEED_M_S * 1e3:.0f} mm/s of hand guiding (--unsafe-speed; "
+                "recorded in the trajectory, export refuses it without --force)",
+                highlight=False, soft_wrap=True)
         _compile_first(cfg.mode, cfg.collision.enabled, realtime)
         if realtime:
-            from hgcli.guidance.realtime import RealtimeOptions, report_lines, run_realtime
+            from hgcli.guidance.realtime import (
+                RealtimeOptions,
+                RealtimeStoppedError,
+                report_lines,
+                run_realtime,
+            )
 
             opts = RealtimeOptions(source=stream or "session", speed=speed, mcap=mcap,
                                    connect=connect, duration_s=duration,
@@ -706,9 +756,15 @@ def guide(
                 from hgcli.live.hl2ss import Hl2ssFeed
 
                 feed, live_input = Hl2ssFeed(stream, idle_timeout_s=idle_timeout), True
-            live = run_realtime(session, cfg, opts, base2world=b2w, robot=model,
-                                on_ready=(lambda line: err.print(line, highlight=False))
-                                if live_input else None, make_clock=make_clock, feed=feed)
+            try:
+                live = run_realtime(session, cfg, opts, base2world=b2w, robot=model,
+                                    on_ready=(lambda line: err.print(line, highlight=False))
+                                    if live_input else None, make_clock=make_clock, feed=feed)
+            except RealtimeStoppedError as stopped:  # what went out is kept, whatever ended it
+                sent = save_trajectory(session, stopped.result.trajectory)
+                raise GuidanceError(f"{stopped.message}; the "
+                                    f"{len(stopped.result.trajectory.t_ns)} commands sent "
+                                    f"are saved in {sent}") from None
             path = save_trajectory(session, live.trajectory)
             if json_out:
                 print_json({"trajectory": str(path), **live.report})
@@ -727,7 +783,7 @@ def guide(
 
         stdout_console().print(summary_table(traj, path))
 
-    guarded(body)
+    guarded(body, lock=session, wait=wait)
 
 
 @app.command()
@@ -817,6 +873,7 @@ def replay(
     spawn: Annotated[bool, typer.Option("--spawn", help="Start a local rerun viewer and "
                                         "stream to it.")] = False,
     config: ConfigOpt = None,
+    wait: WaitOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Replay a session and its results into rerun (.rrd or a live viewer)."""
@@ -837,7 +894,7 @@ def replay(
         for line in replay_lines(result.to_dict()):
             console.print(line, highlight=False)
 
-    guarded(body)
+    guarded(body, lock=session, wait=wait)
 
 
 SessionArg = Annotated[Path, typer.Argument(metavar="SESSION", help="Session folder.",
@@ -870,6 +927,7 @@ def export(
     force: Annotated[bool, typer.Option("--force", help="Export even when the trajectory "
                                         "breaks the robot's limits.")] = False,
     config: ConfigOpt = None,
+    wait: WaitOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Export the trajectory and the scene as MCAP, ROS 2 or ROS 1 bags."""
@@ -921,7 +979,7 @@ def export(
         for table in export_tables(report.to_dict()):
             console.print(table)
 
-    guarded(body)
+    guarded(body, lock=session, wait=wait)
 
 
 @app.command()
@@ -1041,7 +1099,10 @@ def run(
     start_time: Annotated[str | None, typer.Option(
         "--start-time", help="Exports: wall-clock time of each recording's start, ns since "
         "the epoch or ISO 8601 (default: the recording's own, else now).")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace results a previous run left "
+                                        "in --out (never replaced otherwise).")] = False,
     config: ConfigOpt = None,
+    wait: WaitOpt = False,
     json_out: JsonOpt = False,
 ) -> None:
     """Run the whole pipeline on sessions or raw recordings (batch-friendly).
@@ -1064,8 +1125,9 @@ def run(
         from hgcli.io.export import parse_start_time
 
         options = RunOptions(str(config) if config else None, cfg, str(out) if out else None,
-                             workers=(os.cpu_count() or 1) if alone else 1,
-                             start_ns=parse_start_time(start_time) if start_time else None)
+                             overwrite=force, workers=(os.cpu_count() or 1) if alone else 1,
+                             start_ns=parse_start_time(start_time) if start_time else None,
+                             wait=wait)
         report = _run_and_report([str(i) for i in inputs], options, jobs, scheduler, json_out)
         if not report["ok"]:
             raise typer.Exit(code=1)

@@ -22,7 +22,8 @@ ROOT = Path(__file__).resolve().parents[1] / "hgcli"
 # itself). io's live writers serve guidance's real-time loop, hence io below guidance.
 PACKAGE_RANK = {
     "hgcli": 0, "hgcli.errors": 0, "hgcli.arrays": 0,
-    "hgcli.atomic": 1, "hgcli.config": 1, "hgcli.frames": 1, "hgcli.console": 1,
+    "hgcli.atomic": 1, "hgcli.containment": 1, "hgcli.config": 1, "hgcli.frames": 1,
+    "hgcli.console": 1,
     "hgcli.render": 1,
     "hgcli.robot": 2,
     "hgcli.session": 3,

@@ -69,7 +69,8 @@ if TYPE_CHECKING:
 
     ClockFactory = Callable[[RobotModel, Any], CycleClock]   # (robot, zones) -> clock
 
-__all__ = ["RealtimeOptions", "RealtimeResult", "RealtimeRun", "report_lines", "run_realtime"]
+__all__ = ["RealtimeOptions", "RealtimeResult", "RealtimeRun", "RealtimeStoppedError",
+           "report_lines", "run_realtime"]
 WORKER_JOIN_S = 2.0        # s; the frame worker's time to see the stop
 OUTPUT_JOIN_S = 10.0       # s; the output worker's time to write what is queued
 
@@ -116,6 +117,15 @@ class RealtimeResult:
 
     trajectory: Trajectory
     report: dict[str, Any]
+
+
+class RealtimeStoppedError(GuidanceError):
+    """Guidance ended by an error after commands went out: ``result`` holds what was
+    commanded up to then, for the caller to save like a normal result."""
+
+    def __init__(self, message: str, result: RealtimeResult) -> None:
+        super().__init__(message)
+        self.result = result
 
 
 def warm_generator(model: RobotModel, cfg: GuideConfig, q0: F64, zones: Any) -> None:
@@ -213,7 +223,8 @@ class RealtimeRun:
         inp = self.inputs
         self.source: FrameSource = source or make_source(
             opts.source, inp.session.hands, speed=opts.speed,
-            idle_timeout_s=opts.idle_timeout_s, max_rate_hz=opts.max_rate_hz, stdin=stdin)
+            idle_timeout_s=opts.idle_timeout_s, max_rate_hz=opts.max_rate_hz,
+            max_age_s=cfg.watchdog_s, stdin=stdin)
         self.clock: CycleClock = (make_clock(inp.model, inp.solver.zones)
                                   if make_clock is not None else TimerClock(cfg.cycle_ns))
         self.q_start: F64 = inp.q0
@@ -312,11 +323,12 @@ class RealtimeRun:
         """The trajectory and the report (after :meth:`stop_workers`); the worker's
         error, or a stream that sent nothing, raised as a GuidanceError."""
         err = self.shared.error
+        failure = None
         if err is not None:
-            if isinstance(err, GuidanceError):
-                raise err
-            raise GuidanceError(f"real-time guidance stopped: {type(err).__name__}: {err}"
-                                ) from err
+            failure = err if isinstance(err, GuidanceError) else GuidanceError(
+                f"real-time guidance stopped: {type(err).__name__}: {err}")
+            if not self.origin.known:   # nothing was commanded
+                raise failure from err
         if not self.origin.known:
             raise GuidanceError(f"the hand stream {self.opts.source!r} sent no frame",
                                 hint="check the sender, the address and the line format "
@@ -324,6 +336,8 @@ class RealtimeRun:
         traj, safety = self._trajectory()
         report = self._report(safety)
         traj.summary["realtime"] = report
+        if failure is not None:   # what went out is kept, whatever ended the run
+            raise RealtimeStoppedError(str(failure), RealtimeResult(traj, report)) from err
         return RealtimeResult(traj, report)
 
     def _trajectory(self) -> tuple[Trajectory, dict[str, Any]]:

@@ -48,6 +48,10 @@ CommandHook = Callable[[int, int, F64, float, str], None]
 ORIGIN_POLL_S = 0.001      # s; the loop's poll for a stream's first frame
 
 
+def _nothing() -> None:
+    return None
+
+
 class Grow:
     """A growing float64/int64 table (amortised doubling)."""
 
@@ -115,6 +119,8 @@ class FrameWorker:
         self.last_target = q0.copy()
         self.last_clear = checker.clearance(q0) if checker is not None else None
         self.collision_state = "free"
+        self.max_age_ns: int | None = None     # the source's: stale frames are not acted on
+        self.on_stale: Callable[[], None] = _nothing
 
     def process(self, frame: HandFrame) -> None:
         """One frame: solve, check, hand over, record."""
@@ -130,6 +136,9 @@ class FrameWorker:
         checked = time.perf_counter_ns()
         target = self._checked(frame.t_ns, res.target_q)
         after_check = time.perf_counter_ns()
+        if self.max_age_ns is not None and after_check - frame.arrival_ns > self.max_age_ns:
+            self.on_stale()   # late past the watchdog time: never acted on
+            return
         self.last_target = np.array(target, np.float64)
         gain = self.gain.last if self.gain is not None else self.cfg_gain
         seq = rec.frames.n
@@ -170,6 +179,7 @@ class FrameWorker:
 
     def run(self, source: FrameSource, origin: Origin, stop: threading.Event) -> None:
         """The worker thread: every frame of ``source``; an error is left for the loop."""
+        self.max_age_ns, self.on_stale = source.max_age_ns, source.drop_stale
         try:
             for frame in source.frames(origin, stop):
                 self.process(frame)
@@ -270,6 +280,8 @@ class CommandLoop:
                     break
         except KeyboardInterrupt:
             self.state.interrupted = True
+        except Exception as err:  # saved with what was commanded, then reported
+            self.shared.error = self.shared.error or err
 
     def cycle(self) -> int | None:
         """One controller cycle: wait for it, compute, record; returns when it was done

@@ -78,6 +78,7 @@ class FrameSource(Protocol):
 
     ready_line: str
     start_t_ns: int | None
+    max_age_ns: int | None    # a frame older than this once solved is dropped (None: never)
 
     def open(self) -> None:
         """Start receiving (threads, sockets); called just before the clock starts."""
@@ -94,6 +95,9 @@ class FrameSource(Protocol):
         """Counts of what the input held (the report's ``stream``), or None."""
         ...
 
+    def drop_stale(self) -> None:
+        """Count a frame dropped for being older than ``max_age_ns`` once solved."""
+
 
 def sleep_until(due_ns: int, stop: threading.Event) -> bool:
     """Sleep until perf-counter ``due_ns``; False when ``stop`` was set first."""
@@ -108,6 +112,7 @@ class SessionReplay:
     """The session's hands, paced by their time stamps at ``speed`` times real time."""
 
     ready_line = "ready: replaying the session's hands"
+    max_age_ns: int | None = None
 
     def __init__(self, hands: HandTrack, speed: float) -> None:
         self.hands = hands
@@ -121,6 +126,9 @@ class SessionReplay:
         return None
 
     def stats(self) -> dict[str, Any] | None:
+        return None
+
+    def drop_stale(self) -> None:
         return None
 
     def frames(self, origin: Origin, stop: threading.Event) -> Iterator[HandFrame]:
@@ -138,21 +146,23 @@ class SessionReplay:
 class LineStream:
     """Frames parsed from lines of stdin, ``udp://HOST:PORT`` or a file (a captured
     stream, paced by its time stamps at ``speed``); a stream idle for ``idle_timeout_s``
-    ends (0: never); live input above ``max_rate_hz`` is dropped and counted."""
+    ends (0: never); live input above ``max_rate_hz`` is dropped and counted, and so is a
+    live frame older than ``max_age_s`` (the watchdog time) once solved: a flood costs
+    frames, never a backlog of stale hands acted on."""
 
     start_t_ns: int | None = None
 
     def __init__(self, spec: str, *, speed: float, idle_timeout_s: float, max_rate_hz: float,
-                 stdin: TextIO | None = None) -> None:
-        from hgcli.guidance.stream import LineSource, StreamParser
+                 max_age_s: float, stdin: TextIO | None = None) -> None:
+        from hgcli.guidance.stream import open_stream
 
         self.ready_line = f"ready: reading {spec}"
-        # A file is a captured stream: replayed paced by its time stamps, so no flood.
-        self.paced = spec != "stdin" and not spec.startswith("udp://")
         self.speed = speed
         self.idle_ns = int(idle_timeout_s * 1e9)
-        self.parser = StreamParser(max_rate_hz=0.0 if self.paced else max_rate_hz)
-        self.lines = LineSource(spec, stdin=stdin)   # binds a UDP port now: errors early
+        # binds a UDP port now: errors early; a file is a captured stream, paced, no flood
+        self.parser, self.lines, self.paced = open_stream(
+            spec, max_rate_hz=max_rate_hz, max_age_s=max_age_s, stdin=stdin)
+        self.max_age_ns: int | None = None if self.paced else round(max_age_s * 1e9)
 
     def open(self) -> None:
         self.lines.start()
@@ -162,6 +172,9 @@ class LineStream:
 
     def stats(self) -> dict[str, Any] | None:
         return self.parser.stats.to_dict()
+
+    def drop_stale(self) -> None:
+        self.parser.stats.stale += 1
 
     def frames(self, origin: Origin, stop: threading.Event) -> Iterator[HandFrame]:
         last_line = time.perf_counter_ns()
@@ -208,6 +221,7 @@ class FeedSource:
     trajectory clock."""
 
     start_t_ns: int | None = None
+    max_age_ns: int | None = None      # the feed drops and counts stale frames itself
 
     def __init__(self, feed: FrameFeed, name: str = "the live input") -> None:
         self.feed = feed
@@ -221,6 +235,9 @@ class FeedSource:
 
     def stats(self) -> dict[str, Any] | None:
         return self.feed.stats()
+
+    def drop_stale(self) -> None:
+        return None
 
     def frames(self, origin: Origin, stop: threading.Event) -> Iterator[HandFrame]:
         while not stop.is_set():
@@ -237,12 +254,13 @@ class FeedSource:
 
 
 def make_source(spec: str, hands: HandTrack, *, speed: float, idle_timeout_s: float,
-                max_rate_hz: float, stdin: TextIO | None = None) -> FrameSource:
+                max_rate_hz: float, max_age_s: float,
+                stdin: TextIO | None = None) -> FrameSource:
     """The source ``spec`` names: ``session`` (replay ``hands``), else a line stream."""
     if spec == "session":
         return SessionReplay(hands, speed)
     return LineStream(spec, speed=speed, idle_timeout_s=idle_timeout_s,
-                      max_rate_hz=max_rate_hz, stdin=stdin)
+                      max_rate_hz=max_rate_hz, max_age_s=max_age_s, stdin=stdin)
 
 
 def empty_hand_frame() -> tuple[NDArray[np.float32], NDArray[np.uint8], NDArray[np.float32]]:

@@ -23,7 +23,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from hgcli.atomic import write_bytes, write_text
+from hgcli.atomic import atomic_dir, write_bytes
 from hgcli.errors import ExportError
 from hgcli.robot.model import RobotModel
 
@@ -204,17 +204,22 @@ def package_dir(exports: Path, package: str) -> Path:
 def write_description_package(exports: Path, desc: Description, robot_name: str,
                               focus: tuple[float, float, float] = (0.0, 0.0, 0.5)) -> Path:
     """Write the package (package.xml, the URDF, the meshes, an rviz configuration looking
-    at ``focus``) and the ament marker under ``exports``; every file atomically, so two
-    exports side by side may both write it. Returns the package folder."""
+    at ``focus``) and the ament marker under ``exports``. The package folder is built aside
+    and put in place in one step (an old one stays whole until then), so two exports side
+    by side may both write it. Returns the package folder."""
     folder = package_dir(exports, desc.package)
-    write_text(folder / "package.xml", _package_xml(desc.package, robot_name))
-    write_text(folder / "urdf" / f"{robot_name}.urdf", desc.urdf)
-    write_text(folder / "rviz" / "hgcli.rviz", rviz_config(focus))
+    files: dict[str, bytes] = {
+        "package.xml": _package_xml(desc.package, robot_name).encode(),
+        f"urdf/{robot_name}.urdf": desc.urdf.encode(),
+        "rviz/hgcli.rviz": rviz_config(focus).encode()}
     for rel, src in desc.meshes.items():
         try:
-            data = src.read_bytes()
+            files[rel] = src.read_bytes()
         except OSError as err:
             raise ExportError(f"mesh {src}: cannot read it ({err.strerror})") from None
-        write_bytes(folder / rel, data)
+    with atomic_dir(folder, overwrite=True) as tmp:
+        for rel, data in files.items():
+            (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+            (tmp / rel).write_bytes(data)
     write_bytes(exports / AMENT_MARKER / desc.package, b"")
     return folder

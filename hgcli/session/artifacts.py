@@ -3,8 +3,8 @@
 - ``ground_truth.toml`` (+ ``ground_truth/*.npy``): written by ``simulate``.
 - ``registration.toml`` + ``cleaned_cloud.npy``: written by ``register`` (the cloud it
   matched, so replay and export need not clean the scan again; its SHA-256 in the TOML).
-- ``trajectory.toml`` + ``trajectory.npz``: written by ``guide``; records the SHA-256 of the
-  registration it was computed from, so a later ``register`` makes it stale.
+- ``trajectory.toml`` + ``trajectory-<hash>.npz``: written by ``guide``; records the SHA-256
+  of the registration it was computed from, so a later ``register`` makes it stale.
 Layouts are documented in docs/session-format.md.
 """
 
@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from hgcli.arrays import F64, I64
 from hgcli.atomic import write_bytes
+from hgcli.containment import inside
 from hgcli.errors import SessionError
 from hgcli.frames import check_transform
 from hgcli.session.store import dumps_toml, read_toml
@@ -119,7 +120,8 @@ def load_ground_truth(session_dir: Path | str) -> GroundTruth | None:
         return None
     doc = read_toml(path, "the ground truth")
     try:
-        arrays = {k: np.load(d / rel, allow_pickle=False) for k, rel in doc["arrays"].items()}
+        arrays = {k: np.load(inside(d, str(rel), f"{path} [arrays] {k}", error=SessionError),
+                             allow_pickle=False) for k, rel in doc["arrays"].items()}
         return GroundTruth(
             robot_base2world=check_transform(doc["robot_base2world"], "robot_base2world"),
             contacts=tuple(Contact(**c) for c in doc.get("contacts", [])),
@@ -285,7 +287,12 @@ _TRAJ_ARRAYS = ("t_ns", "position", "velocity", "acceleration", "gain",
 
 
 def save_trajectory(session_dir: Path | str, traj: Trajectory) -> Path:
-    """Write trajectory.npz then trajectory.toml (the latter names the former's SHA-256)."""
+    """Write the arrays, then trajectory.toml naming them; the toml's rename commits.
+
+    The arrays go to a file named by their SHA-256 (``trajectory-<12 hex>.npz``), beside
+    the previous trajectory's, which stays whole and current until the one rename of
+    ``trajectory.toml``; then arrays no toml names any more are deleted. A kill at any
+    point leaves the old trajectory or the new one loadable, never a mix."""
     d = Path(session_dir)
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -297,12 +304,14 @@ def save_trajectory(session_dir: Path | str, traj: Trajectory) -> Path:
             np.save(member, np.ascontiguousarray(arr), allow_pickle=False)
             zf.writestr(f"{key}.npy", member.getvalue())
     data = buf.getvalue()
-    write_bytes(d / TRAJECTORY_DATA, data)
     import hashlib
 
+    digest = hashlib.sha256(data).hexdigest()
+    data_name = f"trajectory-{digest[:12]}.npz"
+    write_bytes(d / data_name, data)
     meta = {
         "schema_version": ARTIFACT_SCHEMA,
-        "data": {"path": TRAJECTORY_DATA, "sha256": hashlib.sha256(data).hexdigest()},
+        "data": {"path": data_name, "sha256": digest},
         "joint_names": list(traj.joint_names),
         "link_names": list(traj.link_names),
         "rate_hz": traj.rate_hz,
@@ -315,6 +324,9 @@ def save_trajectory(session_dir: Path | str, traj: Trajectory) -> Path:
     }
     path = d / TRAJECTORY_META
     write_bytes(path, dumps_toml(meta).encode())
+    for old in [d / TRAJECTORY_DATA, *d.glob("trajectory-*.npz")]:
+        if old.name != data_name and old.is_file() and not old.is_symlink():
+            old.unlink(missing_ok=True)
     return path
 
 
@@ -325,7 +337,8 @@ def load_trajectory(session_dir: Path | str, *, check_fresh: bool = True) -> Tra
     if not path.exists():
         raise SessionError(f"{d}: the session has no trajectory", hint="run 'hgcli guide' first")
     meta = read_toml(path, "the trajectory")
-    data_path = d / str(meta.get("data", {}).get("path", TRAJECTORY_DATA))
+    data_path = inside(d, str(meta.get("data", {}).get("path", TRAJECTORY_DATA)),
+                       f"{path} [data] path", error=SessionError)
     if not data_path.is_file():
         raise SessionError(f"{data_path}: file is missing")
     verify_files(d, {str(meta.get("data", {}).get("path", TRAJECTORY_DATA)):

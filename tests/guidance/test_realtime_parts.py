@@ -208,7 +208,8 @@ def test_a_line_stream_from_a_file_sets_the_origin_at_its_first_frame(
     lines = [json.dumps({"t_ns": 5_000_000 + 10_000_000 * i,
                          "right": {"position": [[0.5, 0.0, 0.4]] * 26}}) for i in range(4)]
     path.write_text("\n".join(["{broken", *lines]) + "\n")
-    stream = LineStream(str(path), speed=100.0, idle_timeout_s=0.0, max_rate_hz=240.0)
+    stream = LineStream(str(path), speed=100.0, idle_timeout_s=0.0, max_rate_hz=240.0,
+                        max_age_s=0.1)
     stream.open()
     origin = Origin()
     try:
@@ -227,7 +228,7 @@ def test_sources_name_what_they_read(source: str) -> None:
     from hgcli.guidance.realtime_sources import make_source
 
     src = make_source(source, _inputs().session.hands, speed=1.0, idle_timeout_s=0.0,
-                      max_rate_hz=240.0)
+                      max_rate_hz=240.0, max_age_s=0.1)
     src.open()
     try:
         assert src.ready_line.startswith("ready: ")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import tomllib
 from pathlib import Path
 
@@ -163,10 +164,11 @@ def test_a_stage_refuses_a_trajectory_rewritten_after_it_was_verified(
     before = verify.verification_counts()["hashed"]
     load_trajectory(d)
     assert verify.verification_counts()["hashed"] == before  # trusted, not hashed again
-    _flip_same_size_same_mtime(d / "trajectory.npz")
-    with pytest.raises(SessionError, match=r"trajectory\.npz: file is corrupt"):
+    data = str(tomllib.loads((d / "trajectory.toml").read_text())["data"]["path"])
+    _flip_same_size_same_mtime(d / data)
+    with pytest.raises(SessionError, match=rf"{re.escape(data)}: file is corrupt"):
         load_trajectory(d)
     _fresh_process(monkeypatch)
-    with pytest.raises(SessionError, match=r"trajectory\.npz: file is corrupt"):
+    with pytest.raises(SessionError, match=rf"{re.escape(data)}: file is corrupt"):
         load_trajectory(d)
-    assert [f.rel for _, f in check_session(d).files if not f.ok] == ["trajectory.npz"]
+    assert [f.rel for _, f in check_session(d).files if not f.ok] == [data]
