@@ -59,6 +59,8 @@ class GuideConfig:
     rate_hz: float = 250.0                 # Hz; controller rate (KUKA RSI 4 ms; 83.33 = 12 ms)
     cartesian_speed_limit_m_s: float = 0.25  # m/s; on the tool and every point of every link
     speed_margin: float = 0.9              # plan for this share of the Cartesian limit
+    lead_bound_m: float = 0.02             # m; how far the target may lead the commanded
+    #                                        robot at the grasped point (the grasp slides on)
     velocity_scale: float = 1.0            # share of the robot's joint speed limits used
     acceleration_scale: float = 1.0        # share of the robot's acceleration limits used
     jerk_scale: float = 1.0                # share of the robot's jerk limits used
@@ -77,6 +79,7 @@ class GuideConfig:
                 raise ConfigError(f"[guide] {f.name}: expected a finite number, got {value!r}")
         positive = ("pinch_on_m", "pinch_off_m", "engage_speed_m_s", "release_speed_m_s",
                     "glitch_speed_m_s", "watchdog_s", "rate_hz", "cartesian_speed_limit_m_s",
+                    "lead_bound_m",
                     "filter_min_cutoff_hz", "filter_d_cutoff_hz")
         for name in positive:
             if not getattr(self, name) > 0.0:

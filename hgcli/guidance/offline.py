@@ -3,8 +3,9 @@
 The solver runs over the frames in compiled passes of ``SOLVE_BLOCK`` frames, ahead of
 the controller clock, which runs from the first frame to rest after the last, feeding each
 cycle the newest target, the watchdog every frame's status, and the speed-scaling hook
-(issue 7) every cycle. A watchdog stop is the one place the two stages talk back: after the
-robot has braked to rest, the solver is reset to where it stopped and re-run from the next
+(issue 7) every cycle. A stop (the hand let go or was lost, or the watchdog fired) is the
+one place the two stages talk back: the generator brakes at once, and after the robot has
+braked to rest, the solver is reset to where it stopped and re-run from the next
 frame (frames that arrive while it brakes are ignored). Solving in blocks keeps that
 linear: only the rest of the current block is solved twice (re-solving the whole remaining
 recording at every stop made a long session with a stop every 30 s quadratic). Cycles at
@@ -14,15 +15,16 @@ rest with nothing new to do are filled in bulk.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hgcli.guidance.config import GuideConfig
+from hgcli.guidance.lead import LeadBound, LeadStats
 from hgcli.guidance.solver import EeHook, FrameBatch, GainProvider, GuidanceSolver
 from hgcli.guidance.trajectory import CommandGenerator
-from hgcli.guidance.watchdog import Watchdog
+from hgcli.guidance.watchdog import STOP_WHY, Watchdog
 from hgcli.robot.model import F64, RobotModel
 from hgcli.session.artifacts import Event
 from hgcli.session.model import HandTrack
@@ -45,7 +47,8 @@ class SpeedScaler(Protocol):
 class OfflineResult:
     """Commands ``t_ns`` (M,), ``position``/``velocity``/``acceleration`` (M, n), ``gain``
     (M,) in force; the solver's frames; all events in time order; the stop count and
-    worst stop duration (s) of the watchdog; the generator's replan counts."""
+    worst stop duration (s) of the watchdog, the stops on a release or a lost hand;
+    the ``lead`` summary (:class:`hgcli.guidance.lead.LeadStats`); the generator's replan counts."""
 
     t_ns: I64
     position: F64
@@ -55,9 +58,11 @@ class OfflineResult:
     frames: FrameBatch
     events: list[Event]
     watchdog_stops: int
+    release_stops: int
     replans: int
     rejected_plans: int
     braking_time_bound_s: float
+    lead: dict[str, Any]
 
 
 class _Blocks:
@@ -70,24 +75,57 @@ class _Blocks:
     """
 
     def __init__(self, solver: GuidanceSolver, hands: HandTrack, lower: F64,
-                 upper: F64) -> None:
+                 upper: F64, *, follow: bool = False) -> None:
         self.solver = solver
         self.hands = hands
         self.count = len(hands.t_ns)
         self.lower, self.upper = lower, upper
         self.done: list[FrameBatch] = []
+        # With ``follow`` (the bounded lead) a frame with a hand engaged may have to be
+        # pulled back to the commanded robot before the next frame is solved: blocks end
+        # at the first engaged frame, and while a hand is engaged they are one frame long.
+        self.follow = follow
+        self._tight = False
         self._solve(0)
 
-    def _solve(self, start: int) -> None:
-        stop = min(start + SOLVE_BLOCK, self.count)
+    def _run(self, start: int, stop: int) -> FrameBatch:
         h = self.hands
-        b = self.solver.run(h.t_ns[start:stop], h.position[start:stop], h.flags[start:stop],
-                            h.orientation[start:stop])
+        return self.solver.run(h.t_ns[start:stop], h.position[start:stop],
+                               h.flags[start:stop], h.orientation[start:stop])
+
+    def _solve(self, start: int) -> None:
+        stop = min(start + (1 if self._tight else SOLVE_BLOCK), self.count)
+        # (the end-effector hook keeps its own state per engagement, which a second solve
+        # would not undo: with it, frames are solved one at a time)
+        if self.follow and self.solver.ee is not None:
+            stop = start + 1
+        saved = self.solver.save_state() if self.follow and stop - start > 1 else None
+        b = self._run(start, stop)
+        if saved is not None:
+            engaged = np.flatnonzero((b.link >= 0).any(axis=1))
+            if engaged.size and start + int(engaged[0]) + 1 < stop:
+                # Solve again up to the first engaged frame (that frame moves nothing):
+                # the frames after it must see the robot's state.
+                self.solver.restore_state(saved)
+                stop = start + int(engaged[0]) + 1
+                b = self._run(start, stop)
+        if self.follow:
+            self._tight = bool((b.link[-1] >= 0).any()) if len(b.t_ns) else False
         self.batch, self.start, self.end = b, start, stop
         self.statuses: list[int] = b.status.tolist()
         self.gains: list[float] = b.gain.tolist()
         # every frame's target clamped at once (what set_target does per frame, the same)
         self.targets: F64 = np.minimum(np.maximum(b.target, self.lower), self.upper)
+
+    def pull_back(self, f: int, q: F64) -> None:
+        """Frame ``f`` (the last one solved) leads the robot too far: its target becomes
+        ``q`` (n,), and the solver re-anchors there."""
+        i = f - self.start
+        if f != self.end - 1:
+            raise AssertionError("a pull-back of a frame that is not the last one solved")
+        self.batch.grasp_local[i] = self.solver.reanchor(q)
+        self.batch.target[i] = self.solver.q
+        self.targets[i] = np.minimum(np.maximum(self.solver.q, self.lower), self.upper)
 
     def ensure(self, f: int) -> None:
         """Solve on, with the solver's current state, until frame ``f`` is solved."""
@@ -99,6 +137,7 @@ class _Blocks:
         """Reset the solver at joint values ``q`` (n,) and solve again from frame ``f``."""
         self.ensure(f - 1)           # frames before f keep the results of the old state
         self.solver.reset(q)
+        self._tight = False
         if f >= self.count:
             return
         b, keep = self.batch, f - self.start
@@ -133,7 +172,9 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
     dog = Watchdog(cfg.watchdog_s)
     t_f = hands.t_ns
     count = len(t_f)
-    blocks = _Blocks(solver, hands, gen.lower, gen.upper)
+    lead = LeadBound(robot, solver.zones, cfg.lead_bound_m)
+    lead_stats = LeadStats(cfg.lead_bound_m)
+    blocks = _Blocks(solver, hands, gen.lower, gen.upper, follow=True)
     n = robot.dof
     cycle = cfg.cycle_ns
     t0 = int(t_f[0]) if count else 0
@@ -145,6 +186,8 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
     gains = np.empty(capacity)
     events: list[Event] = []
     stops = 0
+    release_stops = 0
+    sliding = False
     k = 0
     f = 0                       # next frame to absorb
     current_gain = float(cfg.gain)
@@ -158,15 +201,33 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
                 if f >= blocks.end:
                     blocks.ensure(f)
                 i = f - blocks.start
+                link = blocks.batch.link[i]
+                if link[0] >= 0 or link[1] >= 0:
+                    bounded = lead.apply(blocks.batch.target[i], gen.p, link,
+                                         blocks.batch.grasp_local[i])
+                    if bounded.slide_m > 0.0:
+                        blocks.pull_back(f, bounded.q)
+                        if not sliding:   # one event per run of re-anchored frames
+                            events.append(Event(times[f], "reanchor", -1, "",
+                                                f"lead {bounded.lead_m * 1e3:.0f} mm, grasp "
+                                                f"slid {bounded.slide_m * 1e3:.0f} mm"))
+                    sliding = bounded.slide_m > 0.0
+                    lead_stats.frame(True, times[f], bounded.lead_m, bounded.slide_m)
+                else:
+                    lead_stats.frame(False, times[f], 0.0, 0.0)
+                    sliding = False
                 dog.feed(times[f], blocks.statuses[i])
                 gen.set_clamped_target(blocks.targets[i])
                 current_gain = blocks.gains[i]
             f += 1
         if dog.expired(now):
             duration = gen.brake()
-            stops += 1
-            events.append(Event(now, "watchdog_stop", -1, "",
-                                f"braking {duration * 1e3:.0f} ms"))
+            if dog.reason == "timeout":
+                stops += 1
+            else:
+                release_stops += 1
+            events.append(Event(now, dog.event_kind, -1, "",
+                                f"{STOP_WHY[dog.reason]}: braking {duration * 1e3:.0f} ms"))
             brake_pending = gen.braking
             if not brake_pending:
                 blocks.restart(f, gen.p)
@@ -176,7 +237,9 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
         stop_k = capacity
         if f < count:
             stop_k = -(-(times[f] - t0) // cycle)
-        if dog.armed:
+        if dog.stop_pending:
+            stop_k = k + 1
+        elif dog.armed:
             stop_k = min(stop_k, (dog.last_ok_ns + dog.timeout_ns - t0) // cycle + 1)
         if speed_scaler is not None or brake_pending:
             stop_k = k + 1
@@ -197,5 +260,6 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
     batch = blocks.finish()
     all_events = sorted(batch.events + events, key=lambda e: e.t_ns)
     return OfflineResult(t_ns, pos[:k].copy(), vel[:k].copy(), acc[:k].copy(),
-                         gains[:k].copy(), batch, all_events, stops, gen.replans,
-                         gen.rejected, gen.braking_time_bound())
+                         gains[:k].copy(), batch, all_events, stops, release_stops,
+                         gen.replans, gen.rejected, gen.braking_time_bound(),
+                         lead_stats.summary())

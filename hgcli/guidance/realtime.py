@@ -190,7 +190,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     from hgcli.guidance.safety import check_commands
     from hgcli.guidance.solver import GuidanceSolver
     from hgcli.guidance.trajectory import CommandGenerator
-    from hgcli.guidance.watchdog import Watchdog
+    from hgcli.guidance.watchdog import STOP_WHY, Watchdog
     from hgcli.robot import load_robot
     from hgcli.session.artifacts import (
         Event,
@@ -411,8 +411,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     current_gain = float(cfg.gain)
     k = 0
     late = 0
-    stops: list[dict[str, float]] = []
-    brake_started: tuple[int, int] | None = None   # (cycle, last ok arrival perf ns)
+    stops: list[dict[str, Any]] = []
+    brake_started: tuple[int, int, str] | None = None  # cycle, last ok arrival ns, reason
     ended_at: int | None = None
     batch_from = 0
     interrupted = False
@@ -444,9 +444,9 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
             if dog.expired(now_traj):
                 duration = gen.brake()
                 shared.braking = gen.braking
-                events.append(Event(now_traj, "watchdog_stop", -1, "",
-                                    f"braking {duration * 1e3:.0f} ms"))
-                brake_started = (k, dog.last_ok_ns)
+                events.append(Event(now_traj, dog.event_kind, -1, "",
+                                    f"{STOP_WHY[dog.reason]}: braking {duration * 1e3:.0f} ms"))
+                brake_started = (k, dog.last_ok_ns, dog.reason)
                 if not gen.braking:
                     shared.reset_q = gen.p.copy()
                     shared.braking = False
@@ -461,7 +461,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
             if brake_started is not None and not gen.moving:
                 rest_ns = now_traj + cycle - brake_started[1]
                 stops.append({"from_last_valid_frame_s": rest_ns * 1e-9,
-                              "bound_s": cfg.watchdog_s + gen.braking_time_bound()})
+                              "bound_s": cfg.watchdog_s + gen.braking_time_bound(),
+                              "reason": brake_started[2]})
                 brake_started = None
             done = time.perf_counter_ns()
             is_late = done > due + cycle
@@ -598,7 +599,8 @@ def report_lines(report: dict[str, Any], path: Path) -> list[str]:
     lines.append(f"late cycles: {report['late_cycles']} of {report['commands']} "
                  f"({100 * report['late_share']:.3f} %)")
     for stop in report["watchdog_stops"]:
-        lines.append(f"watchdog stop: at rest {stop['from_last_valid_frame_s'] * 1e3:.0f} ms "
+        kind = "watchdog" if stop["reason"] == "timeout" else stop["reason"]
+        lines.append(f"{kind} stop: at rest {stop['from_last_valid_frame_s'] * 1e3:.0f} ms "
                      f"after the last valid frame (bound {stop['bound_s'] * 1e3:.0f} ms)")
     if "stream" in report:
         st = report["stream"]

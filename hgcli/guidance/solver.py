@@ -398,6 +398,35 @@ class GuidanceSolver:
         self._hi[:, HI_LOST_LINK] = -1
         self._gs[:] = 0
 
+    def save_state(self) -> tuple[F64, F64, I64, I64]:
+        """The state between frames (joint values, hand filters, engagements), for
+        :meth:`restore_state` (the hooks keep theirs)."""
+        return self.q.copy(), self._hf.copy(), self._hi.copy(), self._gs.copy()
+
+    def restore_state(self, state: tuple[F64, F64, I64, I64]) -> None:
+        """Go back to a state :meth:`save_state` returned."""
+        self.q[:], self._hf[:], self._hi[:], self._gs[:] = state
+
+    def reanchor(self, q: ArrayLike) -> F64:
+        """Pull the target back to joint values ``q`` (n,) (the bounded lead): the engaged
+        hands keep their links, each grasp slides to where the hand now is on its link at
+        ``q``, and each engagement counts as new for the end-effector hook (which then
+        starts its drag from ``q``). Returns the new grasp points (2, 3) (NaN: not
+        engaged), in the links' segment frames."""
+        self.q[:] = np.clip(self.robot.check_joints(q, what="re-anchored joint values"),
+                            self._lower, self._upper)
+        seg = self.robot.segment_frames(self.q)
+        out = np.full((2, 3), np.nan)
+        engaged = [h for h in range(2) if self._hi[h, HI_LINK] >= 0]
+        for h in sorted(engaged, key=lambda h: int(self._hi[h, HI_SEQ])):
+            f = seg[self.zones.segment[int(self._hi[h, HI_LINK])]]
+            local = f[:3, :3].T @ (self._hf[h, HF_POINT:HF_POINT + 3] - f[:3, 3])
+            self._hf[h, HF_GRASP:HF_GRASP + 3] = local
+            out[h] = local
+            self._hi[h, HI_SEQ] = self._gs[G_SEQ]
+            self._gs[G_SEQ] += 1
+        return out
+
     def gains(self, t_ns: I64, position: F32, flags: U8) -> F64:
         """The gain of each frame (the provider's, else the config's)."""
         if self.gain_provider is None:

@@ -1,16 +1,31 @@
-"""The watchdog: no valid engaged hand for too long brings the robot to a controlled stop.
+"""The stop monitor: a hand that lets go, a lost hand and a stalled stream stop the robot.
 
-It is armed while a hand holds a link, and stays armed when the hand is lost by a fault
-(tracking lost, glitch), but not when the hand lets go on purpose (leaves the zone, opens
-the pinch): then the robot finishes the motion the hand asked for. It fires when armed and
-the last frame with a valid engaged hand is more than ``timeout_s`` old, whether frames
-keep arriving (a hand that is not tracked) or not (a stalled stream). The command
-generator then brakes to rest as fast as its limits allow.
+Every driver feeds it each frame's status (the solver's ``ST_*``) and asks it every
+controller cycle whether to brake. It asks for a stop
+
+- **at once when the controlling hand disengages**: the last hand holding a link leaves
+  its zone, opens the pinch or pulls away (``ST_RELEASED``), or is lost by a fault
+  (tracking lost, glitch: ``ST_FAULT``). A person who lets go expects the robot to stop,
+  not to drive on to where the hand was last (the target can lead the robot); the command
+  generator then brakes from its current state (:meth:`CommandGenerator.brake`, the
+  verified jerk-limited stop), so the grasped point travels only the braking distance;
+- **after ``timeout_s`` without a valid engaged hand** while armed: a stream that stalls
+  (no frames at all) while a hand holds a link.
+
+:attr:`Watchdog.reason` names the last stop (``release``, ``lost`` or ``timeout``); the
+drivers record ``release_stop`` events for the first two and ``watchdog_stop`` for the
+last.
 """
 
 from __future__ import annotations
 
+from typing import Literal
+
 from hgcli.guidance.solver import ST_FAULT, ST_OK, ST_RELEASED
+
+StopReason = Literal["release", "lost", "timeout"]
+STOP_WHY: dict[str, str] = {"release": "hand let go", "lost": "hand lost",
+                            "timeout": "no valid hand in time"}
 
 
 class Watchdog:
@@ -20,23 +35,49 @@ class Watchdog:
         self.timeout_ns = round(timeout_s * 1e9)
         self.armed = False
         self.last_ok_ns = 0
+        self.reason: StopReason = "timeout"
+        self._pending: StopReason | None = None
+        self._held = False     # the last frame had a hand holding a link
 
     def feed(self, t_ns: int, status: int) -> None:
         """A frame's status (``ST_*`` from the solver) at time ``t_ns``."""
         if status == ST_OK:
             self.armed = True
             self.last_ok_ns = t_ns
-        elif status == ST_RELEASED:
+            self._held = True
+            return
+        if self._held and status in (ST_RELEASED, ST_FAULT):
+            self._pending = "release" if status == ST_RELEASED else "lost"
+        self._held = False
+        if status == ST_RELEASED:
             self.armed = False
-        elif status == ST_FAULT and not self.armed:
+        elif status == ST_FAULT:
             self.armed = True
 
+    @property
+    def stop_pending(self) -> bool:
+        """A release or loss is waiting to stop the robot at the next :meth:`expired`."""
+        return self._pending is not None
+
     def expired(self, now_ns: int) -> bool:
-        """True once (then disarmed) when the robot must stop at ``now_ns``."""
+        """True once (then disarmed) when the robot must stop at ``now_ns``; the reason is
+        in :attr:`reason`."""
+        if self._pending is not None:
+            self.reason = self._pending
+            self._pending = None
+            self.armed = False
+            return True
         if self.armed and now_ns - self.last_ok_ns > self.timeout_ns:
             self.armed = False
+            self.reason = "timeout"
             return True
         return False
 
+    @property
+    def event_kind(self) -> str:
+        """The event kind of the last stop: ``release_stop`` or ``watchdog_stop``."""
+        return "watchdog_stop" if self.reason == "timeout" else "release_stop"
+
     def disarm(self) -> None:
         self.armed = False
+        self._pending = None

@@ -1,5 +1,7 @@
-"""Property tests: whatever the hands do, the commands stay within every limit, and a lost
-hand brings the robot to rest within the watchdog time plus the braking time."""
+"""Property tests: whatever the hands do, the commands stay within every limit, a hand that
+lets go or is lost brings the robot to rest within the braking time, a stalled stream
+within the watchdog time plus the braking time, and the target never leads the commanded
+robot by more than the bound."""
 
 from __future__ import annotations
 
@@ -71,36 +73,54 @@ def test_commands_never_break_a_limit(pts: np.ndarray) -> None:
     dt = CFG.cycle_ns * 1e-9
     step = np.abs(np.diff(res.position, axis=0))
     assert np.all(step <= ROBOT.max_velocity * dt * (1 + 1e-6) + 1e-12)
-    # the watchdog: after the last valid frame of an engaged hand, rest within the timeout
-    # plus the braking time
+    # a hand that lets go or is lost stops the robot at once: after the last valid frame
+    # of an engaged hand, rest within the next frame, a cycle and the braking time
     ok = res.frames.status == 1
     if ok.any():
-        last_ok = int(res.frames.t_ns[np.flatnonzero(ok)[-1]])
+        k_ok = int(np.flatnonzero(ok)[-1])
+        last_ok = int(res.frames.t_ns[k_ok])
         later = [e for e in res.events if e.t_ns > last_ok and e.kind == "engage"]
-        if not later:
-            deadline = last_ok + CFG.watchdog_s * 1e9 + CFG.cycle_ns + (
+        if not later and k_ok + 1 < len(res.frames.t_ns):
+            deadline = int(res.frames.t_ns[k_ok + 1]) + CFG.cycle_ns + (
                 res.braking_time_bound_s * 1e9)
             moving = np.any(res.velocity != 0.0, axis=1) & (res.t_ns > deadline)
-            stops = [e for e in res.events if e.kind == "watchdog_stop"]
-            released = any(e.kind == "release" and e.t_ns > last_ok for e in res.events)
-            if not released:
-                assert stops, "the watchdog did not fire"
-                assert not moving.any()
+            # (frames that arrive while the robot brakes are ignored, so the last valid
+            # frame may come after the stop that its engagement already ended in)
+            grasp = max(e.t_ns for e in res.events if e.kind in ("engage", "resume")
+                        and e.t_ns <= last_ok)
+            stops = [e for e in res.events if e.kind in ("release_stop", "watchdog_stop")
+                     and e.t_ns >= grasp]
+            assert stops, "letting go did not stop the robot"
+            assert not moving.any()
+    # the target never leads the commanded robot by more than the bound
+    assert res.lead["max_lead_m"] <= CFG.lead_bound_m + 1e-9
 
 
-def test_watchdog_stops_a_push_that_loses_tracking() -> None:
+def test_a_hand_lost_while_pushing_stops_the_robot_at_once() -> None:
     n = 120
     pts = _start_point() + np.outer(np.arange(n) / 60.0, [0.0, 0.2, 0.0])
     pts[60:] = np.nan
     hands = hands_from_points(frame_times(n), pts)
     res = run_offline(ROBOT, np.eye(4), CFG, hands, Q0)
     lost = int(hands.t_ns[60])
-    last_ok = int(hands.t_ns[59])
-    stops = [e for e in res.events if e.kind == "watchdog_stop"]
-    assert len(stops) == 1
-    assert last_ok + CFG.watchdog_s * 1e9 < stops[0].t_ns <= last_ok + CFG.watchdog_s * 1e9 \
-        + CFG.cycle_ns
+    stops = [e for e in res.events if e.kind in ("release_stop", "watchdog_stop")]
+    assert [e.kind for e in stops] == ["release_stop"]
+    # at the first cycle after the frame that lost the hand, not a watchdog time later
+    assert lost <= stops[0].t_ns <= lost + CFG.cycle_ns
     moving = np.any(res.velocity != 0.0, axis=1)
     rest = int(res.t_ns[np.flatnonzero(moving)[-1]])
     assert rest <= stops[0].t_ns + res.braking_time_bound_s * 1e9
     assert rest > lost   # it was still moving when tracking went
+
+
+def test_a_stalled_stream_still_fires_the_watchdog() -> None:
+    n = 60
+    pts = _start_point() + np.outer(np.arange(n) / 60.0, [0.0, 0.2, 0.0])
+    t = frame_times(n)
+    t[-1] = t[-2] + 10**9          # the last frame comes a second late
+    res = run_offline(ROBOT, np.eye(4), CFG, hands_from_points(t, pts), Q0)
+    stops = [e for e in res.events if e.kind == "watchdog_stop"]
+    assert len(stops) == 1
+    last_ok = int(t[-2])
+    assert last_ok + CFG.watchdog_s * 1e9 < stops[0].t_ns <= last_ok + CFG.watchdog_s * 1e9 \
+        + CFG.cycle_ns
