@@ -106,12 +106,16 @@ class LeadStats:
     engagements: list[dict[str, Any]] = field(default_factory=list)
     _leads: list[float] = field(default_factory=list)
     _open: bool = False
+    _sliding: bool = False
 
-    def frame(self, engaged: bool, t_ns: int, lead_m: float, slide_m: float) -> None:
-        """Record one frame (``lead_m`` the lead before the bound, ``slide_m`` the pull)."""
+    def frame(self, engaged: bool, t_ns: int, lead_m: float, slide_m: float) -> bool:
+        """Record one frame (``lead_m`` the lead before the bound, ``slide_m`` the pull);
+        True when it starts a run of re-anchored frames (one event per run)."""
+        first = slide_m > 0.0 and not self._sliding
+        self._sliding = slide_m > 0.0
         if not engaged:
             self._close()
-            return
+            return False
         if not self._open:
             self.engagements.append({"t_s": t_ns * 1e-9, "reanchors": 0, "slide_m": 0.0,
                                      "max_slide_m": 0.0})
@@ -123,6 +127,7 @@ class LeadStats:
             e["reanchors"] += 1
             e["slide_m"] += slide_m
             e["max_slide_m"] = max(e["max_slide_m"], slide_m)
+        return first
 
     def _close(self) -> None:
         if self._open and self._leads:

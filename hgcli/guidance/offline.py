@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.lead import LeadBound, LeadStats
-from hgcli.guidance.solver import EeHook, FrameBatch, GainProvider, GuidanceSolver
+from hgcli.guidance.solver import ST_OK, EeHook, FrameBatch, GainProvider, GuidanceSolver
 from hgcli.guidance.trajectory import CommandGenerator
 from hgcli.guidance.watchdog import STOP_WHY, Watchdog
 from hgcli.robot.model import F64, RobotModel
@@ -187,7 +187,6 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
     events: list[Event] = []
     stops = 0
     release_stops = 0
-    sliding = False
     k = 0
     f = 0                       # next frame to absorb
     current_gain = float(cfg.gain)
@@ -207,17 +206,16 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
                                          blocks.batch.grasp_local[i])
                     if bounded.slide_m > 0.0:
                         blocks.pull_back(f, bounded.q)
-                        if not sliding:   # one event per run of re-anchored frames
-                            events.append(Event(times[f], "reanchor", -1, "",
-                                                f"lead {bounded.lead_m * 1e3:.0f} mm, grasp "
-                                                f"slid {bounded.slide_m * 1e3:.0f} mm"))
-                    sliding = bounded.slide_m > 0.0
-                    lead_stats.frame(True, times[f], bounded.lead_m, bounded.slide_m)
+                    if lead_stats.frame(True, times[f], bounded.lead_m, bounded.slide_m):
+                        events.append(Event(times[f], "reanchor", -1, "",
+                                            f"lead {bounded.lead_m * 1e3:.0f} mm, grasp "
+                                            f"slid {bounded.slide_m * 1e3:.0f} mm"))
                 else:
                     lead_stats.frame(False, times[f], 0.0, 0.0)
-                    sliding = False
-                dog.feed(times[f], blocks.statuses[i])
-                gen.set_clamped_target(blocks.targets[i])
+                status = blocks.statuses[i]
+                dog.feed(times[f], status)
+                if status == ST_OK:   # only a held link moves the target (watchdog.py)
+                    gen.set_clamped_target(blocks.targets[i])
                 current_gain = blocks.gains[i]
             f += 1
         if dog.expired(now):
@@ -228,8 +226,9 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
                 release_stops += 1
             events.append(Event(now, dog.event_kind, -1, "",
                                 f"{STOP_WHY[dog.reason]}: braking {duration * 1e3:.0f} ms"))
-            brake_pending = gen.braking
-            if not brake_pending:
+            # After a loss the solver goes on (the hand may resume); else it starts over.
+            brake_pending = gen.braking and dog.reason != "lost"
+            if not brake_pending and dog.reason != "lost":
                 blocks.restart(f, gen.p)
         if f >= count and not gen.moving and not brake_pending and not dog.armed:
             break

@@ -187,8 +187,9 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     from hgcli.config import config_to_dict
     from hgcli.frames import check_transform
     from hgcli.guidance.hooks import attach_hooks
+    from hgcli.guidance.lead import LeadBound, LeadStats
     from hgcli.guidance.safety import check_commands
-    from hgcli.guidance.solver import GuidanceSolver
+    from hgcli.guidance.solver import ST_OK, GuidanceSolver
     from hgcli.guidance.trajectory import CommandGenerator
     from hgcli.guidance.watchdog import STOP_WHY, Watchdog
     from hgcli.robot import load_robot
@@ -281,6 +282,26 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     last_clear = hooks.checker.clearance(q0) if hooks.checker is not None else None
     collision_state = ["free"]
 
+    lead = LeadBound(model, solver.zones, cfg.lead_bound_m)
+    lead_stats = LeadStats(cfg.lead_bound_m)
+
+    def follow(t_ns: int, res: Any) -> F64:
+        """The frame's target within the lead bound of the latest command (the generator's
+        position, read from the command loop: it replaces, never mutates, that array)."""
+        link = res.engaged_link
+        if link[0] < 0 and link[1] < 0:
+            lead_stats.frame(False, t_ns, 0.0, 0.0)
+            return np.asarray(res.target_q)
+        bounded = lead.apply(res.target_q, gen.p, link, res.grasp_local)
+        if bounded.slide_m > 0.0:
+            solver.reanchor(bounded.q)
+        if lead_stats.frame(True, t_ns, bounded.lead_m, bounded.slide_m):
+            with ev_lock:
+                events.append(Event(t_ns, "reanchor", -1, "",
+                                    f"lead {bounded.lead_m * 1e3:.0f} mm, grasp slid "
+                                    f"{bounded.slide_m * 1e3:.0f} mm"))
+        return solver.q.copy() if bounded.slide_m > 0.0 else np.asarray(res.target_q)
+
     def process(t_ns: int, arrival: int, pos: Any, flags: Any, ori: Any) -> None:
         nonlocal last_target, last_clear
         began = time.perf_counter_ns()
@@ -291,7 +312,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
         if shared.braking:
             return
         res = solver.step(t_ns, pos, flags, ori)
-        target = res.target_q
+        target = follow(t_ns, res)
         checked = time.perf_counter_ns()
         if hooks.checker is not None:
             verdict = hooks.checker.check(last_target, target, last_clear)
@@ -311,7 +332,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
         seq = frames_rec.n
         shared.statuses.append((arrival, res.status))
         first_cmd_pending[seq] = arrival
-        shared.latest = (seq, last_target, gain, arrival)
+        if res.status == ST_OK:   # only a held link moves the target (watchdog.py)
+            shared.latest = (seq, last_target, gain, arrival)
         handed = time.perf_counter_ns()
         frames_rec.add([t_ns, arrival, *last_target, res.engaged_link[0], res.engaged_link[1]])
         latency.add([handed - arrival, began - arrival, after_check - checked])
@@ -443,11 +465,11 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                 gen.set_target(target)
             if dog.expired(now_traj):
                 duration = gen.brake()
-                shared.braking = gen.braking
+                shared.braking = gen.braking and dog.reason != "lost"  # (watchdog.py)
                 events.append(Event(now_traj, dog.event_kind, -1, "",
                                     f"{STOP_WHY[dog.reason]}: braking {duration * 1e3:.0f} ms"))
                 brake_started = (k, dog.last_ok_ns, dog.reason)
-                if not gen.braking:
+                if not gen.braking and dog.reason != "lost":
                     shared.reset_q = gen.p.copy()
                     shared.braking = False
             if hooks.scaler is not None:
@@ -554,6 +576,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
         "late_cycles": late,
         "late_share": late / max(len(rows), 1),
         "watchdog_stops": stops,
+        "lead": lead_stats.summary(),
         "mcap": str(opts.mcap) if opts.mcap else None,
         "mcap_messages": writer.messages if writer is not None else 0,
         "safety": dict(safety.to_dict()),

@@ -10,7 +10,13 @@ controller cycle whether to brake. It asks for a stop
   generator then brakes from its current state (:meth:`CommandGenerator.brake`, the
   verified jerk-limited stop), so the grasped point travels only the braking distance;
 - **after ``timeout_s`` without a valid engaged hand** while armed: a stream that stalls
-  (no frames at all) while a hand holds a link.
+  (no frames at all) while a hand holds a link, or a lost hand that did not come back.
+
+After a release the drivers start the solver over from where the robot stopped (frames
+that arrive while it brakes are ignored); after a loss they keep solving, so a hand that
+returns in time takes its link back, and only frames with a hand holding a link
+(``ST_OK``) give the generator a target, so the stale target of the lost hand is never
+driven to.
 
 :attr:`Watchdog.reason` names the last stop (``release``, ``lost`` or ``timeout``); the
 drivers record ``release_stop`` events for the first two and ``watchdog_stop`` for the
@@ -65,7 +71,9 @@ class Watchdog:
         if self._pending is not None:
             self.reason = self._pending
             self._pending = None
-            self.armed = False
+            # A lost hand may come back (and resume its link) within the timeout; if it
+            # does not, the timeout fires too and the drivers start over from rest.
+            self.armed = self.reason == "lost"
             return True
         if self.armed and now_ns - self.last_ok_ns > self.timeout_ns:
             self.armed = False

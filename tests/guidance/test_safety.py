@@ -104,7 +104,8 @@ def test_a_hand_lost_while_pushing_stops_the_robot_at_once() -> None:
     res = run_offline(ROBOT, np.eye(4), CFG, hands, Q0)
     lost = int(hands.t_ns[60])
     stops = [e for e in res.events if e.kind in ("release_stop", "watchdog_stop")]
-    assert [e.kind for e in stops] == ["release_stop"]
+    # at once, then the watchdog (the hand did not come back) starts over from rest
+    assert [e.kind for e in stops] == ["release_stop", "watchdog_stop"]
     # at the first cycle after the frame that lost the hand, not a watchdog time later
     assert lost <= stops[0].t_ns <= lost + CFG.cycle_ns
     moving = np.any(res.velocity != 0.0, axis=1)
