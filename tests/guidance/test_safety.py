@@ -90,7 +90,8 @@ def test_commands_never_break_a_limit(pts: np.ndarray) -> None:
                         and e.t_ns <= last_ok)
             stops = [e for e in res.events if e.kind in ("release_stop", "watchdog_stop")
                      and e.t_ns >= grasp]
-            assert stops, ("letting go did not stop the robot", [(e.t_ns, e.kind) for e in res.events])
+            assert stops, ("letting go did not stop the robot",
+                           [(e.t_ns, e.kind) for e in res.events])
             assert not moving.any()
     # the target never leads the commanded robot by more than the bound
     assert res.lead["max_lead_m"] <= CFG.lead_bound_m + 1e-9
