@@ -101,6 +101,15 @@ def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
                     key=lambda e: e.t_ns)
     summary = _summary(res, events, report.to_dict(), cfg, warnings)
     summary.update(hooks.summary())
+    from hgcli.guidance.release import release_travels
+
+    travels = release_travels(model, solver.zones, b2w, res)
+    summary["release_travel"] = {
+        "stops": len(travels),
+        "max_travel_m": max((r["travel_m"] for r in travels), default=0.0),
+        "within_bound": all(r["travel_m"] <= r["bound_m"] for r in travels),
+        "per_stop": travels,
+    }
     gt = load_ground_truth(d)
     if gt is not None:
         from hgcli.guidance.fidelity import fidelity

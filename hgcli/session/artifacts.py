@@ -43,6 +43,9 @@ class Contact:
     start_ns: int
     end_ns: int
     kind: str = "push"
+    # where the grasped point truly is when the hand lets go (world, m): the robot must
+    # come to rest within the release travel of it (docs/guide.md); () when not known
+    rest_point: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -121,7 +124,8 @@ def load_ground_truth(session_dir: Path | str) -> GroundTruth | None:
         arrays = {k: np.load(d / rel, allow_pickle=False) for k, rel in doc["arrays"].items()}
         return GroundTruth(
             robot_base2world=check_transform(doc["robot_base2world"], "robot_base2world"),
-            contacts=tuple(Contact(**c) for c in doc.get("contacts", [])),
+            contacts=tuple(Contact(**{**c, "rest_point": tuple(c.get("rest_point", ()))})
+                           for c in doc.get("contacts", [])),
             dropouts=tuple(Dropout(**x) for x in doc.get("dropouts", [])),
             target_hand=int(doc.get("target_hand", -1)),
             target_link=str(doc.get("target_link", "")),

@@ -24,7 +24,8 @@ DENSITY_PRESETS: dict[str, tuple[float, int]] = {
     "small": (1_000.0, 16_000),
 }
 
-SCENARIOS = ("push-a1", "push-a3-forearm", "drag-tool", "two-hands", "dropouts", "stress")
+SCENARIOS = ("push-a1", "push-a3-forearm", "drag-tool", "two-hands", "dropouts", "stress",
+             "fast-push", "release-while-moving")
 
 
 @dataclass(frozen=True)

@@ -78,8 +78,9 @@ class Plan:
     stations: list[tuple[float, float, F64, F64]]  # (start, end, position, focus)
 
     # ---- joints -----------------------------------------------------------------------
-    def _push_table(self) -> tuple[F64, F64, F64]:
-        """Move starts (G,), durations (G,) and per-joint deltas (G, n) of the pushes."""
+    def _push_table(self) -> tuple[F64, F64, F64, F64]:
+        """Move starts (G,), durations (G,), per-joint deltas (G, n) and the share of the
+        move each push stops at (G,: where the hand lets go) of the pushes."""
         key = len(self.gestures)
         if getattr(self, "_push_key", -1) != key:
             pushes = [pg for pg in self.gestures if pg.gesture.kind == "push"
@@ -89,7 +90,7 @@ class Plan:
                 deltas[i, pg.joint_index] = pg.delta
             self._push_cache = (np.array([pg.gesture.move0_s for pg in pushes]),
                                 np.array([max(pg.gesture.move_s, 1e-9) for pg in pushes]),
-                                deltas)
+                                deltas, np.array([pg.gesture.let_go for pg in pushes]))
             self._push_key = key
         return self._push_cache
 
@@ -97,9 +98,11 @@ class Plan:
         """True joint values (N, n) at times t (N,) s."""
         t = np.asarray(t, float)
         q = np.broadcast_to(self.q0, (len(t), len(self.q0))).copy()
-        m0, dur, deltas = self._push_table()
+        m0, dur, deltas, let_go = self._push_table()
         if len(m0):
-            q += minjerk((t[:, None] - m0[None]) / dur[None]) @ deltas
+            # a hand that lets go mid-move leaves the link where it was then
+            s = np.minimum((t[:, None] - m0[None]) / dur[None], let_go[None])
+            q += minjerk(s) @ deltas
         for pg in self.gestures:
             if pg.gesture.kind == "drag":
                 _add_motion(q, t, pg)
@@ -132,7 +135,8 @@ class Plan:
 def _add_motion(q: F64, t: F64, pg: PlannedGesture) -> None:
     g = pg.gesture
     if g.kind == "push" and pg.joint_index >= 0:
-        q[:, pg.joint_index] += pg.delta * minjerk((t - g.move0_s) / max(g.move_s, 1e-9))
+        s = np.minimum((t - g.move0_s) / max(g.move_s, 1e-9), g.let_go)
+        q[:, pg.joint_index] += pg.delta * minjerk(s)
     elif g.kind == "drag" and pg.drag_q is not None and pg.drag_t is not None:
         for j in range(q.shape[1]):
             q[:, j] += np.interp(t, pg.drag_t, pg.drag_q[:, j]) - pg.drag_q[0, j]

@@ -29,6 +29,7 @@ The TOML format (``--script FILE``) is documented in docs/simulate.md::
     joint = "joint_a1"
     delta_deg = 20.0
     move_s = 3.0               # optional: reach_s, dwell_s, leave_s too
+    let_go = 1.0               # optional: < 1 lets go after that share of the move
 
     [[dropout]]                # the hand is not tracked
     hand = "right"
@@ -77,6 +78,7 @@ class Gesture:
     reach_s: float = 1.0
     dwell_s: float = 0.4
     leave_s: float = 1.0
+    let_go: float = 1.0      # share of the move after which the hand lets go (< 1: moving)
 
     @property
     def contact_s(self) -> float:
@@ -92,6 +94,8 @@ class Gesture:
 
     @property
     def release_s(self) -> float:
+        if self.let_go < 1.0:    # lets go while the link moves: no dwell after
+            return self.move0_s + self.let_go * self.move_s
         return self.move1_s + self.dwell_s
 
     @property
@@ -171,9 +175,21 @@ def last_link(robot: RobotModel) -> str:
 
 def _push(hand: int, start: float, robot: RobotModel, j: int, delta: float, *,
           move_s: float = 3.0, reach_s: float = 1.0, dwell_s: float = 0.4,
-          leave_s: float = 1.0) -> Gesture:
+          leave_s: float = 1.0, let_go: float = 1.0) -> Gesture:
     return Gesture("push", hand, start, _chain_link(robot, j), robot.joint_names[j], delta,
-                   move_s=move_s, reach_s=reach_s, dwell_s=dwell_s, leave_s=leave_s)
+                   move_s=move_s, reach_s=reach_s, dwell_s=dwell_s, leave_s=leave_s,
+                   let_go=let_go)
+
+
+# Real hands (a Quest 3 capture of a seated user, 89 Hz) move at a median 0.1–0.35 m/s
+# with peaks to about 1 m/s, and let go while still moving. A minimum-jerk push peaks at
+# 1.875 times its mean speed; these pushes (joint, degrees, seconds) span that range on
+# the KR 5's forearm and first axis.
+FAST_PUSHES = ((2, -40.0, 1.6), (2, 40.0, 1.0), (2, -40.0, 0.7), (2, 35.0, 0.38),
+               (0, 30.0, 0.6))
+# Pushes let go of at 50–70 % of the move, with a quick pull away (0.3–0.4 s).
+MOVING_RELEASES = ((2, -40.0, 1.2, 0.5, 0.35), (2, 40.0, 0.8, 0.6, 0.3),
+                   (0, -30.0, 0.7, 0.5, 0.4), (2, -35.0, 0.6, 0.7, 0.3))
 
 
 def builtin_script(name: str, cfg: SimulateConfig, robot: RobotModel) -> Script:
@@ -208,6 +224,15 @@ def builtin_script(name: str, cfg: SimulateConfig, robot: RobotModel) -> Script:
         glitches = (ScriptedGlitch(RIGHT, 4.5, (0.25, 0.0, 0.05)),
                     ScriptedGlitch(RIGHT, 12.8, (0.0, -0.3, 0.0)))
         return replace(base, name=name, dropouts=drops, glitches=glitches)
+    if name == "fast-push":
+        g = tuple(_push(RIGHT, 1.0 + 4.0 * i, robot, min(j, n - 1), d, move_s=m)
+                  for i, (j, d, m) in enumerate(FAST_PUSHES))
+        return Script(name, 4.0 * len(g) + 2.0, 1, g)
+    if name == "release-while-moving":
+        g = tuple(_push(RIGHT, 1.0 + 4.0 * i, robot, min(j, n - 1), d, move_s=m, let_go=f,
+                        leave_s=leave)
+                  for i, (j, d, m, f, leave) in enumerate(MOVING_RELEASES))
+        return Script(name, 4.0 * len(g) + 2.0, 1, g)
     if name == "stress":
         return _stress(cfg, robot)
     raise SimulationError(f"no built-in scenario {name!r}")
@@ -295,7 +320,7 @@ def _vector(value: Any, where: str) -> tuple[float, float, float]:
 
 
 _GESTURE_KEYS = {"kind", "hand", "start_s", "link", "joint", "delta_deg", "path_m", "move_s",
-                 "reach_s", "dwell_s", "leave_s"}
+                 "reach_s", "dwell_s", "leave_s", "let_go"}
 
 
 def parse_script(doc: dict[str, Any], robot: RobotModel, where: str) -> Script:
@@ -334,7 +359,11 @@ def parse_script(doc: dict[str, Any], robot: RobotModel, where: str) -> Script:
             delta_deg=_number(g, "delta_deg", w, 0.0),
             path_m=path,
             move_s=_number(g, "move_s", w, 3.0), reach_s=_number(g, "reach_s", w, 1.0),
-            dwell_s=_number(g, "dwell_s", w, 0.4), leave_s=_number(g, "leave_s", w, 1.0)))
+            dwell_s=_number(g, "dwell_s", w, 0.4), leave_s=_number(g, "leave_s", w, 1.0),
+            let_go=_number(g, "let_go", w, 1.0)))
+        if not 0.0 < gestures[-1].let_go <= 1.0:
+            raise SimulationError(f"{w}: let_go must be in (0, 1] (the share of the move "
+                                  f"after which the hand lets go), got {gestures[-1].let_go}")
     drops = tuple(ScriptedDropout(_hand(d.get("hand", "right"), f"{where} [[dropout]]"),
                                   _number(d, "start_s", f"{where} [[dropout]]"),
                                   _number(d, "duration_s", f"{where} [[dropout]]"))

@@ -180,12 +180,22 @@ def simulate(cfg: SimulateConfig, out: Path | str, *, overwrite: bool = False,
     return out
 
 
+def _rest_point(plan: Any, pg: Any) -> tuple[float, ...]:
+    """The true grasped point (world) when the hand of ``pg`` lets go."""
+    g = pg.gesture
+    q = plan.joints_at(np.array([g.release_s]))
+    l2w = plan.base2world @ plan.robot.link_pose(q, g.link)[0]
+    point = l2w[:3, :3] @ pg.control_link + l2w[:3, 3]
+    return tuple(float(x) for x in point)
+
+
 def _ground_truth(cfg: SimulateConfig, scan: Any, plan: Any, faults: Any,
                   t_ns: NDArray[np.int64], joints: NDArray[np.float64],
                   control: NDArray[np.float32], drift: Drift) -> GroundTruth:
     contacts = tuple(Contact(hand=pg.gesture.hand, link=pg.gesture.link,
                              start_ns=round(pg.gesture.contact_s * 1e9),
-                             end_ns=round(pg.gesture.release_s * 1e9), kind=pg.gesture.kind)
+                             end_ns=round(pg.gesture.release_s * 1e9), kind=pg.gesture.kind,
+                             rest_point=_rest_point(plan, pg))
                      for pg in plan.gestures)
     dropouts = tuple(Dropout(hand=h, start_ns=round(a * 1e9), end_ns=round(b * 1e9))
                      for h in (LEFT, RIGHT) for a, b in faults.dropouts[h])

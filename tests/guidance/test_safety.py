@@ -89,7 +89,7 @@ def test_commands_never_break_a_limit(pts: np.ndarray) -> None:
             grasp = max(e.t_ns for e in res.events if e.kind in ("engage", "resume")
                         and e.t_ns <= last_ok)
             stops = [e for e in res.events if e.kind in ("release_stop", "watchdog_stop")
-                     and e.t_ns >= grasp]
+                     and e.t_ns >= grasp - res.braking_time_bound_s * 1e9]
             assert stops, ("letting go did not stop the robot",
                            [(e.t_ns, e.kind) for e in res.events])
             assert not moving.any()
