@@ -364,6 +364,9 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
         step = time.perf_counter()
         base = reg.robot_base2world if reg is not None else manifest.seed_base2world
         if traj is not None:
+            # the pose guide ran with (a --base-pose, or the registration then), so the
+            # drawn robot agrees with the exports of the same trajectory
+            base = traj.robot_base2world
             _robot(log, model, traj, base, t0, cfg)
             _zones(log, model, traj, t0)
             _plots(log, model, traj, t0)

@@ -190,3 +190,23 @@ def test_replay_full_disk_leaves_nothing(tmp_path: Path, monkeypatch: pytest.Mon
     assert res.exit_code == 1, res.output
     assert "did not write a complete file" in res.output and "free disk space" in res.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
+
+
+def test_the_robot_is_drawn_at_the_trajectorys_base_pose(tmp_path: Path) -> None:
+    """guide --base-pose: the trajectory's base pose, not the registration's or the seed's,
+    places the robot (the MCAP export uses the same)."""
+    import dataclasses
+
+    from hgcli.session.artifacts import save_trajectory
+
+    d = make_session(tmp_path)
+    traj = load_trajectory(d)
+    other = traj.robot_base2world.copy()
+    other[:3, 3] += [0.3, -0.2, 0.05]
+    save_trajectory(d, dataclasses.replace(traj, robot_base2world=other))
+    replay_session(d, cfg=ReplayConfig(robot_rate_hz=60.0))
+    link = read_rrd(d / "replay.rrd")["/world/robot/link_4"]
+    trans = np.array([row[0] for row in link["Transform3D:translation"]])
+    idx = decimate(traj.t_ns, 60.0)
+    want = other @ load_robot("kr5_arc").link_pose(traj.position[idx], "link_4")
+    np.testing.assert_allclose(trans, want[:, :3, 3], atol=2e-6)
