@@ -42,6 +42,7 @@ class RunConfig:
     max_rms_m: float = 0.01
     max_tracking_error_m: float = 0.05
     require_registration_ok: bool = True
+    base_pose: tuple[float, ...] = ()      # x, y, z (m), yaw (deg): guide from this pose
 
     def validate(self) -> None:
         from hgcli.io.export import CYCLES_S, FORMATS
@@ -53,6 +54,9 @@ class RunConfig:
             raise ConfigError(f"[run] rate_check: must be 4ms or 12ms, got {self.rate_check!r}")
         if self.storage not in ("sqlite3", "mcap"):
             raise ConfigError(f"[run] storage: must be sqlite3 or mcap, got {self.storage!r}")
+        if len(self.base_pose) not in (0, 4):
+            raise ConfigError("[run] base_pose: x, y, z (m) and yaw (degrees), 4 numbers, "
+                              f"got {len(self.base_pose)}")
         for name in ("max_rms_m", "max_tracking_error_m"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"[run] {name}: must be greater than 0")
@@ -205,7 +209,15 @@ def run_one(item: str, options: RunOptions, progress: ProgressFn | None = None
         from hgcli.session.artifacts import save_trajectory
 
         gcfg = section_from_mapping(GuideConfig, sections.get("guide", {}), "guide")
-        traj = guide_session(session_dir, gcfg)
+        base = None
+        if cfg.base_pose:
+            import math
+
+            from hgcli.frames import xyz_yaw_to_transform
+
+            x, y, z, yaw = cfg.base_pose
+            base = xyz_yaw_to_transform(x, y, z, math.radians(yaw))
+        traj = guide_session(session_dir, gcfg, base2world=base)
         save_trajectory(session_dir, traj)
         return {"samples": len(traj.t_ns), "rate_hz": traj.rate_hz,
                 "events": len(traj.events), "summary": traj.summary}
@@ -232,7 +244,17 @@ def run_one(item: str, options: RunOptions, progress: ProgressFn | None = None
         return replay_session(session_dir, cfg=pcfg, require_trajectory=True).to_dict()
 
     for name, fn in (("register", do_register), ("guide", do_guide)):
-        if not _stage(name, fn, stages, progress, label):
+        ok = _stage(name, fn, stages, progress, label)
+        if ok and name == "register" and not stages[name]["result"].get("success", True):
+            # a pose the registration rejected must not guide: the stage failed
+            reasons = "; ".join(str(r) for r in stages[name]["result"].get("verdict", {})
+                                .get("reasons", [])) or "no reason given"
+            stages[name]["ok"] = False
+            stages[name]["error"] = (f"the registration failed ({reasons}); pass "
+                                     "--base-pose to guide from a known pose")
+            ok = bool(cfg.base_pose)
+        if not ok:
+            _skip_after(name, stages, cfg)
             return _finish(report, t_start, cfg)
     if options.workers > 1 and (cfg.replay or len(cfg.formats) > 1):
         _export_and_replay_side_by_side(session_dir, cfg, options.workers, export_options(),
@@ -272,6 +294,16 @@ def _export_and_replay_side_by_side(session_dir: Path, cfg: RunConfig, workers: 
         stages["export"]["seconds"] = time.perf_counter() - t0
         if progress:
             progress(label, "export", "done" if stages["export"]["ok"] else "failed")
+
+
+def _skip_after(failed: str, stages: dict[str, Any], cfg: RunConfig) -> None:
+    """The stages after ``failed`` did not run: listed as skipped, so reports keep them."""
+    later = STAGES[STAGES.index(failed) + 1:]
+    for name in later:
+        if name == "replay" and not cfg.replay:
+            continue
+        stages.setdefault(name, asdict(StageResult(
+            False, 0.0, error=f"not run: the {failed} stage failed", skipped=True)))
 
 
 def _finish(report: dict[str, Any], t_start: float, run: RunConfig) -> dict[str, Any]:

@@ -806,6 +806,9 @@ def run(
         "from the true path (sessions with ground truth), m. [default: 0.05]")] = None,
     no_replay: Annotated[bool, typer.Option("--no-replay", help="Skip the rerun replay."
                                             )] = False,
+    base_pose: Annotated[str | None, typer.Option(
+        "--base-pose", help="Guide from this robot base in world, x,y,z,yaw (m, m, m, "
+                            "degrees), instead of the registration's.")] = None,
     config: ConfigOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
@@ -819,9 +822,10 @@ def run(
         from hgcli.batch import RunConfig, RunOptions
         from hgcli.config import load_section, replace_checked
 
+        pose = None if base_pose is None else tuple(parse_floats(base_pose, "--base-pose"))
         cfg = replace_checked(load_section(RunConfig, config, "run"), "run",
                               max_rms_m=max_rms_m, max_tracking_error_m=max_tracking_error_m,
-                              replay=False if no_replay else None)
+                              replay=False if no_replay else None, base_pose=pose)
         import os
 
         # one input alone may use every core: its export formats and replay side by side

@@ -197,3 +197,44 @@ def test_run_out_folder_not_writable(sim_session: Path, tmp_path: Path) -> None:
     res = _run("run", str(sim_session), "--out", str(blocker / "runs"))
     assert res.exit_code == 1 and "cannot create" in res.output
     assert "Traceback" not in res.output
+
+
+def test_a_stage_error_keeps_its_config_section_on_screen() -> None:
+    """Errors quote config sections in [brackets], which rich would take for markup."""
+    from rich.console import Console
+
+    from hgcli.io.tables import run_errors
+
+    report = {"sessions": [{"name": "s1", "gates": [], "stages": {"guide": {
+        "ok": False, "error": "[guide] has no key 'base_pose' (known: gain)"}}}]}
+    console = Console(record=True, width=200)
+    for line in run_errors(report):
+        console.print(line)
+    assert "s1 guide: [guide] has no key 'base_pose'" in console.export_text()
+
+
+def test_a_rejected_registration_fails_its_stage_and_base_pose_guides(
+        sim_session: Path, tmp_path: Path) -> None:
+    """A registration whose verdict failed is a failed stage (not "ok"); the stages it
+    stops are listed as not run; ``--base-pose`` guides from a known pose anyway."""
+    from hgcli.session.artifacts import load_ground_truth
+
+    strict = tmp_path / "strict.toml"
+    strict.write_text("[register]\nmin_fitness = 0.99999\n")
+    res = _run("run", str(sim_session), "--out", str(tmp_path / "a"), "--json", "-c",
+               str(strict), "--no-replay", *LOOSE)
+    assert res.exit_code == 1, res.output
+    stages = json.loads(res.stdout)["sessions"][0]["stages"]
+    assert not stages["register"]["ok"] and "registration failed" in stages["register"]["error"]
+    assert stages["guide"]["skipped"] and stages["export"]["skipped"]
+    assert "replay" not in stages
+    gt = load_ground_truth(sim_session)
+    assert gt is not None
+    b2w = gt.robot_base2world
+    yaw = float(np.degrees(np.arctan2(b2w[1, 0], b2w[0, 0])))
+    pose = ",".join(f"{v:.6f}" for v in (*b2w[:3, 3], yaw))
+    res = _run("run", str(sim_session), "--out", str(tmp_path / "b"), "--json", "-c",
+               str(strict), "--no-replay", "--base-pose", pose, *LOOSE)
+    stages = json.loads(res.stdout)["sessions"][0]["stages"]
+    assert not stages["register"]["ok"]
+    assert stages["guide"]["ok"] and stages["export"]["ok"], stages

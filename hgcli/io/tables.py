@@ -100,11 +100,13 @@ def run_table(report: dict[str, Any]) -> Any:
 
 def run_errors(report: dict[str, Any]) -> list[str]:
     """One line per failed stage: which input, which stage, the error."""
+    from rich.markup import escape  # errors quote config sections in [brackets]
+
     lines = []
     for s in report["sessions"]:
         for name, st in s["stages"].items():
             if not st["ok"]:
-                lines.append(f"[red]{s['name']}[/] {name}: {st['error']}")
+                lines.append(f"[red]{escape(s['name'])}[/] {name}: {escape(st['error'])}")
         lines += [f"[red]{s['name']}[/] gate {g['name']}: {g['value']} > {g['limit']}"
                   for g in s["gates"] if not g["ok"] and g["value"] is not None]
     return lines
