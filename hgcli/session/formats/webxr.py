@@ -1,7 +1,8 @@
 """WebXR captures in the IWER ActionRecorder layout (immersive-web-emulation-runtime).
 
 A JSON object ``{schema, frames}``, as JSON or as a JS module ``export const capture =
-{...}``. ``schema`` is a list of ``[index, {handedness, hasGrip, hasHand, jointSequence,
+{...}`` (also minified: ``const e={schema:[...],frames:[...]};export{e as capture};``, bare
+keys, ``!0``/``!1`` for true/false, ``.5`` for 0.5). ``schema`` is a list of ``[index, {handedness, hasGrip, hasHand, jointSequence,
 hasGamepad, ...}]``. A frame is ``[t_ms, head px py pz qx qy qz qw, input...]``; an input
 is ``[index, target-ray px py pz qx qy qz qw, (grip: 7 numbers), (hand: 25 x 8 numbers px
 py pz qx qy qz qw radius, in jointSequence order), (gamepad: list)]``, the bracketed lists
@@ -36,15 +37,22 @@ from hgcli.session.model import ALL_VALID
 
 _KEYS = re.compile(rb"""["']?schema["']?\s*:""")
 _FRAMES = re.compile(rb"""["']?frames["']?\s*:""")
-_BARE_KEY = re.compile(r"([{,]\s*)(schema|frames)(\s*:)")
-_MODULE = re.compile(r"^\s*export\s+(?:const\s+[A-Za-z_$][\w$]*\s*=|default)\s*", re.S)
+_BARE_KEY = re.compile(r"([{,]\s*)([A-Za-z_$][\w$]*)(\s*:)")
+# ``export const capture = {...}``, ``export default {...}``, and what a minifier makes
+# of them: ``const e={...};export{e as capture};`` on one line
+_MODULE = re.compile(r"^\s*(?:export\s+default\s*|(?:export\s+)?(?:const|let|var)\s+"
+                     r"[A-Za-z_$][\w$]*\s*=\s*)", re.S)
+_MODULE_END = re.compile(r"\s*;?\s*(?:export\s*\{[^{}]*\}\s*;?\s*)?$")
+# a minifier's spellings of true, false and numbers like 0.5 (.5), outside strings
+_JS_BOOL = re.compile(r"(?<![\w$\"])!([01])(?![\w$])")
+_JS_DOT = re.compile(r"(?<![\w.\"])(-?)\.(\d)")
 N_WEBXR = len(WEBXR_JOINTS)
 HANDEDNESS = {"left": 0, "right": 1}
 
 
 def sniff(head: bytes, path: Path) -> bool:
     text = head.lstrip(b"\xef\xbb\xbf \t\r\n")
-    if not (text.startswith(b"{") or text.startswith(b"export")):
+    if not text.startswith((b"{", b"export", b"const", b"let", b"var")):
         return False
     return bool(_KEYS.search(head) and _FRAMES.search(head))
 
@@ -53,8 +61,12 @@ def _load(path: Path) -> dict[str, Any]:
     text = read_text(path)
     module = _MODULE.match(text)
     if module:
-        text = text[module.end():].rstrip().rstrip(";")
+        text = _MODULE_END.sub("", text[module.end():])
+        # a JS object literal: bare keys quoted, !0 / !1 and .5 spelled as JSON spells them
+        # (the capture's strings are joint names and handedness: no colons or quotes)
         text = _BARE_KEY.sub(r'\1"\2"\3', text)
+        text = _JS_BOOL.sub(lambda m: "true" if m.group(1) == "0" else "false", text)
+        text = _JS_DOT.sub(r"\g<1>0.\2", text)
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as err:

@@ -99,3 +99,26 @@ def test_bad_json_names_line(tmp_path: Path, mesh_file: Path) -> None:
     src.write_text(text[: len(text) // 2])
     with pytest.raises(IngestError, match=r"c\.json: is not valid JSON.* at line 1 column"):
         ingest([src, mesh_file], IngestConfig(format="webxr-iwer"), tmp_path / "s")
+
+
+def test_a_minified_one_line_module_reads_as_the_json(tmp_path: Path, mesh_file: Path) -> None:
+    """What a minifier makes of ``export const capture = {...}``: one line, bare keys,
+    ``!0``/``!1`` for true/false, ``.5`` for 0.5, ``1e3`` for 1000."""
+    import json
+    import re
+
+    schema, frames, _ = capture()
+    plain = tmp_path / "capture.json"
+    write_iwer(plain, schema, frames)
+    text = json.dumps({"schema": schema, "frames": frames}, separators=(",", ":"))
+    text = re.sub(r'"(\w+)":', r"\1:", text)
+    text = text.replace("true", "!0").replace("false", "!1").replace("1000.0", "1e3")
+    text = re.sub(r"(?<![\d.])(-?)0\.(\d)", r"\1.\2", text)
+    assert ".5" in text or "-." in text
+    src = tmp_path / "capture.min.js"
+    src.write_text(f"const e={text};export{{e as capture}};")
+    assert detect(src).name == "webxr-iwer"
+    a = load_session(ingest([plain, mesh_file], IngestConfig(), tmp_path / "a").session_dir)
+    b = load_session(ingest([src, mesh_file], IngestConfig(), tmp_path / "b").session_dir)
+    np.testing.assert_array_equal(a.hands.position, b.hands.position)
+    np.testing.assert_array_equal(a.hands.t_ns, b.hands.t_ns)
