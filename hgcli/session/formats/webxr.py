@@ -3,12 +3,13 @@
 A JSON object ``{schema, frames}``, as JSON or as a JS module ``export const capture =
 {...}`` (also minified: ``const e={schema:[...],frames:[...]};export{e as capture};``, bare
 keys, ``!0``/``!1`` for true/false, ``.5`` for 0.5). ``schema`` is a list of ``[index,
-{handedness, hasGrip, hasHand, jointSequence, hasGamepad, ...}]``. A frame is ``[t_ms, head px py pz qx qy qz qw, input...]``; an input
-is ``[index, target-ray px py pz qx qy qz qw, (grip: 7 numbers), (hand: 25 x 8 numbers px
-py pz qx qy qz qw radius, in jointSequence order), (gamepad: list)]``, the bracketed lists
-present as the schema says. Hand joints are relative to that input's target-ray pose
-(joint2world = targetray2world * joint2targetray). Values are rounded to 1e-3, so
-quaternions are renormalised. WebXR ``local-floor`` space: right-handed, +y up, metres.
+{handedness, hasGrip, hasHand, jointSequence, hasGamepad, ...}]``. A frame is ``[t_ms,
+head px py pz qx qy qz qw, input...]``; an input is ``[index, target-ray px py pz qx qy qz
+qw, (grip: 7 numbers), (hand: 25 x 8 numbers px py pz qx qy qz qw radius, in
+jointSequence order), (gamepad: list)]``, the bracketed lists present as the schema says.
+Hand joints are relative to that input's target-ray pose (joint2world = targetray2world *
+joint2targetray). Values are rounded to 1e-3, so quaternions are renormalised. WebXR
+``local-floor`` space: right-handed, +y up, metres.
 An input missing from a frame was not tracked in it.
 """
 
