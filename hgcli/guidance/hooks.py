@@ -8,6 +8,7 @@ the command generator. Both the offline pipeline and the real-time loop use it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -56,10 +57,13 @@ class Hooks:
                 "robot's own cabling or tool in the scan, raise [guide.collision] "
                 "robot_clearance_m or tool_clearance_m"]
 
-    def summary(self) -> dict[str, Any]:
-        """Numbers for the trajectory summary."""
+    def summary(self, events: Sequence[Event] = ()) -> dict[str, Any]:
+        """Numbers for the trajectory summary; the slow-downs and stops are counted over
+        ``events``, the run's (the scaler's, and the targets cut back by the frame check
+        or the end-effector drag), so they agree with the trajectory's events."""
         out: dict[str, Any] = {}
         if self.scaler is not None and self.checker is not None:
+            every = [*events] or self.scaler.events
             cfg = self.checker.cfg
             out["collision"] = {
                 "margin_m": cfg.margin_m,
@@ -70,8 +74,8 @@ class Hooks:
                 "spheres": len(self.checker.spheres.radii),
                 "checked_pairs": len(self.checker.pairs),
                 "checks": self.scaler.checks,
-                "slowdowns": sum(e.kind == "collision_slowdown" for e in self.scaler.events),
-                "stops": sum(e.kind == "collision_stop" for e in self.scaler.events),
+                "slowdowns": sum(e.kind == "collision_slowdown" for e in every),
+                "stops": sum(e.kind == "collision_stop" for e in every),
             }
         if self.setup_s:
             out["hook_setup_s"] = dict(self.setup_s)

@@ -18,16 +18,93 @@ count and slide) for the summary.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.guidance._jit import jit
+from hgcli.guidance.decomposition import chain_frames
 from hgcli.guidance.zones import ZoneSet
 from hgcli.robot.model import F64, RobotModel
 
-PULL_STEPS = 48          # candidate pull-backs tried at once along the segment
+I64 = NDArray[np.int64]
+
+PULL_STEPS = 16          # bisection steps along the segment (the bound to 2^-16 of it)
+
+
+@jit
+def _max_lead(q: F64, ref: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_],
+              segs: I64, grasp: F64, seg: F64, joint: F64, motion: F64) -> float:
+    """The largest distance (m) between the grasped points (``grasp`` (H, 3) on segments
+    ``segs`` (H,)) at joint values ``q`` (n,) and the points ``ref`` (H, 3)."""
+    chain_frames(q, origins, axes, prismatic, seg, joint, motion)
+    worst = 0.0
+    for h in range(segs.shape[0]):
+        f = seg[segs[h]]
+        d2 = 0.0
+        for c in range(3):
+            x = (f[c, 0] * grasp[h, 0] + f[c, 1] * grasp[h, 1] + f[c, 2] * grasp[h, 2]
+                 + f[c, 3] - ref[h, c])
+            d2 += x * x
+        worst = max(worst, math.sqrt(d2))
+    return worst
+
+
+@jit
+def _pull_back(target: F64, commanded: F64, origins: F64, axes: F64,
+               prismatic: NDArray[np.bool_], segs: I64, grasp: F64, bound: float,
+               out: F64) -> tuple[float, float]:
+    """Write into ``out`` (n,) the farthest point of the joint segment from ``commanded``
+    to ``target`` whose lead is at most ``bound``; returns (lead of ``target``, how far
+    the grasped point was pulled back). One compiled call: a live driver runs this next
+    to the controller clock, and Python-level steps would each give the lock away."""
+    n = target.shape[0]
+    h_count = segs.shape[0]
+    seg = np.empty((n + 1, 4, 4))
+    joint = np.empty((n, 4, 4))
+    motion = np.empty((4, 4))
+    at_cmd = np.empty((h_count, 3))
+    at_tgt = np.empty((h_count, 3))
+    for which in range(2):
+        chain_frames(commanded if which == 0 else target, origins, axes, prismatic, seg,
+                     joint, motion)
+        for h in range(h_count):
+            f = seg[segs[h]]
+            for c in range(3):
+                v = (f[c, 0] * grasp[h, 0] + f[c, 1] * grasp[h, 1] + f[c, 2] * grasp[h, 2]
+                     + f[c, 3])
+                if which == 0:
+                    at_cmd[h, c] = v
+                else:
+                    at_tgt[h, c] = v
+    lead = 0.0
+    for h in range(h_count):
+        d2 = 0.0
+        for c in range(3):
+            d2 += (at_tgt[h, c] - at_cmd[h, c]) ** 2
+        lead = max(lead, math.sqrt(d2))
+    for k in range(n):
+        out[k] = target[k]
+    if lead <= bound:
+        return lead, 0.0
+    lo, hi = 0.0, 1.0
+    q = np.empty(n)
+    for _ in range(PULL_STEPS):
+        mid = 0.5 * (lo + hi)
+        for k in range(n):
+            q[k] = commanded[k] + mid * (target[k] - commanded[k])
+        if _max_lead(q, at_cmd, origins, axes, prismatic, segs, grasp, seg, joint,
+                     motion) <= bound:
+            lo = mid
+        else:
+            hi = mid
+    for k in range(n):
+        out[k] = commanded[k] + lo * (target[k] - commanded[k])
+    return lead, _max_lead(out, at_tgt, origins, axes, prismatic, segs, grasp, seg, joint,
+                           motion)
 
 
 @dataclass(frozen=True)
@@ -47,54 +124,31 @@ class LeadBound:
         self.robot = robot
         self.zones = zones
         self.bound_m = float(bound_m)
-        self._s = np.linspace(0.0, 1.0, PULL_STEPS + 1)
-
-    def _points(self, q: F64, links: NDArray[Any], grasp: F64) -> F64:
-        """Grasped points (..., H, 3) in the base frame for joint values (..., n), the
-        engaged hands' zone indices ``links`` (H,) and grasp points ``grasp`` (H, 3)."""
-        seg = self.robot.segment_frames(q)[..., self.zones.segment[links], :, :]
-        out: F64 = np.einsum("...hij,hj->...hi", seg[..., :3, :3], grasp) + seg[..., :3, 3]
-        return out
-
-    def lead(self, target: F64, commanded: F64, link: NDArray[Any], grasp: F64) -> float:
-        """The largest lead (m) over the engaged hands (``link`` (2,) zone or -1, ``grasp``
-        (2, 3) in the link's segment frame); 0 when no hand is engaged."""
-        hands = np.flatnonzero(np.asarray(link) >= 0)
-        if not hands.size:
-            return 0.0
-        links, g = np.asarray(link)[hands].astype(np.int64), grasp[hands]
-        pts = self._points(np.stack([target, commanded]), links, g)
-        return float(np.max(np.linalg.norm(pts[0] - pts[1], axis=-1)))
+        self._origins = np.ascontiguousarray(robot.segment_origins)
+        self._axes = np.ascontiguousarray(robot.axes)
+        self._prismatic = np.ascontiguousarray(robot.is_prismatic)
+        self._out = np.empty(robot.dof)
+        # compile (or load) the kernel now, not in the first engaged frame
+        self.apply(np.zeros(robot.dof), np.zeros(robot.dof), np.array([0, -1]),
+                   np.zeros((2, 3)))
 
     def apply(self, target: F64, commanded: F64, link: NDArray[Any], grasp: F64) -> Bounded:
         """The target (n,) within the bound of ``commanded`` (n,) at every engaged hand's
-        grasped point: the farthest point of the joint-space segment from ``commanded``
-        to ``target`` whose lead is at most the bound."""
+        grasped point (``link`` (2,) zone or -1, ``grasp`` (2, 3) in the link's segment
+        frame): the farthest point of the joint-space segment from ``commanded`` to
+        ``target`` whose lead is at most the bound."""
         hands = np.flatnonzero(np.asarray(link) >= 0)
         if not hands.size:
-            return Bounded(target, 0.0, 0.0)
-        links, g = np.asarray(link)[hands].astype(np.int64), grasp[hands]
-        pts = self._points(np.stack([target, commanded]), links, g)
-        lead = float(np.max(np.linalg.norm(pts[0] - pts[1], axis=-1)))
-        if lead <= self.bound_m:
-            return Bounded(target, lead, 0.0)
-        cand = commanded + self._s[:, None] * (target - commanded)
-        p = self._points(cand, links, g)
-        leads = np.max(np.linalg.norm(p - pts[1], axis=-1), axis=-1)
-        ok = np.flatnonzero(leads <= self.bound_m)
-        best = int(ok[-1]) if ok.size else 0      # s = 0 (the commanded values) always is
-        lo, hi = self._s[best], self._s[min(best + 1, PULL_STEPS)]
-        for _ in range(12):   # refine between the last candidate inside and the next one
-            mid = 0.5 * (lo + hi)
-            pm = self._points(commanded + mid * (target - commanded), links, g)
-            if float(np.max(np.linalg.norm(pm - pts[1], axis=-1))) <= self.bound_m:
-                lo = mid
-            else:
-                hi = mid
-        q = commanded + lo * (target - commanded)
-        pq = self._points(q, links, g)
-        slide = float(np.max(np.linalg.norm(pts[0] - pq, axis=-1)))
-        return Bounded(q, lead, slide)
+            return Bounded(np.asarray(target), 0.0, 0.0)
+        segs = np.ascontiguousarray(self.zones.segment[np.asarray(link)[hands]], np.int64)
+        g = np.ascontiguousarray(np.asarray(grasp)[hands], np.float64)
+        lead, slide = _pull_back(np.ascontiguousarray(target, np.float64),
+                                 np.ascontiguousarray(commanded, np.float64), self._origins,
+                                 self._axes, self._prismatic, segs, g, self.bound_m,
+                                 self._out)
+        if slide <= 0.0 and lead <= self.bound_m:
+            return Bounded(np.asarray(target), lead, 0.0)
+        return Bounded(self._out.copy(), lead, max(slide, 1e-12))
 
 
 @dataclass

@@ -100,7 +100,7 @@ def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
     events = sorted(res.events + _speed_events(res, report.link_speed, cfg) + hooks.events(),
                     key=lambda e: e.t_ns)
     summary = _summary(res, events, report.to_dict(), cfg, warnings)
-    summary.update(hooks.summary())
+    summary.update(hooks.summary(events))
     from hgcli.guidance.release import release_travels
 
     travels = release_travels(model, solver.zones, b2w, res)

@@ -584,7 +584,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     if parser is not None:
         report["stream"] = parser.stats.to_dict()
     if hooks.checker is not None:
-        report.update(hooks.summary())
+        report.update(hooks.summary(all_events))
     report["warnings"] = start_warnings
     summary = {"frames": len(fr), "commands": len(rows), "rate_hz": 1e9 / cycle,
                "events": {kind: sum(e.kind == kind for e in all_events)

@@ -490,7 +490,7 @@ def test_clearance_is_free_far_from_everything(spheres) -> None:  # type: ignore
 @pytest.mark.parametrize(("mode", "live"), [("joint", False), ("ee", False), ("joint", True)])
 def test_guide_pushing_the_tool_into_a_table_keeps_every_command_outside_the_margin(
         tmp_path, mode, live) -> None:  # type: ignore[no-untyped-def]
-    # End to end, the guide stage (offline, or the real-time loop replaying at 4x): a palm
+    # End to end, the guide stage (offline, or the real-time loop): a palm
     # on the tool pushes it down at 10 cm/s into a scanned table for 3.5 s (joint
     # decomposition, or end-effector drag).
     from dataclasses import replace
@@ -507,13 +507,18 @@ def test_guide_pushing_the_tool_into_a_table_keeps_every_command_outside_the_mar
     base = GuideConfig(mode=mode)
     cfg = replace(base, collision=replace(base.collision, enabled=True))
     if live:
-        traj = run_realtime(session, cfg, RealtimeOptions(speed=4.0)).trajectory
+        # in real time: replayed faster, the hand would outrun the speed cap, and the
+        # bounded lead would keep the robot from ever reaching the table
+        traj = run_realtime(session, cfg, RealtimeOptions(speed=1.0)).trajectory
         col = traj.summary["realtime"]["collision"]
     else:
         traj = guide_session(session, cfg)
         col = traj.summary["collision"]
     m = cfg.collision.margin_m
     assert col["slowdowns"] + col["stops"] >= 1            # it came close
+    # the summary counts what the trajectory's events say
+    assert col["stops"] == sum(e.kind == "collision_stop" for e in traj.events)
+    assert col["slowdowns"] == sum(e.kind == "collision_slowdown" for e in traj.events)
     assert col["min_clearance_m"] >= m - TOL
     true = _rect_gaps(traj.position, [TABLE])
     assert true.min() >= m - TOL
