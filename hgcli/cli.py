@@ -633,7 +633,12 @@ def guide(
             b2w = xyz_yaw_to_transform(pose[0], pose[1], pose[2], math.radians(pose[3]))
         model = _load(robot, package_path, None) if robot else None
         if realtime:
-            from hgcli.guidance.realtime import RealtimeOptions, report_lines, run_realtime
+            from hgcli.guidance.realtime import (
+                RealtimeOptions,
+                check_stream,
+                report_lines,
+                run_realtime,
+            )
 
             opts = RealtimeOptions(source=stream or "session", speed=speed, mcap=mcap,
                                    connect=connect, duration_s=duration,
@@ -650,10 +655,11 @@ def guide(
             path = save_trajectory(session, live.trajectory)
             if json_out:
                 print_json({"trajectory": str(path), **live.report})
-                return
-            console = stdout_console()
-            for line in report_lines(live.report, path):
-                console.print(line, highlight=False)
+            else:
+                console = stdout_console()
+                for line in report_lines(live.report, path):
+                    console.print(line, highlight=False)
+            check_stream(live.report)
             return
         traj = guide_session(session, cfg, base2world=b2w, robot=model)
         path = save_trajectory(session, traj)

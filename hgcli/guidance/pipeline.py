@@ -8,6 +8,7 @@ summarises: counts, speeds, timing, and fidelity when the session has ground tru
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter
 from pathlib import Path
@@ -25,6 +26,7 @@ from hgcli.guidance.safety import check_commands
 from hgcli.guidance.solver import GuidanceSolver
 from hgcli.robot.model import F64, RobotModel
 from hgcli.session.artifacts import Event, Trajectory
+from hgcli.session.model import HandTrack
 
 SPEED_LIMITED_SHARE = 0.97     # a command this close to the speed cap is speed limited
 EVENT_GAP_NS = 250_000_000
@@ -100,6 +102,10 @@ def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
     events = sorted(res.events + _speed_events(res, report.link_speed, cfg) + hooks.events(),
                     key=lambda e: e.t_ns)
     summary = _summary(res, events, report.to_dict(), cfg, warnings)
+    if cfg.engage == "pinch":
+        summary["pinch"] = pinch_hint(session.hands, cfg)
+        if summary["engaged_share"] == 0.0:
+            warnings.append(summary["pinch"]["hint"])
     summary.update(hooks.summary(events))
     from hgcli.guidance.release import release_travels
 
@@ -135,6 +141,31 @@ def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
         robot_base2world=b2w,
         registration_sha256=reg_sha,
     )
+
+
+def pinch_hint(hands: HandTrack, cfg: GuideConfig) -> dict[str, Any]:
+    """The closest thumb–index tip distance of the recording (m) against the pinch
+    threshold, and a line saying what it means (for a pinch session that never engaged)."""
+    from hgcli.session.model import INDEX_TIP, POSITION_VALID, THUMB_TIP
+
+    tips = hands.position[:, :, [THUMB_TIP, INDEX_TIP]].astype(np.float64)  # (F, 2, 2, 3)
+    valid = np.all((hands.flags[:, :, [THUMB_TIP, INDEX_TIP]] & POSITION_VALID) != 0, axis=2)
+    dist = np.linalg.norm(tips[:, :, 0] - tips[:, :, 1], axis=-1)
+    dist = np.where(valid & np.isfinite(dist), dist, np.inf)
+    closest = float(dist.min()) if dist.size else math.inf
+    on = cfg.pinch_on_m
+    if not math.isfinite(closest):
+        hint = "pinch: no frame tracked both the thumb and the index tip"
+    elif closest > on:
+        hint = (f"pinch: the thumb and index tips came no closer than {closest * 1e3:.0f} mm "
+                f"(a pinch starts under [guide] pinch_on_m = {on * 1e3:.0f} mm); raise "
+                "pinch_on_m, or use --engage touch")
+    else:
+        hint = (f"pinch: the tips came to {closest * 1e3:.0f} mm (under pinch_on_m = "
+                f"{on * 1e3:.0f} mm), but never while the hand was inside a zone and "
+                "settled")
+    return {"closest_m": closest if math.isfinite(closest) else None,
+            "pinch_on_m": on, "hint": hint}
 
 
 def _speed_events(res: OfflineResult, link_speed: F64, cfg: GuideConfig) -> list[Event]:

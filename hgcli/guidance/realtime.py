@@ -238,8 +238,11 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     if not replay:
         from hgcli.guidance.stream import LineSource, StreamParser
 
-        # A file is a captured stream: replayed paced by its time stamps, so no flood.
-        paced_file = opts.source != "stdin" and not opts.source.startswith("udp://")
+        # A file is a captured stream: replayed paced by its time stamps, so no flood;
+        # so is stdin redirected from a file (``--stream stdin < hands.jsonl``).
+        paced_file = not opts.source.startswith("udp://") and (
+            opts.source != "stdin" or _is_regular_file(stdin if stdin is not None
+                                                       else sys.stdin))
         parser = StreamParser(max_rate_hz=0.0 if paced_file else opts.max_rate_hz)
         source = LineSource(opts.source, stdin=stdin)
     writer = None
@@ -583,6 +586,11 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     }
     if parser is not None:
         report["stream"] = parser.stats.to_dict()
+        st = parser.stats
+        dropped = st.malformed + st.out_of_order + st.duplicate + st.rate_limited
+        report["stream"]["dropped"] = dropped
+        report["stream"]["dropped_share"] = dropped / max(dropped + st.frames, 1)
+        report["stream"]["paced"] = paced_file
     if hooks.checker is not None:
         report.update(hooks.summary(all_events))
     report["warnings"] = start_warnings
@@ -601,6 +609,37 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     if on_status is not None:
         on_status(f"{len(fr)} frames, {len(rows)} commands, {late} late cycles")
     return RealtimeResult(traj, report)
+
+
+def _is_regular_file(stream: TextIO) -> bool:
+    """True when ``stream`` reads a regular file (not a terminal, pipe or socket)."""
+    import os
+    import stat
+
+    try:
+        return stat.S_ISREG(os.fstat(stream.fileno()).st_mode)
+    except (OSError, ValueError, AttributeError):   # no file descriptor (a test's buffer)
+        return False
+
+
+MOST_DROPPED = 0.5   # a stream that lost more than this share of its frames failed
+
+
+def check_stream(report: dict[str, Any]) -> None:
+    """Raise GuidanceError when the stream's input was mostly dropped (the trajectory is
+    written, but a run that guided by a fraction of the hand must not pass quietly)."""
+    st = report.get("stream")
+    if st is None or st["dropped_share"] <= MOST_DROPPED:
+        return
+    why = max(("rate_limited", "malformed", "out_of_order", "duplicate"), key=lambda k: st[k])
+    raise GuidanceError(
+        f"the stream dropped {st['dropped']} of {st['dropped'] + st['frames']} frames "
+        f"({100 * st['dropped_share']:.0f} %, mostly {why.replace('_', ' ')}): the robot "
+        "was guided by a fraction of the hand",
+        hint="give a recorded stream as a file (--stream FILE, or stdin redirected from "
+             "it: both are paced by their time stamps); a pipe faster than the flood "
+             "limit is cut (docs/realtime.md)" if why == "rate_limited" else
+             "check the sender's line format (docs/realtime.md)")
 
 
 def report_lines(report: dict[str, Any], path: Path) -> list[str]:

@@ -76,3 +76,32 @@ def test_a_hand_faster_than_the_cap_reanchors_instead_of_leading(tmp_path: Path)
     per = bounded["lead"]["per_engagement"]
     assert sum(e["reanchors"] for e in per) == bounded["lead"]["reanchors"]
     assert all(e["lead_p95_m"] <= 0.02 + 1e-9 for e in per)
+
+
+def test_a_pinch_session_that_never_engages_says_how_close_the_tips_came(
+        tmp_path: Path) -> None:
+    import shutil
+
+    from hgcli.guidance.pipeline import pinch_hint
+    from hgcli.session.model import THUMB_TIP
+    from tests.guidance.streams import frame_times, hands_from_points
+
+    pts = np.tile([0.5, 0.0, 1.0], (30, 1))
+    hands = hands_from_points(frame_times(30), pts)
+    pos = hands.position.copy()
+    gap = 0.06 - 0.001 * np.arange(30)            # closes from 60 to 31 mm
+    pos[:, 1, THUMB_TIP, 0] += gap
+    import dataclasses
+
+    hint = pinch_hint(dataclasses.replace(hands, position=pos), GuideConfig(engage="pinch"))
+    assert hint["closest_m"] == pytest.approx(0.031, abs=1e-6)
+    assert "no closer than 31 mm" in hint["hint"] and "20 mm" in hint["hint"]
+    # end to end: the shipped session, guided by pinch, never engages and says why
+    d = tmp_path / "s"
+    shutil.copytree(Path(__file__).resolve().parents[2] / "sessions" / "kr5_push_a1", d)
+    gt = load_ground_truth(d)
+    assert gt is not None
+    s = guide_session(d, GuideConfig(engage="pinch"), base2world=gt.robot_base2world).summary
+    assert s["engaged_share"] == 0.0
+    assert any(w.startswith("pinch: the thumb and index tips came no closer than")
+               for w in s["warnings"]), s["warnings"]

@@ -13,8 +13,9 @@ import pytest
 from typer.testing import CliRunner
 
 from hgcli.cli import app
+from hgcli.errors import GuidanceError
 from hgcli.guidance.config import GuideConfig
-from hgcli.guidance.realtime import RealtimeOptions, run_realtime
+from hgcli.guidance.realtime import RealtimeOptions, check_stream, run_realtime
 from hgcli.io.live_mcap import JOINT_STATES, TRAJECTORY, read_live_mcap
 from hgcli.robot import load_robot
 from hgcli.session.artifacts import load_trajectory
@@ -91,13 +92,43 @@ def test_stdin_stream_in_the_documented_csv_layout(drag_session) -> None:  # typ
             for tt, p in zip(t, right, strict=True)]
     res = CliRunner().invoke(app, ["guide", str(session), "--stream", "stdin", "--json"],
                              input="\n".join(head + rows) + "\n")
-    assert res.exit_code == 0, res.output
     assert res.stderr.startswith("ready: reading stdin")   # for a bridge to wait on
     st = json.loads(res.stdout)["stream"]
     # Piped in all at once, the lines come faster than any headset: the flood limit
     # passes a burst and then the rate; every line is either a frame or rate limited.
     assert st["malformed"] == 0 and st["frames"] >= 8
     assert st["frames"] + st["rate_limited"] == len(rows)
+    # and a run that lost most of its hand says so and fails (the trajectory is kept)
+    if st["dropped_share"] > 0.5:
+        assert res.exit_code == 1
+        assert "the stream dropped" in res.stderr and "rate limited" in res.stderr
+    else:
+        assert res.exit_code == 0, res.output
+
+
+def test_stdin_redirected_from_a_file_is_paced_by_its_time_stamps(drag_session,  # type: ignore[no-untyped-def]
+                                                                   tmp_path) -> None:
+    """``--stream stdin < hands.jsonl``: a regular file, so paced like --stream FILE (a
+    pipe would be rate limited to a fraction of its lines)."""
+    session, _ = drag_session
+    t, right = tool_push(KR5, 0.8, [0.0, 0.05, 0.0], still_s=0.1)
+    path = tmp_path / "hands.jsonl"
+    path.write_text("\n".join([HEADER, *_lines(t, right)]) + "\n")
+    with path.open() as stdin:
+        res = run_realtime(session, GuideConfig(watchdog_s=0.5),
+                           RealtimeOptions(source="stdin"), stdin=stdin)
+    st = res.report["stream"]
+    assert st["paced"] and st["rate_limited"] == 0 and st["frames"] == len(t)
+    check_stream(res.report)          # nothing dropped: no error
+
+
+def test_a_stream_that_dropped_most_frames_fails_loudly() -> None:
+    report = {"stream": {"frames": 10, "dropped": 90, "dropped_share": 0.9,
+                         "rate_limited": 90, "malformed": 0, "out_of_order": 0,
+                         "duplicate": 0}}
+    with pytest.raises(GuidanceError, match=r"dropped 90 of 100 frames \(90 %, mostly rate "
+                                            r"limited\)"):
+        check_stream(report)
 
 
 def _free_port() -> int:
