@@ -99,7 +99,8 @@ def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
         raise GuidanceError(
             f"{d}: the commanded trajectory breaks a limit ({report.to_dict()}); "
             "nothing was written", hint="please report this with the session")
-    events = sorted(res.events + _speed_events(res, report.link_speed, cfg) + hooks.events(),
+    events = sorted(res.events + speed_events(res.t_ns, report.link_speed, cfg)
+                    + hooks.events(),
                     key=lambda e: e.t_ns)
     summary = _summary(res, events, report.to_dict(), cfg, warnings)
     if cfg.engage == "pinch":
@@ -168,15 +169,16 @@ def pinch_hint(hands: HandTrack, cfg: GuideConfig) -> dict[str, Any]:
             "pinch_on_m": on, "hint": hint}
 
 
-def _speed_events(res: OfflineResult, link_speed: F64, cfg: GuideConfig) -> list[Event]:
-    """``speed_limited`` where commands run at the Cartesian cap (rising edges, 0.25 s apart)."""
+def speed_events(t_ns: ArrayLike, link_speed: F64, cfg: GuideConfig) -> list[Event]:
+    """``speed_limited`` where commands (at ``t_ns`` (M,), the fastest link point
+    ``link_speed`` (M,)) run at the Cartesian cap (rising edges, 0.25 s apart)."""
     cap = cfg.speed_margin * cfg.cartesian_speed_limit_m_s * SPEED_LIMITED_SHARE
     hot = link_speed >= cap
     rising = np.flatnonzero(hot & ~np.concatenate([[False], hot[:-1]]))
     out: list[Event] = []
     last = -EVENT_GAP_NS * 2
     for k in rising:
-        t = int(res.t_ns[k])
+        t = int(np.asarray(t_ns)[k])
         if t - last >= EVENT_GAP_NS:
             out.append(Event(t, "speed_limited", -1, "",
                              f"{link_speed[k]:.3f} m/s at the cap"))

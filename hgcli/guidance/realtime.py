@@ -107,6 +107,7 @@ class _Shared:
     statuses: deque[tuple[int, int]] = field(default_factory=deque)  # arrival ns, status
     reset_q: F64 | None = None
     braking: bool = False
+    skipped: int = 0          # frames that arrived while the robot braked to rest
     done: bool = False
     error: BaseException | None = None
 
@@ -203,6 +204,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
 
     cfg.validate()
     opts.validate()
+    loading = time.perf_counter()
     d = Path(session_dir)
     if base2world is None:
         b2w = load_registration(d).robot_base2world
@@ -264,6 +266,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
         hooks.checker.check(q0, q0)
     _warm_generator(model, cfg, q0, solver.zones)
 
+    loaded = time.perf_counter()
     cycle = cfg.cycle_ns
     shared = _Shared()
     n = model.dof
@@ -313,6 +316,7 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
             last_target = shared.reset_q.copy()
             shared.reset_q = None
         if shared.braking:
+            shared.skipped += 1
             return
         res = solver.step(t_ns, pos, flags, ori)
         target = follow(t_ns, res)
@@ -594,9 +598,23 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     if hooks.checker is not None:
         report.update(hooks.summary(all_events))
     report["warnings"] = start_warnings
+    # the offline summary's keys too (pipeline._summary), so reports read alike
+    from hgcli.guidance.pipeline import speed_events
+
+    all_events = sorted(all_events + speed_events(t_cmd, safety.link_speed, cfg),
+                        key=lambda e: e.t_ns)
+    report["frames_skipped_braking"] = shared.skipped
     summary = {"frames": len(fr), "commands": len(rows), "rate_hz": 1e9 / cycle,
+               "duration_s": float(fr[-1, 0] - fr[0, 0]) * 1e-9 if len(fr) > 1 else 0.0,
+               "engaged_share": float((fr[:, 2 + n:] >= 0).any(axis=1).mean())
+               if len(fr) else 0.0,
                "events": {kind: sum(e.kind == kind for e in all_events)
                           for kind in sorted({e.kind for e in all_events})},
+               "watchdog_stops": sum(e.kind == "watchdog_stop" for e in all_events),
+               "release_stops": sum(e.kind == "release_stop" for e in all_events),
+               "frames_skipped_braking": shared.skipped,
+               "lead": report["lead"],
+               "timing_s": {"load": loaded - loading, "guide": wall},
                "safety": report["safety"], "realtime": report}
     traj = Trajectory(
         joint_names=model.joint_names, link_names=solver.zones.link_names,

@@ -222,3 +222,20 @@ def test_a_stream_with_a_bad_header_is_one_line(drag_session, tmp_path) -> None:
     res = CliRunner().invoke(app, ["guide", str(session), "--stream", str(path)])
     assert res.exit_code == 1
     assert "header" in res.output and "Traceback" not in res.output
+
+
+def test_the_real_time_summary_has_the_offline_keys(drag_session) -> None:  # type: ignore[no-untyped-def]
+    from hgcli.guidance.pipeline import guide_session
+
+    session, _ = drag_session
+    live = run_realtime(session, GuideConfig(watchdog_s=0.5), RealtimeOptions(speed=2.0))
+    off = guide_session(session, GuideConfig(watchdog_s=0.5)).summary
+    s = live.trajectory.summary
+    for key in ("engaged_share", "duration_s", "timing_s", "events", "watchdog_stops",
+                "release_stops", "lead", "frames", "commands", "safety"):
+        assert key in s and key in off, key
+    assert s["duration_s"] == pytest.approx(off["duration_s"], abs=0.02)
+    assert s["engaged_share"] == pytest.approx(off["engaged_share"], abs=0.05)
+    assert s["frames_skipped_braking"] == 0
+    # speed-limited events are found the same way in both
+    assert ("speed_limited" in s["events"]) == ("speed_limited" in off["events"])
