@@ -163,7 +163,8 @@ def test_cli_usage_errors_and_formats(tmp_path: Path, files: list[Path]) -> None
     res = runner.invoke(app, ["ingest", "--list-formats", "--json"])
     assert res.exit_code == 0
     names = [f["name"] for f in json.loads(res.output)]
-    assert names == ["mcap-session", "hl2ss", "device-portal-obj", "webxr-iwer", "csv", "mesh"]
+    assert names == ["mcap-session", "hl2ss", "device-portal-obj", "webxr-iwer", "quest-room",
+                     "csv", "mesh"]
 
 
 def test_cli_per_file_units_and_frame(tmp_path: Path, files: list[Path]) -> None:

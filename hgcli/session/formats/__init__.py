@@ -12,7 +12,15 @@ from pathlib import Path
 from types import MappingProxyType
 
 from hgcli.errors import IngestError
-from hgcli.session.formats import device_portal, hl2ss, mcap_session, mesh, plain_csv, webxr
+from hgcli.session.formats import (
+    device_portal,
+    hl2ss,
+    mcap_session,
+    mesh,
+    plain_csv,
+    quest_room,
+    webxr,
+)
 from hgcli.session.formats.base import SNIFF_BYTES, Importer
 
 IMPORTERS: Mapping[str, Importer] = MappingProxyType({
@@ -22,6 +30,7 @@ IMPORTERS: Mapping[str, Importer] = MappingProxyType({
         hl2ss.IMPORTER,
         device_portal.IMPORTER,
         webxr.IMPORTER,
+        quest_room.IMPORTER,
         plain_csv.IMPORTER,
         mesh.IMPORTER,
     )
