@@ -130,6 +130,7 @@ def read(path: Path, options: ReadOptions) -> Recording:
     head = np.empty((n, 7))
     ray = np.full((n, 2, 7), np.nan)
     joints = np.full((n, 2, N_WEBXR, 8), np.nan)
+    controller = np.zeros((n, 2), bool)
     orders = {i: np.array([WEBXR_TO_OPENXR[j] - 1 for j in s.get("jointSequence", WEBXR_JOINTS)])
               for i, s in schema.items() if s.get("hasHand")}
     for k, frame in enumerate(frames):
@@ -147,6 +148,11 @@ def read(path: Path, options: ReadOptions) -> Recording:
             if info is None:
                 raise fail(path, f"input {inp[0]} is not in the schema", f"frame {k}")
             if not info.get("hasHand"):
+                # a controller held in that hand (WebXR tells them apart): counted, so
+                # the stretch is reported as controllers, not as a hand lost
+                holder = HANDEDNESS.get(str(info.get("handedness")))
+                if holder is not None:
+                    controller[k, holder] = True
                 continue
             pos = 8 + (1 if info.get("hasGrip") else 0)
             if len(inp) <= pos:
@@ -164,11 +170,22 @@ def read(path: Path, options: ReadOptions) -> Recording:
     warnings: list[str] = []
     hands = _hands(path, t_ns, ray, joints, warnings)
     head_q = _unit(path, head[:, 3:], "head orientation")
+    held = controller & ~np.isfinite(ray[:, :, 0])       # a controller, and no hand
+    shares = {side: float(held[:, h].mean()) for side, h in HANDEDNESS.items()}
+    for side, share in shares.items():
+        if share > 0.0:
+            warnings.append(f"the {side} input was a controller, not a hand, in "
+                            f"{100 * share:.0f} % of the frames: no hand to guide by "
+                            "there (not a tracking dropout)")
     return Recording(
         source_frame="yup_rh", units_m=1.0, hands=hands,
         head=RawHead(t_ns=t_ns, position=head[:, :3], orientation=head_q,
                      where=Locator("frame")),
-        warnings=tuple(warnings), details={"frames": n, "inputs": len(schema)},
+        warnings=tuple(warnings),
+        details={"frames": n, "inputs": len(schema),
+                 "controller_share": shares,
+                 "controller_frames": {side: int(held[:, h].sum())
+                                       for side, h in HANDEDNESS.items()}},
     )
 
 

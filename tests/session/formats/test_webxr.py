@@ -122,3 +122,24 @@ def test_a_minified_one_line_module_reads_as_the_json(tmp_path: Path, mesh_file:
     b = load_session(ingest([src, mesh_file], IngestConfig(), tmp_path / "b").session_dir)
     np.testing.assert_array_equal(a.hands.position, b.hands.position)
     np.testing.assert_array_equal(a.hands.t_ns, b.hands.t_ns)
+
+
+def test_controllers_are_reported_as_controllers(tmp_path: Path, mesh_file: Path) -> None:
+    """The right hand puts the hand down and picks up a controller for frames 2-4: WebXR
+    says so (hasHand false), and ingest reports controllers, not a hand dropout."""
+    schema, frames, _ = capture()
+    schema.append([2, {"handedness": "right", "targetRayMode": "tracked-pointer",
+                       "profiles": ["meta-quest-touch-plus"], "hasGrip": True,
+                       "hasHand": False, "hasGamepad": False}])
+    for k in (2, 3, 4):
+        frames[k] = [x for x in frames[k] if not (isinstance(x, list) and x[0] == 1)]
+        frames[k].append([2, 0.1, 1.0, -0.3, 0.0, 0.0, 0.0, 1.0, [0.1, 1.0, -0.3, 0.0, 0.0,
+                                                                  0.0, 1.0]])
+    src = tmp_path / "capture.json"
+    write_iwer(src, schema, frames)
+    res = ingest([src, mesh_file], IngestConfig(), tmp_path / "s")
+    (info,) = [x for x in res.summary["sources"] if x["format"] == "webxr-iwer"]
+    assert info["details"]["controller_frames"] == {"left": 0, "right": 3}
+    assert info["details"]["controller_share"]["right"] == pytest.approx(0.5)
+    assert any("right input was a controller, not a hand, in 50 %" in w
+               for w in res.summary["warnings"]), res.summary["warnings"]
