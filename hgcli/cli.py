@@ -676,7 +676,12 @@ def guide(
         model = _load(robot, package_path, None) if robot else None
         _compile_first(cfg.mode, cfg.collision.enabled, realtime)
         if realtime:
-            from hgcli.guidance.realtime import RealtimeOptions, report_lines, run_realtime
+            from hgcli.guidance.realtime import (
+                RealtimeOptions,
+                check_stream,
+                report_lines,
+                run_realtime,
+            )
 
             opts = RealtimeOptions(source=stream or "session", speed=speed, mcap=mcap,
                                    connect=connect, duration_s=duration,
@@ -712,10 +717,11 @@ def guide(
             path = save_trajectory(session, live.trajectory)
             if json_out:
                 print_json({"trajectory": str(path), **live.report})
-                return
-            console = stdout_console()
-            for line in report_lines(live.report, path):
-                console.print(line, highlight=False)
+            else:
+                console = stdout_console()
+                for line in report_lines(live.report, path):
+                    console.print(line, highlight=False)
+            check_stream(live.report)
             return
         traj = guide_session(session, cfg, base2world=b2w, robot=model)
         path = save_trajectory(session, traj)
@@ -1041,6 +1047,9 @@ def run(
     start_time: Annotated[str | None, typer.Option(
         "--start-time", help="Exports: wall-clock time of each recording's start, ns since "
         "the epoch or ISO 8601 (default: the recording's own, else now).")] = None,
+    base_pose: Annotated[str | None, typer.Option(
+        "--base-pose", help="Guide from this robot base in world, x,y,z,yaw (m, m, m, "
+                            "degrees), instead of the registration's.")] = None,
     config: ConfigOpt = None,
     json_out: JsonOpt = False,
 ) -> None:
@@ -1054,9 +1063,10 @@ def run(
         from hgcli.batch import RunConfig, RunOptions
         from hgcli.config import load_section, replace_checked
 
+        pose = None if base_pose is None else tuple(parse_floats(base_pose, "--base-pose"))
         cfg = replace_checked(load_section(RunConfig, config, "run"), "run",
                               max_rms_m=max_rms_m, max_tracking_error_m=max_tracking_error_m,
-                              replay=False if no_replay else None)
+                              replay=False if no_replay else None, base_pose=pose)
         import os
 
         # one input alone may use every core: its export formats and replay side by side

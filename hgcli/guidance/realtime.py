@@ -20,9 +20,12 @@ Three threads, so that nothing slow ever holds up a controller cycle:
 - **output worker**: writes batches of commands to the live MCAP file and the rerun
   viewer, so file and network I/O stay off the clock.
 
-The watchdog (the guide stage's) is fed each frame's status with the frame's arrival time
-and asked every cycle: a hand stream that stalls while a hand holds a link makes it fire,
-the generator brakes to rest, and frames are ignored until then. Python threads share one
+The stop monitor (:mod:`~hgcli.guidance.watchdog`, the guide stage's) is fed each frame's
+status with the frame's arrival time and asked every cycle: a hand that lets go or is lost,
+or a hand stream that stalls while a hand holds a link, makes it fire, the generator brakes
+to rest from its current state, and frames are ignored until then (after a loss they are
+still solved, so the hand may resume its link). The frame worker bounds each engaged
+target's lead over the newest command (:mod:`~hgcli.guidance.lead`). Python threads share one
 interpreter lock; the loop lowers the lock's switch interval (``switch_interval_s``) so a
 busy worker hands it over within a fraction of a cycle.
 
@@ -41,20 +44,21 @@ import gc
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from hgcli.errors import GuidanceError
-from hgcli.guidance.realtime_report import report_lines
+from hgcli.guidance.realtime_report import check_stream, report_lines
 from hgcli.robot.model import F64, RobotModel
 
 if TYPE_CHECKING:
     from hgcli.guidance.config import GuideConfig
+    from hgcli.guidance.lead import LeadBound
     from hgcli.guidance.realtime_clock import CycleClock
     from hgcli.guidance.realtime_loop import (
         CommandHook,
@@ -65,11 +69,12 @@ if TYPE_CHECKING:
     )
     from hgcli.guidance.realtime_sources import FrameFeed, FrameSource
     from hgcli.guidance.setup import GuideInputs
-    from hgcli.session.artifacts import Trajectory
+    from hgcli.session.artifacts import Event, Trajectory
 
     ClockFactory = Callable[[RobotModel, Any], CycleClock]   # (robot, zones) -> clock
 
-__all__ = ["RealtimeOptions", "RealtimeResult", "RealtimeRun", "report_lines", "run_realtime"]
+__all__ = ["RealtimeOptions", "RealtimeResult", "RealtimeRun", "check_stream", "report_lines",
+           "run_realtime"]
 WORKER_JOIN_S = 2.0        # s; the frame worker's time to see the stop
 OUTPUT_JOIN_S = 10.0       # s; the output worker's time to write what is queued
 
@@ -195,12 +200,15 @@ class RealtimeRun:
                  stdin: TextIO | None = None, source: FrameSource | None = None,
                  make_clock: ClockFactory | None = None,
                  on_command: CommandHook | None = None) -> None:
+        from hgcli.guidance.lead import LeadBound
         from hgcli.guidance.realtime_clock import TimerClock
         from hgcli.guidance.realtime_loop import Records, Shared
         from hgcli.guidance.realtime_sources import Origin, make_source
         from hgcli.guidance.setup import load_inputs
 
         opts.validate()
+        self.loading = time.perf_counter()
+        self.loaded = self.loading
         self.cfg, self.opts = cfg, opts
         self.on_command = on_command
         self.replay = source is None and opts.source == "session"
@@ -222,6 +230,7 @@ class RealtimeRun:
         self.origin = Origin()
         self.shared = Shared()
         self.records: Records = Records(inp.model.dof)
+        self.lead: LeadBound = LeadBound(inp.model, inp.solver.zones, cfg.lead_bound_m)
         self.frame_worker, self.command_loop = self._parts()
         self.stop_flag = threading.Event()
         self.threads: list[threading.Thread] = []
@@ -238,6 +247,7 @@ class RealtimeRun:
         if inp.hooks.checker is not None:
             inp.hooks.checker.check(inp.q0, inp.q0)
         warm_generator(inp.model, self.cfg, inp.q0, inp.solver.zones)
+        self.loaded = time.perf_counter()
 
     def connect(self) -> None:
         """Start the clock's controller link, now that everything is warm; a robot's
@@ -270,17 +280,19 @@ class RealtimeRun:
             on_ready(self.source.ready_line)
 
     def _parts(self) -> tuple[FrameWorker, CommandLoop]:
-        """The frame worker and the command loop (generator and watchdog at ``q0``)."""
-        from hgcli.guidance.realtime_loop import CommandLoop, FrameWorker
+        """The frame worker (bounding the lead over the command loop's generator) and the
+        command loop (generator and watchdog at ``q0``)."""
+        from hgcli.guidance.realtime_loop import CommandLoop, FrameWorker, LeadFollower
         from hgcli.guidance.trajectory import CommandGenerator
         from hgcli.guidance.watchdog import Watchdog
 
         inp, cfg = self.inputs, self.cfg
         hooks = inp.hooks
         q0 = self.q_start
-        worker = FrameWorker(inp.solver, hooks.checker, hooks.gain, float(cfg.gain), q0,
-                             self.shared, self.records)
         gen = CommandGenerator(inp.model, cfg, q0, inp.solver.zones)
+        follower = LeadFollower(self.lead, gen, inp.solver, self.records)
+        worker = FrameWorker(inp.solver, hooks.checker, hooks.gain, float(cfg.gain), q0,
+                             self.shared, self.records, follower)
         loop = CommandLoop(gen, Watchdog(cfg.watchdog_s), hooks.scaler, cfg, self.clock,
                            self.origin, self.shared, self.records, self.outputs,
                            settle_s=self.opts.settle_s, deadline_ns=None,
@@ -321,14 +333,20 @@ class RealtimeRun:
             raise GuidanceError(f"the hand stream {self.opts.source!r} sent no frame",
                                 hint="check the sender, the address and the line format "
                                      "(docs/realtime.md)")
-        traj, safety = self._trajectory()
-        report = self._report(safety)
+        wall_s = (time.perf_counter_ns() - self.origin.wall) * 1e-9
+        follower = self.frame_worker.follower
+        lead = follower.stats.summary() if follower is not None else {}
+        traj, safety = self._trajectory(lead, wall_s)
+        report = self._report(safety, lead, wall_s, traj.events)
         traj.summary["realtime"] = report
         return RealtimeResult(traj, report)
 
-    def _trajectory(self) -> tuple[Trajectory, dict[str, Any]]:
-        """The recorded commands and frames as a trajectory, and their limit check."""
+    def _trajectory(self, lead: dict[str, Any],
+                    wall_s: float) -> tuple[Trajectory, dict[str, Any]]:
+        """The recorded commands and frames as a trajectory (its summary with the offline
+        one's keys, so reports read alike), and their limit check."""
         from hgcli.config import config_to_dict
+        from hgcli.guidance.pipeline import speed_events
         from hgcli.guidance.safety import check_commands
         from hgcli.session.artifacts import Trajectory
 
@@ -338,19 +356,17 @@ class RealtimeRun:
         pos = np.ascontiguousarray(rows[:, :n])
         vel = np.ascontiguousarray(rows[:, n:2 * n])
         acc = np.ascontiguousarray(rows[:, 2 * n:3 * n])
-        safety = dict(check_commands(inp.model, inp.solver.zones, cfg, pos, vel, acc)
-                      .to_dict())
+        t_cmd = self.origin.t + np.arange(len(rows), dtype=np.int64) * cycle
+        checked = check_commands(inp.model, inp.solver.zones, cfg, pos, vel, acc)
+        safety = dict(checked.to_dict())
         fr = rec.frames.view()
-        events = sorted(rec.events + inp.hooks.events(), key=lambda e: e.t_ns)
-        kinds = sorted({e.kind for e in events})
-        summary: dict[str, Any] = {
-            "frames": len(fr), "commands": len(rows), "rate_hz": 1e9 / cycle,
-            "events": {kind: sum(e.kind == kind for e in events) for kind in kinds},
-            "safety": safety}
+        events = sorted(rec.events + inp.hooks.events()
+                        + speed_events(t_cmd, checked.link_speed, cfg), key=lambda e: e.t_ns)
+        summary = self._summary(fr, len(rows), events, lead, wall_s)
+        summary["safety"] = safety
         traj = Trajectory(
             joint_names=inp.model.joint_names, link_names=inp.solver.zones.link_names,
-            rate_hz=1e9 / cycle,
-            t_ns=self.origin.t + np.arange(len(rows), dtype=np.int64) * cycle,
+            rate_hz=1e9 / cycle, t_ns=t_cmd,
             position=pos, velocity=vel, acceleration=acc, gain=rows[:, 3 * n].copy(),
             frame_t_ns=fr[:, 0].astype(np.int64),
             frame_target=np.ascontiguousarray(fr[:, 2:2 + n]),
@@ -359,7 +375,25 @@ class RealtimeRun:
             registration_sha256=inp.registration_sha256)
         return traj, safety
 
-    def _report(self, safety: dict[str, Any]) -> dict[str, Any]:
+    def _summary(self, fr: NDArray[Any], commands: int, events: list[Event],
+                 lead: dict[str, Any], wall_s: float) -> dict[str, Any]:
+        """The trajectory summary's counts (``fr`` the recorded frames' rows)."""
+        n = self.inputs.model.dof
+        kinds = sorted({e.kind for e in events})
+        return {
+            "frames": len(fr), "commands": commands, "rate_hz": 1e9 / self.cfg.cycle_ns,
+            "duration_s": float(fr[-1, 0] - fr[0, 0]) * 1e-9 if len(fr) > 1 else 0.0,
+            "engaged_share": float((fr[:, 2 + n:] >= 0).any(axis=1).mean())
+            if len(fr) else 0.0,
+            "events": {kind: sum(e.kind == kind for e in events) for kind in kinds},
+            "watchdog_stops": sum(e.kind == "watchdog_stop" for e in events),
+            "release_stops": sum(e.kind == "release_stop" for e in events),
+            "frames_skipped_braking": self.shared.skipped,
+            "lead": lead,
+            "timing_s": {"load": self.loaded - self.loading, "guide": wall_s}}
+
+    def _report(self, safety: dict[str, Any], lead: dict[str, Any], wall_s: float,
+                events: Sequence[Event]) -> dict[str, Any]:
         from hgcli.guidance.realtime_report import latency_report
 
         opts, inp, state = self.opts, self.inputs, self.command_loop.state
@@ -368,9 +402,10 @@ class RealtimeRun:
             "source": opts.source,
             "pace": opts.speed if self.replay else 1.0,
             "scheduling": self.tuning.label if self.tuning is not None else "default",
-            "wall_s": (time.perf_counter_ns() - self.origin.wall) * 1e-9,
+            "wall_s": wall_s,
             "interrupted": state.interrupted,
             **latency_report(self.records, state, self.origin.wall, self.cfg.cycle_ns),
+            "lead": lead,
             "mcap": str(opts.mcap) if opts.mcap else None,
             "mcap_messages": writer.messages if writer is not None else 0,
             "safety": safety,
@@ -379,8 +414,9 @@ class RealtimeRun:
         if stats is not None:
             report["stream"] = stats
         if inp.hooks.checker is not None:
-            report.update(inp.hooks.summary())
+            report.update(inp.hooks.summary(events))
         report["warnings"] = list(inp.warnings)
+        report["frames_skipped_braking"] = self.shared.skipped
         if self.link_report is not None:
             report["rsi"] = self.link_report
             report["warnings"] += list(self.link_report.get("warnings", []))

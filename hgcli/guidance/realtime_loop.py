@@ -23,17 +23,20 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hgcli.arrays import I64
+from hgcli.guidance.types import ST_OK
 from hgcli.robot.model import F64
 
 if TYPE_CHECKING:
     from hgcli.guidance.collision import CollisionChecker
     from hgcli.guidance.collision_scaler import CollisionScaler
     from hgcli.guidance.config import GuideConfig
+    from hgcli.guidance.lead import LeadBound
     from hgcli.guidance.realtime_clock import CycleClock
     from hgcli.guidance.realtime_sources import FrameSource, HandFrame, Origin
     from hgcli.guidance.scaling import GainSchedule
     from hgcli.guidance.solver import GuidanceSolver
     from hgcli.guidance.trajectory import CommandGenerator
+    from hgcli.guidance.types import FrameResult
     from hgcli.guidance.watchdog import Watchdog
     from hgcli.io.live_mcap import LiveMcapWriter
     from hgcli.io.live_rerun import LiveRerun
@@ -43,7 +46,8 @@ OUTPUT_BATCH = 12          # cycles per batch for the output worker (48 ms at 25
 #: ``on_command(frame_line, engaged_link, position, gain, stop)``, every cycle, on the
 #: command loop's thread (so it must only hand over): the source's number of the newest
 #: frame the command used (-1 before any), its engaged link (-1: none), the commanded
-#: joints, the gain, and ``"watchdog"`` / ``"collision"`` while such a stop holds, else "".
+#: joints, the gain, and ``"watchdog"`` (any stop: a release, a lost hand, the watchdog) /
+#: ``"collision"`` while such a stop holds, else "".
 CommandHook = Callable[[int, int, F64, float, str], None]
 ORIGIN_POLL_S = 0.001      # s; the loop's poll for a stream's first frame
 
@@ -73,6 +77,7 @@ class Shared:
     statuses: deque[tuple[int, int]] = field(default_factory=deque)  # arrival ns, status
     reset_q: F64 | None = None
     braking: bool = False
+    skipped: int = 0          # frames that arrived while the robot braked to rest
     collision_stop: bool = False
     done: bool = False
     error: BaseException | None = None
@@ -103,15 +108,50 @@ class Records:
         return t, rows[:, :n].copy(), rows[:, n:2 * n].copy(), rows[:, 2 * n:3 * n].copy()
 
 
+class LeadFollower:
+    """The bounded lead (:mod:`hgcli.guidance.lead`) in the frame worker: an engaged
+    frame's target within the bound of the newest command (the generator's position, read
+    from the command loop's thread: the generator replaces, never mutates, that array), the
+    solver re-anchored where the target was pulled back, and the lead per engagement in
+    :attr:`stats`."""
+
+    def __init__(self, bound: LeadBound, gen: CommandGenerator, solver: GuidanceSolver,
+                 records: Records) -> None:
+        from hgcli.guidance.lead import LeadStats
+
+        self.bound, self.gen, self.solver, self.records = bound, gen, solver, records
+        self.stats = LeadStats(bound.bound_m)
+
+    def target(self, t_ns: int, res: FrameResult) -> F64:
+        """The frame's target (n,), pulled back to the bound when it leads too far."""
+        link = res.engaged_link
+        if link[0] < 0 and link[1] < 0:
+            self.stats.frame(False, t_ns, 0.0, 0.0)
+            return np.asarray(res.target_q)
+        bounded = self.bound.apply(res.target_q, self.gen.p, link, res.grasp_local)
+        if bounded.slide_m > 0.0:
+            self.solver.reanchor(bounded.q)
+        if self.stats.frame(True, t_ns, bounded.lead_m, bounded.slide_m):
+            from hgcli.guidance.lead import reanchor_event
+
+            with self.records.events_lock:
+                self.records.events.append(reanchor_event(t_ns, bounded))
+        return self.solver.q.copy() if bounded.slide_m > 0.0 else np.asarray(res.target_q)
+
+
 class FrameWorker:
-    """Solves each frame as it arrives, cuts the target back at the collision margin, and
-    hands it to the command loop; frames are ignored while the robot brakes."""
+    """Solves each frame as it arrives, bounds its lead (with a ``follower``), cuts the
+    target back at the collision margin, and hands it to the command loop; frames are
+    ignored (and counted) while the robot brakes. Only a frame whose hand holds a link
+    (``ST_OK``) gives the command loop a target: a lost hand's stale target is never
+    driven to (:mod:`hgcli.guidance.watchdog`)."""
 
     def __init__(self, solver: GuidanceSolver, checker: CollisionChecker | None,
                  gain: GainSchedule | None, cfg_gain: float, q0: F64, shared: Shared,
-                 records: Records) -> None:
+                 records: Records, follower: LeadFollower | None = None) -> None:
         self.solver, self.checker, self.gain, self.cfg_gain = solver, checker, gain, cfg_gain
         self.shared, self.records = shared, records
+        self.follower = follower
         self.last_target = q0.copy()
         self.last_clear = checker.clearance(q0) if checker is not None else None
         self.collision_state = "free"
@@ -125,10 +165,13 @@ class FrameWorker:
             self.last_target = shared.reset_q.copy()
             shared.reset_q = None
         if shared.braking:
+            shared.skipped += 1
             return
         res = self.solver.step(frame.t_ns, frame.position, frame.flags, frame.orientation)
+        target = (self.follower.target(frame.t_ns, res) if self.follower is not None
+                  else res.target_q)
         checked = time.perf_counter_ns()
-        target = self._checked(frame.t_ns, res.target_q)
+        target = self._checked(frame.t_ns, target)
         after_check = time.perf_counter_ns()
         self.last_target = np.array(target, np.float64)
         gain = self.gain.last if self.gain is not None else self.cfg_gain
@@ -138,7 +181,8 @@ class FrameWorker:
         rec.first_cmd_pending[seq] = arrival
         # before the command loop can see seq: the link either hand holds (-1: none)
         rec.frame_lines.append((frame.line, int(max(res.engaged_link))))
-        shared.latest = (seq, self.last_target, gain, arrival)
+        if res.status == ST_OK:
+            shared.latest = (seq, self.last_target, gain, arrival)
         handed = time.perf_counter_ns()
         rec.frames.add([frame.t_ns, arrival, *self.last_target, res.engaged_link[0],
                         res.engaged_link[1]])
@@ -212,18 +256,18 @@ class OutputWorker:
 @dataclass
 class LoopState:
     """The command loop's counters: cycle ``k``, late cycles, the newest target taken
-    (``seen_seq``), the gain in force, the watchdog stop in progress (its cycle and the
-    last valid frame's time), the cycle the input ended, the first cycle not yet sent to
-    the output worker, finished stops, and whether Ctrl-C ended the loop."""
+    (``seen_seq``), the gain in force, the stop in progress (its cycle, the last valid
+    frame's time and the watchdog's reason), the cycle the input ended, the first cycle
+    not yet sent to the output worker, finished stops, and whether Ctrl-C ended the loop."""
 
     gain: float
     k: int = 0
     late: int = 0
     seen_seq: int = -1
-    brake_started: tuple[int, int] | None = None
+    brake_started: tuple[int, int, str] | None = None
     ended_at: int | None = None
     batch_from: int = 0
-    stops: list[dict[str, float]] = field(default_factory=list)
+    stops: list[dict[str, Any]] = field(default_factory=list)
     interrupted: bool = False
 
 
@@ -294,7 +338,8 @@ class CommandLoop:
         if st.brake_started is not None and not gen.moving:
             rest_ns = now_traj + self.cycle_ns - st.brake_started[1]
             st.stops.append({"from_last_valid_frame_s": rest_ns * 1e-9,
-                             "bound_s": self.cfg.watchdog_s + gen.braking_time_bound()})
+                             "bound_s": self.cfg.watchdog_s + gen.braking_time_bound(),
+                             "reason": st.brake_started[2]})
             st.brake_started = None
         if self.on_command is not None:
             self._tell(p)
@@ -323,18 +368,24 @@ class CommandLoop:
             self.gen.set_target(target)
 
     def _watch(self, k: int, now_traj: int) -> None:
-        """A stalled hand stream: brake to rest, and have the worker ignore frames."""
+        """A hand that let go or was lost, or a stalled stream: brake to rest from the
+        current state. After a release or a timeout the worker ignores frames until the
+        robot rests, then starts over there; after a loss it keeps solving, so a hand that
+        comes back in time resumes its link (:mod:`hgcli.guidance.watchdog`)."""
+        from hgcli.guidance.watchdog import STOP_WHY
         from hgcli.session.artifacts import Event
 
-        gen, shared = self.gen, self.shared
-        if not self.dog.expired(now_traj):
+        gen, shared, dog = self.gen, self.shared, self.dog
+        if not dog.expired(now_traj):
             return
         duration = gen.brake()
-        shared.braking = gen.braking
-        self.records.events.append(Event(now_traj, "watchdog_stop", -1, "",
-                                         f"braking {duration * 1e3:.0f} ms"))
-        self.state.brake_started = (k, self.dog.last_ok_ns)
-        if not gen.braking:
+        start_over = dog.reason != "lost"
+        shared.braking = gen.braking and start_over
+        self.records.events.append(Event(
+            now_traj, dog.event_kind, -1, "",
+            f"{STOP_WHY[dog.reason]}: braking {duration * 1e3:.0f} ms"))
+        self.state.brake_started = (k, dog.last_ok_ns, dog.reason)
+        if not gen.braking and start_over:
             shared.reset_q = gen.p.copy()
             shared.braking = False
 

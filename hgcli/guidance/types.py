@@ -37,7 +37,7 @@ ST_RELEASED: Final = 3
 
 EventKind = Literal[
     "engage", "release", "limit_reached", "tracking_lost", "glitch", "resume",  # solver
-    "watchdog_stop",                                                            # drivers
+    "watchdog_stop", "release_stop", "reanchor",                                # drivers
     "speed_limited",                                                            # safety
     "collision_slowdown", "collision_stop",                                     # collision
 ]

@@ -90,8 +90,10 @@ def test_the_frame_worker_gives_the_offline_solvers_targets() -> None:
     np.testing.assert_array_equal(rows[:, 2:2 + n], reference.target)
     np.testing.assert_array_equal(rows[:, 2 + n:], reference.link)
     assert [s for _, s in shared.statuses] == reference.status.tolist()
-    assert shared.latest is not None and shared.latest[0] == len(hands) - 1
-    np.testing.assert_array_equal(shared.latest[1], reference.target[-1])
+    # only a frame whose hand holds a link hands a target over: the newest such frame's
+    held = np.flatnonzero(reference.status == ST_OK)
+    assert held.size and shared.latest is not None and shared.latest[0] == held[-1]
+    np.testing.assert_array_equal(shared.latest[1], reference.target[held[-1]])
 
 
 def test_the_frame_worker_ignores_frames_while_braking_and_resets_after() -> None:
