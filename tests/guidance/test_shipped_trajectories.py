@@ -1,8 +1,11 @@
 """The shipped sessions' offline trajectories, byte for byte, against committed digests.
 
-The digests were computed with the code before guidance was reorganised (one driver
-setup, the loop object, the layered modules): a refactor that changes any command, frame
-target, engaged link or event by a single bit fails here. Each case guides a shipped
+The digests were first computed with the code before guidance was reorganised (one
+driver setup, the loop object, the layered modules), and recomputed when a release and a
+lost hand came to stop the robot at once and the target's lead was bounded (guidance
+behaviour changed on purpose; the merged code gave the digests the pre-reorganisation
+code with those changes gave): a refactor that changes any command, frame target,
+engaged link or event by a single bit fails here. Each case guides a shipped
 session from its ground-truth base pose, so no registration (open3d) runs.
 """
 
@@ -28,11 +31,11 @@ CASES: dict[str, tuple[str, GuideConfig]] = {
         _DEFAULT, collision=dataclasses.replace(_DEFAULT.collision, enabled=True))),
 }
 
-# sha256 of every array and event of the trajectory (trajectory_digest), on main's code
+# sha256 of every array and event of the trajectory (trajectory_digest)
 DIGESTS = {
-    "push_joint": "cdb17d1ad3a352159db7a3e444a1432e99f23b20dbb89900fe3a1f193d447702",
-    "drag_auto": "bd1e3c045cade0edad8493d44e1792092ff8fcdaa7e8747be6e2c97820c040ed",
-    "push_collision": "bfade6ddfd8bcf487c754b3e3c490236d1351feb1e30a53cf03a0be7f4694181",
+    "push_joint": "46d041f62b2c1794f5b303dbf05d957feba5da32139d777b529fa2aad7136ee1",
+    "drag_auto": "75496292af9ba34c1d7cd04c04dff4163eadc82fd354e26bc6363f4b9babbc78",
+    "push_collision": "8a2dc82d0dd8d1bc20e668e061802b2e47946408550850fee9d957d5198e981d",
 }
 
 
