@@ -34,7 +34,7 @@ Group = Literal["joint", "ee", "collision", "realtime"]
 GROUPS: tuple[Group, ...] = ("joint", "ee", "collision", "realtime")
 # The modules that hold @jit kernels (tests/guidance/test_warmup.py checks the list).
 KERNEL_MODULES = ("filters", "kinematics", "decomposition", "speed", "solver", "engagement",
-                  "zones", "ee_kernels", "collision_kernels")
+                  "zones", "ee_kernels", "collision_kernels", "lead")
 MARKER = "hgcli-warm.json"
 # Cold compile seconds per group on the project's 2-core machine (docs/benchmarks.md),
 # for the one line that says a command must compile; the marker's own figures win.
