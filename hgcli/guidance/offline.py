@@ -171,6 +171,21 @@ def _bound_lead(lead: LeadBound, stats: LeadStats, blocks: _Blocks, f: int, t_ns
         events.append(reanchor_event(t_ns, bounded))
 
 
+def _stop(dog: Watchdog, gen: CommandGenerator, blocks: _Blocks, f: int, now: int,
+          events: list[Event]) -> bool:
+    """The stop the monitor asks for at ``now``: brake from the current state, record the
+    event; returns whether the solver must start over once the robot rests. After a loss
+    the solver goes on (the hand may resume its link); else it starts over, at once when
+    the robot is already at rest."""
+    duration = gen.brake()
+    events.append(Event(now, dog.event_kind, -1, "",
+                        f"{STOP_WHY[dog.reason]}: braking {duration * 1e3:.0f} ms"))
+    start_over = dog.reason != "lost"
+    if start_over and not gen.braking:
+        blocks.restart(f, gen.p)
+    return gen.braking and start_over
+
+
 def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hands: HandTrack,
                 q0: ArrayLike, *, gain: GainProvider | None = None, ee: EeHook | None = None,
                 speed_scaler: SpeedScaler | None = None,
@@ -194,8 +209,6 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
     acc = np.zeros((capacity, n))
     gains = np.empty(capacity)
     events: list[Event] = []
-    stops = 0
-    release_stops = 0
     k = 0
     f = 0                       # next frame to absorb
     current_gain = float(cfg.gain)
@@ -217,17 +230,7 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
                 current_gain = blocks.gains[i]
             f += 1
         if dog.expired(now):
-            duration = gen.brake()
-            if dog.reason == "timeout":
-                stops += 1
-            else:
-                release_stops += 1
-            events.append(Event(now, dog.event_kind, -1, "",
-                                f"{STOP_WHY[dog.reason]}: braking {duration * 1e3:.0f} ms"))
-            # After a loss the solver goes on (the hand may resume); else it starts over.
-            brake_pending = gen.braking and dog.reason != "lost"
-            if not brake_pending and dog.reason != "lost":
-                blocks.restart(f, gen.p)
+            brake_pending = _stop(dog, gen, blocks, f, now, events)
         if f >= count and not gen.moving and not brake_pending and not dog.armed:
             break
         # Cycles until the next thing to decide: a frame arrives or the watchdog's deadline.
@@ -256,6 +259,8 @@ def run_offline(robot: RobotModel, base2world: ArrayLike, cfg: GuideConfig, hand
     t_ns = t0 + np.arange(k, dtype=np.int64) * cycle
     batch = blocks.finish()
     all_events = sorted(batch.events + events, key=lambda e: e.t_ns)
+    stops = sum(e.kind == "watchdog_stop" for e in events)
+    release_stops = sum(e.kind == "release_stop" for e in events)
     return OfflineResult(t_ns, pos[:k].copy(), vel[:k].copy(), acc[:k].copy(),
                          gains[:k].copy(), batch, all_events, stops, release_stops,
                          gen.replans, gen.rejected, gen.braking_time_bound(),
