@@ -80,7 +80,14 @@ def test_offline_guide_on_the_recorded_session_gives_the_live_joint_targets(live
     offline = guide_session(result.session, CFG)
     assert not CFG.collision.enabled
     assert offline.frame_target.shape == live.frame_target.shape
-    assert np.abs(offline.frame_target - live.frame_target).max() < 1e-9
+    # Exactly alike up to the first re-anchoring or stop of either run: the lead bound
+    # pulls a target back toward the command of that moment, which live is the wall
+    # clock's, and a stop resets the solver at a cycle the wall clock picks.
+    cut = min((e.t_ns for e in (*live.events, *offline.events)
+               if e.kind in ("reanchor", "release_stop", "watchdog_stop")), default=2**62)
+    m = int(np.count_nonzero(live.frame_t_ns < cut))
+    assert np.ptp(live.frame_target[:m], axis=0).max() > np.radians(2.0)   # it moved
+    assert np.abs(offline.frame_target[:m] - live.frame_target[:m]).max() < 1e-9
 
 
 def test_the_room_from_mesh_detection_becomes_the_sessions_spatial_mesh(live_run) -> None:  # type: ignore[no-untyped-def]
