@@ -8,6 +8,7 @@ summarises: counts, speeds, timing, and fidelity when the session has ground tru
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter
 from pathlib import Path
@@ -21,8 +22,10 @@ from hgcli.errors import GuidanceError
 from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.offline import OfflineResult, run_offline
 from hgcli.guidance.safety import check_commands
+from hgcli.guidance.zones import ZoneSet
 from hgcli.robot.model import F64, RobotModel
 from hgcli.session.artifacts import Event, Trajectory
+from hgcli.session.model import HandTrack
 
 SPEED_LIMITED_SHARE = 0.97     # a command this close to the speed cap is speed limited
 EVENT_GAP_NS = 250_000_000
@@ -49,10 +52,17 @@ def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
         raise GuidanceError(
             f"{d}: the commanded trajectory breaks a limit ({report.to_dict()}); "
             "nothing was written", hint="please report this with the session")
-    events = sorted(res.events + _speed_events(res, report.link_speed, cfg) + hooks.events(),
+    events = sorted(res.events + speed_events(res.t_ns, report.link_speed, cfg)
+                    + hooks.events(),
                     key=lambda e: e.t_ns)
-    summary = _summary(res, events, report.to_dict(), cfg, list(inp.warnings))
-    summary.update(hooks.summary())
+    warnings = list(inp.warnings)
+    summary = _summary(res, events, report.to_dict(), cfg, warnings)
+    if cfg.engage == "pinch":
+        summary["pinch"] = pinch_hint(inp.session.hands, cfg)
+        if summary["engaged_share"] == 0.0:
+            warnings.append(summary["pinch"]["hint"])
+    summary.update(hooks.summary(events))
+    summary["release_travel"] = release_summary(model, solver.zones, b2w, res)
     gt = load_ground_truth(d)
     if gt is not None:
         from hgcli.guidance.fidelity import fidelity
@@ -80,15 +90,56 @@ def guide_session(session_dir: Path | str, cfg: GuideConfig, *,
     )
 
 
-def _speed_events(res: OfflineResult, link_speed: F64, cfg: GuideConfig) -> list[Event]:
-    """``speed_limited`` where commands run at the Cartesian cap (rising edges, 0.25 s apart)."""
+def release_summary(model: RobotModel, zones: ZoneSet, b2w: F64,
+                    res: OfflineResult) -> dict[str, Any]:
+    """The ``release_travel`` block: how far the grasped point went after each release
+    stop, against the documented bound (:mod:`hgcli.guidance.release`)."""
+    from hgcli.guidance.release import release_travels
+
+    travels = release_travels(model, zones, b2w, res)
+    return {
+        "stops": len(travels),
+        "max_travel_m": max((r["travel_m"] for r in travels), default=0.0),
+        "within_bound": all(r["travel_m"] <= r["bound_m"] for r in travels),
+        "per_stop": travels,
+    }
+
+
+def pinch_hint(hands: HandTrack, cfg: GuideConfig) -> dict[str, Any]:
+    """The closest thumb–index tip distance of the recording (m) against the pinch
+    threshold, and a line saying what it means (for a pinch session that never engaged)."""
+    from hgcli.session.model import INDEX_TIP, POSITION_VALID, THUMB_TIP
+
+    tips = hands.position[:, :, [THUMB_TIP, INDEX_TIP]].astype(np.float64)  # (F, 2, 2, 3)
+    valid = np.all((hands.flags[:, :, [THUMB_TIP, INDEX_TIP]] & POSITION_VALID) != 0, axis=2)
+    dist = np.linalg.norm(tips[:, :, 0] - tips[:, :, 1], axis=-1)
+    dist = np.where(valid & np.isfinite(dist), dist, np.inf)
+    closest = float(dist.min()) if dist.size else math.inf
+    on = cfg.pinch_on_m
+    if not math.isfinite(closest):
+        hint = "pinch: no frame tracked both the thumb and the index tip"
+    elif closest > on:
+        hint = (f"pinch: the thumb and index tips came no closer than {closest * 1e3:.0f} mm "
+                f"(a pinch starts under [guide] pinch_on_m = {on * 1e3:.0f} mm); raise "
+                "pinch_on_m, or use --engage touch")
+    else:
+        hint = (f"pinch: the tips came to {closest * 1e3:.0f} mm (under pinch_on_m = "
+                f"{on * 1e3:.0f} mm), but never while the hand was inside a zone and "
+                "settled")
+    return {"closest_m": closest if math.isfinite(closest) else None,
+            "pinch_on_m": on, "hint": hint}
+
+
+def speed_events(t_ns: ArrayLike, link_speed: F64, cfg: GuideConfig) -> list[Event]:
+    """``speed_limited`` where commands (at ``t_ns`` (M,), the fastest link point
+    ``link_speed`` (M,)) run at the Cartesian cap (rising edges, 0.25 s apart)."""
     cap = cfg.speed_margin * cfg.cartesian_speed_limit_m_s * SPEED_LIMITED_SHARE
     hot = link_speed >= cap
     rising = np.flatnonzero(hot & ~np.concatenate([[False], hot[:-1]]))
     out: list[Event] = []
     last = -EVENT_GAP_NS * 2
     for k in rising:
-        t = int(res.t_ns[k])
+        t = int(np.asarray(t_ns)[k])
         if t - last >= EVENT_GAP_NS:
             out.append(Event(t, "speed_limited", -1, "",
                              f"{link_speed[k]:.3f} m/s at the cap"))
@@ -110,6 +161,8 @@ def _summary(res: OfflineResult, events: list[Event], safety: dict[str, Any],
         "engaged_share": float(engaged.mean()) if len(engaged) else 0.0,
         "events": dict(sorted(counts.items())),
         "watchdog_stops": res.watchdog_stops,
+        "release_stops": res.release_stops,
+        "lead": res.lead,
         "braking_time_bound_s": res.braking_time_bound_s,
         "replans": res.replans,
         "rejected_plans": res.rejected_plans,

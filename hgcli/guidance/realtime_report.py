@@ -2,7 +2,8 @@
 
 :func:`build_report` turns what the loop recorded into the report's dict (its keys are
 documented in docs/realtime.md and are a stable contract); :func:`report_lines` renders
-it in a few lines for the terminal.
+it in a few lines for the terminal; :func:`check_stream` fails a run whose stream lost most
+of its frames.
 """
 
 from __future__ import annotations
@@ -13,7 +14,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hgcli.errors import GuidanceError
 from hgcli.guidance.realtime_loop import LoopState, Records
+
+MOST_DROPPED = 0.5   # a stream that lost more than this share of its frames failed
 
 
 def percentiles(values_ns: NDArray[Any]) -> dict[str, float]:
@@ -72,7 +76,8 @@ def report_lines(report: dict[str, Any], path: Path) -> list[str]:
     lines.append(f"late cycles: {report['late_cycles']} of {report['commands']} "
                  f"({100 * report['late_share']:.3f} %)")
     for stop in report["watchdog_stops"]:
-        lines.append(f"watchdog stop: at rest {stop['from_last_valid_frame_s'] * 1e3:.0f} ms "
+        kind = "watchdog" if stop["reason"] == "timeout" else stop["reason"]
+        lines.append(f"{kind} stop: at rest {stop['from_last_valid_frame_s'] * 1e3:.0f} ms "
                      f"after the last valid frame (bound {stop['bound_s'] * 1e3:.0f} ms)")
     if "stream" in report:
         st = report["stream"]
@@ -93,3 +98,21 @@ def report_lines(report: dict[str, Any], path: Path) -> list[str]:
         lines.append(f"MCAP: {report['mcap']} ({report['mcap_messages']} messages)")
     lines.append(f"trajectory: {path}")
     return lines
+
+
+def check_stream(report: dict[str, Any]) -> None:
+    """Raise GuidanceError when the stream's input was mostly dropped (the trajectory is
+    written, but a run that guided by a fraction of the hand must not pass quietly)."""
+    st = report.get("stream")
+    if st is None or st.get("dropped_share", 0.0) <= MOST_DROPPED:
+        return
+    why = max(("rate_limited", "malformed", "out_of_order", "duplicate", "time_jumps",
+               "queue_dropped"), key=lambda k: st.get(k, 0))
+    raise GuidanceError(
+        f"the stream dropped {st['dropped']} of {st['dropped'] + st['frames']} frames "
+        f"({100 * st['dropped_share']:.0f} %, mostly {why.replace('_', ' ')}): the robot "
+        "was guided by a fraction of the hand",
+        hint="give a recorded stream as a file (--stream FILE, or stdin redirected from "
+             "it: both are paced by their time stamps); a pipe faster than the flood "
+             "limit is cut (docs/realtime.md)" if why == "rate_limited" else
+             "check the sender's line format (docs/realtime.md)")

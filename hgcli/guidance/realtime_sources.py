@@ -23,6 +23,7 @@ stamp (:attr:`FrameSource.start_t_ns`), or else by the source at its first frame
 from __future__ import annotations
 
 import queue
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -157,11 +158,15 @@ class LineStream:
         from hgcli.guidance.stream import open_stream
 
         self.ready_line = f"ready: reading {spec}"
+        # A file is a captured stream: replayed paced by its time stamps, so no flood;
+        # so is stdin redirected from a file (``--stream stdin < hands.jsonl``).
+        paced = not spec.startswith("udp://") and (
+            spec != "stdin" or is_regular_file(stdin if stdin is not None else sys.stdin))
         self.speed = speed
         self.idle_ns = int(idle_timeout_s * 1e9)
-        # binds a UDP port now: errors early; a file is a captured stream, paced, no flood
+        # binds a UDP port now: errors early
         self.parser, self.lines, self.paced = open_stream(
-            spec, max_rate_hz=max_rate_hz, max_age_s=max_age_s, stdin=stdin)
+            spec, max_rate_hz=max_rate_hz, max_age_s=max_age_s, stdin=stdin, paced=paced)
         self.max_age_ns: int | None = None if self.paced else round(max_age_s * 1e9)
 
     def open(self) -> None:
@@ -171,7 +176,16 @@ class LineStream:
         self.lines.stop()
 
     def stats(self) -> dict[str, Any] | None:
-        return self.parser.stats.to_dict()
+        """The parser's counts, with what was dropped (all causes) and its share, and
+        whether the stream was paced by its time stamps."""
+        st = self.parser.stats
+        out = st.to_dict()
+        dropped = (st.malformed + st.out_of_order + st.duplicate + st.time_jumps
+                   + st.rate_limited + st.queue_dropped)
+        out["dropped"] = dropped
+        out["dropped_share"] = dropped / max(dropped + st.frames, 1)
+        out["paced"] = self.paced
+        return out
 
     def drop_stale(self) -> None:
         self.parser.stats.stale += 1
@@ -251,6 +265,17 @@ class FeedSource:
                 origin.set(item.arrival_ns, item.t_ns)
             yield HandFrame(item.t_ns, item.arrival_ns, item.position, item.flags,
                             item.orientation, item.line)
+
+
+def is_regular_file(stream: TextIO) -> bool:
+    """True when ``stream`` reads a regular file (not a terminal, pipe or socket)."""
+    import os
+    import stat
+
+    try:
+        return stat.S_ISREG(os.fstat(stream.fileno()).st_mode)
+    except (OSError, ValueError, AttributeError):   # no file descriptor (a test's buffer)
+        return False
 
 
 def make_source(spec: str, hands: HandTrack, *, speed: float, idle_timeout_s: float,

@@ -597,15 +597,18 @@ def parse_udp(spec: str) -> tuple[str, int]:
 
 
 def open_stream(spec: str, *, max_rate_hz: float, max_age_s: float,
-                stdin: TextIO | None = None) -> tuple[StreamParser, LineSource, bool]:
+                stdin: TextIO | None = None,
+                paced: bool | None = None) -> tuple[StreamParser, LineSource, bool]:
     """The parser and source of a live stream, and whether it is a captured file.
 
     A file is replayed paced by its own time stamps: no flood limit and no receive-clock
-    check (its lines are read ahead of their time). Live lines (stdin, UDP) older than half
+    check (its lines are read ahead of their time). ``paced`` overrides whether the input
+    is one (stdin redirected from a file is). Live lines (stdin, UDP) older than half
     of ``max_age_s`` (the watchdog time) when taken from the queue or once parsed are
     dropped, so a frame handed on, with the solver's step on top, is never older than it.
     """
-    paced_file = spec != "stdin" and not spec.startswith("udp://")
+    paced_file = (spec != "stdin" and not spec.startswith("udp://")) if paced is None \
+        else paced
     age = 0.0 if paced_file else 0.5 * max_age_s
     parser = StreamParser(max_rate_hz=0.0 if paced_file else max_rate_hz,
                           max_time_jump_s=0.0 if paced_file else 1.0, max_age_s=age)

@@ -1,13 +1,15 @@
 """WebXR captures in the IWER ActionRecorder layout (immersive-web-emulation-runtime).
 
 A JSON object ``{schema, frames}``, as JSON or as a JS module ``export const capture =
-{...}``. ``schema`` is a list of ``[index, {handedness, hasGrip, hasHand, jointSequence,
-hasGamepad, ...}]``. A frame is ``[t_ms, head px py pz qx qy qz qw, input...]``; an input
-is ``[index, target-ray px py pz qx qy qz qw, (grip: 7 numbers), (hand: 25 x 8 numbers px
-py pz qx qy qz qw radius, in jointSequence order), (gamepad: list)]``, the bracketed lists
-present as the schema says. Hand joints are relative to that input's target-ray pose
-(joint2world = targetray2world * joint2targetray). Values are rounded to 1e-3, so
-quaternions are renormalised. WebXR ``local-floor`` space: right-handed, +y up, metres.
+{...}`` (also minified: ``const e={schema:[...],frames:[...]};export{e as capture};``, bare
+keys, ``!0``/``!1`` for true/false, ``.5`` for 0.5). ``schema`` is a list of ``[index,
+{handedness, hasGrip, hasHand, jointSequence, hasGamepad, ...}]``. A frame is ``[t_ms,
+head px py pz qx qy qz qw, input...]``; an input is ``[index, target-ray px py pz qx qy qz
+qw, (grip: 7 numbers), (hand: 25 x 8 numbers px py pz qx qy qz qw radius, in
+jointSequence order), (gamepad: list)]``, the bracketed lists present as the schema says.
+Hand joints are relative to that input's target-ray pose (joint2world = targetray2world *
+joint2targetray). Values are rounded to 1e-3, so quaternions are renormalised. WebXR
+``local-floor`` space: right-handed, +y up, metres.
 An input missing from a frame was not tracked in it.
 """
 
@@ -39,15 +41,22 @@ from hgcli.session.model import ALL_VALID
 
 _KEYS = re.compile(rb"""["']?schema["']?\s*:""")
 _FRAMES = re.compile(rb"""["']?frames["']?\s*:""")
-_BARE_KEY = re.compile(r"([{,]\s*)(schema|frames)(\s*:)")
-_MODULE = re.compile(r"^\s*export\s+(?:const\s+[A-Za-z_$][\w$]*\s*=|default)\s*", re.S)
+_BARE_KEY = re.compile(r"([{,]\s*)([A-Za-z_$][\w$]*)(\s*:)")
+# ``export const capture = {...}``, ``export default {...}``, and what a minifier makes
+# of them: ``const e={...};export{e as capture};`` on one line
+_MODULE = re.compile(r"^\s*(?:export\s+default\s*|(?:export\s+)?(?:const|let|var)\s+"
+                     r"[A-Za-z_$][\w$]*\s*=\s*)", re.S)
+_MODULE_END = re.compile(r"\s*;?\s*(?:export\s*\{[^{}]*\}\s*;?\s*)?$")
+# a minifier's spellings of true, false and numbers like 0.5 (.5), outside strings
+_JS_BOOL = re.compile(r"(?<![\w$\"])!([01])(?![\w$])")
+_JS_DOT = re.compile(r"(?<![\w.\"])(-?)\.(\d)")
 N_WEBXR = len(WEBXR_JOINTS)
 HANDEDNESS = {"left": 0, "right": 1}
 
 
 def sniff(head: bytes, path: Path) -> bool:
     text = head.lstrip(b"\xef\xbb\xbf \t\r\n")
-    if not (text.startswith(b"{") or text.startswith(b"export")):
+    if not text.startswith((b"{", b"export", b"const", b"let", b"var")):
         return False
     return bool(_KEYS.search(head) and _FRAMES.search(head))
 
@@ -63,8 +72,12 @@ def _load(path: Path, options: ReadOptions) -> dict[str, Any]:
     text = read_text(path)
     module = _MODULE.match(text)
     if module:
-        text = text[module.end():].rstrip().rstrip(";")
+        text = _MODULE_END.sub("", text[module.end():])
+        # a JS object literal: bare keys quoted, !0 / !1 and .5 spelled as JSON spells them
+        # (the capture's strings are joint names and handedness: no colons or quotes)
         text = _BARE_KEY.sub(r'\1"\2"\3', text)
+        text = _JS_BOOL.sub(lambda m: "true" if m.group(1) == "0" else "false", text)
+        text = _JS_DOT.sub(r"\g<1>0.\2", text)
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as err:
@@ -127,6 +140,7 @@ def read(path: Path, options: ReadOptions) -> Recording:
     head = np.empty((n, 7))
     ray = np.full((n, 2, 7), np.nan)
     joints = np.full((n, 2, N_WEBXR, 8), np.nan)
+    controller = np.zeros((n, 2), bool)
     orders = {i: np.array([WEBXR_TO_OPENXR[j] - 1 for j in s.get("jointSequence", WEBXR_JOINTS)])
               for i, s in schema.items() if s.get("hasHand")}
     for k, frame in enumerate(frames):
@@ -144,6 +158,11 @@ def read(path: Path, options: ReadOptions) -> Recording:
             if info is None:
                 raise fail(path, f"input {inp[0]} is not in the schema", f"frame {k}")
             if not info.get("hasHand"):
+                # a controller held in that hand (WebXR tells them apart): counted, so
+                # the stretch is reported as controllers, not as a hand lost
+                holder = HANDEDNESS.get(str(info.get("handedness")))
+                if holder is not None:
+                    controller[k, holder] = True
                 continue
             pos = 8 + (1 if info.get("hasGrip") else 0)
             if len(inp) <= pos:
@@ -161,11 +180,22 @@ def read(path: Path, options: ReadOptions) -> Recording:
     warnings: list[str] = []
     hands = _hands(path, t_ns, ray, joints, warnings)
     head_q = _unit(path, head[:, 3:], "head orientation")
+    held = controller & ~np.isfinite(ray[:, :, 0])       # a controller, and no hand
+    shares = {side: float(held[:, h].mean()) for side, h in HANDEDNESS.items()}
+    for side, share in shares.items():
+        if share > 0.0:
+            warnings.append(f"the {side} input was a controller, not a hand, in "
+                            f"{100 * share:.0f} % of the frames: no hand to guide by "
+                            "there (not a tracking dropout)")
     return Recording(
         source_frame="yup_rh", units_m=1.0, hands=hands,
         head=RawHead(t_ns=t_ns, position=head[:, :3], orientation=head_q,
                      where=Locator("frame")),
-        warnings=tuple(warnings), details={"frames": n, "inputs": len(schema)},
+        warnings=tuple(warnings),
+        details={"frames": n, "inputs": len(schema),
+                 "controller_share": shares,
+                 "controller_frames": {side: int(held[:, h].sum())
+                                       for side, h in HANDEDNESS.items()}},
     )
 
 
