@@ -43,9 +43,9 @@ GUIDANCE_LAYERS = {
         "watchdog"},
     2: {"solver", "trajectory", "safety", "collision", "collision_kernels", "collision_scene",
         "collision_scaler", "ee_kernels", "ee_drag", "hooks", "lead"},
-    3: {"", "setup", "offline", "pipeline", "fidelity", "report", "stream", "realtime",
-        "release",
-        "realtime_clock", "realtime_loop", "realtime_report", "realtime_sources", "warmup"},
+    3: {"", "setup", "offline", "pipeline", "fidelity", "report", "stream", "stream_input",
+        "realtime", "release", "realtime_clock", "realtime_loop", "realtime_report",
+        "realtime_sources", "warmup"},
 }
 # The bottom of guidance imports nothing of guidance but the jit wrapper.
 GUIDANCE_LEAVES = {"config", "types"}

@@ -155,7 +155,7 @@ class LineStream:
 
     def __init__(self, spec: str, *, speed: float, idle_timeout_s: float, max_rate_hz: float,
                  max_age_s: float, stdin: TextIO | None = None) -> None:
-        from hgcli.guidance.stream import open_stream
+        from hgcli.guidance.stream_input import open_stream
 
         self.ready_line = f"ready: reading {spec}"
         # A file is a captured stream: replayed paced by its time stamps, so no flood;

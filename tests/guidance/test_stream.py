@@ -12,7 +12,8 @@ import pytest
 
 from hgcli.errors import GuidanceError
 from hgcli.frames import convert_positions
-from hgcli.guidance.stream import END, LineSource, StreamParser, iter_frames, parse_udp
+from hgcli.guidance.stream import StreamParser, iter_frames
+from hgcli.guidance.stream_input import END, LineSource, parse_udp
 from hgcli.session.model import HAND_JOINTS
 
 JOINTS = list(HAND_JOINTS)
