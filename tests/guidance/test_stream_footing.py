@@ -27,13 +27,8 @@ from hgcli.cli import app
 from hgcli.guidance import stream as stream_mod
 from hgcli.guidance.config import GuideConfig
 from hgcli.guidance.realtime import RealtimeOptions, run_realtime
-from hgcli.guidance.stream import (
-    END,
-    MAX_ABS_T_NS,
-    MAX_COORDINATE_M,
-    LineQueue,
-    StreamParser,
-)
+from hgcli.guidance.stream import MAX_ABS_T_NS, MAX_COORDINATE_M, StreamParser
+from hgcli.guidance.stream_input import END, LineQueue
 from hgcli.robot import load_robot
 from hgcli.session.artifacts import load_trajectory
 from hgcli.session.model import HAND_JOINTS, ORIENTATION_VALID, POSITION_VALID
