@@ -23,6 +23,7 @@ ROOT = Path(__file__).resolve().parents[1] / "hgcli"
 PACKAGE_RANK = {
     "hgcli": 0, "hgcli.errors": 0, "hgcli.arrays": 0,
     "hgcli.atomic": 1, "hgcli.containment": 1, "hgcli.config": 1, "hgcli.frames": 1,
+    "hgcli.scheduling": 1,
     "hgcli.console": 1,
     "hgcli.render": 1,
     "hgcli.robot": 2,

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import os
 import sys
 import threading
 import time
@@ -145,30 +146,6 @@ def warm_generator(model: RobotModel, cfg: GuideConfig, q0: F64, zones: Any) -> 
     warm.step()
 
 
-def _raise_priority(priority: int) -> tuple[str, Any] | None:
-    """Put the calling thread (and the threads it starts) under SCHED_FIFO; returns what to
-    restore, or None when nothing changed (priority 0, or not allowed here)."""
-    import os
-
-    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
-        return None
-    try:
-        before = (os.sched_getscheduler(0), os.sched_getparam(0))
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(priority, 99)))
-    except (OSError, AttributeError):
-        return ("default (SCHED_FIFO not permitted)", None)
-    return (f"SCHED_FIFO {min(priority, 99)}", before)
-
-
-def _restore_priority(saved: tuple[str, Any] | None) -> None:
-    import os
-
-    if saved is None or saved[1] is None:
-        return
-    with contextlib.suppress(OSError):
-        os.sched_setscheduler(0, saved[1][0], saved[1][1])
-
-
 class _ProcessTuning:
     """The interpreter settings a run changes, and restores: the lock's switch interval,
     the scheduling priority, and the garbage collector (paused: a full collection of a
@@ -176,21 +153,23 @@ class _ProcessTuning:
     no reference cycles)."""
 
     def __init__(self, switch_interval_s: float, priority: int) -> None:
+        from hgcli.scheduling import priority_raised
+
         self.old_switch = sys.getswitchinterval()
         sys.setswitchinterval(switch_interval_s)
-        self.scheduling = _raise_priority(priority)
+        self._priority = contextlib.ExitStack()
+        raised = self._priority.enter_context(priority_raised(priority))
+        self.label = (f"SCHED_FIFO {min(priority, 99)}" if raised
+                      else "default (SCHED_FIFO not permitted)"
+                      if priority > 0 and hasattr(os, "sched_setscheduler") else "default")
         gc.collect()
         gc.freeze()
         self.gc_was_enabled = gc.isenabled()
         gc.disable()
 
-    @property
-    def label(self) -> str:
-        return self.scheduling[0] if self.scheduling else "default"
-
     def restore(self) -> None:
         sys.setswitchinterval(self.old_switch)
-        _restore_priority(self.scheduling)
+        self._priority.close()
         gc.unfreeze()
         if self.gc_was_enabled:
             gc.enable()

@@ -38,10 +38,10 @@ from hgcli.live.monitors import (
     Violation,
     corr_window,
 )
-from hgcli.live.priority import priority_raised, raise_priority
 from hgcli.live.rsi.endpoint import EndpointOptions, RsiEndpoint
 from hgcli.live.rsi.loop import PHASES, CommandFeed, LoopResult, RsiLoop
 from hgcli.robot.model import F64
+from hgcli.scheduling import priority_raised, raise_priority
 
 DRIVE_DATA = "drive.npz"
 DRIVE_META = "drive.toml"

@@ -21,11 +21,11 @@ import numpy as np
 
 from hgcli.errors import LiveError
 from hgcli.live.monitors import BoundaryMonitor, FollowingMonitor, Limits, corr_window
-from hgcli.live.priority import raise_priority
 from hgcli.live.rsi.drive import DriveOptions, loop_report
 from hgcli.live.rsi.endpoint import RsiEndpoint
 from hgcli.live.rsi.loop import CommandFeed, LoopResult, RsiLoop
 from hgcli.robot.model import F64, RobotModel
+from hgcli.scheduling import raise_priority
 
 LOOKAHEAD = 2             # commands computed ahead of the robot
 SEED_WARN_DEG = 5.0       # a measured pose this far from the session's seed is reported

@@ -33,7 +33,6 @@ from pathlib import Path
 import numpy as np
 
 from hgcli.errors import LiveError
-from hgcli.live.priority import raise_priority
 from hgcli.live.rsi.protocol import (
     AXES,
     DEFAULT_SENTYPE,
@@ -41,6 +40,7 @@ from hgcli.live.rsi.protocol import (
     build_rob,
     parse_sen,
 )
+from hgcli.scheduling import raise_priority
 
 SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
 KRL_START_DEG = (0.0, -90.0, 90.0, 0.0, 90.0, 0.0)   # the PTP before RSI_ON in the examples

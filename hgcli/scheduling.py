@@ -1,4 +1,5 @@
-"""Real-time scheduling for a thread that answers a controller's clock."""
+"""Real-time scheduling (Linux SCHED_FIFO) for the threads that keep a controller's clock:
+the real-time command loop and the threads that answer a robot."""
 
 from __future__ import annotations
 
