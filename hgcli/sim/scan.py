@@ -32,9 +32,9 @@ from hgcli.errors import SimulationError
 from hgcli.frames import xyz_yaw_to_transform
 from hgcli.robot import RobotModel, load_robot
 from hgcli.session.model import SpatialMesh
-from hgcli.sim.cell import FLOOR, LABELS, OUTLIER, ROBOT, WALL, Box, Cell, build_cell
+from hgcli.sim.cell import FLOOR, LABELS, ROBOT, WALL, Box, Cell, build_cell
 from hgcli.sim.config import SimulateConfig
-from hgcli.sim.stations import floating_outliers, scan_viewpoints
+from hgcli.sim.stations import add_floating_outliers, scan_viewpoints
 
 BLOCK = 32  # cells per block side
 
@@ -324,12 +324,10 @@ def scan_cell(cfg: SimulateConfig, cell: Cell, rng: np.random.Generator) -> tupl
     faces = inverse.reshape(-1, 3).astype(np.int64)
     if cfg.vertex_noise_m > 0:
         verts = verts + rng.normal(0.0, cfg.vertex_noise_m, verts.shape)
-    n_out = round(cfg.outlier_fraction * len(faces))
-    if n_out > 0:
-        ov, of = floating_outliers(verts, faces, n_out, max(h, 0.02) / 2.0, rng)
-        faces = np.concatenate([faces, of + len(verts)])
-        verts = np.concatenate([verts, ov])
-        labels = np.concatenate([labels, np.full(n_out, OUTLIER, np.uint8)])
+    surface_faces = len(faces)
+    verts, faces, labels = add_floating_outliers(verts, faces, labels, cfg.outlier_fraction,
+                                                 h, rng)
+    n_out = len(faces) - surface_faces
     t3 = time.perf_counter()
     tri = verts[faces]
     area = float(0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]),

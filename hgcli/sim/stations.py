@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hgcli.arrays import F64
-from hgcli.sim.cell import Cell
+from hgcli.sim.cell import OUTLIER, Cell
 from hgcli.sim.config import SimulateConfig
 
 
@@ -47,3 +47,16 @@ def floating_outliers(verts: F64, faces: NDArray[np.int64], count: int, size: fl
     v = corners.reshape(-1, 3)
     f = np.arange(3 * count, dtype=np.int64).reshape(-1, 3)
     return v, f
+
+
+def add_floating_outliers(verts: F64, faces: NDArray[np.int64], labels: NDArray[np.uint8],
+                          fraction: float, spacing: float, rng: np.random.Generator
+                          ) -> tuple[F64, NDArray[np.int64], NDArray[np.uint8]]:
+    """The scan with ``fraction`` of its face count added as :func:`floating_outliers`
+    (sized by the scan's ``spacing``, at least 2 cm), labelled OUTLIER."""
+    count = round(fraction * len(faces))
+    if count <= 0:
+        return verts, faces, labels
+    ov, of = floating_outliers(verts, faces, count, max(spacing, 0.02) / 2.0, rng)
+    return (np.concatenate([verts, ov]), np.concatenate([faces, of + len(verts)]),
+            np.concatenate([labels, np.full(count, OUTLIER, np.uint8)]))

@@ -31,9 +31,9 @@ from numpy.typing import NDArray
 from hgcli.arrays import F64
 from hgcli.errors import SimulationError
 from hgcli.session.model import SpatialMesh
-from hgcli.sim.cell import OUTLIER, ROBOT, ROBOT_EXTRA, Cell
+from hgcli.sim.cell import ROBOT, ROBOT_EXTRA, Cell
 from hgcli.sim.config import SimulateConfig
-from hgcli.sim.stations import floating_outliers, scan_viewpoints
+from hgcli.sim.stations import add_floating_outliers, scan_viewpoints
 
 #: Frames per scan station: the head walks from one station to the next in this many.
 FRAMES_PER_STATION = 3
@@ -276,12 +276,10 @@ def tsdf_scan_cell(cfg: SimulateConfig, cell: Cell, rng: np.random.Generator, *,
     verts = np.asarray(mesh.vertices, np.float64)
     faces = np.asarray(mesh.triangles, np.int64)
     labels = _labels(rc, verts[faces].mean(axis=1))
-    n_out = round(cfg.outlier_fraction * len(faces))
-    if n_out > 0:
-        ov, of = floating_outliers(verts, faces, n_out, max(h, 0.02) / 2.0, rng)
-        faces = np.concatenate([faces, of + len(verts)])
-        verts = np.concatenate([verts, ov])
-        labels = np.concatenate([labels, np.full(n_out, OUTLIER, np.uint8)])
+    surface_faces = len(faces)
+    verts, faces, labels = add_floating_outliers(verts, faces, labels, cfg.outlier_fraction,
+                                                 h, rng)
+    n_out = len(faces) - surface_faces
     t3 = time.perf_counter()
     stats: dict[str, Any] = {
         "scan_model": "tsdf", "voxel_m": h, "frames": len(poses),
