@@ -86,11 +86,12 @@ def run_live(out: Path | str, start: Path | str, cfg: GuideConfig, opts: Realtim
     ``on_ready`` gets the page's URL once it is served and the guidance is warm;
     ``on_server`` the server itself (tests end it, read its counters)."""
     from hgcli.guidance.realtime import run_realtime
+    from hgcli.guidance.setup import check_joints, robot_place
     from hgcli.guidance.zones import build_zones
     from hgcli.live.web.hologram import robot_glb, robot_info
     from hgcli.live.web.server import PageAssets, PageServer
     from hgcli.robot import load_robot
-    from hgcli.session.artifacts import REGISTRATION, load_registration
+    from hgcli.session.artifacts import REGISTRATION
     from hgcli.session.store import load_session
 
     out_dir = Path(out)
@@ -101,20 +102,12 @@ def run_live(out: Path | str, start: Path | str, cfg: GuideConfig, opts: Realtim
     if out_dir.exists() and any(out_dir.iterdir()):
         raise GuidanceError(f"{out_dir}: exists and is not empty",
                             hint="pass a new folder for the live session")
+    # the drivers' own gate and joint checks, before the page is served
+    b2w, _ = robot_place(src, base2world)
     session = load_session(src, mmap=False)
     model = robot or load_robot(session.manifest.robot)
-    if base2world is None:
-        reg = load_registration(src)
-        if not reg.success:
-            reasons = "; ".join(str(r) for r in reg.verdict.get("reasons", [])) or "no reason"
-            raise GuidanceError(f"{src}: the registration failed ({reasons}), so the robot's "
-                                "place is unknown", hint="register again, or pass --base-pose")
-        b2w = reg.robot_base2world
-    else:
-        b2w = base2world
+    q0, _ = check_joints(src, session, model)
     zones = build_zones(model, cfg.zone_margin_m)
-    q0 = np.clip(np.asarray(session.manifest.joints_at_seed, np.float64), model.lower,
-                 model.upper)
     info = robot_info(model, zones, b2w)
     info["q"] = q0.tolist()
 
