@@ -1263,6 +1263,8 @@ def rsi_sim(
     drop: Annotated[float, typer.Option("--drop", help="Share of packets not sent.")] = 0.0,
     duplicate: Annotated[float, typer.Option("--duplicate", help="Share of packets sent "
                                              "twice.")] = 0.0,
+    late: Annotated[float, typer.Option("--late", help="Share of answers that arrive after "
+                                        "their cycle (late: the axes hold).")] = 0.0,
     ipoc_jump_at: Annotated[int, typer.Option("--ipoc-jump-at", help="Cycle at which IPOC "
                                               "jumps ahead (-1: never).")] = -1,
     timeout: Annotated[int, typer.Option("--timeout", help="Late answers after which RSI "
@@ -1300,7 +1302,8 @@ def rsi_sim(
 
         opts = SimOptions(target=parse_address(target), cycle_s=cycle_ms / 1e3,
                           start_deg=pose, lag_cycles=lag, jitter_s=jitter_ms / 1e3, drop=drop,
-                          duplicate=duplicate, ipoc_jump_at=ipoc_jump_at, timeout=timeout,
+                          duplicate=duplicate, late=late, ipoc_jump_at=ipoc_jump_at,
+                          timeout=timeout,
                           stuck_axis=stuck_axis, stuck_at=stuck_at,
                           corr_limits_deg=corr_limits, duration_s=duration,
                           connect_timeout_s=connect_timeout, empty_first=empty_first,

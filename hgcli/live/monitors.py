@@ -19,6 +19,10 @@ caller sends the projected command and brakes. :class:`FollowingMonitor` compare
 measured axes with what was commanded: a following error past its bound, or an axis that
 does not move while its command does (a stuck axis, caught in ``stuck_cycles`` packets).
 Each violation is one line naming the axis.
+
+A robot that did not take the last command (its answer came late) holds the one before:
+:meth:`BoundaryMonitor.rollback` then makes that one the last command again, so what follows
+is bounded against where the robot really is, never two cycles' step in one.
 """
 
 from __future__ import annotations
@@ -163,6 +167,8 @@ class BoundaryMonitor:
         self._row_v = np.zeros((1, robot.dof))
         self.q = np.zeros(robot.dof)
         self.step = np.zeros(robot.dof)
+        self.prev_step = np.zeros(robot.dof)    # the step before ``step``
+        self._undo: tuple[F64, F64, F64] | None = None
         self.violations = 0
 
     def start(self, q: ArrayLike) -> None:
@@ -178,6 +184,8 @@ class BoundaryMonitor:
                             hint="move the robot inside its limits and correction window first")
         self.q = q.copy()
         self.step = np.zeros(len(q))
+        self.prev_step = np.zeros(len(q))
+        self._undo = None
         self.speed(self.q, self.step)     # compiles the speed kernel before the clock runs
 
     def speed(self, q: F64, step: F64) -> float:
@@ -211,9 +219,22 @@ class BoundaryMonitor:
             speed = self.speed(self.q + step, step)
         if first is not None:
             self.violations += 1
+        self._undo = (self.q, self.step, self.prev_step)
+        self.prev_step = self.step
         self.q = self.q + step
         self.step = step
         return self.q, first
+
+    def rollback(self) -> F64 | None:
+        """The robot did not take the last command: the one before it becomes the last
+        again (position, step and the step before), and the command it did not take is
+        returned (None when there is nothing to undo: at start, or already rolled back)."""
+        if self._undo is None:
+            return None
+        missed = self.q
+        self.q, self.step, self.prev_step = self._undo
+        self._undo = None
+        return missed
 
     def _explain(self, want: F64, j: int) -> Violation:
         name, lim = self.names[j], self.limits

@@ -59,9 +59,10 @@ def test_drive_reproduces_the_trajectory_on_a_lag_free_robot(
     assert result.reason == "the trajectory ended"
     traj = load_trajectory(moving_session).position
     rec = record(moving_session)
-    run = np.flatnonzero(rec["phase"] == RUN)
+    # the feed reached the boundary untouched (a command the robot missed is sent again)
+    run = np.flatnonzero((rec["phase"] == RUN) & ~rec["resent"])
     played = rec["command"][run[-len(traj):]]
-    assert np.array_equal(played, traj)              # the feed reached the boundary untouched
+    assert np.array_equal(played, traj)
     reached = taken(out)
     hits = [(reached[int(ipoc)], q) for ipoc, q in zip(rec["ipoc"][run[-len(traj):]], traj,
                                                          strict=True) if int(ipoc) in reached]
@@ -71,6 +72,29 @@ def test_drive_reproduces_the_trajectory_on_a_lag_free_robot(
     # The robot rests where the trajectory ends, and every AK stayed in the ±90 deg window.
     assert float(np.max(np.abs(out["axes_rad"][-1] - traj[-1]))) <= 1e-6
     assert float(np.max(np.abs(out["ak_deg"]))) < 90.0
+
+
+def test_late_answers_hold_the_robot_and_are_sent_again(
+        moving_session: Path, sim: Callable[..., SimProcess]) -> None:
+    """One answer in ten arrives after its cycle: the robot holds the AK before it, then
+    gets the command it missed. The AK in force, cycle by cycle in the simulator's own record,
+    never steps further than the trajectory does, and the whole trajectory is played."""
+    port = free_port()
+    robot = sim(port, "--late", "0.1", "--timeout", "300", "--seed", "5")
+    result = drive(moving_session, port)
+    out = robot.result()
+    assert result.fault is None and result.report["at_rest"], result.report
+    answered = np.flatnonzero(out["answered"])
+    late = int(np.count_nonzero(~out["answered"][answered[0]:answered[-1]]))
+    assert late > 20 and abs(result.report["resent"] - late) <= 1
+    traj = load_trajectory(moving_session).position
+    in_force = KRL_START + np.radians(out["ak_deg"])
+    biggest = np.abs(np.diff(traj, axis=0)).max(axis=0)
+    assert np.all(np.abs(np.diff(in_force, axis=0)) <= biggest + 1e-6)   # AK has 4 decimals
+    rec = record(moving_session)
+    run = np.flatnonzero((rec["phase"] == RUN) & ~rec["resent"])
+    assert np.array_equal(rec["command"][run[-len(traj):]], traj)
+    assert float(np.max(np.abs(out["axes_rad"][-1] - traj[-1]))) <= 1e-6
 
 
 def test_stuck_axis_is_caught_within_three_cycles(moving_session: Path,

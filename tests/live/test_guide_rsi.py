@@ -51,7 +51,8 @@ def test_guidance_follows_a_shipped_session_within_limits(
     assert float(np.max(np.abs(traj[0] - np.radians(start)))) < 1e-3   # from the robot's pose
     moved = np.degrees(np.ptp(traj, axis=0)).max()
     assert moved > 2.0                                   # the hands did push the robot
-    commanded = np.radians(start + out["ak_deg"][out["answered"]])
+    # the AK in force at every cycle: a late answer leaves the one before, never a double step
+    commanded = np.radians(start + out["ak_deg"])
     step = np.diff(commanded, axis=0)
     assert np.all(commanded >= kr5.lower) and np.all(commanded <= kr5.upper)
     assert np.all(np.abs(step) <= kr5.max_velocity * 0.004 * (1 + 1e-6))

@@ -3,7 +3,9 @@
 Property tests drive random command streams and random robot behaviour (lag, noise, a stuck
 axis, missing AIPos, late answers) through the loop and check every AK it sends against the
 joint limits ∩ the correction window, the per-cycle step (velocity x cycle) and 250 mm/s on
-every link point (the project's link-point speed, as in the offline safety report).
+every link point (the project's link-point speed, as in the offline safety report). The
+robot's side is checked too: the AK it holds each cycle (the last one it took, when an
+answer came late) must keep those bounds, so a late answer never makes a double step.
 """
 
 from __future__ import annotations
@@ -125,7 +127,8 @@ def test_following_error_names_the_axis() -> None:
 # ---- the loop, with a scripted robot --------------------------------------------------------
 class ScriptedRobot:
     """An endpoint stand-in: the robot's packets come from a behaviour model of the axes;
-    every answer is kept."""
+    every answer is kept, and per cycle the AK the robot holds (``held``: the last one it
+    took; a late answer is not taken)."""
 
     def __init__(self, behaviour: dict[str, float], cycles: int, seed: int) -> None:
         self.opts = EndpointOptions(cycle_s=DT)
@@ -138,6 +141,9 @@ class ScriptedRobot:
         self.aspos = tuple(np.degrees(KRL_START).tolist())
         self.delay = 0
         self.ak: list[list[float]] = []
+        self.held: list[list[float]] = []
+        self._in_force = [0.0] * 6
+        self.late_at: set[int] = set()         # answers (by count) that come late
 
     def packet(self, *, first: bool = False) -> RobPacket:
         missing = not first and self.rng.random() < self.b["missing"]
@@ -153,9 +159,12 @@ class ScriptedRobot:
 
     def answer(self, ak: list[float], ipoc: int) -> int:
         self.ak.append(list(ak))
-        if self.rng.random() < self.b["late"]:
+        if len(self.ak) - 1 in self.late_at or self.rng.random() < self.b["late"]:
             self.delay += 1                    # the robot did not take it
+            self.held.append(list(self._in_force))
             return 0
+        self._in_force = list(ak)
+        self.held.append(list(ak))
         goal = np.asarray(self.aspos) + np.asarray(ak)
         follow = 1.0 - math.exp(-1.0 / self.b["lag"]) if self.b["lag"] > 0 else 1.0
         move = (goal - self.axes) * follow
@@ -217,7 +226,85 @@ def test_every_ak_sent_is_inside_every_limit(kr5: RobotModel, zones: ZoneSet,
     assert np.all(np.abs(step) <= kr5.max_velocity * DT * (1 + 1e-6) + 1e-12)
     speeds = [link_speed(kr5, zones, sent[k], step[k] / DT) for k in range(len(sent))]
     assert max(speeds) <= 0.25 * (1 + 1e-6)
+    held = KRL_START + np.radians(np.asarray(robot.held))
+    held_step = np.diff(np.vstack([KRL_START, held]), axis=0)
+    assert np.all(np.abs(held_step) <= kr5.max_velocity * DT * (1 + 1e-6) + 1e-12)
+    speeds = [link_speed(kr5, zones, held[k], held_step[k] / DT) for k in range(len(held))]
+    assert max(speeds) <= 0.25 * (1 + 1e-6)
     if result.fault is not None:                 # a fault ends in rest, never in silence
         assert result.at_rest or result.reason == "the robot stopped sending"
     if result.at_rest:
         assert np.all(np.abs(step[-1]) < 1e-9)
+
+
+def run_scripted(kr5: RobotModel, zones: ZoneSet, rows: np.ndarray, late_at: set[int],
+                 stop_at: int | None = None) -> tuple[ScriptedRobot, RsiLoop]:
+    behaviour = {"lag": 0.0, "noise_deg": 0.0, "missing": 0.0, "late": 0.0,
+                 "stuck_at": 10**9, "stuck_axis": 0}
+    robot = ScriptedRobot(behaviour, cycles=len(rows) + 200, seed=0)
+    robot.late_at = late_at
+    boundary = BoundaryMonitor(kr5, zones, Limits.for_robot(kr5, DT))
+    boundary.start(KRL_START)
+    feed = CommandFeed()
+    feed.put(rows)
+    feed.finish()
+    feed.release()
+    loop = RsiLoop(robot, kr5, boundary, FollowingMonitor(kr5.joint_names), feed,  # type: ignore[arg-type]
+                   robot.packet(first=True), 0, hold_cycles=5)
+    if stop_at is not None:
+        real_answer = robot.answer
+
+        def answer(ak: list[float], ipoc: int) -> int:
+            if len(robot.ak) == stop_at:
+                loop.request_stop("stop pressed")
+            return real_answer(ak, ipoc)
+        robot.answer = answer  # type: ignore[method-assign]
+    loop.run()
+    return robot, loop
+
+
+def ramp(kr5: RobotModel, cycles: int) -> np.ndarray:
+    """A1 accelerating at half its limit up to 0.1 rad/s (under 250 mm/s), then cruising."""
+    v = np.minimum(np.arange(1, cycles + 1) * DT * 0.5 * kr5.max_acceleration[0], 0.1)
+    rows = np.tile(KRL_START, (cycles, 1))
+    rows[:, 0] += np.cumsum(v * DT)
+    return rows
+
+
+def test_a_late_answer_is_sent_again_never_skipped(kr5: RobotModel, zones: ZoneSet) -> None:
+    """Two answers come late mid-motion (one of them twice in a row): the robot holds, then
+    gets the command it missed, and every command of the trajectory reaches it, in order,
+    one step per cycle."""
+    rows = ramp(kr5, 120)
+    robot, loop = run_scripted(kr5, zones, rows, late_at={40, 80, 81})
+    held = KRL_START + np.radians(np.asarray(robot.held))
+    step = np.diff(np.vstack([KRL_START, held]), axis=0)
+    # the trajectory's own largest step: the late cycles add none larger
+    assert float(np.abs(step).max()) <= float(np.abs(np.diff(rows[:, 0])).max()) + 1e-9
+    # until the trajectory ends, what the robot moved to is the trajectory, all of it, in order
+    running = np.asarray(loop.record.phase) == 1
+    moving = held[running & np.any(np.abs(step) > 1e-12, axis=1)]
+    assert np.allclose(moving, rows, atol=1e-9)
+    assert loop.record.missed == 3 and sum(loop.record.resent) == 3
+    assert_brakes_slow_down(loop, step)
+
+
+def assert_brakes_slow_down(loop: RsiLoop, step: np.ndarray) -> None:
+    """While braking, no axis speeds up (the steps the robot held shrink, cycle by cycle)."""
+    braking = np.flatnonzero(np.asarray(loop.record.phase) == 2)
+    assert len(braking) > 5
+    speed = np.abs(step[braking[0] - 1:braking[-1] + 1])
+    assert np.all(np.diff(speed, axis=0) <= 1e-12)
+
+
+def test_a_stop_after_a_late_answer_brakes_from_where_the_robot_is(
+        kr5: RobotModel, zones: ZoneSet) -> None:
+    rows = ramp(kr5, 200)
+    robot, loop = run_scripted(kr5, zones, rows, late_at={60}, stop_at=61)
+    held = KRL_START + np.radians(np.asarray(robot.held))
+    step = np.diff(np.vstack([KRL_START, held]), axis=0)
+    assert float(np.abs(step).max()) <= float(np.abs(np.diff(rows[:, 0])).max()) + 1e-9
+    assert loop.phase == 3 and float(np.abs(step[-1]).max()) < 1e-12    # at rest
+    # it stopped short of where the trajectory would have gone
+    assert held[-1, 0] < rows[-1, 0] - 1e-3
+    assert_brakes_slow_down(loop, step)

@@ -119,6 +119,7 @@ def loop_report(result: LoopResult, endpoint: RsiEndpoint, n: int) -> dict[str, 
         "cycles": len(answer),
         "answer_time": _percentiles_us(answer),
         "late_cycles": late_cycles(arrays["delay"]),
+        "resent": int(np.count_nonzero(arrays["resent"])),
         "slow_answers": int(np.count_nonzero(answer > cycle_ns)),
         "phases": {name: int(np.count_nonzero(arrays["phase"] == i))
                    for i, name in enumerate(PHASES)},
@@ -364,8 +365,9 @@ def report_lines(report: dict[str, Any], path: Path) -> list[str]:
         lines.append(f"answer time (receive to send): median {at['median_us']:.0f} us, p99 "
                      f"{at['p99_us']:.0f} us, p99.9 {at['p999_us']:.0f} us, max "
                      f"{at['max_us']:.0f} us")
-    lines.append(f"late answers counted by the robot: {report['late_cycles']}; following "
-                 f"error at most {report['max_following_error_deg']:.3f} deg")
+    lines.append(f"late answers counted by the robot: {report['late_cycles']} (commands "
+                 f"sent again: {report['resent']}); following error at most "
+                 f"{report['max_following_error_deg']:.3f} deg")
     skipped = {k: link[k] for k in ("foreign", "malformed", "oversize", "no_ipoc", "bad_value",
                                     "no_aipos", "duplicate", "ipoc_backwards", "ipoc_jumps")
                if link[k]}

@@ -12,6 +12,13 @@ thread for a recorded trajectory, the guidance for live use). Each packet the lo
 4. answers with ``AK = command - ASPos`` at connection, echoing the IPOC, and records the
    cycle.
 
+A packet whose Delay counter rose says the robot did not take the last answer (it came
+late, or the packet before was lost) and holds the command before it. The boundary then
+rolls back to that one and the command the robot missed is sent again before the feed (or
+the brake) moves on, so the robot never gets two cycles' step at once; the guidance falls
+one cycle further behind the robot's clock, and the feed absorbs it. A lost packet whose
+answer was never due looks the same from here and costs one held cycle: the safe reading.
+
 A violation, a stop request (Ctrl-C) or a dry feed switches to the **brake**: the collinear
 stop of :mod:`hgcli.guidance.stop` from the last command sent (its velocity and
 acceleration from the last two steps), sampled one cycle at a time through the boundary,
@@ -84,17 +91,20 @@ class CommandFeed:
 class LoopRecord:
     """Per cycle: ``ipoc``, ``t_ns`` (arrival, from the first packet), ``answer_ns``
     (arrival → send), ``delay`` (the robot's late counter), ``phase`` (0 hold, 1 run,
-    2 brake, 3 rest), ``measured`` (K, n) rad (NaN: no AIPos), ``command`` (K, n) rad,
-    ``ak_deg`` (K, n)."""
+    2 brake, 3 rest), ``resent`` (the command the robot missed, sent again), ``measured``
+    (K, n) rad (NaN: no AIPos), ``command`` (K, n) rad, ``ak_deg`` (K, n); ``missed`` counts
+    the answers the robot did not take."""
 
     ipoc: list[int] = field(default_factory=list)
     t_ns: list[int] = field(default_factory=list)
     answer_ns: list[int] = field(default_factory=list)
     delay: list[int] = field(default_factory=list)
     phase: list[int] = field(default_factory=list)
+    resent: list[bool] = field(default_factory=list)
     measured: list[F64] = field(default_factory=list)
     command: list[F64] = field(default_factory=list)
     ak_deg: list[list[float]] = field(default_factory=list)
+    missed: int = 0
 
     def arrays(self, n: int) -> dict[str, NDArray[Any]]:
         k = len(self.ipoc)
@@ -102,6 +112,7 @@ class LoopRecord:
                 "answer_ns": np.array(self.answer_ns, np.int64),
                 "delay": np.array(self.delay, np.int64),
                 "phase": np.array(self.phase, np.int8),
+                "resent": np.array(self.resent, bool),
                 "measured": np.array(self.measured, np.float64).reshape(k, n),
                 "command": np.array(self.command, np.float64).reshape(k, n),
                 "ak_deg": np.array(self.ak_deg, np.float64).reshape(k, n)}
@@ -150,7 +161,7 @@ class RsiLoop:
         self.record = LoopRecord()
         self._brake: CollinearStop | None = None
         self._brake_t = 0.0
-        self._prev_step = np.zeros(robot.dof)
+        self._resend: F64 | None = None      # the command the robot did not take
         self.fault: Violation | None = None
         self._vmax = robot.max_velocity
         self._amax = robot.max_acceleration
@@ -172,8 +183,9 @@ class RsiLoop:
         if self.phase in (BRAKE, REST):
             return
         b = self.boundary
+        self._resend = None                 # the brake starts from where the robot is
         v = b.step / self.dt
-        a = (b.step - self._prev_step) / (self.dt * self.dt)
+        a = (b.step - b.prev_step) / (self.dt * self.dt)
         moving = bool(np.any(np.abs(b.step) > REST_STEP))
         self.phase = BRAKE if moving else REST
         if moving:
@@ -186,6 +198,10 @@ class RsiLoop:
 
     def _next_command(self) -> F64:
         b = self.boundary
+        missed = self._resend
+        if missed is not None:
+            self._resend = None
+            return missed
         if self.phase in (HOLD, RUN):
             q = self.feed.take()
             if q is not None:
@@ -195,7 +211,10 @@ class RsiLoop:
                 self._start_brake("the trajectory ended")
             elif np.any(np.abs(b.step) > REST_STEP):
                 self._start_brake("no command was ready while moving")
-            return b.q
+            else:
+                return b.q
+        # A brake started here sends its first sample now: holding for a cycle first would
+        # cut the speed at the acceleration limit, and the brake would then catch up faster.
         if self.phase == BRAKE and self._brake is not None:
             self._brake_t += self.dt
             if self._brake_t >= self._brake.duration:
@@ -225,9 +244,13 @@ class RsiLoop:
                     self._event(lost.check, "", lost.message)
                 break
             packet, arrival = got
+            missed = packet.delay > last_delay >= 0
+            if missed:
+                self._resend = self.boundary.rollback()
+                rec.missed += 1
             if packet.aipos is not None:
                 measured = np.radians(np.asarray(packet.aipos, np.float64))
-                seen = self.following.observe(measured, packet.delay > last_delay >= 0)
+                seen = self.following.observe(measured, missed)
                 if seen is not None and self.fault is None and self.phase in (HOLD, RUN):
                     self.fault = seen
                     self._event(seen.check, seen.axis, seen.message)
@@ -240,13 +263,12 @@ class RsiLoop:
             if self._stop_reason is not None and self.phase in (HOLD, RUN):
                 self._event("stop", "", self._stop_reason)
                 self._start_brake(self._stop_reason)
-            step_before = self.boundary.step
+            resent = self._resend is not None
             q, broke = self.boundary.enforce(self._next_command())
             if broke is not None and self.phase in (HOLD, RUN):
                 if self.fault is None:
                     self.fault = broke
                 self._event(broke.check, broke.axis, broke.message)
-            self._prev_step = step_before
             ak = [q[i] * deg - aspos[i] for i in range(n)]
             sent = ep.answer(ak, packet.ipoc)
             self.following.sent(q)
@@ -258,6 +280,7 @@ class RsiLoop:
             rec.delay.append(packet.delay)
             last_delay = packet.delay
             rec.phase.append(self.phase)
+            rec.resent.append(resent)
             rec.measured.append(measured)
             rec.command.append(q)
             rec.ak_deg.append(ak)

@@ -9,7 +9,9 @@ Delay, the axes hold, and after ``timeout`` late answers RSI shuts down (counted
 whole run, which is stricter than counting only late answers in a row). An AK outside the
 AXISCORR window (``corr_limits_deg`` about the start) stops RSI as AXISCORRMON does.
 
-Faults on demand: send jitter, dropped and duplicated packets, an IPOC jump, an empty first
+Faults on demand: send jitter, dropped and duplicated packets, answers held up on the way
+(a share of them arrive after their cycle: late, as a slow network makes them), an IPOC
+jump, an empty first
 frame (RSI 2.3 and older), a stuck axis (it stops following from a given cycle, for the
 following-error monitor); their cycles, and the duration, count from the PC's first answer.
 Before it the simulator keeps sending for at most ``connect_timeout_s`` without counting
@@ -60,6 +62,7 @@ class SimOptions:
     jitter_s: float = 0.0
     drop: float = 0.0
     duplicate: float = 0.0
+    late: float = 0.0
     ipoc_jump_at: int = -1
     timeout: int = 100
     stuck_axis: int = 0
@@ -76,7 +79,7 @@ class SimOptions:
     def validate(self) -> None:
         if len(self.start_deg) != AXES:
             raise LiveError(f"--start takes {AXES} angles, got {len(self.start_deg)}")
-        for name in ("drop", "duplicate"):
+        for name in ("drop", "duplicate", "late"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise LiveError(f"--{name} is a probability in [0, 1), got {getattr(self, name)}")
         if not 0.001 <= self.cycle_s <= 0.1:
@@ -247,6 +250,8 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
                     events.append(f"cycle {k}: bad answer: {err}")
                     continue
                 if got_ipoc == ipoc:
+                    if opts.late and connected and rng.random() < opts.late:
+                        break                        # held up: it reaches us after the cycle
                     answered = True
                     ak = np.asarray(values, np.float64)
             rows.append((due - t0, ipoc, sent, answered))
