@@ -247,6 +247,7 @@ class RealtimeRun:
         if not np.array_equal(q, inp.q0):
             inp.solver.reset(q)
             self.q_start = q
+        if not np.array_equal(q, inp.q0) or self.clock.position_limits() is not None:
             self.frame_worker, self.command_loop = self._parts()
 
     def start_workers(self, on_ready: Callable[[str], None] | None = None) -> None:
@@ -278,7 +279,8 @@ class RealtimeRun:
         inp, cfg = self.inputs, self.cfg
         hooks = inp.hooks
         q0 = self.q_start
-        gen = CommandGenerator(inp.model, cfg, q0, inp.solver.zones)
+        gen = CommandGenerator(inp.model, cfg, q0, inp.solver.zones,
+                               limits=self.clock.position_limits())
         follower = LeadFollower(self.lead, gen, inp.solver, self.records)
         worker = FrameWorker(inp.solver, hooks.checker, hooks.gain, float(cfg.gain), q0,
                              self.shared, self.records, follower)

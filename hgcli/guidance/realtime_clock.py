@@ -10,8 +10,10 @@ A robot driver that owns the clock implements the same three calls: over KUKA RS
 packet received from the controller is one cycle (``wait`` returns when it arrived),
 ``deliver`` sends the cycle's command back as the answer to that packet, and a command
 not answered within the controller's window is late. Such a clock ``connect``s after the
-warm-up (the guidance then starts from the robot's measured joints), its ``wait`` returns
-None once the link has ended, and ``close`` brings the robot to rest and reports.
+warm-up (the guidance then starts from the robot's measured joints), may narrow the joint
+ranges the guidance plans in (``position_limits``: the robot's correction window, which
+its controller enforces too), its ``wait`` returns None once the link has ended, and
+``close`` brings the robot to rest and reports.
 """
 
 from __future__ import annotations
@@ -28,6 +30,11 @@ class CycleClock(Protocol):
     def connect(self, seed: F64) -> F64:
         """Start the controller's link (after the warm-up); the joints (n,) the guidance
         starts from: a robot's measured ones, or ``seed`` where there is no robot."""
+        ...
+
+    def position_limits(self) -> tuple[F64, F64] | None:
+        """After :meth:`connect`: the lower and upper joint positions (n,) every command
+        must stay within, when narrower than the robot's joint limits (else None)."""
         ...
 
     def start(self, start_ns: int) -> None:
@@ -61,6 +68,9 @@ class TimerClock:
 
     def connect(self, seed: F64) -> F64:
         return seed
+
+    def position_limits(self) -> tuple[F64, F64] | None:
+        return None
 
     def start(self, start_ns: int) -> None:
         self.start_ns = start_ns

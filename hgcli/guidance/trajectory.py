@@ -69,7 +69,9 @@ class CommandGenerator:
     """
 
     def __init__(self, robot: RobotModel, cfg: GuideConfig, q0: ArrayLike,
-                 zones: ZoneSet) -> None:
+                 zones: ZoneSet, *, limits: tuple[F64, F64] | None = None) -> None:
+        """``limits``: joint position ranges (lower, upper (n,)) narrower than the robot's,
+        such as a controller's correction window; the commands stay inside both."""
         import ruckig
 
         self._rk = ruckig
@@ -80,9 +82,13 @@ class CommandGenerator:
         self.vmax = robot.max_velocity * cfg.velocity_scale
         self.amax = robot.max_acceleration * cfg.acceleration_scale
         self.jmax = robot.max_jerk * cfg.jerk_scale
-        self._lo_list, self._hi_list = robot.lower.tolist(), robot.upper.tolist()
-        self.lower = robot.lower + LIMIT_TOL
-        self.upper = robot.upper - LIMIT_TOL
+        lo, hi = robot.lower, robot.upper
+        if limits is not None:
+            lo = np.maximum(lo, np.asarray(limits[0], np.float64))
+            hi = np.minimum(hi, np.asarray(limits[1], np.float64))
+        self._lo_list, self._hi_list = lo.tolist(), hi.tolist()
+        self.lower = lo + LIMIT_TOL
+        self.upper = hi - LIMIT_TOL
         self.cart_limit = cfg.cartesian_speed_limit_m_s
         self.margin = cfg.speed_margin
         self._zones = zones
@@ -110,7 +116,7 @@ class CommandGenerator:
         self._duration = 0.0
         self._final: F64 | None = np.zeros(self.dof)   # None: not computed yet
         q = robot.check_joints(q0, what="start joint values")
-        self.p = np.clip(np.asarray(q, dtype=np.float64), robot.lower, robot.upper)
+        self.p = np.clip(np.asarray(q, dtype=np.float64), lo, hi)
         self.v = np.zeros(self.dof)
         self.a = np.zeros(self.dof)
         self.target = self.p.copy()

@@ -61,3 +61,33 @@ def test_guidance_follows_a_shipped_session_within_limits(
                               kr5.segment_origins.copy(), kr5.axes.copy(),
                               kr5.is_prismatic.copy(), zones.check_points, zones.check_segment)
     assert float(speeds.max()) <= 0.25 * (1 + 1e-6)
+
+
+def test_guidance_stays_inside_a_narrow_correction_window(
+        tmp_path: Path, kr5: RobotModel, sim: Callable[..., SimProcess]) -> None:
+    """The hands push A1 further than the robot's declared AXISCORR window (±1 deg here)
+    allows: the guidance plans inside the window and stops at its edge, without tripping
+    the boundary; the simulated robot's AK in force stays within it."""
+    session = tmp_path / "s"
+    shutil.copytree(SHIPPED, session)
+    gt = load_ground_truth(session)
+    assert gt is not None
+    start = np.degrees(np.asarray(load_manifest(session).joints_at_seed))
+    port = free_port()
+    robot = sim(port, "--start", ",".join(f"{v:.6f}" for v in start), "--connect-timeout",
+                "300", "--timeout", "100000", "--duration", "14", "--corr-limits", "1.5")
+    link = DriveOptions(endpoint=EndpointOptions(host="127.0.0.1", port=port), priority=10,
+                        corr_limits_deg=(1.0,))
+
+    def make_clock(model: Any, zones: Any) -> RsiClock:
+        return RsiClock(model, zones, link)
+
+    live = run_realtime(session, GuideConfig(), RealtimeOptions(duration_s=12.0, priority=10),
+                        base2world=gt.robot_base2world, make_clock=make_clock)
+    out = robot.result()
+    rsi = live.report["rsi"]
+    assert rsi["fault"] is None and rsi["at_rest"], rsi
+    assert not any(e["kind"] == "position" for e in rsi["events"]), rsi["events"]
+    ak = out["ak_deg"]
+    assert float(np.abs(ak).max()) <= 1.0 + 1e-3                 # AK has 4 decimals
+    assert float(np.abs(ak[:, 0]).max()) >= 0.9                  # pushed to the edge

@@ -46,6 +46,7 @@ class RsiClock:
         self._errors: list[BaseException] = []
         self.warnings: list[str] = []
         self.cycle_ns = round(opts.endpoint.cycle_s * 1e9)
+        self._limits: tuple[F64, F64] | None = None
 
     def connect(self, seed: F64) -> F64:
         """Listen, take the robot's first packet, start answering; the measured joints."""
@@ -61,6 +62,7 @@ class RsiClock:
                                    Limits.for_robot(self.robot, self.opts.endpoint.cycle_s,
                                                     window=window))
         boundary.start(aspos0)
+        self._limits = (boundary.limits.lower.copy(), boundary.limits.upper.copy())
         following = FollowingMonitor(self.robot.joint_names,
                                      bound_rad=np.radians(self.opts.following_deg),
                                      delay_cycles=self.opts.following_delay)
@@ -86,6 +88,12 @@ class RsiClock:
         finally:
             self._done.set()
             self.feed.taken.set()
+
+    def position_limits(self) -> tuple[F64, F64] | None:
+        """The joint limits ∩ the correction window the boundary enforces: the guidance
+        plans inside them, so dragging toward the window's edge slows and stops there
+        instead of tripping the boundary."""
+        return self._limits
 
     def start(self, start_ns: int) -> None:
         """Nothing to do: the robot's packets set the pace."""
