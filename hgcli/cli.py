@@ -760,7 +760,8 @@ def guide(
             try:
                 live = run_realtime(session, cfg, opts, base2world=b2w, robot=model,
                                     on_ready=(lambda line: err.print(line, highlight=False))
-                                    if live_input else None, make_clock=make_clock, feed=feed)
+                                    if live_input or rsi is not None else None,
+                                    make_clock=make_clock, feed=feed)
             except RealtimeStoppedError as stopped:  # what went out is kept, whatever ended it
                 sent = save_trajectory(session, stopped.result.trajectory)
                 raise GuidanceError(f"{stopped.message}; the "

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import shutil
+import subprocess
+import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -91,3 +94,64 @@ def test_guidance_stays_inside_a_narrow_correction_window(
     ak = out["ak_deg"]
     assert float(np.abs(ak).max()) <= 1.0 + 1e-3                 # AK has 4 decimals
     assert float(np.abs(ak[:, 0]).max()) >= 0.9                  # pushed to the edge
+
+
+def _children(pid: int) -> set[int]:
+    found: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text().split()
+        found.update(int(t) for t in text)
+    return found
+
+
+def test_a_killed_guidance_process_still_ends_in_a_braked_stop(
+        tmp_path: Path, kr5: RobotModel, sim: Callable[..., SimProcess]) -> None:
+    """SIGKILL of ``hgcli guide --realtime --rsi`` while the hands push the robot: the
+    answering process sees the guidance gone, brakes to rest answering every packet, and
+    ends; nothing of hgcli outlives it."""
+    session = tmp_path / "s"
+    shutil.copytree(SHIPPED, session)
+    start = np.degrees(np.asarray(load_manifest(session).joints_at_seed))
+    port = free_port()
+    robot = sim(port, "--start", ",".join(f"{v:.6f}" for v in start), "--connect-timeout",
+                "300", "--timeout", "250")
+    guide = subprocess.Popen(
+        [sys.executable, "-m", "hgcli", "guide", str(session), "--realtime", "--rsi",
+         f"127.0.0.1:{port}", "--base-pose", "0,0,0,0", "--priority", "10"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        assert guide.stderr is not None
+        line = guide.stderr.readline()       # once the robot is connected and the replay runs
+        assert line.startswith("ready:"), line + guide.stderr.read()
+        answering = {c for c in _children(guide.pid)
+                     if b"multiprocessing" in Path(f"/proc/{c}/cmdline").read_bytes()}
+        assert answering, "no answering process"
+        time.sleep(10.5)                     # the hands push A1 from 10.1 to 11.3 s
+        guide.kill()
+        guide.wait()
+        out = robot.result(timeout=120)
+    finally:
+        if guide.poll() is None:
+            guide.kill()
+    for pid in answering:                    # the answering process ended by itself
+        end = time.monotonic() + 10
+        while Path(f"/proc/{pid}").exists() and time.monotonic() < end:
+            status = Path(f"/proc/{pid}/status").read_text() if Path(f"/proc/{pid}").exists() \
+                else ""
+            if "zombie" in status:
+                break
+            time.sleep(0.05)
+        assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(
+            f"/proc/{pid}/status").read_text()
+    answered = np.flatnonzero(out["answered"])
+    in_force = np.radians(start + out["ak_deg"][:answered[-1] + 1])
+    step = np.diff(in_force, axis=0)
+    moving = np.abs(step).max(axis=1) > 1e-6
+    assert moving.sum() > 100                # it moved under the hands, then...
+    assert np.all(np.abs(step) <= kr5.max_velocity * 0.004 * (1 + 1e-6) + 1e-6)
+    assert not moving[-20:].any()            # ... came to rest before the answers ended
+    # A brake, not a silence: the steps shrink to nothing (a robot left at speed would
+    # hold its last AK at once, its last step as large as the ones before).
+    last = int(np.flatnonzero(moving)[-1])
+    speeds = np.abs(step[last - 30:last + 1]).max(axis=1)
+    assert speeds.max() > 1e-4 and speeds[-1] < 0.25 * speeds.max()

@@ -38,7 +38,7 @@ from hgcli.live.monitors import (
     Violation,
     corr_window,
 )
-from hgcli.live.rsi.endpoint import EndpointOptions, RsiEndpoint
+from hgcli.live.rsi.endpoint import EndpointOptions, LinkStats, RsiEndpoint
 from hgcli.live.rsi.loop import PHASES, CommandFeed, LoopResult, RsiLoop
 from hgcli.robot.model import F64
 from hgcli.scheduling import priority_raised, raise_priority
@@ -105,11 +105,12 @@ def late_cycles(delay: np.ndarray) -> int:
     return int(max(0, d.max() - d.min())) if len(d) else 0
 
 
-def loop_report(result: LoopResult, endpoint: RsiEndpoint, n: int) -> dict[str, Any]:
+def loop_report(result: LoopResult, stats: LinkStats, cycle_s: float, n: int
+                ) -> dict[str, Any]:
     """The report of one connection: counts, answer times, monitor events."""
     arrays = result.record.arrays(n)
     answer = arrays["answer_ns"]
-    cycle_ns = endpoint.opts.cycle_s * 1e9
+    cycle_ns = cycle_s * 1e9
     return {
         "reason": result.reason,
         "fault": result.fault.message if result.fault else None,
@@ -124,7 +125,7 @@ def loop_report(result: LoopResult, endpoint: RsiEndpoint, n: int) -> dict[str, 
         "phases": {name: int(np.count_nonzero(arrays["phase"] == i))
                    for i, name in enumerate(PHASES)},
         "max_following_error_deg": float(np.degrees(result.max_following_error_rad)),
-        "link": endpoint.stats.to_dict(),
+        "link": stats.to_dict(),
         "events": [{"cycle": e.cycle, "kind": e.kind, "axis": e.axis, "message": e.message}
                    for e in result.events],
     }
@@ -337,7 +338,7 @@ def _drive(d: Path, opts: DriveOptions, confirm: Callable[[DrivePlan], bool],
             raise LiveError(f"the RSI loop failed: {type(errors[0]).__name__}: "
                             f"{errors[0]}") from errors[0]
         result = result_box[0]
-        report = loop_report(result, endpoint, robot.dof)
+        report = loop_report(result, endpoint.stats, cycle_s, robot.dof)
     report["approach_cycles"] = approach_cycles
     path = save_record(d, result, report, robot.joint_names)
     return DriveResult(result.reason, result.fault, report, path)

@@ -5,30 +5,28 @@
 command one cycle ahead and hands it over with :meth:`RsiClock.deliver`; :meth:`RsiClock.wait`
 lets it compute the next one once the robot has taken one (so the guidance runs at the
 robot's rate, ``LOOKAHEAD`` commands ahead of the answer). The answers themselves come from
-an :class:`~hgcli.live.rsi.loop.RsiLoop` on its own thread, which never waits on the
-guidance: without a command ready it holds at rest, and brakes if it runs dry while moving.
-:meth:`RsiClock.connect` starts the link and returns the robot's measured joints, which
-the guidance starts from.
+an :class:`~hgcli.live.rsi.loop.RsiLoop` in a process of its own
+(:mod:`hgcli.live.rsi.answerer`), which never waits on the guidance: without a command
+ready it holds at rest, and brakes if it runs dry while moving. :meth:`RsiClock.connect`
+starts the link and returns the robot's measured joints, which the guidance starts from.
 """
 
 from __future__ import annotations
 
-import threading
 import time
 from typing import Any
 
 import numpy as np
 
 from hgcli.errors import LiveError
-from hgcli.live.monitors import BoundaryMonitor, FollowingMonitor, Limits, corr_window
+from hgcli.live.rsi.answerer import Answerer
 from hgcli.live.rsi.drive import DriveOptions, loop_report
-from hgcli.live.rsi.endpoint import RsiEndpoint
-from hgcli.live.rsi.loop import CommandFeed, LoopResult, RsiLoop
 from hgcli.robot.model import F64, RobotModel
-from hgcli.scheduling import raise_priority
 
 LOOKAHEAD = 2             # commands computed ahead of the robot
 SEED_WARN_DEG = 5.0       # a measured pose this far from the session's seed is reported
+POLL_S = 2e-4             # how often a waiting guidance looks whether the robot took one
+ALIVE_EVERY = 50          # polls between checks that the answering process still runs
 
 
 class RsiClock:
@@ -38,56 +36,31 @@ class RsiClock:
         self.robot = robot
         self.zones = zones
         self.opts = opts
-        self.feed = CommandFeed()
-        self.endpoint: RsiEndpoint | None = None
-        self.loop: RsiLoop | None = None
-        self._done = threading.Event()
-        self._result: list[LoopResult] = []
-        self._errors: list[BaseException] = []
+        self.answerer: Answerer | None = None
         self.warnings: list[str] = []
         self.cycle_ns = round(opts.endpoint.cycle_s * 1e9)
         self._limits: tuple[F64, F64] | None = None
+        self._ended = False
 
     def connect(self, seed: F64) -> F64:
-        """Listen, take the robot's first packet, start answering; the measured joints."""
-        FollowingMonitor(self.robot.joint_names).warm()
-        self.endpoint = RsiEndpoint(self.opts.endpoint)
-        first, arrival = self.endpoint.connect()
-        assert first.aspos is not None and first.aipos is not None
-        aspos0 = np.radians(np.asarray(first.aspos, np.float64))
-        measured = np.radians(np.asarray(first.aipos, np.float64))
-        lim = self.opts.corr_limits_deg
-        window = corr_window(aspos0, lim if len(lim) > 1 else lim[0])
-        boundary = BoundaryMonitor(self.robot, self.zones,
-                                   Limits.for_robot(self.robot, self.opts.endpoint.cycle_s,
-                                                    window=window))
-        boundary.start(aspos0)
-        self._limits = (boundary.limits.lower.copy(), boundary.limits.upper.copy())
-        following = FollowingMonitor(self.robot.joint_names,
-                                     bound_rad=np.radians(self.opts.following_deg),
-                                     delay_cycles=self.opts.following_delay)
-        self.loop = RsiLoop(self.endpoint, self.robot, boundary, following, self.feed, first,
-                            arrival, hold_cycles=self.opts.hold_cycles)
+        """Start the answering process, take the robot's first packet, start answering;
+        the measured joints."""
+        self.answerer = Answerer(self.robot, self.zones, self.opts)
+        try:
+            connected = self.answerer.connect()
+        except BaseException:
+            self.answerer.kill()
+            self.answerer = None
+            raise
+        self._limits = (connected.lower, connected.upper)
+        measured = np.asarray(connected.measured, np.float64)
         off = np.degrees(np.abs(measured - np.asarray(seed, np.float64)))
         if float(off.max()) > SEED_WARN_DEG:
             j = int(np.argmax(off))
             self.warnings.append(f"the robot's {self.robot.joint_names[j]} is {off[j]:.1f} deg "
                                  "from the session's seed joints: guidance starts from the "
                                  "robot's measured pose")
-        threading.Thread(target=self._serve, name="rsi", daemon=True).start()
-        self.feed.release()
         return measured.copy()
-
-    def _serve(self) -> None:
-        raise_priority(self.opts.priority)
-        assert self.loop is not None
-        try:
-            self._result.append(self.loop.run())
-        except BaseException as err:     # surfaced by close()
-            self._errors.append(err)
-        finally:
-            self._done.set()
-            self.feed.taken.set()
 
     def position_limits(self) -> tuple[F64, F64] | None:
         """The joint limits ∩ the correction window the boundary enforces: the guidance
@@ -101,16 +74,25 @@ class RsiClock:
     def wait(self, k: int) -> int | None:
         """Block until the robot has room for another command; when that was (perf ns),
         or None once the link ended."""
-        while len(self.feed) >= LOOKAHEAD:
-            if self._done.is_set():
+        a = self.answerer
+        if a is None or self._ended:
+            return None
+        polls = 0
+        while len(a.feed) >= LOOKAHEAD:
+            polls += 1
+            if a.feed.loop_done or (polls % ALIVE_EVERY == 0 and not a.alive()):
+                self._ended = True
                 return None
-            self.feed.taken.wait(0.01)
-            self.feed.taken.clear()
-        return None if self._done.is_set() else time.perf_counter_ns()
+            time.sleep(POLL_S)
+        if a.feed.loop_done:
+            self._ended = True
+            return None
+        return time.perf_counter_ns()
 
     def deliver(self, k: int, position: F64, velocity: F64, acceleration: F64) -> None:
         """The next cycle's command (n,) rad, queued for the robot's next answer."""
-        self.feed.put(np.asarray(position, np.float64)[None])
+        if self.answerer is not None and not self._ended:
+            self.answerer.feed.put(np.asarray(position, np.float64))
 
     def is_late(self, due_ns: int, done_ns: int) -> bool:
         """Computed after the robot took the command ahead of it: the answer loop then
@@ -119,15 +101,11 @@ class RsiClock:
 
     def close(self, reason: str) -> dict[str, Any]:
         """Brake to rest and end the link; the link's report."""
-        if self.loop is None or self.endpoint is None:
+        if self.answerer is None:
             return {}
-        self.loop.request_stop(reason)
-        self._done.wait(30.0)
-        self.endpoint.close()
-        if self._errors:
-            raise LiveError(f"the RSI loop failed: {self._errors[0]}") from self._errors[0]
-        if not self._result:
+        result, stats = self.answerer.finish(reason)
+        if result is None:
             raise LiveError("the RSI loop did not end within 30 s")
-        report = loop_report(self._result[0], self.endpoint, self.robot.dof)
+        report = loop_report(result, stats, self.opts.endpoint.cycle_s, self.robot.dof)
         report["warnings"] = self.warnings
         return report

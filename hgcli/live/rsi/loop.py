@@ -35,7 +35,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,6 +49,31 @@ from hgcli.robot.model import F64, RobotModel
 HOLD, RUN, BRAKE, REST = 0, 1, 2, 3
 PHASES = ("hold", "run", "brake", "rest")
 REST_STEP = 1e-12      # rad per cycle; a smaller step is rest
+
+
+class Flag(Protocol):
+    def is_set(self) -> bool: ...
+
+
+class Feed(Protocol):
+    """Where the loop takes its commands: :class:`CommandFeed` in this process, or the
+    shared-memory ring of :mod:`hgcli.live.rsi.answerer`."""
+
+    @property
+    def finished(self) -> bool:
+        """The producer has put its last command."""
+        ...
+
+    @property
+    def released(self) -> Flag:
+        """Set once commands may be taken (the loop holds until then)."""
+        ...
+
+    def take(self) -> F64 | None:
+        """The next command (n,), or None when none is ready."""
+        ...
+
+    def __len__(self) -> int: ...
 
 
 class CommandFeed:
@@ -143,7 +168,7 @@ class RsiLoop:
     """Runs the cycle for one connection; :meth:`run` returns when the link ends."""
 
     def __init__(self, endpoint: RsiEndpoint, robot: RobotModel, boundary: BoundaryMonitor,
-                 following: FollowingMonitor, feed: CommandFeed, first: RobPacket,
+                 following: FollowingMonitor, feed: Feed, first: RobPacket,
                  first_arrival: int, *, hold_cycles: int = 25) -> None:
         assert first.aspos is not None and first.aipos is not None
         self.endpoint = endpoint
