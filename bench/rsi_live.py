@@ -123,7 +123,8 @@ def main() -> None:
            "wall_s_including_setup": wall, "protocol_parse_and_reply": proto,
            "answer_time": rsi["answer_time"], "cycles": rsi["cycles"],
            "robot_late_answers": late, "slow_answers_over_cycle": rsi["slow_answers"],
-           "rsi_fault": rsi["fault"], "link": {k: v for k, v in rsi["link"].items()
+           "rsi_fault": rsi["fault"], "rsi_end": rsi["reason"],
+           "guidance_wall_s": rep["wall_s"], "link": {k: v for k, v in rsi["link"].items()
                                                if k != "warnings"},
            "frames": rep["frames"], "commands": rep["commands"], "safety": rep["safety"],
            "loop_late_cycles": rep["late_cycles"], "scheduling": rep["scheduling"]}

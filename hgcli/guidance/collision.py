@@ -194,7 +194,7 @@ class CollisionChecker:
             self._use_pairs([pair])
             if all(self._gaps(q)[2] >= self.cfg.margin_m for q in refs):
                 self.pairs.append(pair)
-        self._env_big = env_big if self.env.tree is not None else np.zeros(0, np.int64)
+        self._env_big = env_big if not self.env.empty else np.zeros(0, np.int64)
         self._use_pairs(self.pairs if self.cfg.self_collision else [])
         self.checked_pairs = [(sp.names[a], sp.names[b]) for a, b in self.pairs]
         self.clearance(np.zeros(robot.dof))  # compile the kernels now, not in a frame

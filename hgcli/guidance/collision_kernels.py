@@ -347,3 +347,98 @@ def scaler_bounds(q: F64, v: F64, a: F64, have_a: bool, span: float, q_prev: F64
     q_prev[:] = q
     v_prev[:] = v
     return ratio, rest
+
+
+EDT_FAR = np.float32(1e30)   # a squared distance meaning "no occupied node"
+
+
+@jit
+def _edt_line(f: NDArray[np.float32], n: int, out: NDArray[np.float32], v: I64,
+              z: NDArray[np.float64]) -> None:
+    """The squared distance transform of one sampled function ``f`` (n,): ``out[p] =
+    min_q (p - q)^2 + f[q]``, by the lower envelope of parabolas (Felzenszwalb and
+    Huttenlocher, 2012). Samples at or above ``EDT_FAR`` are no sites."""
+    k = -1
+    for q in range(n):
+        fq = f[q]
+        if fq >= EDT_FAR:
+            continue
+        while True:
+            if k < 0:
+                k = 0
+                v[0] = q
+                z[0] = -np.inf
+                break
+            r = v[k]
+            s = ((fq + q * q) - (f[r] + r * r)) / (2.0 * (q - r))
+            if s <= z[k]:
+                k -= 1
+                continue
+            k += 1
+            v[k] = q
+            z[k] = s
+            break
+    if k < 0:
+        for p in range(n):
+            out[p] = EDT_FAR
+        return
+    z[k + 1] = np.inf
+    j = 0
+    for p in range(n):
+        while z[j + 1] < p:
+            j += 1
+        d = p - v[j]
+        out[p] = d * d + f[v[j]]
+
+
+
+@jit
+def squared_edt(occupied: NDArray[np.bool_]) -> NDArray[np.float32]:
+    """Squared Euclidean distance (in grid steps²) from every node of a 3-D grid to its
+    nearest occupied node (``EDT_FAR`` with none occupied): one 1-D transform along each
+    axis in turn, exact (the squared distances are integers)."""
+    n0, n1, n2 = occupied.shape
+    d = np.empty((n0, n1, n2), np.float32)
+    m = max(n0, n1, n2)
+    f = np.empty(m, np.float32)
+    out = np.empty(m, np.float32)
+    v = np.empty(m, np.int64)
+    z = np.empty(m + 1, np.float64)
+    for i in range(n0):
+        for j in range(n1):
+            for k in range(n2):
+                f[k] = 0.0 if occupied[i, j, k] else EDT_FAR
+            _edt_line(f, n2, out, v, z)
+            for k in range(n2):
+                d[i, j, k] = out[k]
+    for i in range(n0):
+        for k in range(n2):
+            for j in range(n1):
+                f[j] = d[i, j, k]
+            _edt_line(f, n1, out, v, z)
+            for j in range(n1):
+                d[i, j, k] = out[j]
+    for j in range(n1):
+        for k in range(n2):
+            for i in range(n0):
+                f[i] = d[i, j, k]
+            _edt_line(f, n0, out, v, z)
+            for i in range(n0):
+                d[i, j, k] = out[i]
+    return d
+
+
+@jit
+def bound_field(sq: NDArray[np.float32], spacing: float, slack: float, unit: float
+                ) -> NDArray[np.uint8]:
+    """The distance field's bytes from squared grid distances: ``sqrt(sq) * spacing -
+    slack``, at least 0, rounded down to ``unit`` steps, at most 255."""
+    n0, n1, n2 = sq.shape
+    out = np.empty((n0, n1, n2), np.uint8)
+    for i in range(n0):
+        for j in range(n1):
+            for k in range(n2):
+                b = math.sqrt(sq[i, j, k]) * spacing - slack
+                u = math.floor(b / unit) if b > 0.0 else 0.0
+                out[i, j, k] = 255 if u >= 255.0 else np.uint8(u)
+    return out

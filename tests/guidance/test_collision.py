@@ -64,6 +64,25 @@ def test_spheres_contain_the_link_surface(spheres) -> None:  # type: ignore[no-u
         assert spheres.radii[sel][0] < 0.04  # small spheres: a tight cover
 
 
+@pytest.mark.parametrize("shape, share", [((1, 1, 1), 0.0), ((1, 1, 1), 1.0), ((9, 1, 4), 0.1),
+                                          ((23, 17, 31), 0.002), ((40, 33, 28), 0.05)])
+def test_the_compiled_distance_transform_equals_scipys(shape: tuple[int, int, int],
+                                                        share: float) -> None:
+    """scipy.ndimage's exact Euclidean transform is the reference, on random occupancy
+    (none, all, sparse, dense)."""
+    from scipy import ndimage
+
+    from hgcli.guidance.collision_kernels import EDT_FAR, squared_edt
+
+    occupied = np.random.default_rng(7).random(shape) < share
+    got = squared_edt(occupied)
+    if not occupied.any():
+        assert np.all(got == EDT_FAR)
+        return
+    want = ndimage.distance_transform_edt(~occupied)
+    assert np.array_equal(got, (want * want).round().astype(np.float32))
+
+
 def test_distance_field_is_a_tight_lower_bound_for_a_plane_and_a_sphere() -> None:
     h = 0.02
     slack = 2.0 * np.sqrt(3.0) * h  # the documented worst case
