@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from hgcli.errors import GuidanceError
 from hgcli.robot.model import F64, RobotModel
@@ -30,6 +30,12 @@ if TYPE_CHECKING:
     from hgcli.session.model import Session
 
 LIMIT_TOL = 1e-6   # rad (m); seed joints this close outside a limit count as on it
+# One guide run commands at most this long a recording (10.8 M commands at 250 Hz, about
+# 1.5 GB of joint arrays): a session with an absurd time stamp is refused, not allocated.
+MAX_SPAN_S = 12 * 3600.0
+# A pause in the hands longer than this (ingest's default max_gap_s) is reported: the
+# robot stands still through it.
+LONG_PAUSE_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -100,6 +106,29 @@ def check_joints(session_dir: Path, session: Session, model: RobotModel) -> tupl
     return np.clip(q0, model.lower, model.upper), warnings
 
 
+def check_span(session_dir: Path, t_ns: NDArray[np.int64]) -> list[str]:
+    """Refuse hand frames ``t_ns`` (N,) spanning more than ``MAX_SPAN_S`` (one line naming
+    the longest pause); a warning for a pause longer than ``LONG_PAUSE_S``."""
+    from hgcli.session.model import longest_gap
+
+    if len(t_ns) < 2:
+        return []
+    span_s = (int(t_ns[-1]) - int(t_ns[0])) * 1e-9   # Python ints: no overflow
+    i, gap_ns = longest_gap(t_ns)
+    gap_s = gap_ns * 1e-9
+    if span_s > MAX_SPAN_S:
+        raise GuidanceError(f"{session_dir}: the hand frames span {span_s / 3600:,.1f} h "
+                            f"(the longest pause, {gap_s:,.1f} s, ends at frame {i}), more "
+                            f"than the {MAX_SPAN_S / 3600:g} h one guide run commands; "
+                            "nothing was written",
+                            hint="re-ingest the recording (ingest refuses long pauses and "
+                                 "absurd time stamps), or split it")
+    if gap_s > LONG_PAUSE_S:
+        return [f"the hands pause {gap_s:,.1f} s before frame {i}: the robot stands still "
+                "through it"]
+    return []
+
+
 def load_inputs(session_dir: Path | str, cfg: GuideConfig, *,
                 base2world: ArrayLike | None = None, robot: RobotModel | None = None,
                 need_hands: bool = True, mmap: bool = True) -> GuideInputs:
@@ -128,6 +157,7 @@ def load_inputs(session_dir: Path | str, cfg: GuideConfig, *,
     if need_hands and len(hands) == 0:
         raise GuidanceError(f"{d}: the session has no hand frames",
                             hint="record hands, or feed a live stream with --stream")
+    warnings += check_span(d, hands.t_ns)
     t0_ns = int(hands.t_ns[0]) if len(hands) else 0
     solver = GuidanceSolver(model, b2w, cfg, q0)
     hooks = attach_hooks(solver, cfg, mesh=session.mesh, q_seed=q0, t0_ns=t0_ns)

@@ -49,6 +49,7 @@ from hgcli.arrays import F32, U8
 from hgcli.errors import GuidanceError, HgcliError
 from hgcli.frames import SourceFrame, convert_positions, convert_quaternions
 from hgcli.session.model import (
+    MAX_ABS_T_NS,
     N_HAND_JOINTS,
     ORIENTATION_TRACKED,
     ORIENTATION_VALID,
@@ -65,7 +66,6 @@ MAX_LINE_CHARS = 1 << 18          # a 26-joint two-hand JSON frame is about 8 KB
 MAX_JSON_DEPTH = 8                # a frame nests 4 deep (object, hand, list, joint)
 MAX_COORDINATE_M = 1000.0         # far beyond any room; larger values are garbage
 MAX_QUATERNION_COMPONENT = 10.0   # unit quaternions, with room for unnormalised senders
-MAX_ABS_T_NS = 1 << 62            # keeps every time sum and difference inside int64
 
 
 @dataclass(frozen=True)

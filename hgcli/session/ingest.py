@@ -40,12 +40,14 @@ from hgcli.session.formats.base import (
 from hgcli.session.ingest_config import METRES_PER_UNIT, IngestConfig
 from hgcli.session.model import (
     HANDS,
+    MAX_ABS_T_NS,
     HandTrack,
     HeadTrack,
     Manifest,
     Session,
     SourceFile,
     SpatialMesh,
+    longest_gap,
 )
 from hgcli.session.normalise import normalise_hands, normalise_head, normalise_mesh
 from hgcli.session.seed import read_seed_file, seed_pose
@@ -264,7 +266,14 @@ def _merge_meshes(reads: list[_Read], cfg: IngestConfig) -> tuple[SpatialMesh, d
 
 def _clean_time(path: str, t: I64, where: Locator, what: str, cfg: IngestConfig,
                 warnings: list[str]) -> NDArray[np.bool_]:
-    """Which samples to keep: raise when time goes backwards, drop repeated time stamps."""
+    """Which samples to keep: raise when a time is out of range, goes backwards or pauses
+    longer than ``max_gap_s``; drop repeated time stamps."""
+    far = np.flatnonzero(np.abs(t) >= MAX_ABS_T_NS)  # before any difference can overflow
+    if len(far):
+        i = int(far[0])
+        raise IngestError(f"{path}: {what} time {int(t[i])} ns at {where.where(i)} is beyond "
+                          f"±2^62 ns (146 years): not a recording's clock",
+                          hint="the file is corrupt, or its time column is not a time")
     dt = np.diff(t)
     back = np.flatnonzero(dt < 0)
     if len(back):
@@ -272,6 +281,14 @@ def _clean_time(path: str, t: I64, where: Locator, what: str, cfg: IngestConfig,
         raise IngestError(f"{path}: {what} time goes backwards ({int(dt[i - 1])} ns) at "
                           f"{where.where(i)}", hint="the file is corrupt or its samples are "
                           "out of order")
+    i, gap = longest_gap(t)
+    if gap > cfg.max_gap_s * 1e9:
+        raise IngestError(f"{path}: {what} time pauses {gap * 1e-9:,.1f} s between "
+                          f"{where.where(i - 1)} and {where.where(i)}, longer than [ingest] "
+                          f"max_gap_s = {cfg.max_gap_s:g} s: guiding through it would "
+                          "command a standstill that long",
+                          hint="split the recording at the pause, or raise max_gap_s in a "
+                               "--config file")
     keep = np.ones(len(t), bool)
     dup = np.flatnonzero(dt == 0) + 1
     if len(dup):

@@ -24,7 +24,8 @@ class IngestConfig:
     ``format``, ``units``, ``up_axis`` and ``source_frame`` override what the files say
     ("" = as detected). Recoverable oddities up to ``max_duplicate_share`` of duplicate
     time stamps are dropped and reported; dropouts longer than ``long_dropout_s`` are
-    reported as warnings.
+    reported as warnings; a pause between two samples longer than ``max_gap_s``, or a time
+    stamp beyond ±2**62 ns, is refused.
     """
 
     robot: str = "kr5_arc"
@@ -40,6 +41,9 @@ class IngestConfig:
     max_coordinate_m: float = 100.0
     max_duplicate_share: float = 0.01
     long_dropout_s: float = 0.5
+    # A recording that stops for longer than this and goes on is refused: guiding through
+    # the pause would command hours of standstill (and an absurd stamp is such a pause).
+    max_gap_s: float = 5.0
     name: str = ""
     # Bounds on what one input may cost, checked before the memory is spent (defaults
     # keep the worst input well inside a 24 GB machine).
@@ -49,7 +53,8 @@ class IngestConfig:
     max_json_depth: int = 64           # nesting of a JSON capture
 
     def validate(self) -> None:
-        for key in ("max_file_mb", "max_triangles", "max_frames", "max_json_depth"):
+        for key in ("max_file_mb", "max_triangles", "max_frames", "max_json_depth",
+                    "max_gap_s"):
             if not getattr(self, key) > 0:
                 raise ConfigError(f"[ingest] {key} must be positive")
         if self.seed and len(self.seed) != 4:

@@ -14,6 +14,9 @@ from numpy.typing import NDArray
 from hgcli.arrays import F32, F64, I64
 
 SCHEMA_VERSION = 1
+#: Time stamps beyond ±2**62 ns (146 years) are refused everywhere: every sum and
+#: difference of two of them stays inside int64.
+MAX_ABS_T_NS = 1 << 62
 
 #: OpenXR XR_EXT_hand_tracking joint order (26 joints).
 HAND_JOINTS: tuple[str, ...] = (
@@ -146,3 +149,13 @@ class Session:
     hands: HandTrack
     head: HeadTrack
     extras: dict[str, object] = field(default_factory=dict)
+
+
+def longest_gap(t_ns: NDArray[np.int64]) -> tuple[int, int]:
+    """The longest pause of increasing times ``t_ns`` (N,): ``(i, gap_ns)`` with the gap
+    between samples ``i - 1`` and ``i``; ``(0, 0)`` for fewer than two samples. Found in
+    float64 and measured in Python integers, so no stamp can overflow it."""
+    if len(t_ns) < 2:
+        return 0, 0
+    i = int(np.argmax(np.diff(np.asarray(t_ns, np.float64)))) + 1
+    return i, int(t_ns[i]) - int(t_ns[i - 1])

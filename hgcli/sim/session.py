@@ -21,8 +21,10 @@ from numpy.typing import NDArray
 
 from hgcli import __version__
 from hgcli.config import config_to_dict
+from hgcli.errors import SimulationError
 from hgcli.robot import load_robot
 from hgcli.session.artifacts import Contact, Dropout, GroundTruth, ground_truth_files
+from hgcli.session.ingest_config import IngestConfig
 from hgcli.session.model import (
     LEFT,
     N_HAND_JOINTS,
@@ -117,6 +119,12 @@ def simulate(cfg: SimulateConfig, out: Path | str, *, overwrite: bool = False,
         raise HgcliError(f"{out} already exists", hint="choose another OUT or pass --force")
     robot = load_robot(cfg.robot)
     script = load_script(cfg, robot)
+    frames = script.duration_s * cfg.hand_rate_hz
+    if frames > IngestConfig.max_frames:  # what ingest would accept, checked before any array
+        raise SimulationError(f"a {script.duration_s:,.6g} s recording at "
+                              f"{cfg.hand_rate_hz:g} Hz holds {frames:,.0f} hand frames, more "
+                              f"than the {IngestConfig.max_frames:,} a session may hold",
+                              hint="give a shorter duration_s (--duration-s)")
     scan = make_scan(cfg, robot=robot)
     ctrl = np.stack([control_point(cfg.control_point, cfg.pinch, h) for h in (LEFT, RIGHT)])
     plan = plan_motion(cfg, robot, scan.cell, script, scan.joints, ctrl)
