@@ -73,21 +73,24 @@ def fail(err: BaseException) -> NoReturn:
 
 
 def guarded(fn: Callable[[], R], *, lock: Path | None = None, wait: bool = False,
-            new: bool = False) -> R:
+            new: bool = False, reads: Path | None = None) -> R:
     """Run a command body, turning errors into one clear line.
 
     ``lock``: the session the command writes, held locked for the body (``new``: it may not
-    exist yet; otherwise a missing session is the error, before anything else is read).
+    exist yet); ``reads``: a session it only reads. A missing session is the error, the
+    same line for every command, before anything else is read.
     """
     try:
+        from hgcli.session.store import require_session
+
+        if reads is not None:
+            require_session(reads)
         if lock is None:
             return fn()
-        from hgcli.errors import SessionError
         from hgcli.session.lock import session_lock
 
-        if not new and not lock.is_dir():
-            raise SessionError(f"{lock}: no such session directory",
-                               hint="give a folder made by 'hgcli ingest' or 'hgcli simulate'")
+        if not new:
+            require_session(lock)
         with session_lock(lock, wait=wait):
             return fn()
     except (typer.Exit, typer.Abort, KeyboardInterrupt):
@@ -860,7 +863,7 @@ def live(
         for line in report_lines(result.report, result.session / "trajectory.toml"):
             console.print(line, highlight=False)
 
-    guarded(body)
+    guarded(body, reads=start)
 
 
 @app.command()
@@ -1019,7 +1022,7 @@ def check(
         if not result.ok:
             raise typer.Exit(code=1)
 
-    guarded(body)
+    guarded(body, reads=session)
 
 
 @app.command()
@@ -1246,7 +1249,7 @@ def drive(
             raise LiveError(f"stopped: {result.fault.message}",
                             hint=f"the robot braked to rest; the record is {result.path}")
 
-    guarded(body)
+    guarded(body, reads=session)
 
 
 @app.command("rsi-sim")

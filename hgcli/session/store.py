@@ -268,11 +268,21 @@ def load_mesh(path: Path) -> SpatialMesh:
     return SpatialMesh(verts, faces)
 
 
+def require_session(session_dir: Path | str) -> Path:
+    """``session_dir`` as a Path when it is a folder holding a manifest; else the one
+    line every command gives for a session that is not there."""
+    d = Path(session_dir)
+    hint = "give a folder made by 'hgcli ingest' or 'hgcli simulate'"
+    if not d.is_dir():
+        raise SessionError(f"no such session: {d}", hint=hint)
+    if not (d / MANIFEST).is_file():
+        raise SessionError(f"not a session: {d} (it has no {MANIFEST})", hint=hint)
+    return d
+
+
 def load_manifest(session_dir: Path | str) -> Manifest:
     """Only the manifest of a session (fast: reads no data file)."""
-    d = Path(session_dir)
-    if not d.is_dir():
-        raise SessionError(f"{d}: no such session directory")
+    d = require_session(session_dir)
     return manifest_from_dict(read_toml(d / MANIFEST, "the session manifest"), d)
 
 
