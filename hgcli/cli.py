@@ -196,14 +196,20 @@ def robot_fk(
     def body() -> None:
         import numpy as np
 
-        from hgcli.console import print_json, stdout_console
-        from hgcli.robot.report import fk_table, forward_kinematics
+        from hgcli.console import print_json, stderr_console, stdout_console
+        from hgcli.robot.report import fk_table, forward_kinematics, limits_warning
 
         model = _load(robot, package_path, tip)
         q = np.asarray(values, float)
         if deg:
             q = np.where(model.is_prismatic, q, np.radians(q)) if len(q) == model.dof else q
         info = forward_kinematics(model, q)
+        warning = limits_warning(info, deg)
+        if warning:
+            from rich.markup import escape
+
+            stderr_console().print(f"[bold yellow]warning:[/] {escape(warning)}",
+                                   highlight=False, soft_wrap=True)
         if json_out:
             print_json(info)
         else:

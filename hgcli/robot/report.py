@@ -10,6 +10,8 @@ from numpy.typing import ArrayLike
 from hgcli.frames import matrix_to_quat_xyzw
 from hgcli.robot.model import RobotModel
 
+LIMIT_TOL = 1e-9   # rad (m): the tolerance of RobotModel.within_limits
+
 #: How far a built-in robot's geometry is from the real arm's (figures measured outside the
 #: project against ROS-Industrial's kuka_kr5_support meshes, at the same joints).
 GEOMETRY_NOTES: dict[str, str] = {
@@ -80,10 +82,31 @@ def forward_kinematics(robot: RobotModel, q: ArrayLike) -> dict[str, Any]:
         "joint_names": list(robot.joint_names),
         "joints_rad": qa,
         "within_limits": bool(robot.within_limits(qa)),
+        "outside_limits": [{"joint": robot.joint_names[j], "value": qa[j],
+                            "lower": robot.lower[j], "upper": robot.upper[j],
+                            "prismatic": bool(robot.is_prismatic[j])}
+                           for j in np.flatnonzero((qa < robot.lower - LIMIT_TOL)
+                                                   | (qa > robot.upper + LIMIT_TOL))],
         "tip_link": robot.tip_link,
         "tip": pose(poses[robot.tip_link]),
         "links": {name: pose(m) for name, m in poses.items()},
     }
+
+
+def limits_warning(info: dict[str, Any], degrees: bool) -> str | None:
+    """One line naming every joint of a ``forward_kinematics`` result outside its limits,
+    with its value and limits (degrees for revolute joints with ``degrees``); None when
+    all are inside."""
+    parts = []
+    for o in info["outside_limits"]:
+        deg = degrees and not o["prismatic"]
+        f, unit = (np.degrees, "°") if deg else ((lambda v: v), " m" if o["prismatic"]
+                                                  else " rad")
+        parts.append(f"{o['joint']} = {f(o['value']):.4g}{unit} is outside its limits "
+                     f"[{f(o['lower']):.4g}, {f(o['upper']):.4g}]{unit}")
+    if not parts:
+        return None
+    return "; ".join(parts) + ": the poses are computed, but the robot cannot reach them"
 
 
 def show_table(info: dict[str, Any]) -> list[Any]:

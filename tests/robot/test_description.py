@@ -73,6 +73,29 @@ def test_cli_fk_json_on_builtin(deg: str, xyz: tuple[float, ...]) -> None:
     assert set(report["links"]) >= {"base_link", "link_6", "flange", "tool0"}
 
 
+def test_cli_fk_beyond_the_limits_computes_and_warns_in_one_line() -> None:
+    out = hgcli("robot", "fk", "kr5_arc", "--joints", "20,-90,90,370,30,-400", "--deg",
+                "--json")
+    assert out.returncode == 0, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1, out.stderr
+    # the limits are the reference sheet's: ±350° for A4 and A6
+    assert "joint_a4 = 370° is outside its limits [-350, 350]°" in lines[0]
+    assert "joint_a6 = -400° is outside its limits [-350, 350]°" in lines[0]
+    assert "joint_a1" not in lines[0] and "joint_a5" not in lines[0]
+    report = json.loads(out.stdout)
+    assert not report["within_limits"]
+    assert [o["joint"] for o in report["outside_limits"]] == ["joint_a4", "joint_a6"]
+    # computed all the same: a turn of 360° on A4 and A6 is the same pose
+    same = hgcli("robot", "fk", "kr5_arc", "--joints", "20,-90,90,10,30,-40", "--deg", "--json")
+    assert same.returncode == 0 and same.stderr == ""
+    np.testing.assert_allclose(report["tip"]["matrix"], json.loads(same.stdout)["tip"]["matrix"],
+                               atol=1e-9)
+    rad = hgcli("robot", "fk", "kr5_arc", "--joints", "3,0,0,0,0,0")
+    assert rad.returncode == 0
+    assert "joint_a1 = 3 rad is outside its limits [-2.705, 2.705] rad" in rad.stderr  # ±155°
+
+
 def _broken_inputs(tmp_path: Path) -> dict[str, tuple[list[str], str]]:
     malformed = tmp_path / "malformed.urdf"
     malformed.write_text('<robot name="x"><link name="a"></robot>')
