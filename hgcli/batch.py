@@ -336,7 +336,7 @@ def _export_and_replay_side_by_side(session_dir: Path, cfg: RunConfig, workers: 
 
 
 def die_with_parent(parent_pid: int) -> None:
-    """Worker initializer: the kernel kills this process when its parent dies.
+    """Worker (and manager) initializer: the kernel kills this process when its parent dies.
 
     A killed ``hgcli run`` (SIGKILL, a CI timeout) cannot tear its pool down, and its
     workers used to go on writing exports into the session, then hang. Linux's
@@ -456,9 +456,14 @@ def _run_pool(items: Sequence[str], options: RunOptions, jobs: int,
     import multiprocessing as mp
     import queue as queue_mod
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from multiprocessing.managers import SyncManager
 
     ctx = mp.get_context("spawn")  # fork would copy open3d/numba thread pools
-    with ctx.Manager() as manager, ProcessPoolExecutor(
+    # The progress queue's server process dies with this one too, like the workers: a
+    # killed run would otherwise leave it (and the resource tracker it keeps) running.
+    manager = SyncManager(ctx=ctx)
+    manager.start(die_with_parent, (os.getpid(),))
+    with manager, ProcessPoolExecutor(
             max_workers=jobs, mp_context=ctx, initializer=die_with_parent,
             initargs=(os.getpid(),)) as pool:
         q = manager.Queue()

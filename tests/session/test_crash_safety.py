@@ -166,6 +166,29 @@ def _alive(pid: int) -> bool:
     return state not in ("Z", "X")
 
 
+def _kill_run_and_wait(args: list[str], started: int) -> list[int]:
+    """Start ``hgcli run ARGS``, wait for ``started`` children, SIGKILL it: the PIDs of
+    every child it had (workers, manager, resource tracker) still alive 10 s later."""
+    proc = subprocess.Popen([sys.executable, "-m", "hgcli", "run", *args, "--json"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 240
+    children: list[int] = []
+    while time.monotonic() < deadline and proc.poll() is None:
+        children = _children(proc.pid)
+        if len(children) >= started:  # the processes are up (spawned, then busy)
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None and len(children) >= started, "run never started them"
+    time.sleep(1.0)
+    children = sorted(set(children) | set(_children(proc.pid)))
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_alive(p) for p in children):
+        time.sleep(0.1)
+    return [p for p in children if _alive(p)]
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux") or (os.cpu_count() or 1) < 2,
                     reason="reads /proc; needs two cores for the export workers")
 def test_sigkill_of_run_leaves_no_export_worker(tmp_path: Path) -> None:
@@ -175,21 +198,16 @@ def test_sigkill_of_run_leaves_no_export_worker(tmp_path: Path) -> None:
     sim = simulate(SimulateConfig(duration_s=0.0, seed_rng=3), tmp_path / "cell")
     # One input alone on a machine of two or more cores: its export formats run in
     # worker processes beside the replay.
-    proc = subprocess.Popen([sys.executable, "-m", "hgcli", "run", str(sim), "--json"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 240
-    workers: list[int] = []
-    while time.monotonic() < deadline and proc.poll() is None:
-        workers = _children(proc.pid)
-        if len(workers) >= 2:  # the export workers are up (spawned, then busy)
-            break
-        time.sleep(0.05)
-    assert proc.poll() is None and len(workers) >= 2, "run never started its workers"
-    time.sleep(1.0)
-    workers = sorted(set(workers) | set(_children(proc.pid)))
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait(timeout=30)
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and any(_alive(p) for p in workers):
-        time.sleep(0.1)
-    assert [p for p in workers if _alive(p)] == []
+    assert _kill_run_and_wait([str(sim)], 2) == []
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_sigkill_of_a_parallel_run_leaves_no_manager_or_worker(tmp_path: Path) -> None:
+    from hgcli.sim import simulate
+    from hgcli.sim.config import SimulateConfig
+
+    a = simulate(SimulateConfig(duration_s=0.0, seed_rng=3), tmp_path / "a" / "cell")
+    b = simulate(SimulateConfig(duration_s=0.0, seed_rng=4), tmp_path / "b" / "cell")
+    # -j 2 runs the inputs in a pool of two, with a multiprocessing manager's server
+    # process carrying the progress queue: four children with the resource tracker.
+    assert _kill_run_and_wait([str(a), str(b), "-j", "2"], 4) == []
