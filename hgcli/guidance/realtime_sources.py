@@ -8,7 +8,8 @@ today:
   (``--speed`` times real time). The trajectory clock is known before the first frame.
 - :class:`LineStream`: lines from stdin, UDP or a file through
   :mod:`hgcli.guidance.stream` (a file is a captured stream: replayed paced by its time
-  stamps, without the flood limit). The stream's first frame starts the trajectory clock.
+  stamps, without the flood limit). The stream's first frame, once the next agrees with
+  its clock, starts the trajectory clock.
 
 - :class:`FeedSource`: a live input that decodes its own frames (:class:`FrameFeed`:
   the headset page's WebSocket, the hl2ss stream, in :mod:`hgcli.live`).
@@ -33,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
+    from hgcli.guidance.stream import StreamFrame
     from hgcli.session.model import HandTrack
 
 POLL_S = 0.02          # s; how long the worker waits for a line before checking its stop
@@ -192,6 +194,7 @@ class LineStream:
 
     def frames(self, origin: Origin, stop: threading.Event) -> Iterator[HandFrame]:
         last_line = time.perf_counter_ns()
+        held: StreamFrame | None = None   # a first frame, until the next agrees with it
         while not stop.is_set():
             try:
                 arrival, line = self.lines.lines.get(timeout=POLL_S)
@@ -200,20 +203,34 @@ class LineStream:
                     return
                 continue
             if arrival < 0:
+                if held is not None:   # a stream of one frame: nothing can disagree
+                    yield from self._emit(held, origin, stop)
                 return
             last_line = arrival
             frame = self.parser.feed(line, arrival)
             if frame is None:
                 continue
-            if not origin.known:
-                origin.set(arrival, frame.t_ns)   # the stream's first frame starts the clock
-            if self.paced:
-                arrival = origin.wall + int((frame.t_ns - origin.t) / self.speed)
-                if not sleep_until(arrival, stop):
-                    return
-                last_line = arrival
-            yield HandFrame(frame.t_ns, arrival, frame.position, frame.flags,
-                            frame.orientation)
+            if frame.first:            # (a new) first frame: its clock is not confirmed
+                held = frame
+                continue
+            for f in (held, frame) if held is not None else (frame,):
+                for out in self._emit(f, origin, stop):
+                    last_line = out.arrival_ns
+                    yield out
+            held = None
+
+    def _emit(self, frame: StreamFrame, origin: Origin,
+              stop: threading.Event) -> Iterator[HandFrame]:
+        """``frame`` as the loop's, at its time (paced: sleeping until it is due); the
+        stream's first frame handed on starts the trajectory clock."""
+        arrival = frame.arrival_ns
+        if not origin.known:
+            origin.set(arrival, frame.t_ns)
+        if self.paced:
+            arrival = origin.wall + int((frame.t_ns - origin.t) / self.speed)
+            if not sleep_until(arrival, stop):
+                return
+        yield HandFrame(frame.t_ns, arrival, frame.position, frame.flags, frame.orientation)
 
 
 class FrameFeed(Protocol):

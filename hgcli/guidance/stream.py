@@ -23,7 +23,9 @@ beyond ``MAX_COORDINATE_M`` or a time beyond ``MAX_ABS_T_NS``) is counted and sk
 frame whose time is not after the last accepted one (out of order or duplicate) is dropped
 and counted; a frame whose time runs ahead of the receive clock by more than
 ``max_time_jump_s`` since the last accepted frame (a far-future stamp that would otherwise
-make every later frame look out of order) is dropped and counted as a time jump; frames
+make every later frame look out of order) is dropped and counted as a time jump, and so is
+a first frame the second disagrees with by more than that, either way (the stream starts
+again at the second: a far-future first stamp cannot hold every later frame back); frames
 arriving faster than ``max_rate_hz`` (a token bucket with ``burst`` frames) are dropped and
 counted as rate limited. The first few problems are kept as warnings with their line numbers.
 
@@ -66,13 +68,16 @@ MAX_LINE_CHARS = 1 << 18          # a 26-joint two-hand JSON frame is about 8 KB
 MAX_JSON_DEPTH = 8                # a frame nests 4 deep (object, hand, list, joint)
 MAX_COORDINATE_M = 1000.0         # far beyond any room; larger values are garbage
 MAX_QUATERNION_COMPONENT = 10.0   # unit quaternions, with room for unnormalised senders
+MAX_TIME_JUMP_S = 1.0             # how far a stream's clock may run from the receive clock
 
 
 @dataclass(frozen=True)
 class StreamFrame:
     """One parsed frame: ``t_ns`` on the sender's clock, ``arrival_ns`` on ours
     (``time.perf_counter_ns``), ``position`` (2, 26, 3) world m (NaN untracked),
-    ``orientation`` (2, 26, 4) xyzw, ``flags`` (2, 26) OpenXR bits, ``line`` its number."""
+    ``orientation`` (2, 26, 4) xyzw, ``flags`` (2, 26) OpenXR bits, ``line`` its number;
+    ``first``: it (re)starts the stream, and no frame before it is kept: nothing has
+    confirmed its clock yet (a consumer waits for the next frame before acting on it)."""
 
     t_ns: int
     arrival_ns: int
@@ -80,6 +85,7 @@ class StreamFrame:
     orientation: F32
     flags: U8
     line: int
+    first: bool = False
 
 
 @dataclass
@@ -118,13 +124,14 @@ class StreamParser:
 
     ``max_rate_hz`` / ``burst``: the token bucket against floods (0 turns it off);
     ``max_time_jump_s``: how far a frame's time may run ahead of the receive clock since
-    the last accepted frame (0 turns the check off); ``max_age_s``: a frame older than this
+    the last accepted frame, and how far the stream's first two frames may disagree with
+    it either way (0 turns both checks off); ``max_age_s``: a frame older than this
     (perf-counter time since ``arrival_ns``) once parsed is dropped as stale (0: off);
     ``source_frame`` / ``units``: override what the stream's header says.
     """
 
     def __init__(self, *, max_rate_hz: float = 240.0, burst: int = 8,
-                 max_time_jump_s: float = 1.0, max_age_s: float = 0.0,
+                 max_time_jump_s: float = MAX_TIME_JUMP_S, max_age_s: float = 0.0,
                  source_frame: SourceFrame | None = None, units: str | None = None) -> None:
         self.stats = StreamStats()
         self.max_time_jump_ns = round(max_time_jump_s * 1e9)
@@ -143,6 +150,7 @@ class StreamParser:
         self._csv_width = 0
         self._time_scale = 1
         self._last_t: int | None = None
+        self._confirmed = False            # a second frame agreed with the first one's clock
         self._json_started = False         # a JSON header is only read as the first line
         self._meta: dict[str, str] = {}
 
@@ -181,6 +189,19 @@ class StreamParser:
             self.stats.malformed += 1
             self.stats.warn(f"line {number}: {err}; skipped")
             return None
+        if (self._last_t is not None and not self._confirmed and self.max_time_jump_ns > 0
+                and abs((t_ns - self._last_t) - (now - self._last_arrival))
+                > self.max_time_jump_ns):
+            # The first frame and the second disagree beyond a jump: one of them is wrong,
+            # and only the first can poison every later frame (all "out of order" behind a
+            # far-future first stamp). It was held back unused: the stream starts again here.
+            self.stats.time_jumps += 1
+            self.stats.frames -= 1
+            self.stats.warn(f"line {number}: time {t_ns} ns and the first frame's "
+                            f"({self._last_t} ns) are {(t_ns - self._last_t) * 1e-9:.3g} s "
+                            f"apart in {(now - self._last_arrival) * 1e-9:.3g} s of receive "
+                            "time; the first frame is dropped and the stream starts here")
+            self._last_t = None
         if self._last_t is not None and t_ns <= self._last_t:
             if t_ns == self._last_t:
                 self.stats.duplicate += 1
@@ -207,10 +228,12 @@ class StreamParser:
             self.stats.warn(f"line {number}: frames arrive faster than {self.max_rate_hz:g} "
                             "Hz; dropped")
             return None
+        first = self._last_t is None
+        self._confirmed = self._confirmed or not first
         self._last_t = t_ns
         self._last_arrival = now
         self.stats.frames += 1
-        return StreamFrame(t_ns, now, pos, ori, flags, number)
+        return StreamFrame(t_ns, now, pos, ori, flags, number, first)
 
     def _take_token(self, now: int) -> bool:
         if self.max_rate_hz <= 0:

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TextIO
 
 from hgcli.errors import GuidanceError
-from hgcli.guidance.stream import StreamParser, StreamStats
+from hgcli.guidance.stream import MAX_TIME_JUMP_S, StreamParser, StreamStats
 
 QUEUE_LINES = 64
 
@@ -197,8 +197,11 @@ def open_stream(spec: str, *, max_rate_hz: float, max_age_s: float,
                 paced: bool | None = None) -> tuple[StreamParser, LineSource, bool]:
     """The parser and source of a live stream, and whether it is a captured file.
 
-    A file is replayed paced by its own time stamps: no flood limit and no receive-clock
-    check (its lines are read ahead of their time). ``paced`` overrides whether the input
+    A file is replayed paced by its own time stamps: no flood limit. Its time jumps are
+    judged by the one rule of live input, against the clock its lines are read on: the
+    reader runs at most ``QUEUE_LINES`` lines ahead, so a pause in the file longer than
+    ``MAX_TIME_JUMP_S`` is a jump, skipped and counted, never slept through. ``paced``
+    overrides whether the input
     is one (stdin redirected from a file is). Live lines (stdin, UDP) older than half
     of ``max_age_s`` (the watchdog time) when taken from the queue or once parsed are
     dropped, so a frame handed on, with the solver's step on top, is never older than it.
@@ -207,7 +210,7 @@ def open_stream(spec: str, *, max_rate_hz: float, max_age_s: float,
         else paced
     age = 0.0 if paced_file else 0.5 * max_age_s
     parser = StreamParser(max_rate_hz=0.0 if paced_file else max_rate_hz,
-                          max_time_jump_s=0.0 if paced_file else 1.0, max_age_s=age)
+                          max_time_jump_s=MAX_TIME_JUMP_S, max_age_s=age)
     source = LineSource(spec, stdin=stdin, max_age_s=age, stats=parser.stats)
     return parser, source, paced_file
 

@@ -108,6 +108,65 @@ def test_a_real_pause_of_the_sender_is_not_a_jump() -> None:
     assert parser.stats.time_jumps == 0
 
 
+def test_a_far_future_first_frame_does_not_hold_the_stream_back() -> None:
+    parser = StreamParser(max_rate_hz=0)
+    period = 16_666_667
+    bad = parser.feed(frame(3 * 3600 * 10**9), arrival_ns=0)
+    assert bad is not None and bad.first          # held back: nothing confirmed it yet
+    got = [parser.feed(frame(k * period), arrival_ns=k * period) for k in range(1, 121)]
+    assert all(f is not None for f in got)
+    assert [f.first for f in got[:2]] == [True, False]   # the stream starts again at 1
+    assert parser.stats.time_jumps == 1 and parser.stats.out_of_order == 0
+    assert parser.stats.frames == 120
+
+
+def _guide_stream(session: Path, path: Path) -> tuple[int, dict[str, object], float]:
+    """(exit code, the report's stream counts, wall seconds) of a paced ``guide --stream``
+    (4 times real time; --duration 40 s bounds a run that would sleep through a jump)."""
+    started = time.perf_counter()
+    res = CliRunner().invoke(app, ["guide", str(session), "--stream", str(path), "--json",
+                                   "--mode", "ee", "--speed", "4", "--duration", "40"])
+    wall = time.perf_counter() - started
+    report = json.loads(res.stdout[res.stdout.index("{"):]) if "{" in res.stdout else {}
+    return res.exit_code, report.get("stream", {}), wall
+
+
+def _push_lines(shift: dict[int, int]) -> list[str]:
+    """The header and a 0.6 s push, frame k stamped ``shift.get(k, 0)`` ns later."""
+    t, right = tool_push(KR5, 0.6, np.array([0.0, 0.05, 0.0]), still_s=0.1)
+    return [HEADER] + [frame(int(tt) + shift.get(k, 0), list(map(float, p)))
+                       for k, (tt, p) in enumerate(zip(t, right, strict=True))]
+
+
+FIVE_HOURS_NS = 5 * 3600 * 10**9
+
+
+@pytest.mark.parametrize("where", ["first", "middle"])
+def test_a_paced_file_skips_a_far_jump_in_bounded_time(drag_session: Path, tmp_path: Path,
+                                                       where: str) -> None:
+    """One frame stamped 5 h ahead, first or in the middle: the paced reader used to
+    sleep until it was due (here: until --duration), or, first, drop every later frame."""
+    lines = _push_lines({0 if where == "first" else 15: FIVE_HOURS_NS})
+    path = tmp_path / "hands.jsonl"
+    path.write_text("\n".join(lines) + "\n")
+    code, st_, wall = _guide_stream(drag_session, path)
+    assert code == 0, st_
+    assert st_["time_jumps"] == 1 and st_["frames"] == len(lines) - 2
+    assert st_["out_of_order"] == 0
+    assert any("1.8e+04 s" in w for w in st_["warnings"]), st_["warnings"]
+    assert wall < 20.0   # 0.15 s of stream at 4x, warm-up and settling; not 40 s
+
+
+def test_a_paced_file_whose_clock_moves_on_by_hours_ends_in_bounded_time(
+        drag_session: Path, tmp_path: Path) -> None:
+    lines = _push_lines(dict.fromkeys(range(20, 36), FIVE_HOURS_NS))
+    path = tmp_path / "hands.jsonl"
+    path.write_text("\n".join(lines) + "\n")
+    _, st_, wall = _guide_stream(drag_session, path)
+    assert st_["time_jumps"] == 16 and st_["frames"] == 20   # each later frame skipped
+    assert wall < 20.0
+
+
 # ---- the queue ----------------------------------------------------------------------------
 def test_the_live_queue_drops_the_oldest_and_keeps_the_header() -> None:
     q = LineQueue(maxlen=4)
