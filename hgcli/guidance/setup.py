@@ -157,7 +157,8 @@ def load_inputs(session_dir: Path | str, cfg: GuideConfig, *,
     if need_hands and len(hands) == 0:
         raise GuidanceError(f"{d}: the session has no hand frames",
                             hint="record hands, or feed a live stream with --stream")
-    warnings += check_span(d, hands.t_ns)
+    if need_hands:   # a live stream guides by its own frames, not the session's
+        warnings += check_span(d, hands.t_ns)
     t0_ns = int(hands.t_ns[0]) if len(hands) else 0
     solver = GuidanceSolver(model, b2w, cfg, q0)
     hooks = attach_hooks(solver, cfg, mesh=session.mesh, q_seed=q0, t0_ns=t0_ns)

@@ -239,6 +239,43 @@ def test_a_udp_flood_keeps_frame_latency_under_the_watchdog_time(drag_session: P
     assert st_["queue_dropped"] + st_["stale"] + st_["rate_limited"] > 0
 
 
+def test_a_live_stream_whose_first_frame_is_hours_ahead_still_guides(drag_session: Path
+                                                                    ) -> None:
+    """Over UDP, paced by the sender: the +3 h first frame used to make every later frame
+    "out of order"; now the stream starts again at the second frame."""
+    port = _free_port()
+    opts = RealtimeOptions(source=f"udp://127.0.0.1:{port}", duration_s=30.0,
+                           idle_timeout_s=0.3)
+    out: dict[str, object] = {}
+    ready = threading.Event()
+
+    def run() -> None:
+        out["res"] = run_realtime(drag_session, GuideConfig(mode="ee"), opts,
+                                  on_ready=lambda _: ready.set())
+
+    t, right = tool_push(KR5, 0.6, np.array([0.0, 0.05, 0.0]), still_s=0.1)
+    lines = [frame(int(tt), list(map(float, p))) for tt, p in zip(t, right, strict=True)]
+    runner = threading.Thread(target=run)
+    runner.start()
+    assert ready.wait(timeout=60), "the real-time loop did not come up"
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        tx.sendto((HEADER + "\n").encode(), ("127.0.0.1", port))
+        tx.sendto(frame(3 * 3600 * 10**9).encode(), ("127.0.0.1", port))
+        start = time.perf_counter()
+        for k, line in enumerate(lines):
+            while time.perf_counter() < start + (k + 1) / 60.0:
+                time.sleep(0.0005)
+            tx.sendto(line.encode(), ("127.0.0.1", port))
+    runner.join(timeout=60)
+    res = out["res"]
+    st_ = res.report["stream"]  # type: ignore[attr-defined]
+    assert st_["time_jumps"] == 1 and st_["out_of_order"] == 0
+    assert st_["frames"] >= len(lines) - 2    # a frame or two may go stale under load
+    traj = res.trajectory  # type: ignore[attr-defined]
+    assert len(traj.frame_t_ns) >= len(lines) - 2
+    assert int(traj.frame_t_ns.max()) < 10**9   # the session's clock, not the +3 h one
+
+
 # ---- whatever ends the run, what was commanded is saved ------------------------------------
 def test_the_commands_sent_are_saved_when_the_stream_breaks(drag_session: Path,
                                                             tmp_path: Path,
