@@ -73,21 +73,24 @@ def fail(err: BaseException) -> NoReturn:
 
 
 def guarded(fn: Callable[[], R], *, lock: Path | None = None, wait: bool = False,
-            new: bool = False) -> R:
+            new: bool = False, reads: Path | None = None) -> R:
     """Run a command body, turning errors into one clear line.
 
     ``lock``: the session the command writes, held locked for the body (``new``: it may not
-    exist yet; otherwise a missing session is the error, before anything else is read).
+    exist yet); ``reads``: a session it only reads. A missing session is the error, the
+    same line for every command, before anything else is read.
     """
     try:
+        from hgcli.session.store import require_session
+
+        if reads is not None:
+            require_session(reads)
         if lock is None:
             return fn()
-        from hgcli.errors import SessionError
         from hgcli.session.lock import session_lock
 
-        if not new and not lock.is_dir():
-            raise SessionError(f"{lock}: no such session directory",
-                               hint="give a folder made by 'hgcli ingest' or 'hgcli simulate'")
+        if not new:
+            require_session(lock)
         with session_lock(lock, wait=wait):
             return fn()
     except (typer.Exit, typer.Abort, KeyboardInterrupt):
@@ -193,14 +196,20 @@ def robot_fk(
     def body() -> None:
         import numpy as np
 
-        from hgcli.console import print_json, stdout_console
-        from hgcli.robot.report import fk_table, forward_kinematics
+        from hgcli.console import print_json, stderr_console, stdout_console
+        from hgcli.robot.report import fk_table, forward_kinematics, limits_warning
 
         model = _load(robot, package_path, tip)
         q = np.asarray(values, float)
         if deg:
             q = np.where(model.is_prismatic, q, np.radians(q)) if len(q) == model.dof else q
         info = forward_kinematics(model, q)
+        warning = limits_warning(info, deg)
+        if warning:
+            from rich.markup import escape
+
+            stderr_console().print(f"[bold yellow]warning:[/] {escape(warning)}",
+                                   highlight=False, soft_wrap=True)
         if json_out:
             print_json(info)
         else:
@@ -861,7 +870,7 @@ def live(
         for line in report_lines(result.report, result.session / "trajectory.toml"):
             console.print(line, highlight=False)
 
-    guarded(body)
+    guarded(body, reads=start)
 
 
 @app.command()
@@ -1020,7 +1029,7 @@ def check(
         if not result.ok:
             raise typer.Exit(code=1)
 
-    guarded(body)
+    guarded(body, reads=session)
 
 
 @app.command()
@@ -1247,7 +1256,7 @@ def drive(
             raise LiveError(f"stopped: {result.fault.message}",
                             hint=f"the robot braked to rest; the record is {result.path}")
 
-    guarded(body)
+    guarded(body, reads=session)
 
 
 @app.command("rsi-sim")
