@@ -750,7 +750,7 @@ def guide(
                                     priority=priority)
 
                 def make_clock(robot: Any, zones: Any) -> Any:
-                    return RsiClock(robot, zones, link)
+                    return RsiClock(robot, zones, link, record_dir=session)
 
             feed = None
             if stream is not None and stream.startswith("hl2ss://"):
@@ -929,6 +929,9 @@ def export(
                                              "bz2 or none.")] = "lz4",
     force: Annotated[bool, typer.Option("--force", help="Export even when the trajectory "
                                         "breaks the robot's limits.")] = False,
+    measured: Annotated[bool, typer.Option(
+        "--measured", help="Also write the joints the robot measured (the session's drive "
+        "record) as /measured/joint_states.")] = False,
     config: ConfigOpt = None,
     wait: WaitOpt = False,
     json_out: JsonOpt = False,
@@ -971,7 +974,7 @@ def export(
         cfg = load_section(ExportConfig, config, "export")
         start = parse_start_time(start_time) if start_time is not None else None
         options: dict[str, Any] = {"target": target, "storage": storage,
-                                   "compression": compression}
+                                   "compression": compression, "measured": measured}
         report = export_session(session_dir, [format_], out=out, start_ns=start,
                                 cycle_s=CYCLES_S[rate_check] if rate_check else None,
                                 force=force, cfg=cfg, **options)

@@ -377,6 +377,7 @@ def export_session(
     compression: Compression = "lz4",
     cfg: ExportConfig | None = None,
     robot: RobotModel | None = None,
+    measured: bool = False,
 ) -> ExportReport:
     """Check the session's trajectory and write it in each of ``formats``.
 
@@ -386,7 +387,9 @@ def export_session(
     the format's ROS version), whose cycle the check runs at unless ``cycle_s``.
     ``start_ns`` puts the recording's first instant on the wall clock (default: the
     session's own clock origin, else now). Beside each bag the robot's meshes are written
-    as a ROS package (:mod:`hgcli.io.description`).
+    as a ROS package (:mod:`hgcli.io.description`). With ``measured`` the joints the robot
+    reported in the session's drive record go to ``/measured/joint_states`` as well
+    (:func:`measured_joints`).
     """
     from hgcli.io.description import build_description, write_description_package
     from hgcli.robot import load_robot
@@ -418,6 +421,7 @@ def export_session(
     if start + int(traj.t_ns[0]) < 0:
         raise ExportError(f"--start-time {start} puts messages before 1970",
                           hint="pass a later --start-time")
+    robot_joints = measured_joints(d, model, traj, start) if measured else None
     streams: dict[str, list[Stream]] = {}
     results = []
     for fmt in formats:
@@ -427,6 +431,11 @@ def export_session(
         desc = build_description(model, mapping, profile.package_name(model.name))
         if profile.name not in streams:  # mcap and rosbag2 share their serialized messages
             scene = build_scene(d, traj, model, base2world, start, cfg, names[fmt], desc.urdf)
+            if robot_joints is not None:
+                from dataclasses import replace
+
+                scene = replace(scene, measured_t_ns=robot_joints[0],
+                                measured_position=robot_joints[1])
             streams[profile.name] = build_streams(scene, profile.ros_version,
                                                   command_topics(profile))
         if out is None:
@@ -447,6 +456,29 @@ def export_session(
                                     time.perf_counter() - t0, package))
     return ExportReport(d, report, force and not report.ok, tuple(results),
                         time.perf_counter() - t_start)
+
+
+def measured_joints(session_dir: Path, robot: RobotModel, traj: Trajectory,
+                    start_ns: int) -> tuple[I64, F64]:
+    """The joints the robot reported (AIPos) at each of its cycles, on the export clock:
+    times (R,) int64 ns and positions (R, n) rad, cycles without AIPos left out.
+
+    Raises ExportError when the session has no drive record or one for other joints."""
+    from hgcli.session.drive_record import load_drive_record
+
+    record = load_drive_record(session_dir)
+    if record is None:
+        raise ExportError(f"{session_dir}: --measured, but the session has no drive record "
+                          "(drive.toml)", hint="drive it on the robot or rsi-sim first "
+                          "('hgcli drive' or 'hgcli guide --realtime --rsi'), or leave out "
+                          "--measured")
+    if record.joint_names != robot.joint_names:
+        raise ExportError(f"{session_dir}: the drive record's joints "
+                          f"({', '.join(record.joint_names)}) are not the robot's "
+                          f"({', '.join(robot.joint_names)})", hint="drive the session again")
+    ok = record.has_measured()
+    t = record.on_trajectory_clock(int(traj.t_ns[0]))[ok] + start_ns
+    return t, record.measured[ok]
 
 
 def command_topics(profile: DriverProfile) -> CommandTopics:

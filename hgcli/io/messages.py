@@ -26,6 +26,7 @@ from hgcli.io.skeleton import BONE_INDEX
 RosVersion = Literal[1, 2]
 
 JOINT_STATES = "/joint_states"
+MEASURED_JOINT_STATES = "/measured/joint_states"
 TF, TF_STATIC = "/tf", "/tf_static"
 ROBOT_DESCRIPTION = "/robot_description"
 SPATIAL_MESH_CLOUD = "/spatial_mesh/points"
@@ -63,7 +64,8 @@ class ExportScene:
     tf_t_ns (T,) (/tf may run slower than the commands);
     static_tf (parent, child, child2parent 4x4); clouds (topic, points (P, 3)); hands:
     hand_t_ns (H,), hand_positions (H, 2, 26, 3) float, hand_tracked (H, 2) bool,
-    control_points (H, 2, 3) the point of each hand that drives guidance. Commands are
+    control_points (H, 2, 3) the point of each hand that drives guidance; measured_t_ns
+    (R,) and measured_position (R, n) the joints a robot reported (empty: none). Commands are
     chunked into JointTrajectory messages of ``chunk`` samples each holding the next
     ``horizon`` samples, stamped 0 (start on receipt) when ``commands_on_receipt``.
     """
@@ -83,6 +85,8 @@ class ExportScene:
     hand_positions: F64 = field(default_factory=lambda: np.zeros((0, 2, 26, 3)))
     hand_tracked: NDArray[np.bool_] = field(default_factory=lambda: np.zeros((0, 2), bool))
     control_points: F64 = field(default_factory=lambda: np.zeros((0, 2, 3)))
+    measured_t_ns: I64 = field(default_factory=lambda: np.zeros(0, np.int64))
+    measured_position: F64 = field(default_factory=lambda: np.zeros((0, 0)))
     chunk: int = 25
     horizon: int = 50
     commands_on_receipt: bool = True
@@ -214,20 +218,23 @@ def time_order(streams: Sequence[Stream]) -> tuple[I64, I64, I64]:
 
 # ---- the streams ---------------------------------------------------------------------------
 def joint_states(f: MessageFactory, names: Sequence[str], t_ns: I64, position: F64,
-                 velocity: F64) -> Stream:
-    """sensor_msgs/JointState per sample (effort left empty)."""
+                 velocity: F64 | None, topic: str = JOINT_STATES) -> Stream:
+    """sensor_msgs/JointState per sample (effort left empty, and velocity when None)."""
     n = len(names)
     tpl = f.default("sensor_msgs/msg/JointState", header=f.header(0), name=list(names),
-                    position=np.zeros(n), velocity=np.zeros(n))
+                    position=np.zeros(n), velocity=np.zeros(n if velocity is not None else 0))
     paths: list[FieldPath] = [("header", "stamp", "sec"), ("header", "stamp", "nanosec"),
-                              ("position",), ("velocity",)]
+                              ("position",)]
     sec, nsec = _sec_nsec(t_ns)
-    cols: list[NDArray[Any]] = [sec, nsec, position, velocity]
+    cols: list[NDArray[Any]] = [sec, nsec, position]
+    if velocity is not None:
+        paths.append(("velocity",))
+        cols.append(velocity)
     if f.ros_version == 1:
         paths.append(("header", "seq"))
         cols.append(np.arange(len(t_ns)))
     rows = f.packer(tpl, paths).pack(cols)
-    return _stream(JOINT_STATES, t_ns, rows, "sensor_msgs/msg/JointState")
+    return _stream(topic, t_ns, rows, "sensor_msgs/msg/JointState")
 
 
 def forward_commands(f: MessageFactory, topic: str, t_ns: I64, position: F64) -> Stream:
@@ -427,6 +434,9 @@ def build_streams(scene: ExportScene, ros_version: RosVersion,
     ]
     if commands.forward is not None:
         streams.append(forward_commands(f, commands.forward, scene.t_ns, scene.position))
+    if len(scene.measured_t_ns):
+        streams.append(joint_states(f, scene.joint_names, scene.measured_t_ns,
+                                    scene.measured_position, None, MEASURED_JOINT_STATES))
     streams += [
         moving_tf(f, scene.moving_tf, scene.tf_t_ns, scene.moving_transforms),
     ]

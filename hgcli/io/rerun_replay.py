@@ -5,8 +5,11 @@ the cleaned cloud; the registration (seed, result, ground truth when known, resi
 coloured by distance); the robot, its link meshes logged once and moved by per-link
 transforms; both hands as skeletons with the control point; the zones, the engaged one
 highlighted; joint angles, velocities and limits as plots; events as a text log; and a
-blueprint that lays it out. Everything that changes over time is sent column-wise
-(``send_columns``): one ``rr.log`` call costs 70-170 µs, a column of 36,000 rows a few ms.
+blueprint that lays it out. A session run on a robot (``drive``, ``guide --rsi``) adds its
+record: per joint what was commanded against what the robot measured and the following
+error, at the robot's cycle, and a second robot posed at the measured joints. Everything
+that changes over time is sent column-wise (``send_columns``): one ``rr.log`` call costs
+70-170 µs, a column of 36,000 rows a few ms.
 """
 
 from __future__ import annotations
@@ -25,11 +28,13 @@ from hgcli.io.config import ReplayConfig
 from hgcli.io.skeleton import BONE_INDEX
 from hgcli.robot.model import RobotModel
 from hgcli.session.artifacts import Registration, Trajectory
+from hgcli.session.drive_record import DriveRecord
 
 TIMELINE = "time"
 REPLAY_FILE = "replay.rrd"
 HAND_COLORS = ((60, 150, 255), (255, 130, 30))
 LINK_COLOR = (240, 120, 20, 255)
+MEASURED_COLOR = (60, 140, 255, 150)
 ZONE_IDLE = (120, 200, 255, 40)
 ZONE_ENGAGED = (255, 60, 60, 110)
 EVENT_LEVELS = {"engage": "INFO", "resume": "INFO", "release": "INFO", "limit_reached": "WARN",
@@ -63,19 +68,22 @@ def _since(t_ns: I64, t0: int) -> I64:
     return out
 
 
-def blueprint() -> Any:
-    """The 3D scene on the left; joint angles, velocities and the event log on the right."""
+def blueprint(drive: bool = False) -> Any:
+    """The 3D scene on the left; joint angles, velocities and the event log on the right
+    (with ``drive``, commanded against measured and the following error too)."""
     import rerun.blueprint as rrb
 
+    views = [rrb.TimeSeriesView(origin="plots/position", name="joint angles (rad)"),
+             rrb.TimeSeriesView(origin="plots/velocity", name="joint velocities (rad/s)")]
+    if drive:
+        views += [rrb.TimeSeriesView(origin="plots/drive", name="commanded vs measured (rad)"),
+                  rrb.TimeSeriesView(origin="plots/following_error",
+                                     name="following error (rad)")]
+    views.append(rrb.TextLogView(origin="events", name="events"))
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin="world", name="cell"),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="plots/position", name="joint angles (rad)"),
-                rrb.TimeSeriesView(origin="plots/velocity", name="joint velocities (rad/s)"),
-                rrb.TextLogView(origin="events", name="events"),
-                row_shares=[2, 2, 1],
-            ),
+            rrb.Vertical(*views, row_shares=[2] * (len(views) - 1) + [1]),
             column_shares=[3, 2],
         ),
         rrb.TimePanel(state="expanded"),
@@ -280,6 +288,56 @@ def _events(log: _Logger, traj: Trajectory, t0: int) -> None:
         text=[texts[i] for i in order], level=[levels[i] for i in order]))
 
 
+def _drive(log: _Logger, robot: RobotModel, record: DriveRecord, t_rel: I64, base2world: F64,
+           cfg: ReplayConfig) -> None:
+    """The robot's record at its cycle: per joint the command sent and the AIPos received
+    (``plots/drive/{commanded,measured}/<joint>``), the following error
+    (``plots/following_error/<joint>``), a robot at the measured joints (``world/measured``)
+    and the monitor events; cycles without AIPos log no measured row."""
+    from hgcli.frames import matrix_to_quat_xyzw
+    from hgcli.io.export import decimate
+    from hgcli.robot.meshes import link_meshes
+
+    rr = log.rr
+    ok = record.has_measured()
+    error = record.following_error()
+    has_error = np.all(np.isfinite(error), axis=1)
+    for j, name in enumerate(record.joint_names):
+        for kind, rows, values in (("drive/commanded", slice(None), record.command),
+                                   ("drive/measured", ok, record.measured),
+                                   ("following_error", has_error, error)):
+            path = f"plots/{kind}/{name}"
+            log.columns(path, t_rel[rows], rr.Scalars.columns(scalars=values[rows, j]))
+            label = name if kind == "following_error" else f"{name} {kind.split('/')[1]}"
+            log.static(path, rr.SeriesLines(names=label, widths=1.0 if "measured" in kind
+                                            else 1.5))
+    for name, mesh in link_meshes(robot, "visual").items():
+        log.static(f"world/measured/{name}", rr.Mesh3D(
+            vertex_positions=np.asarray(mesh.vertices, np.float32),
+            triangle_indices=np.asarray(mesh.faces, np.uint32),
+            vertex_normals=np.asarray(mesh.vertex_normals, np.float32),
+            albedo_factor=MEASURED_COLOR))
+    cycles = np.flatnonzero(ok)
+    if len(cycles):
+        cycles = cycles[decimate(t_rel[cycles], cfg.robot_rate_hz)] if len(cycles) > 1 \
+            else cycles
+        poses = robot.link_poses(record.measured[cycles])
+        for name, pose in poses.items():
+            p = base2world @ pose
+            log.columns(f"world/measured/{name}", t_rel[cycles], rr.Transform3D.columns(
+                translation=p[:, :3, 3], quaternion=matrix_to_quat_xyzw(p[:, :3, :3])))
+    events = [e for e in record.report.get("events", [])
+              if 0 <= int(e.get("cycle", -1)) < len(record)]
+    if events:
+        at = t_rel[[int(e["cycle"]) for e in events]]
+        order = np.argsort(at, kind="stable")
+        log.columns("events/robot", at[order], rr.TextLog.columns(
+            text=[f"robot: {events[i].get('message', events[i].get('kind', ''))}"
+                  for i in order],
+            level=["INFO" if events[i].get("kind") in ("at_rest", "stop", "brake")
+                   else "WARN" for i in order]))
+
+
 def _cleaned_cloud(session_mesh: Any, robot: RobotModel, manifest: Any,
                    reg: Registration) -> F64:
     """The scene cloud registration worked on, recomputed with its configuration (for a
@@ -316,6 +374,7 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
         load_registration,
         load_trajectory,
     )
+    from hgcli.session.drive_record import load_drive_record
     from hgcli.session.store import load_session
 
     cfg = cfg or ReplayConfig()
@@ -335,6 +394,11 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
     else:
         warnings.append("no trajectory: the robot is not animated")
     truth = load_ground_truth(d)
+    record = load_drive_record(d)
+    if record is not None and record.joint_names != model.joint_names:
+        warnings.append(f"the robot record's joints {list(record.joint_names)} are not the "
+                        "robot's: not shown")
+        record = None
     timings["load"] = time.perf_counter() - t_start
     if save is None and connect is None and not spawn:
         save = d / REPLAY_FILE
@@ -343,6 +407,10 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
     t0 = int(session.hands.t_ns[0]) if len(session.hands) else 0
     if traj is not None:
         t0 = min(t0, int(traj.t_ns[0]))
+    robot_t: I64 | None = None
+    if record is not None and len(record):
+        robot_t = record.on_trajectory_clock(int(traj.t_ns[0]) if traj is not None else t0)
+        t0 = min(t0, int(robot_t.min()))
 
     def log_all() -> dict[str, int]:
         log = _Logger(rec)
@@ -377,6 +445,8 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
             _events(log, traj, t0)
         else:
             _static_robot(log, model, np.asarray(manifest.joints_at_seed), base)
+        if record is not None and robot_t is not None:
+            _drive(log, model, record, _since(robot_t, t0), base, cfg)
         timings["robot"] = time.perf_counter() - step
         step = time.perf_counter()
         if cfg.hands and len(session.hands):
@@ -385,7 +455,7 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
         timings["hands"] = time.perf_counter() - step
         return log.rows
 
-    bp = blueprint()
+    bp = blueprint(drive=record is not None)
     size = 0
     try:
         if save is not None:

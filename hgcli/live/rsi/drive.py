@@ -20,7 +20,6 @@ Steps, each on the robot's clock once the robot is connected:
 from __future__ import annotations
 
 import gc
-import io
 import sys
 import threading
 from collections.abc import Callable
@@ -43,8 +42,6 @@ from hgcli.live.rsi.loop import PHASES, CommandFeed, LoopResult, RsiLoop
 from hgcli.robot.model import F64
 from hgcli.scheduling import priority_raised, raise_priority
 
-DRIVE_DATA = "drive.npz"
-DRIVE_META = "drive.toml"
 CYCLE_TOL_S = 1e-7
 
 
@@ -132,23 +129,17 @@ def loop_report(result: LoopResult, stats: LinkStats, cycle_s: float, n: int
 
 
 def save_record(session_dir: Path, result: LoopResult, report: dict[str, Any],
-                joint_names: tuple[str, ...]) -> Path:
-    """Write drive.npz, then drive.toml (which names the former's SHA-256)."""
-    import hashlib
+                joint_names: tuple[str, ...], *, source: str = "drive",
+                approach_cycles: int = 0) -> Path:
+    """Write the run's record into the session (drive.npz, then drive.toml);
+    ``approach_cycles`` the commands fed ahead of the trajectory's first sample."""
+    from hgcli.session.drive_record import save_drive_record, trajectory_cycle
 
-    from hgcli.atomic import write_bytes
-    from hgcli.session.store import dumps_toml
-
-    buf = io.BytesIO()
-    arrays: dict[str, Any] = dict(result.record.arrays(len(joint_names)))
-    np.savez_compressed(buf, **arrays)
-    data = buf.getvalue()
-    write_bytes(session_dir / DRIVE_DATA, data)
-    meta = {"data": {"path": DRIVE_DATA, "sha256": hashlib.sha256(data).hexdigest()},
-            "joint_names": list(joint_names), "report": _plain(report)}
-    path = session_dir / DRIVE_META
-    write_bytes(path, dumps_toml(meta).encode())
-    return path
+    arrays = result.record.arrays(len(joint_names))
+    return save_drive_record(
+        session_dir, arrays, source=source, joint_names=joint_names,
+        trajectory_cycle=trajectory_cycle(arrays["phase"], arrays["resent"], approach_cycles),
+        report=_plain(report))
 
 
 def _plain(value: Any) -> Any:
@@ -340,7 +331,7 @@ def _drive(d: Path, opts: DriveOptions, confirm: Callable[[DrivePlan], bool],
         result = result_box[0]
         report = loop_report(result, endpoint.stats, cycle_s, robot.dof)
     report["approach_cycles"] = approach_cycles
-    path = save_record(d, result, report, robot.joint_names)
+    path = save_record(d, result, report, robot.joint_names, approach_cycles=approach_cycles)
     return DriveResult(result.reason, result.fault, report, path)
 
 

@@ -9,18 +9,21 @@ an :class:`~hgcli.live.rsi.loop.RsiLoop` in a process of its own
 (:mod:`hgcli.live.rsi.answerer`), which never waits on the guidance: without a command
 ready it holds at rest, and brakes if it runs dry while moving. :meth:`RsiClock.connect`
 starts the link and returns the robot's measured joints, which the guidance starts from.
+With ``record_dir`` (the session) :meth:`RsiClock.close` writes what was received and sent
+per cycle there, as ``drive`` does (:mod:`hgcli.session.drive_record`).
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from hgcli.errors import LiveError
 from hgcli.live.rsi.answerer import Answerer
-from hgcli.live.rsi.drive import DriveOptions, loop_report
+from hgcli.live.rsi.drive import DriveOptions, loop_report, save_record
 from hgcli.robot.model import F64, RobotModel
 
 LOOKAHEAD = 2             # commands computed ahead of the robot
@@ -32,8 +35,10 @@ ALIVE_EVERY = 50          # polls between checks that the answering process stil
 class RsiClock:
     """The robot's clock and sink for the real-time loop (see the module docstring)."""
 
-    def __init__(self, robot: RobotModel, zones: Any, opts: DriveOptions) -> None:
+    def __init__(self, robot: RobotModel, zones: Any, opts: DriveOptions,
+                 record_dir: Path | None = None) -> None:
         self.robot = robot
+        self.record_dir = record_dir
         self.zones = zones
         self.opts = opts
         self.answerer: Answerer | None = None
@@ -100,7 +105,7 @@ class RsiClock:
         return done_ns - due_ns > self.cycle_ns
 
     def close(self, reason: str) -> dict[str, Any]:
-        """Brake to rest and end the link; the link's report."""
+        """Brake to rest and end the link; the link's report (and the record written)."""
         if self.answerer is None:
             return {}
         result, stats = self.answerer.finish(reason)
@@ -108,4 +113,8 @@ class RsiClock:
             raise LiveError("the RSI loop did not end within 30 s")
         report = loop_report(result, stats, self.opts.endpoint.cycle_s, self.robot.dof)
         report["warnings"] = self.warnings
+        if self.record_dir is not None:
+            path = save_record(self.record_dir, result, report, self.robot.joint_names,
+                               source="guide")
+            report["record"] = str(path)
         return report

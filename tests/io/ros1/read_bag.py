@@ -44,7 +44,7 @@ def main(path):
             header = getattr(msg, "header", None)
             if header is not None:
                 rec["stamp_ns"].append(header.stamp.to_nsec())
-            if topic == "/joint_states":
+            if msg._type == "sensor_msgs/JointState":
                 rec["names"] = list(msg.name)
                 rec["positions"].append(list(msg.position))
             elif msg._type == "trajectory_msgs/JointTrajectory":
