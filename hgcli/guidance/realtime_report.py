@@ -96,6 +96,8 @@ def report_lines(report: dict[str, Any], path: Path) -> list[str]:
     lines.append(f"limits: {'ok' if bad == 0 else f'{bad} violations'}")
     if report.get("mcap"):
         lines.append(f"MCAP: {report['mcap']} ({report['mcap_messages']} messages)")
+    if report.get("rsi", {}).get("record"):
+        lines.append(f"robot record: {report['rsi']['record']}")
     lines.append(f"trajectory: {path}")
     return lines
 

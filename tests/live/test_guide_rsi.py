@@ -21,6 +21,7 @@ from hgcli.live.rsi.endpoint import EndpointOptions
 from hgcli.live.rsi.guide_link import RsiClock
 from hgcli.robot.model import RobotModel
 from hgcli.session.artifacts import load_ground_truth
+from hgcli.session.drive_record import load_drive_record
 from hgcli.session.store import load_manifest
 
 from .conftest import SHIPPED, SimProcess, free_port
@@ -43,7 +44,7 @@ def test_guidance_follows_a_shipped_session_within_limits(
     link = DriveOptions(endpoint=EndpointOptions(host="127.0.0.1", port=port), priority=10)
 
     def make_clock(model: Any, zones: Any) -> RsiClock:
-        return RsiClock(model, zones, link)
+        return RsiClock(model, zones, link, record_dir=session)
 
     live = run_realtime(session, GuideConfig(), RealtimeOptions(duration_s=12.0, priority=10),
                         base2world=gt.robot_base2world, make_clock=make_clock)
@@ -64,6 +65,17 @@ def test_guidance_follows_a_shipped_session_within_limits(
                               kr5.segment_origins.copy(), kr5.axes.copy(),
                               kr5.is_prismatic.copy(), zones.check_points, zones.check_segment)
     assert float(speeds.max()) <= 0.25 * (1 + 1e-6)
+    # the run is recorded in the session as drive's is: what the robot reported, by IPOC
+    # (its packets carry 4 decimals of a degree), and what was sent
+    record = load_drive_record(session)
+    assert record is not None and record.source == "guide"
+    assert rsi["record"] == str(session / "drive.toml")
+    sent = {int(i): q for i, q, s in zip(out["ipoc"], out["axes_rad"], out["sent"],
+                                         strict=True) if s}
+    got = np.array([sent[int(i)] for i in record.ipoc])
+    assert np.max(np.abs(got - record.measured)) <= np.radians(0.5e-4) + 1e-12
+    assert np.array_equal(record.command[record.trajectory_cycle], traj[0])
+    assert len(record) == rsi["cycles"]
 
 
 def test_guidance_stays_inside_a_narrow_correction_window(
