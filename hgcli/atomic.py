@@ -7,6 +7,7 @@ system) and rename it over the target at the end; on any error the temporary is 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
 import tempfile
@@ -28,8 +29,19 @@ def _fail(target: Path, err: OSError) -> HgcliError:
         return HgcliError(f"cannot write {target}: {blocking} is a file, not a folder",
                           hint="choose another output path")
     reason = err.strerror or str(err)
-    return HgcliError(f"cannot write {target}: {reason}",
-                      hint="check that the folder exists, is writable and has free space")
+    return HgcliError(f"cannot write {target}: {reason}", hint=write_hint(err.errno))
+
+
+#: What fills up when a write fails: the disk, a file size limit, a quota.
+FULL_ERRNOS = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT})
+
+
+def write_hint(code: int | None) -> str:
+    """What to do about a failed write, by its errno."""
+    if code in FULL_ERRNOS:
+        return ("out of space (a full disk, a quota or a file size limit): free some, or "
+                "write elsewhere, and run again; nothing was kept")
+    return "check that the folder exists, is writable and has free space"
 
 
 @contextlib.contextmanager

@@ -14,6 +14,7 @@ that changes over time is sent column-wise (``send_columns``): one ``rr.log`` ca
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +36,9 @@ REPLAY_FILE = "replay.rrd"
 HAND_COLORS = ((60, 150, 255), (255, 130, 30))
 LINK_COLOR = (240, 120, 20, 255)
 MEASURED_COLOR = (60, 140, 255, 150)
+FULL_DISK_HINT = ("the disk may be full: free some space, or write elsewhere with --save, "
+                  "and replay again; nothing was kept")
+FLUSH_TIMEOUT_S = 120.0   # rerun's flush can wait forever on a sink that died
 ZONE_IDLE = (120, 200, 255, 40)
 ZONE_ENGAGED = (255, 60, 60, 110)
 EVENT_LEVELS = {"engage": "INFO", "resume": "INFO", "release": "INFO", "limit_reached": "WARN",
@@ -457,31 +461,41 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
 
     bp = blueprint(drive=record is not None)
     size = 0
-    try:
-        if save is not None:
-            target = Path(save)
-            with atomic_path(target) as tmp:
+    if save is not None:
+        target = Path(save)
+        with atomic_path(target) as tmp:
+            try:
                 sinks: list[Any] = [rr.FileSink(str(tmp))]
                 if connect:
                     sinks.append(rr.GrpcSink(connect))
                 rec.set_sinks(*sinks, default_blueprint=bp)
                 if spawn:
                     rec.spawn(connect=False, default_blueprint=bp)
+            except RuntimeError as err:
+                raise _sink_error(err, connect) from None
+            try:
                 rows = log_all()
-                rec.flush()
+                rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
                 rec.disconnect()
-                size = tmp.stat().st_size
+            except RuntimeError as err:
+                # rerun's file writer stops when the disk fills, and says why only in its
+                # log: a file read back whole clears the disk, and blames the viewer
+                with contextlib.suppress(RuntimeError):
+                    rec.disconnect()
                 _check_rrd(tmp, target)
-        else:
+                raise _sink_error(err, connect) from None
+            size = tmp.stat().st_size
+            _check_rrd(tmp, target)
+    else:
+        try:
             if connect:
                 rec.set_sinks(rr.GrpcSink(connect), default_blueprint=bp)
             if spawn:
                 rec.spawn(default_blueprint=bp)
             rows = log_all()
-            rec.flush()
-    except RuntimeError as err:  # rerun raises RuntimeError for sinks it cannot open
-        raise ReplayError(f"rerun: {err}", hint="check --connect ADDR or that the viewer "
-                          "is installed") from None
+            rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as err:
+            raise _sink_error(err, connect) from None
     timings["total"] = time.perf_counter() - t_start
     return ReplayResult(Path(save) if save is not None else None, connect, spawn, rows,
                         tuple(warnings), timings, size)
@@ -503,6 +517,14 @@ def _static_robot(log: _Logger, robot: RobotModel, q: F64, base2world: F64) -> N
                                   quaternion=matrix_to_quat_xyzw(p[:3, :3])))
 
 
+def _sink_error(err: RuntimeError, connect: str | None) -> ReplayError:
+    """rerun's RuntimeError for a sink it cannot open or feed (the viewer's, here)."""
+    where = f"the viewer at {connect}" if connect else "the viewer"
+    return ReplayError(f"rerun: cannot send the recording to {where}: {err}",
+                       hint="check the --connect address (e.g. rerun+http://127.0.0.1:9876/"
+                            "proxy) and that the viewer runs, or leave out --connect/--spawn")
+
+
 def _check_rrd(path: Path, target: Path) -> None:
     """Refuse an .rrd rerun could not finish: its file sink reports write errors (a full
     disk) only in its log, so the file is read back (the footer makes this cheap)."""
@@ -514,9 +536,9 @@ def _check_rrd(path: Path, target: Path) -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             found = RrdReader(path).recordings()
-    except (RuntimeError, OSError) as err:
-        raise ReplayError(f"cannot write {target}: rerun did not write a complete file "
-                          f"({err})", hint="check free disk space and try again") from None
+    except (RuntimeError, OSError):
+        raise ReplayError(f"cannot write {target}: rerun stopped writing it before the end",
+                          hint=FULL_DISK_HINT) from None
     if not found:
         raise ReplayError(f"cannot write {target}: the file holds no recording",
-                          hint="check free disk space and try again")
+                          hint=FULL_DISK_HINT)

@@ -17,6 +17,7 @@ metadata replaced by ours.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
 import sqlite3
@@ -25,8 +26,8 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
-from hgcli.atomic import replace_dir
-from hgcli.errors import ExportError
+from hgcli.atomic import replace_dir, write_hint
+from hgcli.errors import ExportError, HgcliError
 from hgcli.io.bag_metadata import METADATA_VERSION, bag_metadata, dump_yaml
 from hgcli.io.messages import MessageFactory, Stream, time_order
 from hgcli.io.qos import offered_qos
@@ -38,9 +39,14 @@ COMPRESSIONS: tuple[Compression, ...] = ("lz4", "bz2", "none")
 
 
 def _fail(target: Path, err: BaseException) -> ExportError:
-    reason = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
-    return ExportError(f"cannot write {target}: {reason}",
-                       hint="check that the folder exists, is writable and has free space")
+    if isinstance(err, OSError):
+        reason, code = err.strerror or str(err), err.errno
+    else:
+        # sqlite3 says "database or disk is full", or "disk I/O error" when a write is cut
+        # short (a file size limit); either way the bag could not be written whole
+        reason = f"sqlite3: {err}"
+        code = errno.ENOSPC if isinstance(err, sqlite3.OperationalError) else None
+    return ExportError(f"cannot write {target}: {reason}", hint=write_hint(code))
 
 
 @contextlib.contextmanager
@@ -52,8 +58,8 @@ def _staged(target: Path) -> Iterator[Path]:
                                       dir=target.parent))
     except OSError as err:
         raise _fail(target, err) from None
+    inner = stage / target.name
     try:
-        inner = stage / target.name
         yield inner
         if target.is_dir() and not target.is_symlink():
             replace_dir(inner, target)  # the old bag stays until the new one is in place
@@ -61,6 +67,10 @@ def _staged(target: Path) -> Iterator[Path]:
             os.replace(inner, target)
     except ExportError:
         raise
+    except HgcliError as err:
+        # a writer's own atomic file inside the stage: name it where it was to go
+        raise ExportError(err.message.replace(str(inner), str(target)),
+                          hint=err.hint) from None
     except (OSError, sqlite3.Error) as err:  # a full disk reaches sqlite3 first
         raise _fail(target, err) from None
     except Exception as err:

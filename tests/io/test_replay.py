@@ -188,7 +188,7 @@ def test_replay_full_disk_leaves_nothing(tmp_path: Path, monkeypatch: pytest.Mon
     monkeypatch.setattr(rr.RecordingStream, "disconnect", disk_full)
     res = CliRunner().invoke(app, ["replay", str(d), "--save", str(tmp_path / "out.rrd")])
     assert res.exit_code == 1, res.output
-    assert "did not write a complete file" in res.output and "free disk space" in res.output
+    assert "stopped writing it before the end" in res.output and "disk may be full" in res.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
 
 
