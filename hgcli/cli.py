@@ -888,12 +888,12 @@ def replay(
         from hgcli.console import print_json, stdout_console
         from hgcli.io.config import ReplayConfig
         from hgcli.io.rerun_replay import replay_session
+        from hgcli.io.tables import replay_lines
 
         # rerun logs a failing sink in lines of its own; the replay reads its file back
         # and says what went wrong in one (rerun reads RUST_LOG when it is imported)
         if not _state["debug"]:
             os.environ.setdefault("RUST_LOG", "off")
-        from hgcli.io.tables import replay_lines
 
         cfg = load_section(ReplayConfig, config, "replay")
         result = replay_session(session, save=save, connect=connect, spawn=spawn, cfg=cfg)
