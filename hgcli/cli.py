@@ -759,7 +759,7 @@ def guide(
                                     priority=priority)
 
                 def make_clock(robot: Any, zones: Any) -> Any:
-                    return RsiClock(robot, zones, link)
+                    return RsiClock(robot, zones, link, record_dir=session)
 
             feed = None
             if stream is not None and stream.startswith("hl2ss://"):
@@ -891,11 +891,18 @@ def replay(
     """Replay a session and its results into rerun (.rrd or a live viewer)."""
 
     def body() -> None:
+        import os
+
         from hgcli.config import load_section
         from hgcli.console import print_json, stdout_console
         from hgcli.io.config import ReplayConfig
         from hgcli.io.rerun_replay import replay_session
         from hgcli.io.tables import replay_lines
+
+        # rerun logs a failing sink in lines of its own; the replay reads its file back
+        # and says what went wrong in one (rerun reads RUST_LOG when it is imported)
+        if not _state["debug"]:
+            os.environ.setdefault("RUST_LOG", "off")
 
         cfg = load_section(ReplayConfig, config, "replay")
         result = replay_session(session, save=save, connect=connect, spawn=spawn, cfg=cfg)
@@ -938,6 +945,9 @@ def export(
                                              "bz2 or none.")] = "lz4",
     force: Annotated[bool, typer.Option("--force", help="Export even when the trajectory "
                                         "breaks the robot's limits.")] = False,
+    measured: Annotated[bool, typer.Option(
+        "--measured", help="Also write the joints the robot measured (the session's drive "
+        "record) as /measured/joint_states.")] = False,
     config: ConfigOpt = None,
     wait: WaitOpt = False,
     json_out: JsonOpt = False,
@@ -980,7 +990,7 @@ def export(
         cfg = load_section(ExportConfig, config, "export")
         start = parse_start_time(start_time) if start_time is not None else None
         options: dict[str, Any] = {"target": target, "storage": storage,
-                                   "compression": compression}
+                                   "compression": compression, "measured": measured}
         report = export_session(session_dir, [format_], out=out, start_ns=start,
                                 cycle_s=CYCLES_S[rate_check] if rate_check else None,
                                 force=force, cfg=cfg, **options)

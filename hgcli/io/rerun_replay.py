@@ -5,12 +5,16 @@ the cleaned cloud; the registration (seed, result, ground truth when known, resi
 coloured by distance); the robot, its link meshes logged once and moved by per-link
 transforms; both hands as skeletons with the control point; the zones, the engaged one
 highlighted; joint angles, velocities and limits as plots; events as a text log; and a
-blueprint that lays it out. Everything that changes over time is sent column-wise
-(``send_columns``): one ``rr.log`` call costs 70-170 µs, a column of 36,000 rows a few ms.
+blueprint that lays it out. A session run on a robot (``drive``, ``guide --rsi``) adds its
+record: per joint what was commanded against what the robot measured and the following
+error, at the robot's cycle, and a second robot posed at the measured joints. Everything
+that changes over time is sent column-wise (``send_columns``): one ``rr.log`` call costs
+70-170 µs, a column of 36,000 rows a few ms.
 """
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,11 +29,16 @@ from hgcli.io.config import ReplayConfig
 from hgcli.io.skeleton import BONE_INDEX
 from hgcli.robot.model import RobotModel
 from hgcli.session.artifacts import Registration, Trajectory
+from hgcli.session.drive_record import DriveRecord
 
 TIMELINE = "time"
 REPLAY_FILE = "replay.rrd"
 HAND_COLORS = ((60, 150, 255), (255, 130, 30))
 LINK_COLOR = (240, 120, 20, 255)
+MEASURED_COLOR = (60, 140, 255, 150)
+FULL_DISK_HINT = ("the disk may be full: free some space, or write elsewhere with --save, "
+                  "and replay again; nothing was kept")
+FLUSH_TIMEOUT_S = 120.0   # rerun's flush can wait forever on a sink that died
 ZONE_IDLE = (120, 200, 255, 40)
 ZONE_ENGAGED = (255, 60, 60, 110)
 EVENT_LEVELS = {"engage": "INFO", "resume": "INFO", "release": "INFO", "limit_reached": "WARN",
@@ -63,19 +72,22 @@ def _since(t_ns: I64, t0: int) -> I64:
     return out
 
 
-def blueprint() -> Any:
-    """The 3D scene on the left; joint angles, velocities and the event log on the right."""
+def blueprint(drive: bool = False) -> Any:
+    """The 3D scene on the left; joint angles, velocities and the event log on the right
+    (with ``drive``, commanded against measured and the following error too)."""
     import rerun.blueprint as rrb
 
+    views = [rrb.TimeSeriesView(origin="plots/position", name="joint angles (rad)"),
+             rrb.TimeSeriesView(origin="plots/velocity", name="joint velocities (rad/s)")]
+    if drive:
+        views += [rrb.TimeSeriesView(origin="plots/drive", name="commanded vs measured (rad)"),
+                  rrb.TimeSeriesView(origin="plots/following_error",
+                                     name="following error (rad)")]
+    views.append(rrb.TextLogView(origin="events", name="events"))
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin="world", name="cell"),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="plots/position", name="joint angles (rad)"),
-                rrb.TimeSeriesView(origin="plots/velocity", name="joint velocities (rad/s)"),
-                rrb.TextLogView(origin="events", name="events"),
-                row_shares=[2, 2, 1],
-            ),
+            rrb.Vertical(*views, row_shares=[2] * (len(views) - 1) + [1]),
             column_shares=[3, 2],
         ),
         rrb.TimePanel(state="expanded"),
@@ -280,6 +292,56 @@ def _events(log: _Logger, traj: Trajectory, t0: int) -> None:
         text=[texts[i] for i in order], level=[levels[i] for i in order]))
 
 
+def _drive(log: _Logger, robot: RobotModel, record: DriveRecord, t_rel: I64, base2world: F64,
+           cfg: ReplayConfig) -> None:
+    """The robot's record at its cycle: per joint the command sent and the AIPos received
+    (``plots/drive/{commanded,measured}/<joint>``), the following error
+    (``plots/following_error/<joint>``), a robot at the measured joints (``world/measured``)
+    and the monitor events; cycles without AIPos log no measured row."""
+    from hgcli.frames import matrix_to_quat_xyzw
+    from hgcli.io.export import decimate
+    from hgcli.robot.meshes import link_meshes
+
+    rr = log.rr
+    ok = record.has_measured()
+    error = record.following_error()
+    has_error = np.all(np.isfinite(error), axis=1)
+    for j, name in enumerate(record.joint_names):
+        for kind, rows, values in (("drive/commanded", slice(None), record.command),
+                                   ("drive/measured", ok, record.measured),
+                                   ("following_error", has_error, error)):
+            path = f"plots/{kind}/{name}"
+            log.columns(path, t_rel[rows], rr.Scalars.columns(scalars=values[rows, j]))
+            label = name if kind == "following_error" else f"{name} {kind.split('/')[1]}"
+            log.static(path, rr.SeriesLines(names=label, widths=1.0 if "measured" in kind
+                                            else 1.5))
+    for name, mesh in link_meshes(robot, "visual").items():
+        log.static(f"world/measured/{name}", rr.Mesh3D(
+            vertex_positions=np.asarray(mesh.vertices, np.float32),
+            triangle_indices=np.asarray(mesh.faces, np.uint32),
+            vertex_normals=np.asarray(mesh.vertex_normals, np.float32),
+            albedo_factor=MEASURED_COLOR))
+    cycles = np.flatnonzero(ok)
+    if len(cycles):
+        cycles = cycles[decimate(t_rel[cycles], cfg.robot_rate_hz)] if len(cycles) > 1 \
+            else cycles
+        poses = robot.link_poses(record.measured[cycles])
+        for name, pose in poses.items():
+            p = base2world @ pose
+            log.columns(f"world/measured/{name}", t_rel[cycles], rr.Transform3D.columns(
+                translation=p[:, :3, 3], quaternion=matrix_to_quat_xyzw(p[:, :3, :3])))
+    events = [e for e in record.report.get("events", [])
+              if 0 <= int(e.get("cycle", -1)) < len(record)]
+    if events:
+        at = t_rel[[int(e["cycle"]) for e in events]]
+        order = np.argsort(at, kind="stable")
+        log.columns("events/robot", at[order], rr.TextLog.columns(
+            text=[f"robot: {events[i].get('message', events[i].get('kind', ''))}"
+                  for i in order],
+            level=["INFO" if events[i].get("kind") in ("at_rest", "stop", "brake")
+                   else "WARN" for i in order]))
+
+
 def _cleaned_cloud(session_mesh: Any, robot: RobotModel, manifest: Any,
                    reg: Registration) -> F64:
     """The scene cloud registration worked on, recomputed with its configuration (for a
@@ -316,6 +378,7 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
         load_registration,
         load_trajectory,
     )
+    from hgcli.session.drive_record import load_drive_record
     from hgcli.session.store import load_session
 
     cfg = cfg or ReplayConfig()
@@ -335,6 +398,11 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
     else:
         warnings.append("no trajectory: the robot is not animated")
     truth = load_ground_truth(d)
+    record = load_drive_record(d)
+    if record is not None and record.joint_names != model.joint_names:
+        warnings.append(f"the robot record's joints {list(record.joint_names)} are not the "
+                        "robot's: not shown")
+        record = None
     timings["load"] = time.perf_counter() - t_start
     if save is None and connect is None and not spawn:
         save = d / REPLAY_FILE
@@ -343,6 +411,10 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
     t0 = int(session.hands.t_ns[0]) if len(session.hands) else 0
     if traj is not None:
         t0 = min(t0, int(traj.t_ns[0]))
+    robot_t: I64 | None = None
+    if record is not None and len(record):
+        robot_t = record.on_trajectory_clock(int(traj.t_ns[0]) if traj is not None else t0)
+        t0 = min(t0, int(robot_t.min()))
 
     def log_all() -> dict[str, int]:
         log = _Logger(rec)
@@ -377,6 +449,8 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
             _events(log, traj, t0)
         else:
             _static_robot(log, model, np.asarray(manifest.joints_at_seed), base)
+        if record is not None and robot_t is not None:
+            _drive(log, model, record, _since(robot_t, t0), base, cfg)
         timings["robot"] = time.perf_counter() - step
         step = time.perf_counter()
         if cfg.hands and len(session.hands):
@@ -385,33 +459,43 @@ def replay_session(session_dir: Path | str, *, save: Path | str | None = None,
         timings["hands"] = time.perf_counter() - step
         return log.rows
 
-    bp = blueprint()
+    bp = blueprint(drive=record is not None)
     size = 0
-    try:
-        if save is not None:
-            target = Path(save)
-            with atomic_path(target) as tmp:
+    if save is not None:
+        target = Path(save)
+        with atomic_path(target) as tmp:
+            try:
                 sinks: list[Any] = [rr.FileSink(str(tmp))]
                 if connect:
                     sinks.append(rr.GrpcSink(connect))
                 rec.set_sinks(*sinks, default_blueprint=bp)
                 if spawn:
                     rec.spawn(connect=False, default_blueprint=bp)
+            except RuntimeError as err:
+                raise _sink_error(err, connect) from None
+            try:
                 rows = log_all()
-                rec.flush()
+                rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
                 rec.disconnect()
-                size = tmp.stat().st_size
+            except RuntimeError as err:
+                # rerun's file writer stops when the disk fills, and says why only in its
+                # log: a file read back whole clears the disk, and blames the viewer
+                with contextlib.suppress(RuntimeError):
+                    rec.disconnect()
                 _check_rrd(tmp, target)
-        else:
+                raise _sink_error(err, connect) from None
+            size = tmp.stat().st_size
+            _check_rrd(tmp, target)
+    else:
+        try:
             if connect:
                 rec.set_sinks(rr.GrpcSink(connect), default_blueprint=bp)
             if spawn:
                 rec.spawn(default_blueprint=bp)
             rows = log_all()
-            rec.flush()
-    except RuntimeError as err:  # rerun raises RuntimeError for sinks it cannot open
-        raise ReplayError(f"rerun: {err}", hint="check --connect ADDR or that the viewer "
-                          "is installed") from None
+            rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as err:
+            raise _sink_error(err, connect) from None
     timings["total"] = time.perf_counter() - t_start
     return ReplayResult(Path(save) if save is not None else None, connect, spawn, rows,
                         tuple(warnings), timings, size)
@@ -433,6 +517,14 @@ def _static_robot(log: _Logger, robot: RobotModel, q: F64, base2world: F64) -> N
                                   quaternion=matrix_to_quat_xyzw(p[:3, :3])))
 
 
+def _sink_error(err: RuntimeError, connect: str | None) -> ReplayError:
+    """rerun's RuntimeError for a sink it cannot open or feed (the viewer's, here)."""
+    where = f"the viewer at {connect}" if connect else "the viewer"
+    return ReplayError(f"rerun: cannot send the recording to {where}: {err}",
+                       hint="check the --connect address (e.g. rerun+http://127.0.0.1:9876/"
+                            "proxy) and that the viewer runs, or leave out --connect/--spawn")
+
+
 def _check_rrd(path: Path, target: Path) -> None:
     """Refuse an .rrd rerun could not finish: its file sink reports write errors (a full
     disk) only in its log, so the file is read back (the footer makes this cheap)."""
@@ -444,9 +536,9 @@ def _check_rrd(path: Path, target: Path) -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             found = RrdReader(path).recordings()
-    except (RuntimeError, OSError) as err:
-        raise ReplayError(f"cannot write {target}: rerun did not write a complete file "
-                          f"({err})", hint="check free disk space and try again") from None
+    except (RuntimeError, OSError):
+        raise ReplayError(f"cannot write {target}: rerun stopped writing it before the end",
+                          hint=FULL_DISK_HINT) from None
     if not found:
         raise ReplayError(f"cannot write {target}: the file holds no recording",
-                          hint="check free disk space and try again")
+                          hint=FULL_DISK_HINT)
