@@ -94,16 +94,26 @@ class RegisterConfig:
     tight_threshold_m: float = 0.006
     coverage_radius_m: float = 0.03  # a model point is "seen" with a scene point this near
     min_coverage: float = 0.45
-    min_visible_fitness: float = 0.7
-    min_visible_tight_fitness: float = 0.4
-    max_bias_m: float = 0.005
+    min_visible_fitness: float = 0.75
+    min_visible_tight_fitness: float = 0.3
+    max_bias_m: float = 0.006
     max_bias_deg: float = 0.3
+    # a sparse (small, at most 32,000 samples) scan's fitness and step scatter more
+    min_visible_fitness_small: float = 0.7
+    min_visible_tight_fitness_small: float = 0.4
+    max_bias_small_m: float = 0.004
+    max_bias_small_deg: float = 0.25
     mismatch_min_coverage: float = 0.5  # the robot is found: the model may be the problem
     # a sparse (small) scan's links scatter more with the right model: its own limits
-    mismatch_spread_m: float = 0.012
-    mismatch_spread_small_m: float = 0.03
-    mismatch_link_fitness: float = 0.7
-    mismatch_link_fitness_small: float = 0.45
+    mismatch_spread_m: float = 0.03
+    mismatch_spread_small_m: float = 0.08
+    mismatch_link_fitness: float = 0.75
+    mismatch_link_fitness_small: float = 0.4
+    # leaving one link out moves the pose this far: the model's links pull it apart
+    mismatch_jackknife_m: float = 0.008
+    mismatch_jackknife_small_m: float = 0.008
+    mismatch_jackknife_deg: float = 1.0
+    mismatch_jackknife_small_deg: float = 1.0
     max_link_spread_m: float = 0.008  # per-link offsets this far apart halve the confidence
     max_rms_m: float | None = None
     min_fitness: float | None = None
@@ -123,10 +133,16 @@ class RegisterConfig:
             "global_voxel_m": self.global_voxel_m, "plane_distance_m": self.plane_distance_m,
             "cluster_eps_m": self.cluster_eps_m, "fitness_threshold_m": self.fitness_threshold_m,
             "tight_threshold_m": self.tight_threshold_m, "max_bias_m": self.max_bias_m,
+            "max_bias_small_m": self.max_bias_small_m,
+            "max_bias_small_deg": self.max_bias_small_deg,
             "max_link_spread_m": self.max_link_spread_m,
             "coverage_radius_m": self.coverage_radius_m, "max_bias_deg": self.max_bias_deg,
             "mismatch_spread_m": self.mismatch_spread_m,
             "mismatch_spread_small_m": self.mismatch_spread_small_m,
+            "mismatch_jackknife_m": self.mismatch_jackknife_m,
+            "mismatch_jackknife_small_m": self.mismatch_jackknife_small_m,
+            "mismatch_jackknife_deg": self.mismatch_jackknife_deg,
+            "mismatch_jackknife_small_deg": self.mismatch_jackknife_small_deg,
             "outlier_std_ratio": self.outlier_std_ratio,
         }
         for key, value in positive.items():
@@ -161,6 +177,9 @@ class RegisterConfig:
         for key, share in {"min_coverage": self.min_coverage,
                            "min_visible_fitness": self.min_visible_fitness,
                            "min_visible_tight_fitness": self.min_visible_tight_fitness,
+                           "min_visible_fitness_small": self.min_visible_fitness_small,
+                           "min_visible_tight_fitness_small":
+                               self.min_visible_tight_fitness_small,
                            "mismatch_min_coverage": self.mismatch_min_coverage,
                            "mismatch_link_fitness": self.mismatch_link_fitness,
                            "mismatch_link_fitness_small":

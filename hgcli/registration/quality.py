@@ -77,6 +77,40 @@ def robust_step(points: F64, normals_at_match: F64, residual: F64, scale: float,
     return step, err
 
 
+def _leave_one_link_out(pts: F64, n: F64, residual: F64, ok: Any, link: Any, links: int,
+                        base: F64, scale: float) -> dict[str, float]:
+    """How far the pose would move if one link were left out (the worst link; m, deg).
+
+    A matching model's links agree, so leaving any one out barely moves the robust step
+    (scan noise over thousands of points). A model whose links sit off the robot's holds
+    the pose where its links' pulls balance; without one of them the balance shifts, by
+    about as much as the pose can be trusted. ``pts``, ``n``, ``residual`` and ``ok`` are
+    those of :func:`assess` (``ok`` the inliers) and ``base`` (3,) the base's position the
+    step moves. The Tukey weights are those of the step with all links, so each link's
+    share of the normal equations is subtracted instead of solved again.
+    """
+    w = np.clip(1.0 - (residual[ok] / scale) ** 2, 0.0, None) ** 2
+    jac = _skew_rows(pts[ok], n[ok])
+    wj = jac * w[:, None]
+    lk = link[ok]
+    h_all = wj.T @ jac
+    g_all = wj.T @ residual[ok]
+    reg = np.eye(6) * 1e-9 * max(np.trace(h_all), 1e-12)
+    step = -np.linalg.solve(h_all + reg, g_all)
+    moved_t = [0.0]
+    moved_r = [0.0]
+    for li in range(links):
+        mine = lk == li
+        if mine.sum() < 40 or (~mine).sum() < 200:
+            continue
+        h = h_all - wj[mine].T @ jac[mine]
+        g = g_all - wj[mine].T @ residual[ok][mine]
+        d = -np.linalg.solve(h + reg, g) - step
+        moved_t.append(float(np.linalg.norm(np.cross(d[:3], base) + d[3:])))
+        moved_r.append(float(np.degrees(np.linalg.norm(d[:3]))))
+    return {"link_jackknife_m": max(moved_t), "link_jackknife_deg": max(moved_r)}
+
+
 def surface_fitness(scene: Cloud, tree: Any, pts: F64, lateral_gate: float,
                     threshold: float) -> tuple[float, float]:
     """Fraction of ``pts`` (N, 3) on the scene surface within ``threshold``, and their RMSE.
@@ -175,6 +209,8 @@ def assess(scene: Cloud, model: Cloud, base2world: F64, link_names: tuple[str, .
             spread = float(np.max(np.linalg.norm(arr - np.median(arr, axis=0), axis=1)))
         if link_fits:
             metrics["worst_link_visible_fitness"] = float(min(link_fits))
+        metrics.update(_leave_one_link_out(pts, n, residual, ok, model.link, len(link_names),
+                                           base2world[:3, 3], cfg.fitness_threshold_m))
     metrics.update({"bias_m": bias_t, "bias_deg": bias_r, "bias_stderr_m": bias_err,
                     "link_spread_m": spread, "ambiguity": float(ambiguity)})
     return Quality(metrics, judge(metrics, cfg), offsets)
@@ -186,24 +222,43 @@ MODEL_ADVICE = ("register with the robot's real description, a ROS package with 
                 "--robot URDF -p DIR")
 
 
+def _sparse(cfg: RegisterConfig) -> bool:
+    """A sparse (small) scan, at most 32,000 samples: its links scatter more."""
+    return cfg.sample_count <= 32_000
+
+
 def model_mismatch(metrics: dict[str, float], cfg: RegisterConfig) -> str | None:
     """Why the model does not fit the scanned robot, or None.
 
     The robot is found (most of the model lies where the scan has surface), yet its links
-    disagree: each link's own best translation differs from the others' by more than
+    disagree: leaving one link out moves the pose by more than ``mismatch_jackknife_m`` or
+    ``mismatch_jackknife_deg`` (the pose is only where the links' pulls balance), each
+    link's own best translation differs from the others' by more than
     ``mismatch_spread_m``, or some link finds less than ``mismatch_link_fitness`` of its
-    seen surface in the scan (the ``_small`` limits for a sparse scan, at most 32,000
-    samples, calibrated on the SDF scans' right poses). A bad seed or a wrong pose shows
-    instead as low coverage.
+    seen surface in the scan (the ``_small`` limits for a sparse scan). The limits were
+    calibrated on SDF scans of the matching and of perturbed models (bench/
+    register_table1.py). A bad seed or a wrong pose shows instead as low coverage, or as
+    a bias (the data pull the pose elsewhere): a pose the fit has not settled says nothing
+    about the model.
     """
     if metrics.get("coverage", 0.0) < cfg.mismatch_min_coverage:
         return None
+    _, _, max_bias, max_bias_deg = pose_gates(cfg)
+    if metrics.get("bias_m", 0.0) > max_bias or metrics.get("bias_deg", 0.0) > max_bias_deg:
+        return None
     spread = metrics.get("link_spread_m", float("nan"))
     worst = metrics.get("worst_link_visible_fitness", 1.0)
-    sparse = cfg.sample_count <= 32_000
+    jk_t = metrics.get("link_jackknife_m", 0.0)
+    jk_r = metrics.get("link_jackknife_deg", 0.0)
+    sparse = _sparse(cfg)
     max_spread = cfg.mismatch_spread_small_m if sparse else cfg.mismatch_spread_m
     min_link = cfg.mismatch_link_fitness_small if sparse else cfg.mismatch_link_fitness
-    if np.isfinite(spread) and spread > max_spread:
+    max_jk_t = cfg.mismatch_jackknife_small_m if sparse else cfg.mismatch_jackknife_m
+    max_jk_r = cfg.mismatch_jackknife_small_deg if sparse else cfg.mismatch_jackknife_deg
+    if jk_t > max_jk_t or jk_r > max_jk_r:
+        why = (f"without one of its links the pose moves {1000 * jk_t:.0f} mm, "
+               f"{jk_r:.2f} deg")
+    elif np.isfinite(spread) and spread > max_spread:
         why = f"its links disagree by {1000 * spread:.0f} mm"
     elif worst < min_link:
         why = f"a link finds only {100 * worst:.0f} % of its seen surface in the scan"
@@ -212,12 +267,45 @@ def model_mismatch(metrics: dict[str, float], cfg: RegisterConfig) -> str | None
     return f"the robot model does not fit the scanned robot ({why}): {MODEL_ADVICE}"
 
 
+def model_deviates(metrics: dict[str, float], cfg: RegisterConfig) -> str | None:
+    """A warning for a model that fits, but not closely: leaving one link out moves the
+    pose by more than half the mismatch limits. The pose stands; a closer model would
+    make it better."""
+    sparse = _sparse(cfg)
+    max_jk_t = cfg.mismatch_jackknife_small_m if sparse else cfg.mismatch_jackknife_m
+    max_jk_r = cfg.mismatch_jackknife_small_deg if sparse else cfg.mismatch_jackknife_deg
+    jk_t = metrics.get("link_jackknife_m", 0.0)
+    jk_r = metrics.get("link_jackknife_deg", 0.0)
+    if jk_t <= 0.5 * max_jk_t and jk_r <= 0.5 * max_jk_r:
+        return None
+    return (f"the robot model deviates from the scanned robot (without one of its links the "
+            f"pose moves {1000 * jk_t:.1f} mm, {jk_r:.2f} deg): the pose is as good as the "
+            f"model; for a closer one {MODEL_ADVICE}")
+
+
+def _unit(x: float) -> float:
+    """``x`` clipped to [0, 1] (a confidence factor)."""
+    return min(max(x, 0.0), 1.0)
+
+
+def pose_gates(cfg: RegisterConfig) -> tuple[float, float, float, float]:
+    """The pose gates at the scan's density: min visible fitness, min visible tight
+    fitness, max bias (m), max rotation bias (deg); a sparse scan has its own."""
+    if _sparse(cfg):
+        return (cfg.min_visible_fitness_small, cfg.min_visible_tight_fitness_small,
+                cfg.max_bias_small_m, cfg.max_bias_small_deg)
+    return (cfg.min_visible_fitness, cfg.min_visible_tight_fitness, cfg.max_bias_m,
+            cfg.max_bias_deg)
+
+
 def judge(metrics: dict[str, float], cfg: RegisterConfig) -> dict[str, Any]:
     """The verdict: ok, a confidence in [0, 1], the reasons against and warnings.
 
     The gates (``min_coverage``, ``min_visible_fitness``, ``min_visible_tight_fitness``,
-    ``max_bias_m``, ``max_bias_deg``) were calibrated on the SDF scan model and are reported
-    on the TSDF one (bench/register_table1.py, docs/benchmarks.md).
+    ``max_bias_m``, ``max_bias_deg``, their ``_small`` forms for a sparse scan, and the
+    model-mismatch limits) were calibrated on the SDF scan model, with the matching and
+    with perturbed robot models, and are reported on the TSDF one
+    (bench/register_table1.py, docs/benchmarks.md).
     """
     reasons: list[str] = []
     fit = metrics["fitness"]
@@ -225,6 +313,7 @@ def judge(metrics: dict[str, float], cfg: RegisterConfig) -> dict[str, Any]:
     cov = metrics.get("coverage", 1.0)
     vis = metrics.get("visible_fitness", fit)
     vis_tight = metrics.get("visible_tight_fitness", metrics["tight_fitness"])
+    min_vis, min_tight, max_bias, max_bias_deg = pose_gates(cfg)
     if not np.isfinite(bias):
         reasons.append("too few model points match the scene to judge the pose")
     if cfg.min_fitness is not None and fit < cfg.min_fitness:
@@ -233,19 +322,18 @@ def judge(metrics: dict[str, float], cfg: RegisterConfig) -> dict[str, Any]:
         reasons.append(f"only {100 * cov:.0f} % of the model lies where the scan has surface "
                        f"(< {100 * cfg.min_coverage:.0f} %): the robot is not where the pose "
                        "says, or the scan missed it")
-    elif vis < cfg.min_visible_fitness:
+    elif vis < min_vis:
         reasons.append(f"fitness over the part the scan shows {vis:.2f} < "
-                       f"{cfg.min_visible_fitness:.2f}: the robot is not where the pose says")
-    elif vis_tight < cfg.min_visible_tight_fitness:
+                       f"{min_vis:.2f}: the robot is not where the pose says")
+    elif vis_tight < min_tight:
         reasons.append(f"tight fitness over the part the scan shows {vis_tight:.2f} < "
-                       f"{cfg.min_visible_tight_fitness:.2f}: the pose is off by about a "
-                       "centimetre")
-    if np.isfinite(bias) and bias > cfg.max_bias_m:
-        reasons.append(f"bias {1000 * bias:.1f} mm > {1000 * cfg.max_bias_m:.1f} mm: the data "
+                       f"{min_tight:.2f}: the pose is off by about a centimetre")
+    if np.isfinite(bias) and bias > max_bias:
+        reasons.append(f"bias {1000 * bias:.1f} mm > {1000 * max_bias:.1f} mm: the data "
                        "pull the pose elsewhere")
-    if np.isfinite(metrics["bias_deg"]) and metrics["bias_deg"] > cfg.max_bias_deg:
+    if np.isfinite(metrics["bias_deg"]) and metrics["bias_deg"] > max_bias_deg:
         reasons.append(f"rotation bias {metrics['bias_deg']:.2f} deg > "
-                       f"{cfg.max_bias_deg:.2f} deg")
+                       f"{max_bias_deg:.2f} deg")
     amb = metrics.get("ambiguity", 0.0)
     if amb >= cfg.ambiguity_ratio:
         reasons.append(f"ambiguous: another pose scores {100 * amb:.0f} % of the best")
@@ -253,24 +341,27 @@ def judge(metrics: dict[str, float], cfg: RegisterConfig) -> dict[str, Any]:
         reasons.append(f"rms {1000 * metrics['rms_m']:.1f} mm > gate "
                        f"{1000 * cfg.max_rms_m:.1f} mm")
     # confidence: each factor is 1 when clearly fine and falls towards 0 at its limit
-    f_fit = float(np.clip((vis - cfg.min_visible_fitness + 0.2) / 0.3, 0.0, 1.0))
+    f_fit = _unit((vis - min_vis + 0.2) / 0.3)
     # 1 up to half the bias limit, 0.5 at the limit, 0 at 1.5 x the limit
-    f_bias = float(np.clip(1.5 - bias / cfg.max_bias_m, 0.0, 1.0)) if np.isfinite(bias) \
-        else 0.0
-    f_amb = float(np.clip((1.0 - amb) / (1.0 - 0.8), 0.0, 1.0))
-    f_tight = float(np.clip(vis_tight / 0.5, 0.0, 1.0))
+    f_bias = _unit(1.5 - bias / max_bias) if np.isfinite(bias) else 0.0
+    f_amb = _unit((1.0 - amb) / (1.0 - 0.8))
+    f_tight = _unit(vis_tight / 0.5)
     # links that each want to move differently: the model's shape is not the robot's (or
     # the joints at seed time are off); the pose is then only as good as the model
     warnings: list[str] = []
     spread = metrics.get("link_spread_m", float("nan"))
     f_spread = 1.0
     if np.isfinite(spread):
-        f_spread = float(np.clip(1.5 - spread / cfg.max_link_spread_m, 0.0, 1.0))
-    # a model whose links disagree by more than a centimetre cannot promise a pose within
-    # one: refuse, and say that the model is the problem
+        f_spread = _unit(1.5 - spread / cfg.max_link_spread_m)
+    # a model whose links pull the pose apart cannot promise a pose within a centimetre:
+    # refuse, and say that the model is the problem; one that fits, but not closely, gets
+    # a warning and the pose
     mismatch = model_mismatch(metrics, cfg)
+    deviates = None if mismatch is not None else model_deviates(metrics, cfg)
     if mismatch is not None:
         reasons.insert(0, mismatch)
+    elif deviates is not None:
+        warnings.append(deviates)
     elif np.isfinite(spread) and spread > 0.5 * cfg.max_link_spread_m:
         warnings.append(f"links disagree by {1000 * spread:.1f} mm: the model may not "
                         "match the robot (tool, cables, approximate meshes) or the "
