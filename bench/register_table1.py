@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import itertools
+import functools
 import json
 import os
 import platform
@@ -59,22 +59,35 @@ PAPER_ICP = {"icp_method": "point_to_point", "levels_m": (0.01,), "first_corresp
 FLOOR = {"yaw_starts_deg": (0.0,), "levels_m": (0.01,), "first_correspondence_m": 0.03,
          "coarse_backend": "open3d"}
 METHODS: dict[str, dict[str, Any]] = {"hgcli": {}, "paper-ICP": PAPER_ICP}
-#: the verdict's gates searched in the calibration (RegisterConfig fields)
+#: the verdict's gates searched in the calibration (RegisterConfig fields): the pose gates,
+#: then the model-mismatch rule's limits (1.0 / 0.0: that check off)
 GRID: dict[str, tuple[float, ...]] = {
-    "min_coverage": (0.3, 0.4, 0.5, 0.6),
+    "min_coverage": (0.3, 0.4, 0.45, 0.5, 0.6),
     "min_visible_fitness": (0.6, 0.7, 0.75, 0.8, 0.85),
-    "min_visible_tight_fitness": (0.0, 0.2, 0.3, 0.4),
-    "max_bias_m": (0.003, 0.004, 0.005, 0.006),
-    "max_bias_deg": (0.3, 0.5, 0.7),
+    "min_visible_tight_fitness": (0.0, 0.2, 0.3, 0.4, 0.5),
+    "max_bias_m": (0.003, 0.004, 0.0045, 0.005, 0.006),
+    "max_bias_deg": (0.2, 0.25, 0.3, 0.4, 0.5, 0.7),
+    "min_visible_fitness_small": (0.6, 0.65, 0.7, 0.75, 0.8),
+    "min_visible_tight_fitness_small": (0.0, 0.2, 0.25, 0.3, 0.35, 0.4),
+    "max_bias_small_m": (0.002, 0.003, 0.004, 0.005, 0.006),
+    "max_bias_small_deg": (0.2, 0.25, 0.3, 0.4, 0.5, 0.7),
+    "mismatch_jackknife_m": (0.002, 0.003, 0.004, 0.005, 0.006, 0.008, 0.01, 0.015, 1.0),
+    "mismatch_jackknife_small_m": (0.003, 0.004, 0.005, 0.006, 0.008, 0.01, 0.015, 0.02,
+                                   1.0),
+    "mismatch_jackknife_deg": (0.1, 0.15, 0.2, 0.3, 0.4, 0.6, 1.0, 180.0),
+    "mismatch_jackknife_small_deg": (0.15, 0.2, 0.3, 0.4, 0.6, 1.0, 1.5, 180.0),
+    "mismatch_link_fitness": (0.0, 0.4, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75),
+    "mismatch_link_fitness_small": (0.0, 0.3, 0.35, 0.4, 0.45, 0.5),
+    "mismatch_spread_m": (0.012, 0.015, 0.02, 0.03, 0.05, 1.0),
+    "mismatch_spread_small_m": (0.03, 0.05, 0.08, 1.0),
 }
+#: a model this close to the robot (p90 surface deviation, m) must register: its right
+#: poses count in the calibration's "right accepted"; a farther one's may be refused
+NEAR_P90_M = 0.020
 #: the perturbed models of the deviation curve: (kind, amount)
 PERTURBED = (("offset", 0.005), ("offset", 0.01), ("offset", 0.02), ("offset", 0.035),
              ("offset", 0.05), ("hull", 0.0), ("simplify", 0.1), ("missing", 0.25),
              ("extra", 0.08), ("scale", 0.03))
-#: the gates as they were before the run that set today's defaults (for the comparison)
-BEFORE: dict[str, Any] = {"min_coverage": 0.3, "min_visible_fitness": 0.75,
-                          "min_visible_tight_fitness": 0.0, "max_bias_m": 0.005,
-                          "max_bias_deg": 0.5}
 GOOD = (0.005, 0.5)
 BAD = (0.010, 1.0)
 
@@ -104,7 +117,8 @@ def draw_seed(truth: np.ndarray, rng: np.random.Generator, max_dist: float = 0.3
 
 METRIC_KEYS = ("fitness", "tight_fitness", "coverage", "visible_fitness",
                "visible_tight_fitness", "bias_m", "bias_deg", "ambiguity", "link_spread_m",
-               "worst_link_visible_fitness", "rms_m")
+               "worst_link_visible_fitness", "link_jackknife_m", "link_jackknife_deg",
+               "rms_m")
 
 
 def _row(reg: Any, truth: np.ndarray) -> dict[str, Any]:
@@ -158,13 +172,18 @@ def _bad(r: dict[str, Any]) -> bool:
     return bool(r["t_err_m"] >= BAD[0] or r["r_err_deg"] >= BAD[1])
 
 
+@functools.lru_cache(maxsize=64)
+def _at_density(cfg: RegisterConfig, density: str) -> RegisterConfig:
+    return dataclasses.replace(cfg, density=density)  # type: ignore[arg-type]
+
+
 def _judged(r: dict[str, Any], cfg: RegisterConfig) -> dict[str, Any] | None:
     """The verdict on a row's stored metrics, with the gates of ``cfg`` at its density."""
     m = {k: (float("nan") if v is None else v) for k, v in (r.get("metrics") or {}).items()}
     if not m or not np.isfinite(m.get("fitness", float("nan"))):
         return None
     m.setdefault("worst_link_visible_fitness", 1.0)
-    return judge(m, dataclasses.replace(cfg, density=r.get("density", "big")))
+    return judge(m, _at_density(cfg, r.get("density", "big")))
 
 
 def _accepts(r: dict[str, Any], cfg: RegisterConfig) -> bool:
@@ -183,72 +202,106 @@ def confusion(rows: list[dict[str, Any]], cfg: RegisterConfig) -> dict[str, Any]
     mid = [r for r in rows if not _good(r) and not _bad(r)]
     return {"good": len(good), "good_refused": sum(not _accepts(r, cfg) for r in good),
             "bad": len(bad), "bad_accepted": sum(_accepts(r, cfg) for r in bad),
+            "bad_model_line": sum(_mismatch(r, cfg) for r in bad),
             "between": len(mid), "between_accepted": sum(_accepts(r, cfg) for r in mid)}
 
 
-def calibrate(rows: list[dict[str, Any]]) -> dict[str, float]:
-    """The gates that accept the most right poses while accepting no wrong one (with a
-    margin: among ties, the strictest)."""
-    ties: list[tuple[float, ...]] = []
-    best_key = (-1, 0.0)
-    base = RegisterConfig()
-    for values in itertools.product(*GRID.values()):
-        overrides: dict[str, Any] = dict(zip(GRID, values, strict=True))
-        cfg = dataclasses.replace(base, **overrides)
-        c = confusion(rows, cfg)
-        if c["bad_accepted"]:
+def _score(rows: list[dict[str, Any]], cfg: RegisterConfig) -> tuple[int, int, int]:
+    """No wrong pose accepted first; then the right, then the in-between poses of models
+    near the robot (p90 <= NEAR_P90_M) accepted."""
+    bad = good = mid = 0
+    for r in rows:
+        ok = _accepts(r, cfg)
+        near = r.get("model_p90_m", 0.0) <= NEAR_P90_M
+        if _bad(r):
+            bad += ok
+        elif _good(r):
+            good += ok and near
+        else:
+            mid += ok and near
+    return -bad, good, mid
+
+
+def calibrate(rows: list[dict[str, Any]], start: RegisterConfig,
+              passes: int = 3) -> dict[str, float]:
+    """The gates that accept the most right poses (of models near the robot) while
+    accepting no wrong one: coordinate descent over GRID from ``start``, each gate set in
+    turn to the middle of the values that score best (the farthest from both failure
+    edges), until nothing changes."""
+    cfg = start
+    for _ in range(passes):
+        changed = False
+        for key, values in GRID.items():
+            scores = [_score(rows, dataclasses.replace(cfg, **{key: v})) for v in values]
+            best = max(scores)
+            ties = [v for v, sc in zip(values, scores, strict=True) if sc == best]
+            value = ties[len(ties) // 2]
+            if value != getattr(cfg, key):
+                cfg = dataclasses.replace(cfg, **{key: value})
+                changed = True
+        if not changed:
+            break
+    return {k: float(getattr(cfg, k)) for k in GRID}
+
+
+def verdict_rows(res: dict[str, Any], scan_model: str,
+                 model: str | None = None) -> list[dict[str, Any]]:
+    """The rows a verdict judges on one scan model: registrations with a verdict (hgcli,
+    global) and probes of the matching model, and the deviation sweep's registrations and
+    probes; ``model`` ("offset 0", "hull 0" …) keeps one model's."""
+    out: list[dict[str, Any]] = []
+    if model in (None, "offset 0"):
+        out += [r | {"model_p90_m": 0.0} for k, v in res["rows"].items()
+                if k.startswith(scan_model + "/") and k.split("/")[2] in ("hgcli", "global")
+                for r in v if not r.get("error")]
+        out += [r | {"model_p90_m": 0.0} for r in res["probe_rows"][scan_model]]
+    for d in res["deviation"]:
+        if d["scan"] != scan_model or (model is not None and _model_name(d) != model):
             continue
-        accepted = c["good"] - c["good_refused"]
-        if accepted > best_key[0]:
-            best_key, ties = (accepted, 0.0), [values]
-        elif accepted == best_key[0]:
-            ties.append(values)
-    if not ties:
-        return {k: max(v) if k.startswith("min") else min(v) for k, v in GRID.items()}
-    # among the gates that do equally well, the middle one (per gate the median of the
-    # tied values): the farthest from both failure edges; the strictest tie if it fails
-    middle = {k: float(np.median([t[i] for t in ties])) for i, k in enumerate(GRID)}
-    mid: dict[str, Any] = middle
-    c = confusion(rows, dataclasses.replace(base, **mid))
-    if c["bad_accepted"] == 0 and c["good"] - c["good_refused"] >= best_key[0]:
-        return middle
-    best = ties[len(ties) // 2]
-    return dict(zip(GRID, best, strict=True))
+        out += [r | {"model_p90_m": d["p90_m"]} for r in d["rows"] + d["probe_rows"]
+                if not r.get("error")]
+    return out
 
 
-def rejudge(res: dict[str, Any]) -> None:
-    """Judge a result file's stored metrics with today's defaults (in place)."""
-    cfg = RegisterConfig()
-    cells = int(res["cells"])
-    for probes_ in res["probe_rows"].values():
-        per = len(probes_) // 2
-        for k, r in enumerate(probes_):
-            r.setdefault("density", "big" if k < per else "small")
-    for key, rows in res["rows"].items():
-        for r in rows:
-            r.setdefault("density", key.split("/")[1])
+def _model_name(d: dict[str, Any]) -> str:
+    return f"{d['kind']} {d['amount']:g}"
 
-    def verdict_rows(model: str) -> list[dict[str, Any]]:
-        return [r for k, v in res["rows"].items() if k.startswith(model + "/")
-                and k.split("/")[2] in ("hgcli", "global") for r in v
-                if not r.get("error")] + res["probe_rows"][model]
 
-    gates = {k: getattr(cfg, k) for k in GRID}
-    res["calibration"]["defaults_now"] = gates
-    res["calibration"]["confusion_now"] = {
-        f"{m} ({'calibration' if m == 'sdf' else 'held out'}), today's defaults":
-            confusion(verdict_rows(m), cfg) for m in ("sdf", "tsdf")}
+def judge_all(res: dict[str, Any], cfg: RegisterConfig, label: str) -> None:
+    """The confusion tables (overall, models near / far, per model) and the deviation
+    rows' verdicts, with ``cfg`` (in place)."""
+    models = list(dict.fromkeys(_model_name(d) for d in res["deviation"]))
+    p90 = {_model_name(d): d["p90_m"] for d in res["deviation"]}
+    tables: dict[str, Any] = {}
+    for scan_model in ("sdf", "tsdf"):
+        rows = verdict_rows(res, scan_model)
+        tables[f"{scan_model}, all models"] = confusion(rows, cfg)
+        tables[f"{scan_model}, models p90 <= 20 mm"] = confusion(
+            [r for r in rows if r["model_p90_m"] <= NEAR_P90_M], cfg)
+        tables[f"{scan_model}, models p90 > 20 mm"] = confusion(
+            [r for r in rows if r["model_p90_m"] > NEAR_P90_M], cfg)
+    per_model = {m: confusion(verdict_rows(res, "tsdf", m), cfg) | {"p90_m": p90[m]}
+                 for m in models}
     for d in res["deviation"]:
         for r in d["rows"]:
             r["verdict_ok"] = _accepts(r, cfg)
             r["model_mismatch"] = _mismatch(r, cfg)
-        d["summary"]["verdict_ok_rate"] = float(np.mean([r["verdict_ok"] for r in d["rows"]]))
-        d["summary"]["model_mismatch_rate"] = float(np.mean([r["model_mismatch"]
-                                                             for r in d["rows"]]))
+        d["summary"] = summarise(d["rows"])
         d["wrong_accepted"] = sum(r["verdict_ok"] and _bad(r) for r in d["rows"])
         d["right_refused"] = sum(not r["verdict_ok"] and _good(r) for r in d["rows"])
+    res["calibration"][label] = {"confusion": tables, "per_model_tsdf": per_model,
+                                 "gates": {k: getattr(cfg, k) for k in GRID}}
+
+
+def rejudge(res: dict[str, Any]) -> None:
+    """Calibrate again on a result file's stored sdf metrics, and judge them with those
+    gates and with today's defaults (in place; no registration runs again)."""
+    gates = calibrate(verdict_rows(res, "sdf"), RegisterConfig())
+    res["calibration"]["gates"] = gates
+    chosen: dict[str, Any] = gates
+    judge_all(res, dataclasses.replace(RegisterConfig(), **chosen), "calibrated")
+    judge_all(res, RegisterConfig(), "defaults_now")
     res["rejudged"] = True
-    del cells
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -265,7 +318,8 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "r_err_median_deg": float(np.median(rot)), "r_err_p95_deg": float(np.percentile(rot, 95)),
         "within_5mm_05deg": float(np.mean((t <= 0.005) & (rot <= 0.5))),
         "within_10mm_1deg": float(np.mean((t <= 0.010) & (rot <= 1.0))),
-        "signed_median_m": [float(v) for v in np.nanmedian(signed, axis=0)],
+        "signed_median_m": [float(v) for v in np.nanmedian(signed, axis=0)]
+        if np.isfinite(signed).any() else None,
         "verdict_ok_rate": float(np.mean([r["verdict_ok"] for r in rows])),
         "model_mismatch_rate": float(np.mean([r.get("model_mismatch", False) for r in rows])),
         "link_spread_median_m": float(np.nanmedian([
@@ -282,6 +336,13 @@ def _mm(v: float | None) -> str:
 
 def _pct(v: float | None) -> str:
     return "—" if v is None else f"{100 * v:.0f} %"
+
+
+def _conf(c: dict[str, Any]) -> str:
+    return (f"{c['good']} | {c['good_refused']} "
+            f"({100 * c['good_refused'] / max(c['good'], 1):.1f} %) | {c['bad']} | "
+            f"{c['bad_accepted']} | {c.get('bad_model_line', '—')} | {c['between']} | "
+            f"{c['between_accepted']}")
 
 
 def markdown(res: dict[str, Any]) -> str:
@@ -314,41 +375,55 @@ def markdown(res: dict[str, Any]) -> str:
     lines += ["", "hgcli's median over the floor's (same scans): " + "; ".join(
         f"{k} {v:.2f}×" for k, v in r.items()) + "."]
     cal = res["calibration"]
+    final = "defaults_now" if res.get("rejudged") else "calibrated"
     lines += ["", "### The verdict, calibrated on sdf, reported on tsdf", "",
-              "Gates chosen on the sdf rows (registrations and probes at known offsets): " +
+              "Gates chosen on the sdf rows of every model (registrations of the matching "
+              "and the perturbed models, and probes at known offsets): " +
               ", ".join(f"`{k} = {v:g}`" for k, v in cal["gates"].items()) + ". "
-              "A pose is *right* within 5 mm and 0.5°, *wrong* at 10 mm or 1° and more.", "",
-              "| rows | right | right refused | wrong | wrong accepted | between | between "
-              "accepted |", "|---|---|---|---|---|---|---|"]
-    for key, c in cal["confusion"].items():
-        name = key.replace("shipped defaults", "the gates before this calibration")
-        lines.append(f"| {name} | {c['good']} | {c['good_refused']} "
-                     f"({100 * c['good_refused'] / max(c['good'], 1):.1f} %) | {c['bad']} | "
-                     f"{c['bad_accepted']} | {c['between']} | {c['between_accepted']} |")
-    for key, c in cal.get("confusion_now", {}).items():
-        lines.append(f"| {key} | {c['good']} | {c['good_refused']} "
-                     f"({100 * c['good_refused'] / max(c['good'], 1):.1f} %) | {c['bad']} | "
-                     f"{c['bad_accepted']} | {c['between']} | {c['between_accepted']} |")
+              "A pose is *right* within 5 mm and 0.5°, *wrong* at 10 mm or 1° and more; "
+              "'model line' counts the wrong poses refused with \"the robot model does not "
+              "fit\".", "",
+              "| gates | rows | right | right refused | wrong | wrong accepted | model line "
+              "| between | between accepted |", "|---|---|---|---|---|---|---|---|---|"]
+    names = {"calibrated": "calibrated", "defaults_now": "today's defaults",
+             "defaults_before": "before (run time)"}
+    for label in ("calibrated", "defaults_now", "defaults_before"):
+        if label not in cal:
+            continue
+        for key, c in cal[label]["confusion"].items():
+            if label == "defaults_before" and not key.startswith("tsdf"):
+                continue
+            role = " (calibration)" if key.startswith("sdf") else " (held out)"
+            lines.append(f"| {names[label]} | {key.replace(',', role + ',', 1)} | "
+                         f"{_conf(c)} |")
     if res.get("rejudged"):
-        lines += ["", "Rows marked \"today's defaults\", and the verdict columns of the "
-                  "deviation table, are the stored metrics judged again with the "
+        lines += ["", "\"today's defaults\" are the stored metrics judged again with the "
                   "`[register]` defaults as shipped (`--from-json … --rejudge`): " +
-                  ", ".join(f"`{k} = {v:g}`" for k, v in cal["defaults_now"].items()) +
-                  ", and the model-mismatch rule's limits set from the sdf rows' right "
-                  "poses (their worst link's seen fitness, per density)."]
-    lines += ["", "### Success against model deviation (tsdf scans, big, hgcli seeded)", "",
-              "| model | p90 deviation (mm) | median / p99 (mm) | trials | ≤ 10 mm / 1° | t err "
-              "median (mm) | verdict ok | wrong accepted | right refused | 'model does not "
-              "fit' |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+                  ", ".join(f"`{k} = {v:g}`" for k, v in cal[final]["gates"].items()) + "."]
+    lines += ["", f"Per model, tsdf (held out), {names[final]}, both densities, "
+              "registrations and probes:", "",
+              "| model | p90 deviation (mm) | right | right refused | wrong | wrong accepted "
+              "| model line | between | between accepted |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for m, c in cal[final]["per_model_tsdf"].items():
+        lines.append(f"| {m} | {_mm(c['p90_m'])} | {_conf(c)} |")
+    lines += ["", "### Success against model deviation (tsdf scans, hgcli seeded)", "",
+              "| model | p90 deviation (mm) | median / p99 (mm) | density | trials | ≤ 10 mm / "
+              "1° | ≤ 10 mm / 1° and accepted | t err median (mm) | rot err median (deg) | "
+              "verdict ok | wrong accepted | right refused | 'model does not fit' |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for d in res["deviation"]:
+        if d["scan"] != "tsdf":
+            continue
         s = d["summary"]
-        lines.append(f"| {d['kind']} {d['amount']:g} | {_mm(d['p90_m'])} | "
-                     f"{_mm(d['median_m'])} / {_mm(d['p99_m'])} | {s['trials']} | "
-                     f"{_pct(s['within_10mm_1deg'])} | "
-                     f"{_mm(s['t_err_median_m'])} | {_pct(s['verdict_ok_rate'])} | "
-                     f"{d['wrong_accepted']} | {d.get('right_refused', '—')} | "
-                     f"{_pct(s['model_mismatch_rate'])} |")
+        both = np.mean([r["verdict_ok"] and r["t_err_m"] <= BAD[0] and r["r_err_deg"] <= BAD[1]
+                        for r in d["rows"]])
+        lines.append(f"| {_model_name(d)} | {_mm(d['p90_m'])} | "
+                     f"{_mm(d['median_m'])} / {_mm(d['p99_m'])} | {d['density']} | "
+                     f"{s['trials']} | {_pct(s['within_10mm_1deg'])} | {_pct(float(both))} | "
+                     f"{_mm(s['t_err_median_m'])} | {s['r_err_median_deg']:.2f} | "
+                     f"{_pct(s['verdict_ok_rate'])} | {d['wrong_accepted']} | "
+                     f"{d['right_refused']} | {_pct(s['model_mismatch_rate'])} |")
     lines += ["", f"Machine: {res['machine']}; whole run {res['wall_s'] / 60:.0f} min. Raw "
               "numbers: `bench/results/register_table1.json`."]
     return "\n".join(lines)
@@ -381,6 +456,8 @@ def main() -> None:
     ap.add_argument("--probes", type=int, default=24, help="offset probes per scan")
     ap.add_argument("--deviation-cells", type=int, default=2)
     ap.add_argument("--deviation-seeds", type=int, default=3)
+    ap.add_argument("--deviation-probes", type=int, default=12,
+                    help="offset probes per deviation scan and model")
     ap.add_argument("--quick", action="store_true", help="1 cell, 2 seeds: a smoke run")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results"
                     / "register_table1.json")
@@ -401,7 +478,7 @@ def main() -> None:
         return
     if args.quick:
         args.cells, args.seeds, args.probes = 1, 2, 8
-        args.deviation_cells, args.deviation_seeds = 1, 1
+        args.deviation_cells, args.deviation_seeds, args.deviation_probes = 1, 1, 4
     import open3d as o3d
 
     o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
@@ -411,7 +488,7 @@ def main() -> None:
     rows: dict[str, list[dict[str, Any]]] = {}
     probe_rows: dict[str, list[dict[str, Any]]] = {"sdf": [], "tsdf": []}
     floors: dict[str, list[float]] = {}
-    tsdf_big: list[Any] = []
+    dev_scans: dict[str, list[Any]] = {}
     # warm the caches (imports, model cloud): a CLI run pays these once per process
     warm = make_scan(cell_config(0, "small", "sdf", args.rng), robot=robot)
     register_scan(warm.mesh, robot, warm.joints, warm.robot_base2world, RegisterConfig())
@@ -419,10 +496,10 @@ def main() -> None:
         for density in ("big", "small"):
             for i in range(args.cells):
                 scan = make_scan(cell_config(i, density, scan_model, args.rng), robot=robot)
-                if scan_model == "tsdf" and density == "big":
-                    tsdf_big.append(scan)
-                truth = scan.robot_base2world
                 key = f"{scan_model}/{density}"
+                if i < args.deviation_cells:
+                    dev_scans.setdefault(key, []).append(scan)
+                truth = scan.robot_base2world
                 floor = run(scan, robot, truth, density, **FLOOR) | {"density": density}
                 rows.setdefault(f"{key}/floor", []).append(floor)
                 floors.setdefault(key, []).append(floor["t_err_m"])
@@ -438,43 +515,29 @@ def main() -> None:
                 probe_rows[scan_model] += probes(scan, robot, density, rng, args.probes)
                 print(f"{key} cell {i + 1}/{args.cells} done, "
                       f"{time.perf_counter() - t_start:.0f} s", flush=True)
-    # the verdict: calibrated on sdf, reported on tsdf (registrations with a verdict: hgcli
-    # and global; the probes)
-    def verdict_rows(model: str) -> list[dict[str, Any]]:
-        out = [r for k, v in rows.items() if k.startswith(model + "/")
-               and k.split("/")[2] in ("hgcli", "global") for r in v if "error" not in r]
-        return out + probe_rows[model]
-
-    gates = calibrate(verdict_rows("sdf"))
-    chosen: dict[str, Any] = gates
-    cfg = dataclasses.replace(RegisterConfig(), **chosen)
-    conf = {f"{m} (calibration)" if m == "sdf" else f"{m} (held out)": confusion(
-        verdict_rows(m), cfg) for m in ("sdf", "tsdf")}
-    conf["tsdf, the gates before this calibration"] = confusion(
-        verdict_rows("tsdf"), dataclasses.replace(RegisterConfig(), **BEFORE))
-    # the deviation curve, on the held-out scan model
+    # the deviation curve on both scan models: sdf to calibrate the model-mismatch rule
+    # on, tsdf held out
     deviation = []
     with tempfile.TemporaryDirectory() as tmp:
         from hgcli.sim.perturb import perturbed_robot
 
         for kind, amount in (("offset", 0.0), *PERTURBED):
             pm = perturbed_robot(robot, kind, amount, Path(tmp), seed=5)  # type: ignore[arg-type]
-            drows = []
-            for scan in tsdf_big[:args.deviation_cells]:
-                for _ in range(args.deviation_seeds):
-                    seed, _, _ = draw_seed(scan.robot_base2world, rng)
-                    row = run(scan, pm.robot, seed, "big")
-                    # judged with the calibrated gates
-                    row["verdict_ok"] = _accepts(row, cfg)
-                    row["model_mismatch"] = _mismatch(row, cfg)
-                    drows.append(row)
-            deviation.append({"kind": kind, "amount": amount, **pm.deviation,
-                              "summary": summarise(drows),
-                              "wrong_accepted": sum(r["verdict_ok"] and _bad(r) for r in drows),
-                              "rows": [{k: r.get(k) for k in ("t_err_m", "r_err_deg",
-                                                              "verdict_ok", "metrics",
-                                                              "model_mismatch")}
-                                       for r in drows]})
+            for key, scans in dev_scans.items():
+                scan_model, density = key.split("/")
+                drows: list[dict[str, Any]] = []
+                dprobes: list[dict[str, Any]] = []
+                for scan in scans:
+                    for _ in range(args.deviation_seeds):
+                        seed, _, _ = draw_seed(scan.robot_base2world, rng)
+                        drows.append(run(scan, pm.robot, seed, density) | {"density": density})
+                    dprobes += probes(scan, pm.robot, density, rng, args.deviation_probes)
+                deviation.append({
+                    "kind": kind, "amount": amount, "scan": scan_model, "density": density,
+                    **pm.deviation, "probe_rows": dprobes,
+                    "rows": [{k: r.get(k) for k in ("t_err_m", "r_err_deg", "verdict_ok",
+                                                    "metrics", "model_mismatch", "density",
+                                                    "error")} for r in drows]})
             print(f"deviation {kind} {amount}: p90 {1000 * pm.deviation['p90_m']:.1f} mm, "
                   f"{time.perf_counter() - t_start:.0f} s", flush=True)
     summary = {k: summarise(v) for k, v in rows.items()}
@@ -484,10 +547,10 @@ def main() -> None:
         f = summary.get(f"{key}/floor", {})
         if h.get("trials") and f.get("t_err_median_m"):
             ratio[key] = h["t_err_median_m"] / f["t_err_median_m"]
-    res = {
+    res: dict[str, Any] = {
         "command": "python bench/register_table1.py" + (" --quick" if args.quick else ""),
         "cells": args.cells, "summary": summary, "ratio_to_floor": ratio,
-        "calibration": {"gates": gates, "confusion": conf}, "deviation": deviation,
+        "calibration": {}, "deviation": deviation,
         "load_average": os.getloadavg(),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, shared",
         "wall_s": time.perf_counter() - t_start,
@@ -497,6 +560,12 @@ def main() -> None:
                      for r in v] for k, v in rows.items()},
         "probe_rows": probe_rows,
     }
+    # the verdict: calibrated on sdf, reported on tsdf; the gates at run time side by side
+    judge_all(res, RegisterConfig(), "defaults_before")
+    gates = calibrate(verdict_rows(res, "sdf"), RegisterConfig())
+    res["calibration"]["gates"] = gates
+    chosen: dict[str, Any] = gates
+    judge_all(res, dataclasses.replace(RegisterConfig(), **chosen), "calibrated")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(_rounded(res), separators=(",", ":")) + "\n")
     md = markdown(res)

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from hgcli.frames import F64, invert, rotation_angle_deg, transform_points
-from hgcli.registration.config import RegisterConfig
+from hgcli.registration.config import DENSITY_SAMPLES, RegisterConfig
 from hgcli.registration.sampling import Cloud
 
 #: The paper's ICP gate: scene points this close to the registered robot count in its RMS.
@@ -222,9 +222,18 @@ MODEL_ADVICE = ("register with the robot's real description, a ROS package with 
                 "--robot URDF -p DIR")
 
 
-def _sparse(cfg: RegisterConfig) -> bool:
-    """A sparse (small) scan, at most 32,000 samples: its links scatter more."""
-    return cfg.sample_count <= 32_000
+def _by_density(cfg: RegisterConfig, big: float, small: float) -> float:
+    """A limit at the scan's density: ``small`` at the paper's small (16,000 samples) and
+    below, ``big`` at its big (256,000) and above, in between by the log of the sample
+    count (a sparser scan's fitness and steps scatter more)."""
+    lo, hi = np.log(DENSITY_SAMPLES["small"]), np.log(DENSITY_SAMPLES["big"])
+    w = _unit(float((np.log(cfg.sample_count) - lo) / (hi - lo)))
+    return small + w * (big - small)
+
+
+def _jackknife_limits(cfg: RegisterConfig) -> tuple[float, float]:
+    return (_by_density(cfg, cfg.mismatch_jackknife_m, cfg.mismatch_jackknife_small_m),
+            _by_density(cfg, cfg.mismatch_jackknife_deg, cfg.mismatch_jackknife_small_deg))
 
 
 def model_mismatch(metrics: dict[str, float], cfg: RegisterConfig) -> str | None:
@@ -235,7 +244,8 @@ def model_mismatch(metrics: dict[str, float], cfg: RegisterConfig) -> str | None
     ``mismatch_jackknife_deg`` (the pose is only where the links' pulls balance), each
     link's own best translation differs from the others' by more than
     ``mismatch_spread_m``, or some link finds less than ``mismatch_link_fitness`` of its
-    seen surface in the scan (the ``_small`` limits for a sparse scan). The limits were
+    seen surface in the scan (the ``_small`` limits for a sparse scan, in between for a
+    density between the paper's two). The limits were
     calibrated on SDF scans of the matching and of perturbed models (bench/
     register_table1.py). A bad seed or a wrong pose shows instead as low coverage, or as
     a bias (the data pull the pose elsewhere): a pose the fit has not settled says nothing
@@ -250,11 +260,9 @@ def model_mismatch(metrics: dict[str, float], cfg: RegisterConfig) -> str | None
     worst = metrics.get("worst_link_visible_fitness", 1.0)
     jk_t = metrics.get("link_jackknife_m", 0.0)
     jk_r = metrics.get("link_jackknife_deg", 0.0)
-    sparse = _sparse(cfg)
-    max_spread = cfg.mismatch_spread_small_m if sparse else cfg.mismatch_spread_m
-    min_link = cfg.mismatch_link_fitness_small if sparse else cfg.mismatch_link_fitness
-    max_jk_t = cfg.mismatch_jackknife_small_m if sparse else cfg.mismatch_jackknife_m
-    max_jk_r = cfg.mismatch_jackknife_small_deg if sparse else cfg.mismatch_jackknife_deg
+    max_spread = _by_density(cfg, cfg.mismatch_spread_m, cfg.mismatch_spread_small_m)
+    min_link = _by_density(cfg, cfg.mismatch_link_fitness, cfg.mismatch_link_fitness_small)
+    max_jk_t, max_jk_r = _jackknife_limits(cfg)
     if jk_t > max_jk_t or jk_r > max_jk_r:
         why = (f"without one of its links the pose moves {1000 * jk_t:.0f} mm, "
                f"{jk_r:.2f} deg")
@@ -271,9 +279,7 @@ def model_deviates(metrics: dict[str, float], cfg: RegisterConfig) -> str | None
     """A warning for a model that fits, but not closely: leaving one link out moves the
     pose by more than half the mismatch limits. The pose stands; a closer model would
     make it better."""
-    sparse = _sparse(cfg)
-    max_jk_t = cfg.mismatch_jackknife_small_m if sparse else cfg.mismatch_jackknife_m
-    max_jk_r = cfg.mismatch_jackknife_small_deg if sparse else cfg.mismatch_jackknife_deg
+    max_jk_t, max_jk_r = _jackknife_limits(cfg)
     jk_t = metrics.get("link_jackknife_m", 0.0)
     jk_r = metrics.get("link_jackknife_deg", 0.0)
     if jk_t <= 0.5 * max_jk_t and jk_r <= 0.5 * max_jk_r:
@@ -290,12 +296,13 @@ def _unit(x: float) -> float:
 
 def pose_gates(cfg: RegisterConfig) -> tuple[float, float, float, float]:
     """The pose gates at the scan's density: min visible fitness, min visible tight
-    fitness, max bias (m), max rotation bias (deg); a sparse scan has its own."""
-    if _sparse(cfg):
-        return (cfg.min_visible_fitness_small, cfg.min_visible_tight_fitness_small,
-                cfg.max_bias_small_m, cfg.max_bias_small_deg)
-    return (cfg.min_visible_fitness, cfg.min_visible_tight_fitness, cfg.max_bias_m,
-            cfg.max_bias_deg)
+    fitness, max bias (m), max rotation bias (deg); a sparse scan has its own
+    (``_small``), one between the paper's densities gates in between."""
+    return (_by_density(cfg, cfg.min_visible_fitness, cfg.min_visible_fitness_small),
+            _by_density(cfg, cfg.min_visible_tight_fitness,
+                        cfg.min_visible_tight_fitness_small),
+            _by_density(cfg, cfg.max_bias_m, cfg.max_bias_small_m),
+            _by_density(cfg, cfg.max_bias_deg, cfg.max_bias_small_deg))
 
 
 def judge(metrics: dict[str, float], cfg: RegisterConfig) -> dict[str, Any]:
