@@ -14,12 +14,16 @@ side in one run:
 - probes: the verdict at the true pose moved by 2–30 mm and 0.2–3 deg (the poses a
   verdict must tell apart, which registrations alone rarely produce).
 
-The verdict's gates are calibrated on the sdf rows (a grid search: the most right poses
-accepted with no pose >= 10 mm or 1 deg off accepted), then the confusion table is
-reported on the tsdf rows with those gates. The deviation curve registers perturbed models
-(``hgcli.sim.perturb``: per-link offsets, hulls, decimation, a missing motor end, an extra
-box) into tsdf scans of the built-in robot: success against the model's p90 surface
-deviation (0–50 mm), and how often the verdict says the model is the problem.
+The deviation curve registers perturbed models (``hgcli.sim.perturb``: per-link offsets,
+hulls, decimation, a missing motor end, an extra box, scale) into scans of the built-in
+robot, on both scan models and densities, with probes per model: success against the
+model's p90 surface deviation (0–50 mm), and how often the verdict says the model is the
+problem. The verdict's gates (the pose gates per density and the model-mismatch limits)
+are calibrated on the sdf rows of every model (coordinate descent: no pose >= 10 mm or
+1 deg off accepted, then the most right poses of models with p90 <= 20 mm), then the
+confusion tables are reported on the tsdf rows, per model. ``--from-json FILE --rejudge``
+calibrates again on the stored metrics and judges them with today's defaults, without
+registering again.
 
     .venv/bin/python bench/register_table1.py            # full
     .venv/bin/python bench/register_table1.py --quick    # a few minutes

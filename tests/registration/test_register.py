@@ -66,9 +66,10 @@ def test_bias_check_flags_a_10_mm_offset_that_rms_and_fitness_miss(kr5, cell) ->
     # the paper's metric and fitness barely move ...
     assert bad.metrics["fitness"] > good.metrics["fitness"] - 0.1
     assert bad.metrics["rms_m"] < good.metrics["rms_m"] + 0.004
-    # ... the bias estimate sees about the offset, and the confidence drops
+    # ... the bias estimate sees about the offset, and the confidence drops below 0.5,
+    # the bias factor's value at its gate (max_bias_m)
     assert 0.006 < bad.metrics["bias_m"] < 0.014
-    assert bad.verdict["confidence"] < 0.3 < good.verdict["confidence"]
+    assert bad.verdict["confidence"] < 0.5 < good.verdict["confidence"]
     assert any("bias" in r for r in bad.verdict["reasons"])
 
 

@@ -72,3 +72,19 @@ def test_a_model_that_does_not_fit_the_robot_says_so(kr5, matched, tmp_path) -> 
     right = register_scan(matched.mesh, kr5, matched.joints, matched.seed_base2world, cfg,
                           true_base2world=matched.robot_base2world)
     assert right.success and not right.verdict["model_mismatch"]
+
+
+def test_a_model_whose_links_sit_1cm_off_still_registers(kr5, matched, tmp_path) -> None:
+    """A user's slightly-off model (every moving link 1 cm off, p90 surface deviation
+    about 8 mm): the pose it finds is right and accepted, not refused as a model that
+    does not fit."""
+    from hgcli.sim.perturb import perturbed_robot
+
+    near = perturbed_robot(kr5, "offset", 0.01, tmp_path, seed=6)
+    assert 0.005 < near.deviation["p90_m"] < 0.012  # the claim, checked against trimesh elsewhere
+    reg = register_scan(matched.mesh, near.robot, matched.joints, matched.seed_base2world,
+                        RegisterConfig(method="seeded", samples=matched.samples),
+                        true_base2world=matched.robot_base2world)
+    _check(reg, 0.005, 0.5)
+    assert not reg.verdict["model_mismatch"]
+    assert not any("does not fit" in r for r in reg.verdict["reasons"])
