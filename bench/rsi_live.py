@@ -124,7 +124,9 @@ def main() -> None:
            "answer_time": rsi["answer_time"], "cycles": rsi["cycles"],
            "robot_late_answers": late, "slow_answers_over_cycle": rsi["slow_answers"],
            "rsi_fault": rsi["fault"], "rsi_end": rsi["reason"],
-           "guidance_wall_s": rep["wall_s"], "link": {k: v for k, v in rsi["link"].items()
+           "guidance_wall_s": rep["wall_s"],
+           "rsi_events": [e for e in rsi["events"] if e["kind"] != "at_rest"][:20],
+           "link": {k: v for k, v in rsi["link"].items()
                                                if k != "warnings"},
            "frames": rep["frames"], "commands": rep["commands"], "safety": rep["safety"],
            "loop_late_cycles": rep["late_cycles"], "scheduling": rep["scheduling"]}

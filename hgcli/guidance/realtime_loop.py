@@ -57,20 +57,38 @@ def _nothing() -> None:
 
 
 class Grow:
-    """A growing float64/int64 table (amortised doubling)."""
+    """A growing float64/int64 table, kept in fixed chunks: adding a row never copies the
+    rows before it. (Doubling one array copied a long run's table with the interpreter lock
+    held: at 32 768 commands that took longer than the few commands a robot's link keeps
+    ready, and the robot braked.) One thread adds; another may read rows already added."""
+
+    CHUNK = 4096
 
     def __init__(self, width: int, dtype: type = np.float64) -> None:
-        self.data: NDArray[Any] = np.zeros((1024, width), dtype)
+        self.width, self.dtype = width, dtype
+        self.chunks: list[NDArray[Any]] = [np.zeros((self.CHUNK, width), dtype)]
         self.n = 0
 
     def add(self, row: ArrayLike) -> None:
-        if self.n == len(self.data):
-            self.data = np.concatenate([self.data, np.zeros_like(self.data)])
-        self.data[self.n] = row
+        i = self.n % self.CHUNK
+        if i == 0 and self.n:
+            self.chunks.append(np.zeros((self.CHUNK, self.width), self.dtype))
+        self.chunks[self.n // self.CHUNK][i] = row
         self.n += 1
 
+    def rows(self, start: int, stop: int) -> NDArray[Any]:
+        """Rows ``start .. stop - 1`` (a copy)."""
+        stop = min(stop, self.n)
+        if stop <= start:
+            return np.zeros((0, self.width), self.dtype)
+        c = self.CHUNK
+        parts = [self.chunks[k][max(start - k * c, 0):min(stop - k * c, c)]
+                 for k in range(start // c, (stop - 1) // c + 1)]
+        return np.concatenate(parts)
+
     def view(self) -> NDArray[Any]:
-        return self.data[: self.n]
+        """Every row added (a copy)."""
+        return self.rows(0, self.n)
 
 
 @dataclass
@@ -107,7 +125,7 @@ class Records:
         """Commands ``start .. stop - 1``: times (B,), position, velocity, acceleration
         (B, n) (copies, for another thread)."""
         n = self.n
-        rows = self.commands.view()[start:stop]
+        rows = self.commands.rows(start, stop)
         t = t0_ns + np.arange(start, stop, dtype=np.int64) * cycle_ns
         return t, rows[:, :n].copy(), rows[:, n:2 * n].copy(), rows[:, 2 * n:3 * n].copy()
 

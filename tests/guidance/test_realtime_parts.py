@@ -237,3 +237,20 @@ def test_sources_name_what_they_read(source: str) -> None:
         assert (src.start_t_ns is None) == (source != "session")
     finally:
         src.close()
+
+
+def test_the_growing_tables_keep_every_row_across_their_chunks() -> None:
+    """Rows added one by one read back whole, in any range, across chunk edges, while the
+    first chunk stays where it was (adding never copies what is there)."""
+    from hgcli.guidance.realtime_loop import Grow
+
+    table = Grow(3, np.int64)
+    first = table.chunks[0]
+    want = np.arange(3 * (2 * Grow.CHUNK + 17), dtype=np.int64).reshape(-1, 3)
+    for row in want:
+        table.add(row)
+    assert table.chunks[0] is first and len(table.chunks) == 3
+    assert np.array_equal(table.view(), want)
+    for start, stop in [(0, 1), (Grow.CHUNK - 2, Grow.CHUNK + 3), (5, 2 * Grow.CHUNK + 17),
+                        (2 * Grow.CHUNK, 2 * Grow.CHUNK + 40), (7, 7)]:
+        assert np.array_equal(table.rows(start, stop), want[start:stop])

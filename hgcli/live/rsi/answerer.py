@@ -157,7 +157,9 @@ def _serve(robot: RobotModel, zones: Any, opts: Any, feed: SharedFeed, conn: Any
         outcome: list[Any] = []
 
         def answer() -> None:
-            raise_priority(opts.priority)
+            # One step above the guidance's own threads (they run at ``priority`` too):
+            # a packet must never wait for a command being computed on the other core.
+            raise_priority(opts.priority + 1 if opts.priority > 0 else 0)
             try:
                 outcome.append(("result", loop.run()))
             except BaseException as err:     # reported to the guidance
