@@ -154,37 +154,31 @@ def _serve(robot: RobotModel, zones: Any, opts: Any, feed: SharedFeed, conn: Any
         gc.collect()
         gc.freeze()
         gc.disable()
-        outcome: list[Any] = []
 
-        def answer() -> None:
-            # One step above the guidance's own threads (they run at ``priority`` too):
-            # a packet must never wait for a command being computed on the other core.
-            raise_priority(opts.priority + 1 if opts.priority > 0 else 0)
+        def watch() -> None:
+            """Blocks on the pipe (it takes the interpreter lock only when a message
+            comes): a stop request, or the guidance gone."""
             try:
-                outcome.append(("result", loop.run()))
-            except BaseException as err:     # reported to the guidance
-                outcome.append(("error", f"the RSI loop failed: {type(err).__name__}: "
-                                         f"{err}", None))
-            finally:
-                feed.mark_done()
-
-        thread = threading.Thread(target=answer, name="rsi", daemon=True)
-        thread.start()
-        conn.send(("connected", Connected(aspos0, np.radians(np.asarray(first.aipos)),
-                                          limits.lower, limits.upper)))
-        while thread.is_alive():
-            try:
-                if conn.poll(0.05):
+                while True:
                     message = conn.recv()
                     if message[0] == "stop":
                         loop.request_stop(message[1])
             except (EOFError, OSError):
                 loop.request_stop("the guidance process ended")
-        thread.join()
-        if outcome[0][0] == "result":
-            conn.send(("result", outcome[0][1], endpoint.stats))
-        else:
-            conn.send(outcome[0])
+
+        conn.send(("connected", Connected(aspos0, np.radians(np.asarray(first.aipos)),
+                                          limits.lower, limits.upper)))
+        threading.Thread(target=watch, name="rsi-watch", daemon=True).start()
+        # The loop runs on this thread, one step above the guidance's own threads (they run
+        # at ``priority`` too): a packet never waits for a command being computed.
+        raise_priority(opts.priority + 1 if opts.priority > 0 else 0)
+        try:
+            outcome: tuple[Any, ...] = ("result", loop.run(), endpoint.stats)
+        except Exception as err:     # reported to the guidance
+            outcome = ("error", f"the RSI loop failed: {type(err).__name__}: {err}", None)
+        finally:
+            feed.mark_done()
+        conn.send(outcome)
     finally:
         endpoint.close()
         conn.close()

@@ -187,6 +187,7 @@ class RsiLoop:
         self._brake: CollinearStop | None = None
         self._brake_t = 0.0
         self._resend: F64 | None = None      # the command the robot did not take
+        self._brake_why = "the trajectory ended"
         self.fault: Violation | None = None
         self._vmax = robot.max_velocity
         self._amax = robot.max_acceleration
@@ -207,6 +208,7 @@ class RsiLoop:
     def _start_brake(self, why: str) -> None:
         if self.phase in (BRAKE, REST):
             return
+        self._brake_why = why
         b = self.boundary
         self._resend = None                 # the brake starts from where the robot is
         v = b.step / self.dt
@@ -315,7 +317,7 @@ class RsiLoop:
                     self._event("at_rest", "", "at rest")
                 if len(rec.ipoc) - rest_since >= self.hold_cycles:
                     reason = (self._stop_reason or (self.fault.message if self.fault else
-                                                    "the trajectory ended"))
+                                                    self._brake_why))
                     break
             got = ep.receive()
         return LoopResult(reason, self.fault, rec, self.events,
