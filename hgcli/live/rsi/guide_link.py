@@ -26,9 +26,9 @@ from hgcli.live.rsi.answerer import Answerer
 from hgcli.live.rsi.drive import DriveOptions, loop_report, save_record
 from hgcli.robot.model import F64, RobotModel
 
-# Commands computed ahead of the robot: a guidance thread held up this long (the lock held
-# elsewhere) still finds the robot fed; each one more is a cycle more of latency.
-LOOKAHEAD = 3
+# Commands computed ahead of the robot: each one more is a cycle (4 ms) more latency from
+# hand to robot. Three did not outlast the guidance's longest stalls (bench/rsi_live.py).
+LOOKAHEAD = 2
 SEED_WARN_DEG = 5.0       # a measured pose this far from the session's seed is reported
 POLL_S = 2e-4             # how often a waiting guidance looks whether the robot took one
 ALIVE_EVERY = 50          # polls between checks that the answering process still runs
