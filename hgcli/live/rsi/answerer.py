@@ -119,7 +119,8 @@ def _serve(robot: RobotModel, zones: Any, opts: Any, feed: SharedFeed, conn: Any
     import threading
 
     from hgcli.errors import HgcliError
-    from hgcli.live.monitors import BoundaryMonitor, FollowingMonitor, Limits, corr_window
+    from hgcli.live.monitors import FollowingMonitor
+    from hgcli.live.rsi.drive import connection_monitors
     from hgcli.live.rsi.endpoint import RsiEndpoint
     from hgcli.live.rsi.loop import RsiLoop
     from hgcli.scheduling import raise_priority
@@ -136,17 +137,10 @@ def _serve(robot: RobotModel, zones: Any, opts: Any, feed: SharedFeed, conn: Any
             first, arrival = endpoint.connect()
             assert first.aspos is not None and first.aipos is not None
             aspos0 = np.radians(np.asarray(first.aspos, np.float64))
-            lim = opts.corr_limits_deg
-            window = corr_window(aspos0, lim if len(lim) > 1 else lim[0])
-            limits = Limits.for_robot(robot, opts.endpoint.cycle_s, window=window)
-            boundary = BoundaryMonitor(robot, zones, limits)
-            boundary.start(aspos0)
+            limits, boundary, following = connection_monitors(robot, zones, opts, aspos0)
         except HgcliError as err:
             conn.send(("error", str(err), getattr(err, "hint", None)))
             return
-        following = FollowingMonitor(robot.joint_names,
-                                     bound_rad=np.radians(opts.following_deg),
-                                     delay_cycles=opts.following_delay)
         loop = RsiLoop(endpoint, robot, boundary, following, feed, first, arrival,
                        hold_cycles=opts.hold_cycles)
         # The record's rows would make the collector scan a growing heap with the lock

@@ -151,6 +151,23 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def connection_monitors(robot: Any, zones: Any, opts: DriveOptions, aspos0: F64, *,
+                        cartesian_m_s: float = 0.25
+                        ) -> tuple[Limits, BoundaryMonitor, FollowingMonitor]:
+    """The monitors of one connection: the limits (joint limits ∩ the declared correction
+    window about ``aspos0`` (n,) rad, the pose at connection), the boundary started there,
+    and the following monitor. Raises LiveError when the pose lies outside them."""
+    lim = opts.corr_limits_deg
+    window = corr_window(aspos0, lim if len(lim) > 1 else lim[0])
+    limits = Limits.for_robot(robot, opts.endpoint.cycle_s, window=window,
+                              cartesian_m_s=cartesian_m_s)
+    boundary = BoundaryMonitor(robot, zones, limits)
+    boundary.start(aspos0)
+    following = FollowingMonitor(robot.joint_names, bound_rad=np.radians(opts.following_deg),
+                                 delay_cycles=opts.following_delay)
+    return limits, boundary, following
+
+
 def dry_check(boundary: BoundaryMonitor, q0: F64, rows: F64) -> Violation | None:
     """Run commands (M, n) from rest at ``q0`` through ``boundary``; the first violation."""
     boundary.start(q0)
@@ -256,14 +273,8 @@ def _drive(d: Path, opts: DriveOptions, confirm: Callable[[DrivePlan], bool],
         assert first.aspos is not None and first.aipos is not None
         aspos0 = np.radians(np.asarray(first.aspos, np.float64))
         measured = np.radians(np.asarray(first.aipos, np.float64))
-        window = corr_window(aspos0, opts.corr_limits_deg if len(opts.corr_limits_deg) > 1
-                             else opts.corr_limits_deg[0])
-        limits = Limits.for_robot(robot, cycle_s, window=window,
-                                  cartesian_m_s=cartesian_m_s)
-        boundary = BoundaryMonitor(robot, zones, limits)
-        boundary.start(aspos0)
-        following = FollowingMonitor(robot.joint_names, bound_rad=np.radians(opts.following_deg),
-                                     delay_cycles=opts.following_delay)
+        limits, boundary, following = connection_monitors(robot, zones, opts, aspos0,
+                                                          cartesian_m_s=cartesian_m_s)
         feed = CommandFeed()
         loop = RsiLoop(endpoint, robot, boundary, following, feed, first, arrival,
                        hold_cycles=opts.hold_cycles)
