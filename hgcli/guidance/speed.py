@@ -72,6 +72,26 @@ def _fastest(seg: F64, w: F64, b: F64, points: F64, point_seg: I64) -> float:
 
 
 @jit
+def fastest_point_speed(q: F64, dq: F64, origins: F64, axes: F64,
+                        prismatic: NDArray[np.bool_], points: F64, point_seg: I64) -> float:
+    """The speed of the fastest check point of one sample: ``q``, ``dq`` (n,) → m/s."""
+    n = q.shape[0]
+    moving = False
+    for j in range(n):
+        if dq[j] != 0.0:
+            moving = True
+    if not moving:
+        return 0.0
+    seg = np.empty((n + 1, 4, 4))
+    joint = np.empty((n, 4, 4))
+    motion = np.empty((4, 4))
+    w = np.empty((n + 1, 3))
+    b = np.empty((n + 1, 3))
+    _segment_twists(q, dq, origins, axes, prismatic, seg, joint, motion, w, b)
+    return _fastest(seg, w, b, points, point_seg)
+
+
+@jit
 def max_point_speeds(q: F64, dq: F64, origins: F64, axes: F64, prismatic: NDArray[np.bool_],
                      points: F64, point_seg: I64) -> F64:
     """The speed of the fastest check point per sample: ``q``, ``dq`` (M, n) → (M,) m/s."""

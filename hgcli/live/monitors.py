@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hgcli.errors import LiveError
 from hgcli.guidance._jit import jit
-from hgcli.guidance.speed import max_point_speeds
+from hgcli.guidance.speed import fastest_point_speed, max_point_speeds
 from hgcli.guidance.zones import ZoneSet
 from hgcli.robot.model import F64, RobotModel
 
@@ -63,6 +63,39 @@ def _project(q: F64, last_step: F64, want_q: F64, astep: F64, vstep: F64, lower:
             first = j
         out[j] = s
     return first
+
+
+@jit
+def _bounded_step(q: F64, last_step: F64, want_q: F64, astep: F64, vstep: F64, lower: F64,
+                  upper: F64, inv_dt: float, cap: float, origins: F64, axes: F64,
+                  prismatic: NDArray[np.bool_], points: F64, point_seg: NDArray[np.int64],
+                  out: F64) -> tuple[int, float]:
+    """:func:`_project`, then the Cartesian speed: the step ``out`` (n,) scaled down until
+    the fastest link point moving at ``out / dt`` is under ``cap``, at most ``SPEED_TRIES``
+    times, then held (zero). Returns (the first axis the projection changed or -1, the
+    speed over the cap the step first had, or 0.0). One compiled call per command: the
+    answering thread wakes cache-cold every cycle, and each call into Python costs it."""
+    changed = _project(q, last_step, want_q, astep, vstep, lower, upper, out)
+    n = q.shape[0]
+    at = np.empty(n)
+    rate = np.empty(n)
+    over = 0.0
+    for tries in range(SPEED_TRIES + 1):
+        for j in range(n):
+            at[j] = q[j] + out[j]
+            rate[j] = out[j] * inv_dt
+        speed = fastest_point_speed(at, rate, origins, axes, prismatic, points, point_seg)
+        if speed <= cap * (1.0 + REL_TOL):
+            break
+        if over == 0.0:
+            over = speed
+        if tries == SPEED_TRIES:
+            out[:] = 0.0
+            break
+        scale = cap / speed * (1.0 - 1e-3)
+        for j in range(n):
+            out[j] *= scale
+    return changed, over
 
 
 @jit
@@ -186,7 +219,11 @@ class BoundaryMonitor:
         self.step = np.zeros(len(q))
         self.prev_step = np.zeros(len(q))
         self._undo = None
-        self.speed(self.q, self.step)     # compiles the speed kernel before the clock runs
+        # loads the compiled checks before the clock runs
+        self.speed(self.q, self.step)
+        _bounded_step(self.q, self.step, self.q, self._astep, self._vstep, lim.lower,
+                      lim.upper, self._inv_dt, self._cap, self._origins, self._axes,
+                      self._prismatic, self._points, self._point_seg, np.empty_like(self.q))
 
     def speed(self, q: F64, step: F64) -> float:
         """The fastest link point's speed (m/s) at ``q`` moving ``step`` (n,) per cycle."""
@@ -201,22 +238,17 @@ class BoundaryMonitor:
         want = np.asarray(q_cmd, np.float64)
         lim = self.limits
         step = np.empty_like(self.q)
-        changed = _project(self.q, self.step, want, self._astep, self._vstep, lim.lower,
-                           lim.upper, step)
-        first = None if changed < 0 else self._explain(want - self.q, changed)
-        speed = self.speed(self.q + step, step)
-        tries = 0
-        while speed > self._cap * (1.0 + REL_TOL):
-            if first is None:
-                first = Violation("cartesian_speed", "link",
-                                  f"a link point would move at {speed * 1e3:.0f} mm/s, over "
-                                  f"the {self._cap * 1e3:.0f} mm/s limit")
-            tries += 1
-            if tries > SPEED_TRIES:
-                step = np.zeros_like(step)
-                break
-            step = step * (self._cap / speed * (1.0 - 1e-3))
-            speed = self.speed(self.q + step, step)
+        changed, over = _bounded_step(self.q, self.step, want, self._astep, self._vstep,
+                                      lim.lower, lim.upper, self._inv_dt, self._cap,
+                                      self._origins, self._axes, self._prismatic,
+                                      self._points, self._point_seg, step)
+        first = None
+        if changed >= 0:
+            first = self._explain(want - self.q, changed)
+        elif over > 0.0:
+            first = Violation("cartesian_speed", "link",
+                              f"a link point would move at {over * 1e3:.0f} mm/s, over "
+                              f"the {self._cap * 1e3:.0f} mm/s limit")
         if first is not None:
             self.violations += 1
         self._undo = (self.q, self.step, self.prev_step)

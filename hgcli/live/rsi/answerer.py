@@ -127,11 +127,26 @@ def _serve(robot: RobotModel, zones: Any, opts: Any, feed: SharedFeed, conn: Any
 
     try:
         FollowingMonitor(robot.joint_names).warm()
+        # Everything the first packet's answer needs is loaded now, not when it came: the
+        # robot counts each packet not answered in its cycle against RSI's Timeout.
+        mid = 0.5 * (robot.lower + robot.upper)
+        warm_boundary = connection_monitors(robot, zones, opts, mid)[1]
+        warm_boundary.enforce(mid + 1e-4)
         endpoint = RsiEndpoint(opts.endpoint)
     except HgcliError as err:
         conn.send(("error", str(err), getattr(err, "hint", None)))
         return
     try:
+        # The record's rows would make the collector scan a growing heap while answering,
+        # and a first collection takes tens of milliseconds: collect once now, before the
+        # robot connects, then leave it off.
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        # From here on this thread runs one step above the guidance's own threads (they run
+        # at ``priority`` too), and so does the watcher it starts: neither the connection
+        # nor a packet waits for a command being computed.
+        raise_priority(opts.priority + 1 if opts.priority > 0 else 0)
         conn.send(("listening", endpoint.address))
         try:
             first, arrival = endpoint.connect()
@@ -143,11 +158,6 @@ def _serve(robot: RobotModel, zones: Any, opts: Any, feed: SharedFeed, conn: Any
             return
         loop = RsiLoop(endpoint, robot, boundary, following, feed, first, arrival,
                        hold_cycles=opts.hold_cycles)
-        # The record's rows would make the collector scan a growing heap with the lock
-        # held: collect once, then leave it off while answering.
-        gc.collect()
-        gc.freeze()
-        gc.disable()
 
         def watch() -> None:
             """Blocks on the pipe (it takes the interpreter lock only when a message
@@ -163,9 +173,6 @@ def _serve(robot: RobotModel, zones: Any, opts: Any, feed: SharedFeed, conn: Any
         conn.send(("connected", Connected(aspos0, np.radians(np.asarray(first.aipos)),
                                           limits.lower, limits.upper)))
         threading.Thread(target=watch, name="rsi-watch", daemon=True).start()
-        # The loop runs on this thread, one step above the guidance's own threads (they run
-        # at ``priority`` too): a packet never waits for a command being computed.
-        raise_priority(opts.priority + 1 if opts.priority > 0 else 0)
         try:
             outcome: tuple[Any, ...] = ("result", loop.run(), endpoint.stats)
         except Exception as err:     # reported to the guidance

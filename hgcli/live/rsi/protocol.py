@@ -48,6 +48,12 @@ _TAGS = {name: re.compile(rb"<" + name.encode() + rb"\s([^>]*?)/?>")
 _ORDERED = {name: re.compile(rb"<" + name.encode() + rb"\s+" + rb"\s+".join(
     b'A%d="([^"]*)"' % (i + 1) for i in range(AXES)) + rb"\s*/?>")
     for name in ("AIPos", "ASPos", "AK")}
+# A whole packet as KUKA writes it (AIPos, then ASPos, Delay and IPOC): one match instead of
+# four searches, which matters most when the answering thread wakes cache-cold each cycle.
+_AXES_ORDERED = rb"\s+".join(b'A%d="([^"]*)"' % (i + 1) for i in range(AXES))
+_CANONICAL = re.compile(rb"<AIPos\s+" + _AXES_ORDERED + rb"\s*/>\s*<ASPos\s+" + _AXES_ORDERED
+                        + rb'\s*/>\s*<Delay\s+D="([0-9]{1,12})"\s*/>\s*'
+                        rb"<IPOC>\s*([0-9]{1,20})\s*</IPOC>\s*$")
 _SENTYPE = re.compile(r"^[A-Za-z0-9_]{1,32}$")
 
 
@@ -106,6 +112,18 @@ def parse_rob(data: bytes) -> RobPacket:
             raise ProtocolError("empty", f"an empty {size}-byte frame")
         raise ProtocolError("malformed", "not a complete <Rob> packet")
     body = whole.group(1)
+    fast = _CANONICAL.search(body)
+    if fast is not None:
+        try:
+            values = tuple(map(float, fast.groups()[:2 * AXES]))
+        except ValueError:
+            raise ProtocolError("bad_value", "<AIPos> or <ASPos> holds a value that is not a "
+                                             "number") from None
+        if not math.isfinite(sum(values)):
+            raise ProtocolError("bad_value", "<AIPos> or <ASPos> holds a value that is not "
+                                             "finite")
+        return RobPacket(values[:AXES], values[AXES:], int(fast.group(13)),
+                         int(fast.group(14)))
     ipoc = _IPOC.search(body)
     if ipoc is None:
         if size < EMPTY_PACKET_BYTES:

@@ -95,10 +95,13 @@ class SimOptions:
 
 @dataclass
 class SimResult:
-    """What the simulated controller did, per cycle k: ``t_ns`` (send time from the start),
-    ``ipoc``, ``sent`` (False: dropped), ``answered`` (an answer with the IPOC came in time),
-    ``ak_deg`` (6,) the AK in force, ``axes_rad`` (6,) the axes reported in packet k
-    (full precision; the packet rounds them), and why it ended."""
+    """What the simulated controller did, per cycle k: ``t_ns`` (the cycle's start from the
+    start), ``ipoc``, ``sent`` (False: dropped), ``answered`` (an answer with the IPOC came
+    in time), ``ak_deg`` (6,) the AK in force, ``axes_rad`` (6,) the axes reported in packet
+    k (full precision; the packet rounds them), ``send_ns`` (when the packet went out, from
+    the cycle's start) and ``round_trip_ns`` (from then to the kernel's arrival stamp of the
+    first answer with its IPOC; -1: none came within the cycle), and
+    why it ended."""
 
     reason: str
     t_ns: np.ndarray
@@ -109,6 +112,8 @@ class SimResult:
     axes_rad: np.ndarray
     late: int
     events: list[str] = field(default_factory=list)
+    send_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    round_trip_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     def summary(self) -> dict[str, object]:
         return {"reason": self.reason, "cycles": len(self.t_ns), "late": self.late,
@@ -124,6 +129,7 @@ class SimResult:
         np.savez_compressed(buf, t_ns=self.t_ns, ipoc=self.ipoc, sent=self.sent,
                             answered=self.answered, ak_deg=self.ak_deg,
                             axes_rad=self.axes_rad, late=np.int64(self.late),
+                            send_ns=self.send_ns, round_trip_ns=self.round_trip_ns,
                             reason=np.str_(self.reason), events=np.array(self.events, str))
         write_bytes(path, buf.getvalue())
 
@@ -186,7 +192,7 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
                         f"{err.strerror}") from None
     sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
     raise_priority(opts.priority)
-    rows: list[tuple[int, int, bool, bool]] = []
+    rows: list[tuple[int, int, bool, bool, int, int]] = []
     ak_rows: list[np.ndarray] = []
     axes_rows: list[np.ndarray] = []
     events: list[str] = []
@@ -197,7 +203,6 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
     ipoc = IPOC_START
     k = 0
     t0 = time.perf_counter_ns()
-    rt_offset = time.time_ns() - t0          # kernel stamps are on the real-time clock
     due = t0
     end_ns: int | None = None              # the duration counts from the first answer
     connect_end = t0 + round(opts.connect_timeout_s * 1e9)
@@ -223,15 +228,22 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
                 ipoc += 1_000_000
                 events.append(f"cycle {k}: IPOC jumped by 1000000")
             send_at = due + (round(rng.uniform(0, opts.jitter_s) * 1e9) if opts.jitter_s else 0)
-            while (now := time.perf_counter_ns()) < send_at:
-                time.sleep(max(0.0, (send_at - now) * 1e-9 - 5e-5) if send_at - now > 10**5
-                           else 0)
             reported = axes.copy()
             sent = rng.random() >= opts.drop
-            if sent:
+            sent_at = -1
+            round_trip = -1
+            if sent:       # built before the cycle starts, so it goes out on the cycle
                 t = robot.fk(np.radians(reported))
                 rist = (*(t[:3, 3] * 1e3), *_euler_deg(t[:3, :3]))
                 packet = build_rob(reported.tolist(), start_list, late, ipoc, rist, opts.precision)
+            while (now := time.perf_counter_ns()) < send_at:
+                time.sleep(max(0.0, (send_at - now) * 1e-9 - 5e-5) if send_at - now > 10**5
+                           else 0)
+            if sent:
+                # Kernel stamps are on the real-time clock, which NTP may slew against the
+                # monotonic one during a long run: take the offset afresh each cycle.
+                rt_offset = time.time_ns() - time.perf_counter_ns()
+                sent_at = time.perf_counter_ns()
                 sock.sendto(packet, opts.target)
                 if rng.random() < opts.duplicate:
                     sock.sendto(packet, opts.target)
@@ -242,19 +254,22 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
                 if got is None:
                     break
                 data, stamp = got
-                if stamp - rt_offset > deadline:     # it came in after the cycle ended
-                    continue
                 try:
                     _, values, got_ipoc = parse_sen(data)
                 except ProtocolError as err:
                     events.append(f"cycle {k}: bad answer: {err}")
+                    continue
+                if got_ipoc == ipoc and round_trip < 0:
+                    round_trip = stamp - rt_offset - sent_at
+                if stamp - rt_offset > deadline:     # it came in after the cycle ended
                     continue
                 if got_ipoc == ipoc:
                     if opts.late and connected and rng.random() < opts.late:
                         break                        # held up: it reaches us after the cycle
                     answered = True
                     ak = np.asarray(values, np.float64)
-            rows.append((due - t0, ipoc, sent, answered))
+            rows.append((due - t0, ipoc, sent, answered,
+                         sent_at - due if sent_at >= 0 else -1, round_trip))
             ak_rows.append(ak.copy())
             axes_rows.append(np.radians(reported))
             if answered:
@@ -288,8 +303,9 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
         if gc_was_enabled:
             gc.enable()
     n = len(rows)
-    arr = np.array(rows, dtype=np.int64).reshape(n, 4)
+    arr = np.array(rows, dtype=np.int64).reshape(n, 6)
     return SimResult(reason=reason, t_ns=arr[:, 0], ipoc=arr[:, 1], sent=arr[:, 2] > 0,
                      answered=arr[:, 3] > 0,
                      ak_deg=np.array(ak_rows).reshape(n, AXES),
-                     axes_rad=np.array(axes_rows).reshape(n, AXES), late=late, events=events)
+                     axes_rad=np.array(axes_rows).reshape(n, AXES), late=late, events=events,
+                     send_ns=arr[:, 4], round_trip_ns=arr[:, 5])
