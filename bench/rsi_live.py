@@ -76,6 +76,27 @@ def robot_late(sim: dict[str, Any]) -> int:
     return int(np.count_nonzero(sim["sent"][span] & ~sim["answered"][span]))
 
 
+def robot_side(sim: dict[str, Any]) -> dict[str, Any]:
+    """What the simulated robot saw while the PC answered: how late its own packets went
+    out (from the cycle's start) and the round trip to the answer's kernel arrival stamp,
+    in microseconds, and the late answers whose packet itself went out over 1 ms late
+    (the simulator's delay, not the PC's)."""
+    answered = np.flatnonzero(sim["answered"])
+    if len(answered) == 0 or "send_ns" not in sim:
+        return {}
+    span = slice(int(answered[0]), int(answered[-1]) + 1)
+    send = sim["send_ns"][span] / 1e3
+    trip = sim["round_trip_ns"][span] / 1e3
+    late = sim["sent"][span] & ~sim["answered"][span]
+
+    def pct(v: Any) -> dict[str, float]:
+        return {"median_us": float(np.median(v)), "p99_us": float(np.percentile(v, 99)),
+                "p999_us": float(np.percentile(v, 99.9)), "max_us": float(np.max(v))}
+
+    return {"send_offset": pct(send[send >= 0]), "round_trip": pct(trip[trip >= 0]),
+            "late_after_a_late_send": int(np.count_nonzero(late & (send > 1000.0)))}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=10.0)
@@ -123,8 +144,12 @@ def main() -> None:
            "wall_s_including_setup": wall, "protocol_parse_and_reply": proto,
            "answer_time": rsi["answer_time"], "cycles": rsi["cycles"],
            "robot_late_answers": late, "slow_answers_over_cycle": rsi["slow_answers"],
+           "robot_side": robot_side(simulated),
            "rsi_fault": rsi["fault"], "rsi_end": rsi["reason"],
            "guidance_wall_s": rep["wall_s"],
+           "guidance_caught_up": rsi.get("guidance_caught_up"),
+           "guidance_longest_away_ms": rsi.get("guidance_longest_away_ms"),
+           "held_up": rsi.get("held_up"), "guidance_took_over": rsi.get("guidance_took_over"),
            "rsi_events": [e for e in rsi["events"] if e["kind"] != "at_rest"][:20],
            "link": {k: v for k, v in rsi["link"].items()
                                                if k != "warnings"},
@@ -136,6 +161,14 @@ def main() -> None:
           f"{at['p999_us']:.0f} us, max {at['max_us']:.0f} us over {rsi['cycles']} cycles")
     print(f"late answers counted by the robot: {late}; fault: {rsi['fault']}; load average "
           f"{out['load_average_1min']:.1f}, {args.load} competing processes")
+    side = out["robot_side"]
+    if side:
+        print(f"robot side: packets out p99 {side['send_offset']['p99_us']:.0f} us after the "
+              f"cycle's start, round trip p99 {side['round_trip']['p99_us']:.0f} us; "
+              f"{side['late_after_a_late_send']} late answers followed a late packet")
+    print(f"guidance held up {out['held_up']['times']} times ({out['held_up']['cycles']} cycles "
+          f"on the plan ahead), took over {out['guidance_took_over']} times; longest away "
+          f"{out['guidance_longest_away_ms']:.1f} ms")
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"{args.name}.json").write_text(json.dumps(out, indent=1) + "\n")
 

@@ -13,7 +13,10 @@ not answered within the controller's window is late. Such a clock ``connect``s a
 warm-up (the guidance then starts from the robot's measured joints), may narrow the joint
 ranges the guidance plans in (``position_limits``: the robot's correction window, which
 its controller enforces too), its ``wait`` returns None once the link has ended, and
-``close`` brings the robot to rest and reports.
+``close`` brings the robot to rest and reports. A robot's clock does not wait for the
+guidance: with ``plan_ahead`` > 0, ``deliver`` also gets the plan's next samples after the
+command, which the link follows on its own while the guidance is held up; ``take_over``
+then tells the loop which cycles the robot ran that way, so it carries on from there.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ from hgcli.robot.model import F64
 
 class CycleClock(Protocol):
     """The controller cycle's timing (see the module docstring)."""
+
+    plan_ahead: int     # samples of the plan after each command for ``deliver`` (0: none)
 
     def connect(self, seed: F64) -> F64:
         """Start the controller's link (after the warm-up); the joints (n,) the guidance
@@ -45,8 +50,16 @@ class CycleClock(Protocol):
         once the controller's link has ended."""
         ...
 
-    def deliver(self, k: int, position: F64, velocity: F64, acceleration: F64) -> None:
-        """Cycle ``k``'s command (n,) each, as soon as it is computed."""
+    def deliver(self, k: int, position: F64, velocity: F64, acceleration: F64,
+                ahead: F64 | None) -> None:
+        """Cycle ``k``'s command (n,) each, as soon as it is computed; ``ahead`` the plan's
+        next ``plan_ahead`` samples (m, 3, n) (position, velocity, acceleration), or None."""
+
+    def take_over(self, k: int) -> F64 | None:
+        """After :meth:`wait` for cycle ``k``: None, or the samples (m, 3, n) of a plan
+        ahead the robot ran on its own for cycles ``k .. k + m - 1`` while the guidance
+        was held up; the guidance carries on from the last of them, at cycle ``k + m``."""
+        ...
 
     def is_late(self, due_ns: int, done_ns: int) -> bool:
         """Whether a command computed at ``done_ns`` for a cycle due at ``due_ns`` came
@@ -61,6 +74,8 @@ class CycleClock(Protocol):
 class TimerClock:
     """Cycles at absolute deadlines ``start + k cycle_ns`` (a held-up loop catches up
     cycle by cycle, each counted late, so the recorded trajectory stays continuous)."""
+
+    plan_ahead = 0
 
     def __init__(self, cycle_ns: int) -> None:
         self.cycle_ns = cycle_ns
@@ -82,7 +97,11 @@ class TimerClock:
             time.sleep((due - now) * 1e-9)
         return due
 
-    def deliver(self, k: int, position: F64, velocity: F64, acceleration: F64) -> None:
+    def deliver(self, k: int, position: F64, velocity: F64, acceleration: F64,
+                ahead: F64 | None) -> None:
+        return None
+
+    def take_over(self, k: int) -> F64 | None:
         return None
 
     def is_late(self, due_ns: int, done_ns: int) -> bool:

@@ -317,6 +317,8 @@ class CommandLoop:
         self.deadline_ns = deadline_ns
         self.on_command = on_command
         self.state = LoopState(gain=float(cfg.gain))
+        self._ahead = (np.empty((clock.plan_ahead, 3, gen.dof)) if clock.plan_ahead > 0
+                       else None)
 
     def wait_for_origin(self) -> bool:
         """Wait for a stream's first frame (its clock is not known before); start the
@@ -353,6 +355,13 @@ class CommandLoop:
         due = self.clock.wait(k)
         if due is None:
             return None
+        ran = self.clock.take_over(k)
+        if ran is not None:       # held up: the robot went on along the plan ahead
+            gen.resync(ran)
+            done = time.perf_counter_ns()
+            for p, v, a in ran:
+                self._record(due - self.cycle_ns, done, p, v, a)
+            k = st.k
         now_traj = self.origin.t + k * self.cycle_ns
         self._take_frames()
         self._watch(k, now_traj)
@@ -361,7 +370,8 @@ class CommandLoop:
             if scale != gen.speed_scale:   # (most cycles: unchanged, skip the call)
                 gen.set_speed_scale(scale)
         p, v, a = gen.step()
-        self.clock.deliver(k, p, v, a)
+        self.clock.deliver(k, p, v, a,
+                           gen.preview(self._ahead) if self._ahead is not None else None)
         if shared.braking and not gen.braking:
             shared.reset_q = gen.p.copy()
             shared.braking = False

@@ -290,6 +290,45 @@ class CommandGenerator:
             self.a = acc[k - 1].copy()
         return count
 
+    def preview(self, out: F64) -> F64:
+        """The current plan's next ``len(out)`` samples, as :meth:`step` would give them with
+        no new input and no replan, into ``out`` (m, 3, n) (position, velocity,
+        acceleration); the generator's state is not touched. A robot's link that cannot
+        wait for the guidance follows these for a few cycles (:meth:`resync` then)."""
+        t, dt = self._plan_t, self.dt
+        for i in range(len(out)):
+            t += dt
+            if not self._has_plan or t >= self._duration:
+                out[i:, 0] = self._final_position() if self._has_plan else self.p
+                out[i:, 1:] = 0.0
+                break
+            out[i] = self._plan.at_time(t)
+        return out
+
+    def resync(self, samples: F64) -> None:
+        """The robot ran ``samples`` (m, 3, n) of :meth:`preview` on its own (the guidance
+        was held up): carry on from the last of them, which becomes the current state. A
+        brake is planned anew from there; any other plan is remade from there toward the
+        target at the next step. Until a new plan passes, the plan followed goes on at the
+        robot's time, where its samples are the robot's."""
+        m = len(samples)
+        if not self._has_plan:        # at rest: the robot held too
+            self._since += m
+            return
+        self.p = np.array(samples[-1, 0], np.float64)
+        self.v = np.array(samples[-1, 1], np.float64)
+        self.a = np.array(samples[-1, 2], np.float64)
+        self._plan_t += m * self.dt
+        self._cycle += m
+        self._final = None
+        if self.braking:
+            if self._plan_brake():
+                self.target = self._final_position().copy()
+                self._target_list = self.target.tolist()
+            return
+        self._since = self._replan_every
+        self._dirty = True
+
     def _end_plan(self, pos: F64, vel: F64, acc: F64, k: int) -> None:
         """Write the plan's end, at rest, into row ``k``; the generator has no plan then."""
         pos[k] = self._final_position()

@@ -42,6 +42,8 @@ class SteppedClock:
     """A cycle clock the test steps: cycle k is due at k T, never waited for, never late;
     it keeps what it was handed."""
 
+    plan_ahead = 0
+
     def __init__(self, cycle_ns: int) -> None:
         self.cycle_ns = cycle_ns
         self.delivered: list[tuple[int, F64]] = []
@@ -52,8 +54,12 @@ class SteppedClock:
     def wait(self, k: int) -> int:
         return k * self.cycle_ns
 
-    def deliver(self, k: int, position: F64, velocity: F64, acceleration: F64) -> None:
+    def deliver(self, k: int, position: F64, velocity: F64, acceleration: F64,
+                ahead: F64 | None) -> None:
         self.delivered.append((k, position.copy()))
+
+    def take_over(self, k: int) -> F64 | None:
+        return None
 
     def is_late(self, due_ns: int, done_ns: int) -> bool:
         return False

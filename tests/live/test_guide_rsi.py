@@ -167,3 +167,84 @@ def test_a_killed_guidance_process_still_ends_in_a_braked_stop(
     last = int(np.flatnonzero(moving)[-1])
     speeds = np.abs(step[last - 30:last + 1]).max(axis=1)
     assert speeds.max() > 1e-4 and speeds[-1] < 0.25 * speeds.max()
+
+
+BOUNDS = {"position", "velocity", "acceleration", "cartesian_speed"}
+
+
+def _held_up_run(tmp_path: Path, kr5: RobotModel, sim: Callable[..., SimProcess],
+                 stall_s: float) -> tuple[dict[str, Any], dict[str, Any], int]:
+    """The shipped session guided on rsi-sim's clock, the guidance's command loop held up
+    for ``stall_s`` once while the hands push the robot (as when a virtual machine's host
+    takes its core away); the link's report, the simulated robot's record, and the cycle
+    the hold-up began (the guidance's count)."""
+    session = tmp_path / "s"
+    shutil.copytree(SHIPPED, session)
+    gt = load_ground_truth(session)
+    assert gt is not None
+    start = np.degrees(np.asarray(load_manifest(session).joints_at_seed))
+    port = free_port()
+    robot = sim(port, "--start", ",".join(f"{v:.6f}" for v in start), "--connect-timeout",
+                "300", "--timeout", "100000", "--duration", "14")
+    link = DriveOptions(endpoint=EndpointOptions(host="127.0.0.1", port=port), priority=10)
+    state: dict[str, Any] = {"calls": 0, "last": None, "at": -1}
+
+    def hook(line: int, engaged: int, p: Any, gain: float, stop: str) -> None:
+        state["calls"] += 1
+        last, state["last"] = state["last"], np.array(p)
+        if (state["at"] < 0 and last is not None
+                and float(np.abs(p - last).max()) > 2e-5):     # moving at > 5 mrad/s
+            state["at"] = state["calls"]
+            time.sleep(stall_s)
+
+    live = run_realtime(session, GuideConfig(), RealtimeOptions(duration_s=12.0, priority=10),
+                        base2world=gt.robot_base2world, on_command=hook,
+                        make_clock=lambda model, zones: RsiClock(model, zones, link))
+    assert state["at"] > 0, "the hands never moved the robot"
+    return live.report["rsi"], robot.result(), int(state["at"])
+
+
+def _in_force(out: dict[str, Any], start: Any) -> Any:
+    answered = np.flatnonzero(out["answered"])
+    return np.radians(start + out["ak_deg"][:answered[-1] + 1])
+
+
+def test_a_held_up_guidance_is_carried_over_along_its_plan(
+        tmp_path: Path, kr5: RobotModel, sim: Callable[..., SimProcess]) -> None:
+    """Held up for 30 ms (7 cycles, more than the two commands it keeps ahead), the
+    guidance does not stop the robot: the robot goes on along the plan it was sent, the
+    guidance takes over again a little ahead of it, and the motion stays continuous,
+    within the step and acceleration limits at every cycle."""
+    rsi, out, _ = _held_up_run(tmp_path, kr5, sim, 0.03)
+    assert rsi["fault"] is None and rsi["at_rest"], rsi
+    assert rsi["held_up"]["times"] >= 1 and rsi["held_up"]["cycles"] >= 5, rsi["held_up"]
+    assert rsi["guidance_took_over"] >= 1
+    assert not any("no command was ready" in e["message"] for e in rsi["events"]), rsi
+    start = np.degrees(np.asarray(load_manifest(SHIPPED).joints_at_seed))
+    q = _in_force(out, start)
+    step = np.diff(q, axis=0)
+    assert np.all(np.abs(step) <= kr5.max_velocity * 0.004 * (1 + 1e-6))
+    assert np.count_nonzero(np.abs(step).max(axis=1) > 1e-6) > 100     # it went on moving
+    # continuous: no command sent broke the acceleration bound (the boundary checks each
+    # against the last one the robot took; a late answer makes the in-force AK hold)
+    assert not [e for e in rsi["events"] if e["kind"] in BOUNDS], rsi["events"]
+
+
+def test_a_guidance_held_up_past_its_plan_ends_in_a_braked_stop(
+        tmp_path: Path, kr5: RobotModel, sim: Callable[..., SimProcess]) -> None:
+    """Held up for 0.3 s, longer than the plan ahead lasts (50 ms): the robot follows the
+    plan to its end, then brakes to rest, within the limits; the link says why."""
+    rsi, out, _ = _held_up_run(tmp_path, kr5, sim, 0.3)
+    assert rsi["held_up"]["times"] == 1, rsi["held_up"]
+    assert any(e["kind"] == "brake" and "no command was ready while moving" in e["message"]
+               for e in rsi["events"]), rsi["events"]
+    assert rsi["at_rest"]
+    start = np.degrees(np.asarray(load_manifest(SHIPPED).joints_at_seed))
+    q = _in_force(out, start)
+    step = np.diff(q, axis=0)
+    assert np.all(np.abs(step) <= kr5.max_velocity * 0.004 * (1 + 1e-6))
+    assert not [e for e in rsi["events"] if e["kind"] in BOUNDS], rsi["events"]
+    # a brake, not a silence: the steps shrink to nothing after the last one it took
+    moving = np.flatnonzero(np.abs(step).max(axis=1) > 1e-6)
+    tail = np.abs(step[moving[-1] - 20:moving[-1] + 1]).max(axis=1)
+    assert tail.max() > 1e-4 and tail[-1] < 0.25 * tail.max()

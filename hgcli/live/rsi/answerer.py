@@ -29,44 +29,105 @@ from hgcli.errors import LiveError
 from hgcli.robot.model import F64, RobotModel
 
 RING_ROWS = 64          # commands the guidance may be ahead (it keeps a few at most)
+AHEAD_ROWS = 64         # room for the plan ahead of the newest command
 START_TIMEOUT_S = 60.0  # the child's start-up: imports and loading compiled kernels
 
 
 class SharedFeed:
-    """Commands (n,) one per cycle in a ring of shared memory: the guidance writes a row,
-    then moves the write count; the loop reads the row, then moves the read count (each
-    count has one writer, and x86 keeps the stores in order). The loop's view offers what
-    :class:`~hgcli.live.rsi.loop.CommandFeed` does."""
+    """Commands (n,) one per cycle in a ring of shared memory, and the plan ahead of the
+    newest one. Each count and field has one writer, and x86 keeps stores in order, so a
+    row is written before the count or tag that shows it.
 
-    def __init__(self, dof: int, rows: int = RING_ROWS) -> None:
+    Rows carry the cycle they are for and the *line* they belong to. The guidance writes
+    cycle k's command, then the plan's next samples after it (:meth:`put_ahead`, under a
+    sequence lock). When the loop finds no command for the robot's next cycle while it
+    moves, it takes that plan ahead (:meth:`take_ahead`) into its own memory and follows it
+    for as long as it lasts, raising the line: rows the guidance wrote for the old line are
+    never taken. The guidance sees the new line, picks a cycle a little ahead of the robot
+    on the plan it wrote, carries on from the plan's state there (:meth:`ahead_taken`), and
+    writes its rows on the new line from that cycle; the loop takes them from that cycle
+    on. So a held-up guidance costs no brake while its plan lasts, and the robot only
+    ever follows one continuous plan. The loop's view offers what
+    :class:`~hgcli.live.rsi.loop.Feed` does."""
+
+    def __init__(self, dof: int, rows: int = RING_ROWS, ahead: int = AHEAD_ROWS) -> None:
         ctx = mp.get_context("spawn")
         self.dof = dof
         self.rows = rows
+        self.ahead = ahead
         self._buf = ctx.RawArray("d", rows * dof)
-        self._counts = ctx.RawArray("q", 4)        # written, read, released, loop done
+        self._tags = ctx.RawArray("q", 3 * rows)    # per row: its cycle, line, line's start
+        # written (one past the newest cycle), read (the robot's next cycle), released,
+        # loop done, the loop's line, the plan-ahead sequence the loop follows
+        self._counts = ctx.RawArray("q", 6)
+        self._plan = ctx.RawArray("d", ahead * 3 * dof)
+        self._plan_head = ctx.RawArray("q", 4)             # sequence, first cycle, rows, line
         self._attach()
+        self._line = 0                 # the guidance's line and the cycle its rows go on
+        self._start = 0                # from (its side only)
+        self._own: F64 | None = None   # the plan ahead the loop follows (its side only)
+        self._own_first = 0
+        self.ahead_cycles = 0
 
     def _attach(self) -> None:
         self._ring = np.frombuffer(self._buf, np.float64).reshape(self.rows, self.dof)
+        self._tag = np.frombuffer(self._tags, np.int64).reshape(self.rows, 3)
         self._count = np.frombuffer(self._counts, np.int64)
+        self._ahead = np.frombuffer(self._plan, np.float64).reshape(self.ahead, 3, self.dof)
+        self._head = np.frombuffer(self._plan_head, np.int64)
 
     def __getstate__(self) -> dict[str, Any]:
-        return {"dof": self.dof, "rows": self.rows, "_buf": self._buf,
-                "_counts": self._counts}
+        return {"dof": self.dof, "rows": self.rows, "ahead": self.ahead, "_buf": self._buf,
+                "_tags": self._tags, "_counts": self._counts, "_plan": self._plan,
+                "_plan_head": self._plan_head, "_line": 0, "_start": 0, "_own": None,
+                "_own_first": 0, "ahead_cycles": 0}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._attach()
 
     # the guidance's side
-    def put(self, rows: F64) -> None:
-        for row in np.asarray(rows, np.float64).reshape(-1, self.dof):
-            w = int(self._count[0])
-            if w - int(self._count[1]) >= self.rows:
-                raise LiveError("the RSI command ring is full: the loop took no command "
-                                f"for {self.rows} cycles")
-            self._ring[w % self.rows] = row
-            self._count[0] = w + 1
+    def put(self, cycle: int, row: F64) -> None:
+        """Cycle ``cycle``'s command (n,) on the guidance's line."""
+        if cycle - int(self._count[1]) >= self.rows:
+            raise LiveError("the RSI command ring is full: the loop took no command "
+                            f"for {self.rows} cycles")
+        slot = cycle % self.rows
+        self._ring[slot] = row
+        self._tag[slot, 0] = cycle
+        self._tag[slot, 1] = self._line
+        self._tag[slot, 2] = self._start
+        self._count[0] = max(int(self._count[0]), cycle + 1)
+
+    def put_ahead(self, first: int, samples: F64) -> int:
+        """The plan's samples (m, 3, n) for cycles ``first ..``, after the newest row;
+        returns the sequence number they carry (for :meth:`ahead_taken`)."""
+        head = self._head
+        seq = int(head[0]) + 1
+        head[0] = seq                         # odd: being written
+        m = min(len(samples), self.ahead)
+        self._ahead[:m] = samples[:m]
+        head[1] = first
+        head[2] = m
+        head[3] = self._line
+        head[0] = seq + 1
+        return seq + 1
+
+    def ahead_taken(self) -> tuple[int, int] | None:
+        """When the loop follows a plan ahead the guidance has not taken over yet (it went
+        onto one since the guidance last looked, or the robot got past the cycle the
+        guidance meant to take over at): the plan's sequence number and the robot's next
+        cycle; else None."""
+        line = int(self._count[4])
+        if line == self._line and self._count[1] <= self._count[0]:
+            return None
+        self._line = line
+        return int(self._count[5]), int(self._count[1])
+
+    def take_over(self, cycle: int) -> None:
+        """The guidance's rows from ``cycle`` on carry on from the plan ahead the loop
+        follows, at that cycle: the loop goes back to them there."""
+        self._start = cycle
 
     def release(self) -> None:
         self._count[2] = 1
@@ -89,17 +150,48 @@ class SharedFeed:
         if not self._count[2]:
             return None
         r = int(self._count[1])
-        if r >= int(self._count[0]):
+        slot = r % self.rows
+        tag = self._tag[slot]
+        if (r < int(self._count[0]) and tag[0] == r and tag[1] == self._count[4]
+                and (self._own is None or tag[2] == r)):
+            row: F64 = self._ring[slot].copy()
+            self._own = None
+            self._count[1] = r + 1
+            return row
+        if self._own is not None and 0 <= r - self._own_first < len(self._own):
+            ahead: F64 = self._own[r - self._own_first].copy()
+            self._count[1] = r + 1
+            self.ahead_cycles += 1
+            return ahead
+        return None
+
+    def take_ahead(self) -> F64 | None:
+        """The robot's next cycle from the plan the guidance wrote after the command just
+        taken, which the loop follows from now on (None: there is none for it)."""
+        if not self._count[2] or self._own is not None:
             return None
-        row: F64 = self._ring[r % self.rows].copy()
+        head = self._head
+        seq = int(head[0])
+        r = int(self._count[1])
+        if seq % 2 or head[1] != r or head[3] != self._count[4] or head[2] < 1:
+            return None
+        own = self._ahead[:int(head[2]), 0].copy()
+        if int(head[0]) != seq:
+            return None                       # rewritten while copied
+        self._own, self._own_first = own, r
+        self._count[5] = seq
+        self._count[4] += 1                   # the guidance's rows so far are not taken
         self._count[1] = r + 1
-        return row
+        self.ahead_cycles += 1
+        first: F64 = own[0].copy()
+        return first
 
     def mark_done(self) -> None:
         self._count[3] = 1
 
     def __len__(self) -> int:
-        return int(self._count[0]) - int(self._count[1])
+        """The guidance's rows not yet taken (none once the robot is past them)."""
+        return max(0, int(self._count[0]) - int(self._count[1]))
 
 
 @dataclass(frozen=True)

@@ -118,6 +118,7 @@ def loop_report(result: LoopResult, stats: LinkStats, cycle_s: float, n: int
         "answer_time": _percentiles_us(answer),
         "late_cycles": late_cycles(arrays["delay"]),
         "resent": int(np.count_nonzero(arrays["resent"])),
+        "held_up": {"times": result.record.ahead, "cycles": result.record.ahead_cycles},
         "slow_answers": int(np.count_nonzero(answer > cycle_ns)),
         "phases": {name: int(np.count_nonzero(arrays["phase"] == i))
                    for i, name in enumerate(PHASES)},

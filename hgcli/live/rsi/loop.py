@@ -73,6 +73,17 @@ class Feed(Protocol):
         """The next command (n,), or None when none is ready."""
         ...
 
+    def take_ahead(self) -> F64 | None:
+        """When :meth:`take` had none while moving: the next command of the plan the
+        producer wrote ahead of its last one, which :meth:`take` then goes on with until
+        the producer takes over again or the plan runs out (None: there is none)."""
+        ...
+
+    @property
+    def ahead_cycles(self) -> int:
+        """The commands taken from a plan ahead so far."""
+        ...
+
     def __len__(self) -> int: ...
 
 
@@ -108,6 +119,11 @@ class CommandFeed:
         self.taken.set()
         return row
 
+    def take_ahead(self) -> F64 | None:
+        return None        # a recorded trajectory is computed whole before it is played
+
+    ahead_cycles = 0
+
     def __len__(self) -> int:
         return len(self._rows)
 
@@ -118,7 +134,8 @@ class LoopRecord:
     (arrival → send), ``delay`` (the robot's late counter), ``phase`` (0 hold, 1 run,
     2 brake, 3 rest), ``resent`` (the command the robot missed, sent again), ``measured``
     (K, n) rad (NaN: no AIPos), ``command`` (K, n) rad, ``ak_deg`` (K, n); ``missed`` counts
-    the answers the robot did not take."""
+    the answers the robot did not take, ``ahead`` the times the producer was held up and
+    the loop went on along its plan ahead, for ``ahead_cycles`` cycles in all."""
 
     ipoc: list[int] = field(default_factory=list)
     t_ns: list[int] = field(default_factory=list)
@@ -130,6 +147,8 @@ class LoopRecord:
     command: list[F64] = field(default_factory=list)
     ak_deg: list[list[float]] = field(default_factory=list)
     missed: int = 0
+    ahead: int = 0
+    ahead_cycles: int = 0
 
     def arrays(self, n: int) -> dict[str, NDArray[Any]]:
         k = len(self.ipoc)
@@ -237,6 +256,10 @@ class RsiLoop:
             if self.feed.finished and self.feed.released.is_set() and len(self.feed) == 0:
                 self._start_brake("the trajectory ended")
             elif np.any(np.abs(b.step) > REST_STEP):
+                q = self.feed.take_ahead()
+                if q is not None:
+                    self.record.ahead += 1
+                    return q
                 self._start_brake("no command was ready while moving")
             else:
                 return b.q
@@ -320,6 +343,7 @@ class RsiLoop:
                                                     self._brake_why))
                     break
             got = ep.receive()
+        rec.ahead_cycles = self.feed.ahead_cycles
         return LoopResult(reason, self.fault, rec, self.events,
                           rest_since is not None, self.following.max_error_rad)
 
