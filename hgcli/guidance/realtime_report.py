@@ -96,6 +96,10 @@ def report_lines(report: dict[str, Any], path: Path) -> list[str]:
     lines.append(f"limits: {'ok' if bad == 0 else f'{bad} violations'}")
     if report.get("mcap"):
         lines.append(f"MCAP: {report['mcap']} ({report['mcap_messages']} messages)")
+    held = report.get("rsi", {}).get("held_up", {})
+    if held.get("times"):
+        lines.append(f"robot: the guidance was held up {held['times']} times; the robot "
+                     f"followed the plan ahead for {held['cycles']} cycles")
     if report.get("rsi", {}).get("record"):
         lines.append(f"robot record: {report['rsi']['record']}")
     lines.append(f"trajectory: {path}")
