@@ -8,8 +8,12 @@ guidance) sends a packet every 4 ms and the PC answers each one from commands co
 ahead; the AXISCORR window is opened to ±350 deg, so only the joint limits bound the
 drag. Reported: the answer time (receive to send, on the PC), the late answers the simulated
 robot counted (an answer not in by the next cycle, judged by the kernel's arrival stamp),
-and the parse + reply time of the protocol alone. ``--load N`` runs N busy processes
-alongside (a competing CPU load).
+and the parse + reply time of the protocol alone; from the simulator's side, how late its
+own packets went out and the round trip (a late answer after a packet sent over 1 ms late
+is the simulator's delay, counted apart); the times the guidance was held up and the robot
+went on along the plan ahead; and the CPU time the virtual machine's host took meanwhile
+(steal, from /proc/stat). ``--load N`` runs N busy processes alongside (a competing CPU
+load).
 
     .venv/bin/python bench/rsi_live.py [--minutes 10] [--load 0] [--priority 10]
         [--name rsi_live]
@@ -97,6 +101,16 @@ def robot_side(sim: dict[str, Any]) -> dict[str, Any]:
             "late_after_a_late_send": int(np.count_nonzero(late & (send > 1000.0)))}
 
 
+def steal_s() -> float | None:
+    """CPU time the virtual machine's host took from this machine so far (all cores), from
+    /proc/stat (None where there is none)."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=10.0)
@@ -105,6 +119,7 @@ def main() -> None:
     ap.add_argument("--name", default="rsi_live")
     args = ap.parse_args()
     proto = protocol_us()
+    stolen0 = steal_s()
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
             for _ in range(args.load)]
     try:
@@ -135,12 +150,15 @@ def main() -> None:
         for p in busy:
             p.kill()
             p.wait()
+    stolen1 = steal_s()
     rep = res.report
     rsi = rep["rsi"]
     late = robot_late(simulated)
     out = {"minutes": args.minutes, "competing_processes": args.load,
            "sim_end": str(simulated["reason"]),
            "priority": args.priority, "load_average_1min": os.getloadavg()[0],
+           "host_stole_s": (stolen1 - stolen0 if stolen0 is not None and stolen1 is not None
+                            else None),
            "wall_s_including_setup": wall, "protocol_parse_and_reply": proto,
            "answer_time": rsi["answer_time"], "cycles": rsi["cycles"],
            "robot_late_answers": late, "slow_answers_over_cycle": rsi["slow_answers"],
