@@ -18,9 +18,10 @@ The deviation curve registers perturbed models (``hgcli.sim.perturb``: per-link 
 hulls, decimation, a missing motor end, an extra box, scale) into scans of the built-in
 robot, on both scan models and densities, with probes per model: success against the
 model's p90 surface deviation (0–50 mm), and how often the verdict says the model is the
-problem. The verdict's gates (the pose gates per density and the model-mismatch limits)
-are calibrated on the sdf rows of every model (coordinate descent: no pose >= 10 mm or
-1 deg off accepted, then the most right poses of models with p90 <= 20 mm), then the
+problem. The verdict's gates (the fitness gates per density and the model-mismatch
+limits) are calibrated on the sdf rows of every model (coordinate descent: no pose >= 10
+mm or 1 deg off accepted, then the most right poses of models with p90 <= 20 mm); the
+settled bias's gates are set halfway between a right and a wrong pose (BIAS_GATES); then the
 confusion tables are reported on the tsdf rows, per model. ``--from-json FILE --rejudge``
 calibrates again on the stored metrics and judges them with today's defaults, without
 registering again.
@@ -69,12 +70,8 @@ GRID: dict[str, tuple[float, ...]] = {
     "min_coverage": (0.3, 0.4, 0.45, 0.5, 0.6),
     "min_visible_fitness": (0.6, 0.7, 0.75, 0.8, 0.85),
     "min_visible_tight_fitness": (0.0, 0.2, 0.3, 0.4, 0.5),
-    "max_bias_m": (0.003, 0.004, 0.0045, 0.005, 0.006),
-    "max_bias_deg": (0.2, 0.25, 0.3, 0.4, 0.5, 0.7),
     "min_visible_fitness_small": (0.6, 0.65, 0.7, 0.75, 0.8),
     "min_visible_tight_fitness_small": (0.0, 0.2, 0.25, 0.3, 0.35, 0.4),
-    "max_bias_small_m": (0.002, 0.003, 0.004, 0.005, 0.006),
-    "max_bias_small_deg": (0.2, 0.25, 0.3, 0.4, 0.5, 0.7),
     "mismatch_jackknife_m": (0.002, 0.003, 0.004, 0.005, 0.006, 0.008, 0.01, 0.015, 1.0),
     "mismatch_jackknife_small_m": (0.003, 0.004, 0.005, 0.006, 0.008, 0.01, 0.015, 0.02,
                                    1.0),
@@ -94,6 +91,13 @@ PERTURBED = (("offset", 0.005), ("offset", 0.01), ("offset", 0.02), ("offset", 0
              ("extra", 0.08), ("scale", 0.03))
 GOOD = (0.005, 0.5)
 BAD = (0.010, 1.0)
+#: the settled bias estimates how far the pose is from where the data put it: its gates
+#: are not fitted, they sit halfway between a right and a wrong pose (7.5 mm, 0.75 deg),
+#: at both densities (fitted on sdf they landed on the last sdf wrong pose's value, with
+#: no margin for a scan model they had not seen)
+BIAS_GATES = {"max_bias_m": (GOOD[0] + BAD[0]) / 2, "max_bias_deg": (GOOD[1] + BAD[1]) / 2,
+              "max_bias_small_m": (GOOD[0] + BAD[0]) / 2,
+              "max_bias_small_deg": (GOOD[1] + BAD[1]) / 2}
 
 
 def cell_config(i: int, density: str, scan_model: str, rng_seed: int) -> SimulateConfig:
@@ -120,9 +124,9 @@ def draw_seed(truth: np.ndarray, rng: np.random.Generator, max_dist: float = 0.3
 
 
 METRIC_KEYS = ("fitness", "tight_fitness", "coverage", "visible_fitness",
-               "visible_tight_fitness", "bias_m", "bias_deg", "ambiguity", "link_spread_m",
-               "worst_link_visible_fitness", "link_jackknife_m", "link_jackknife_deg",
-               "rms_m")
+               "visible_tight_fitness", "bias_m", "bias_deg", "bias_step_m", "bias_step_deg",
+               "ambiguity", "link_spread_m", "worst_link_visible_fitness", "link_jackknife_m",
+               "link_jackknife_deg", "rms_m")
 
 
 def _row(reg: Any, truth: np.ndarray) -> dict[str, Any]:
@@ -229,10 +233,11 @@ def _score(rows: list[dict[str, Any]], cfg: RegisterConfig) -> tuple[int, int, i
 def calibrate(rows: list[dict[str, Any]], start: RegisterConfig,
               passes: int = 3) -> dict[str, float]:
     """The gates that accept the most right poses (of models near the robot) while
-    accepting no wrong one: coordinate descent over GRID from ``start``, each gate set in
+    accepting no wrong one: coordinate descent over GRID from ``start`` with the bias
+    gates at BIAS_GATES, each gate set in
     turn to the middle of the values that score best (the farthest from both failure
     edges), until nothing changes."""
-    cfg = start
+    cfg = dataclasses.replace(start, **BIAS_GATES)
     for _ in range(passes):
         changed = False
         for key, values in GRID.items():
@@ -245,7 +250,7 @@ def calibrate(rows: list[dict[str, Any]], start: RegisterConfig,
                 changed = True
         if not changed:
             break
-    return {k: float(getattr(cfg, k)) for k in GRID}
+    return {k: float(getattr(cfg, k)) for k in (*BIAS_GATES, *GRID)}
 
 
 def verdict_rows(res: dict[str, Any], scan_model: str,
@@ -286,6 +291,22 @@ def judge_all(res: dict[str, Any], cfg: RegisterConfig, label: str) -> None:
             [r for r in rows if r["model_p90_m"] > NEAR_P90_M], cfg)
     per_model = {m: confusion(verdict_rows(res, "tsdf", m), cfg) | {"p90_m": p90[m]}
                  for m in models}
+    # the held-out wrong poses the verdict lets through, each with what it measured
+    slipped = []
+    for m in ["offset 0", *models]:
+        for r in verdict_rows(res, "tsdf", m):
+            if _bad(r) and _accepts(r, cfg):
+                slipped.append({"model": m, "density": r.get("density", "big"),
+                                # registrations keep an "error" field, probes have none
+                                "kind": "registration" if "error" in r else "probe",
+                                "t_err_m": r["t_err_m"], "r_err_deg": r["r_err_deg"],
+                                "metrics": r["metrics"]})
+    for key, rows_ in res["rows"].items():  # the first table's "verdict ok" too
+        for r in rows_:
+            r["verdict_ok"] = _accepts(r, cfg)
+        if rows_ and key in res["summary"]:
+            res["summary"][key]["verdict_ok_rate"] = float(np.mean([r["verdict_ok"]
+                                                                   for r in rows_]))
     for d in res["deviation"]:
         for r in d["rows"]:
             r["verdict_ok"] = _accepts(r, cfg)
@@ -294,7 +315,8 @@ def judge_all(res: dict[str, Any], cfg: RegisterConfig, label: str) -> None:
         d["wrong_accepted"] = sum(r["verdict_ok"] and _bad(r) for r in d["rows"])
         d["right_refused"] = sum(not r["verdict_ok"] and _good(r) for r in d["rows"])
     res["calibration"][label] = {"confusion": tables, "per_model_tsdf": per_model,
-                                 "gates": {k: getattr(cfg, k) for k in GRID}}
+                                 "wrong_accepted_tsdf": slipped,
+                                 "gates": {k: getattr(cfg, k) for k in (*BIAS_GATES, *GRID)}}
 
 
 def rejudge(res: dict[str, Any]) -> None:
@@ -355,7 +377,8 @@ def markdown(res: dict[str, Any]) -> str:
         f"`{res['command']}` ({res['cells']} cells per scan model and density; tables 2–30 cm "
         "from the robot; seeds uniform up to 30 cm and 60 deg off; the machine was shared "
         f"with other jobs, load average {', '.join(f'{v:.1f}' for v in res['load_average'])}"
-        "). `sdf` is the scan model everything was tuned on, `tsdf` the held-out one "
+        "; 'verdict ok' with the gates of the last judgement below). `sdf` is the scan "
+        "model everything was tuned on, `tsdf` the held-out one "
         "(depth frames with time-of-flight noise fused in a TSDF volume). `floor` is a "
         "robust point-to-plane fit started at the true pose: what the scan allows. "
         "`paper-ICP` is the paper's kind: open3d point-to-point ICP from the seed.", "",
@@ -411,6 +434,24 @@ def markdown(res: dict[str, Any]) -> str:
               "|---|---|---|---|---|---|---|---|---|"]
     for m, c in cal[final]["per_model_tsdf"].items():
         lines.append(f"| {m} | {_mm(c['p90_m'])} | {_conf(c)} |")
+    slipped = cal[final].get("wrong_accepted_tsdf", [])
+    lines += ["", f"Wrong poses accepted on tsdf (held out), {names[final]}: "
+              f"{len(slipped)}" + (":" if slipped else "."), ""]
+    if slipped:
+        lines += ["| model | density | kind | t err (mm) | rot err (deg) | settled bias (mm, "
+                  "deg) | one-step bias (mm, deg) | visible fitness / tight | worst link |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for r in slipped:
+            m = r["metrics"]
+            step = ("—" if m.get("bias_step_m") is None else
+                    f"{_mm(m['bias_step_m'])}, {m['bias_step_deg']:.2f}")
+            lines.append(
+                f"| {r['model']} | {r['density']} | {r['kind']} | {_mm(r['t_err_m'])} | "
+                f"{r['r_err_deg']:.2f} | {_mm(m.get('bias_m'))}, {m.get('bias_deg', 0):.2f} | "
+                f"{step} | {m.get('visible_fitness', 0):.2f} / "
+                f"{m.get('visible_tight_fitness', 0):.2f} | "
+                f"{m.get('worst_link_visible_fitness') or 1.0:.2f} |")
+        lines.append("")
     lines += ["", "### Success against model deviation (tsdf scans, hgcli seeded)", "",
               "| model | p90 deviation (mm) | median / p99 (mm) | density | trials | ≤ 10 mm / "
               "1° | ≤ 10 mm / 1° and accepted | t err median (mm) | rot err median (deg) | "

@@ -96,21 +96,24 @@ class RegisterConfig:
     min_coverage: float = 0.45
     min_visible_fitness: float = 0.75
     min_visible_tight_fitness: float = 0.3
-    max_bias_m: float = 0.006
-    max_bias_deg: float = 0.3
-    # a sparse (small, at most 32,000 samples) scan's fitness and step scatter more
+    # the settled bias estimates how far the pose is from where the data put it: its gates
+    # are not fitted but set halfway between a right pose (5 mm, 0.5 deg) and a wrong one
+    # (10 mm, 1 deg)
+    max_bias_m: float = 0.0075
+    max_bias_deg: float = 0.75
+    # a sparse (small, at most 32,000 samples) scan's fitness scatters more
     min_visible_fitness_small: float = 0.7
     min_visible_tight_fitness_small: float = 0.4
-    max_bias_small_m: float = 0.004
-    max_bias_small_deg: float = 0.25
+    max_bias_small_m: float = 0.0075
+    max_bias_small_deg: float = 0.75
     mismatch_min_coverage: float = 0.5  # the robot is found: the model may be the problem
     # a sparse (small) scan's links scatter more with the right model: its own limits
-    mismatch_spread_m: float = 0.03
+    mismatch_spread_m: float = 0.05
     mismatch_spread_small_m: float = 0.08
-    mismatch_link_fitness: float = 0.75
+    mismatch_link_fitness: float = 0.7
     mismatch_link_fitness_small: float = 0.4
     # leaving one link out moves the pose this far: the model's links pull it apart
-    mismatch_jackknife_m: float = 0.008
+    mismatch_jackknife_m: float = 0.01
     mismatch_jackknife_small_m: float = 0.008
     mismatch_jackknife_deg: float = 1.0
     mismatch_jackknife_small_deg: float = 1.0

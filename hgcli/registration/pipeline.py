@@ -23,7 +23,7 @@ from hgcli.frames import F64, check_transform
 from hgcli.registration import cleaning
 from hgcli.registration.config import RegisterConfig
 from hgcli.registration.prepared import Prepared, Timer
-from hgcli.registration.quality import assess, ground_truth_error
+from hgcli.registration.quality import Quality, assess, ground_truth_error, judge
 from hgcli.registration.sampling import (
     Cloud,
     crop_mesh,
@@ -192,6 +192,7 @@ def register_scan(mesh: SpatialMesh, robot: RobotModel, joints: ArrayLike,
     seed = None if seed_base2world is None else check_transform(seed_base2world,
                                                                 "seed_base2world")
     method: str = cfg.method
+    scored: Quality | None = None
     if seed is None:
         if method == "seeded":
             raise RegistrationError("seeded registration needs a seed pose",
@@ -216,9 +217,14 @@ def register_scan(mesh: SpatialMesh, robot: RobotModel, joints: ArrayLike,
                                                              timer)
                 if gbest.score > best.score:
                     best, amb, prep, method = gbest, gamb, gprep, "auto-global"
-    with timer.step("score"):
-        q = assess(prep.scene, prep.model, best.pose, robot.link_names, cfg, ambiguity=amb,
-                   spacing=prep.spacing)
+            if method == "seeded":
+                # the same pose on the same scene: only the caller's gates judge it again
+                scored = Quality(q.metrics, judge(q.metrics, cfg), q.link_offsets)
+    if scored is None:
+        with timer.step("score"):
+            scored = assess(prep.scene, prep.model, best.pose, robot.link_names, cfg,
+                            ambiguity=amb, spacing=prep.spacing)
+    q = scored
     timer.times["total"] = time.perf_counter() - t0
     # CPU seconds of this process (all threads): on a shared machine a steadier cost figure
     timer.times["cpu_total"] = time.process_time() - c0

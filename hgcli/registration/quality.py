@@ -16,8 +16,10 @@
   ``visible_fitness`` and ``visible_tight_fitness`` are the fitnesses over that part only;
   the verdict gates on them, so a right pose of a half-seen robot passes and a wrong pose
   (which loses fitness where the scan does show surface) does not.
-- bias: from the pose, a robust point-to-plane least-squares step over all inliers says
-  where the data would move the robot (``bias_m``, ``bias_deg``); per link, a
+- bias: from the pose, robust point-to-plane least-squares steps, matched again after each
+  until they settle, say where the data would move the robot (``bias_m``, ``bias_deg``;
+  the first step alone, which sees only part of a 1 deg turn, is ``bias_step_m`` /
+  ``bias_step_deg``); per link, a
   translation-only step (``link_offsets``) shows whether links agree. A converged, right
   pose has a step near zero; a pose held off by a wrong local minimum, a mismatching model
   or a fused neighbour has a step or a spread of link offsets that RMS and fitness miss.
@@ -38,6 +40,8 @@ from hgcli.registration.sampling import Cloud
 
 #: The paper's ICP gate: scene points this close to the registered robot count in its RMS.
 PAPER_GATE_M = 0.05
+#: At most this many robust steps settle the bias (a right pose settles in 3-6).
+SETTLE_ITERATIONS = 10
 
 
 @dataclass(frozen=True)
@@ -75,6 +79,52 @@ def robust_step(points: F64, normals_at_match: F64, residual: F64, scale: float,
     cov = sigma2 * np.linalg.inv(h)
     err: F64 = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     return step, err
+
+
+def _rotvec_matrix(rv: F64) -> F64:
+    """The rotation matrix of a rotation vector (Rodrigues)."""
+    theta = float(np.linalg.norm(rv))
+    if theta < 1e-12:
+        return np.eye(3)
+    k = rv / theta
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    out: F64 = np.eye(3) + np.sin(theta) * kx + (1.0 - np.cos(theta)) * (kx @ kx)
+    return out
+
+
+def settle(scene: Cloud, tree: Any, model_points: F64, base2world: F64, scale: float,
+           gate: float, max_iterations: int = SETTLE_ITERATIONS) -> tuple[float, float, F64]:
+    """Where the data would move the robot: robust point-to-plane steps from the pose,
+    matches found again after each, until the step is below 0.1 mm and 0.01 deg.
+
+    One step alone sees a fraction of an error the size of its gate: a turn of 1-1.5 deg
+    moves the far links by 2-3 cm, past ``scale``, so only the near links vote, and in a
+    sparse scan the closest points slide along with the model. Settled, the move is close
+    to the pose's real distance from the fit's optimum (measured against probes at known
+    offsets in bench/register_table1.py). Returns the base's move (m), the turn (deg)
+    and the settled pose (4, 4).
+    """
+    assert scene.normals is not None
+    pose = base2world.copy()
+    for _ in range(max_iterations):
+        pts = transform_points(pose, model_points)
+        dist, idx = tree.query(pts, k=1, distance_upper_bound=gate, workers=2)
+        near = np.isfinite(dist)
+        j = idx[near]
+        n = scene.normals[j]
+        res = np.einsum("ij,ij->i", pts[near] - scene.points[j], n)
+        ok = np.abs(res) <= scale
+        if ok.sum() < 30:
+            break
+        step, _ = robust_step(pts[near][ok], n[ok], res[ok], scale)
+        delta = np.eye(4)
+        delta[:3, :3] = _rotvec_matrix(step[:3])
+        delta[:3, 3] = step[3:]
+        pose = delta @ pose
+        if np.linalg.norm(step[3:]) < 1e-4 and np.degrees(np.linalg.norm(step[:3])) < 0.01:
+            break
+    moved = float(np.linalg.norm(pose[:3, 3] - base2world[:3, 3]))
+    return moved, rotation_angle_deg(pose, base2world), pose
 
 
 def _leave_one_link_out(pts: F64, n: F64, residual: F64, ok: Any, link: Any, links: int,
@@ -184,9 +234,12 @@ def assess(scene: Cloud, model: Cloud, base2world: F64, link_names: tuple[str, .
         # the step is about the world origin: the base moves by rot x base + t
         rot = step[:3]
         moved = np.cross(rot, base2world[:3, 3]) + step[3:]
-        bias_t = float(np.linalg.norm(moved))
-        bias_r = float(np.degrees(np.linalg.norm(rot)))
+        metrics["bias_step_m"] = float(np.linalg.norm(moved))
+        metrics["bias_step_deg"] = float(np.degrees(np.linalg.norm(rot)))
         bias_err = float(np.linalg.norm(err[3:]))
+        bias_t, bias_r, _ = settle(scene, tree, model.points, base2world,
+                                   cfg.fitness_threshold_m,
+                                   max(cfg.fitness_threshold_m, 2.0 * spacing))
         metrics["signed_residual_m"] = float(np.median(residual[ok]))
         link_steps = []
         link_fits = []

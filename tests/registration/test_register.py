@@ -73,6 +73,23 @@ def test_bias_check_flags_a_10_mm_offset_that_rms_and_fitness_miss(kr5, cell) ->
     assert any("bias" in r for r in bad.verdict["reasons"])
 
 
+@pytest.mark.parametrize("density", ["small", "big"])
+def test_the_settled_bias_sees_a_turn_of_a_degree_that_one_step_does_not(kr5, cell,
+                                                                        density) -> None:
+    # a 1.2 deg turn about the base moves the far links by 2-3 cm, past the step's 2 cm
+    # gate: one step sees a fraction of it; steps matched again after each see it whole
+    cfg = RegisterConfig(density=density)
+    prep = prepare(cell.mesh, kr5, cell.joints, cell.base2world, cfg, Timer())
+    truth = assess(prep.scene, prep.model, cell.base2world, kr5.link_names, cfg,
+                   spacing=prep.spacing)
+    turned = assess(prep.scene, prep.model, yaw_about(cell.base2world, 1.2), kr5.link_names,
+                    cfg, spacing=prep.spacing)
+    assert truth.metrics["bias_deg"] < 0.3 and truth.metrics["bias_m"] < 0.003
+    assert 0.9 < turned.metrics["bias_deg"] < 1.5
+    assert turned.metrics["bias_step_deg"] < turned.metrics["bias_deg"] - 0.2
+    assert truth.verdict["ok"] and not turned.verdict["ok"]
+
+
 @pytest.mark.parametrize("method", ["global", "seeded"])
 def test_a_rotationally_symmetric_robot_cannot_be_decided(tmp_path, method) -> None:
     from hgcli.robot import load_robot
