@@ -329,17 +329,17 @@ def model_mismatch(metrics: dict[str, float], cfg: RegisterConfig) -> str | None
 
 
 def model_deviates(metrics: dict[str, float], cfg: RegisterConfig) -> str | None:
-    """A warning for a model that fits, but not closely: leaving one link out moves the
-    pose by more than half the mismatch limits. The pose stands; a closer model would
-    make it better."""
+    """A model that fits, but not closely: leaving one link out moves the pose by more
+    than half the mismatch limits. A pose the verdict accepts stands with this as a
+    warning; one it refuses for other reasons carries it as a reason too, so the user
+    learns that a closer model may be the way out."""
     max_jk_t, max_jk_r = _jackknife_limits(cfg)
     jk_t = metrics.get("link_jackknife_m", 0.0)
     jk_r = metrics.get("link_jackknife_deg", 0.0)
     if jk_t <= 0.5 * max_jk_t and jk_r <= 0.5 * max_jk_r:
         return None
     return (f"the robot model deviates from the scanned robot (without one of its links the "
-            f"pose moves {1000 * jk_t:.1f} mm, {jk_r:.2f} deg): the pose is as good as the "
-            f"model; for a closer one {MODEL_ADVICE}")
+            f"pose moves {1000 * jk_t:.1f} mm, {jk_r:.2f} deg)")
 
 
 def _unit(x: float) -> float:
@@ -421,7 +421,11 @@ def judge(metrics: dict[str, float], cfg: RegisterConfig) -> dict[str, Any]:
     if mismatch is not None:
         reasons.insert(0, mismatch)
     elif deviates is not None:
-        warnings.append(deviates)
+        if reasons:  # refused for another reason (say a bias): the model may be why
+            reasons.append(f"{deviates}: a closer model may register; {MODEL_ADVICE}")
+        else:
+            warnings.append(f"{deviates}: the pose is as good as the model; for a closer "
+                            f"one {MODEL_ADVICE}")
     elif np.isfinite(spread) and spread > 0.5 * cfg.max_link_spread_m:
         warnings.append(f"links disagree by {1000 * spread:.1f} mm: the model may not "
                         "match the robot (tool, cables, approximate meshes) or the "

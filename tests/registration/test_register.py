@@ -119,3 +119,24 @@ def test_a_rotationally_symmetric_robot_cannot_be_decided(tmp_path, method) -> N
     assert not reg.success
     assert reg.metrics["ambiguity"] >= 0.95
     assert any("ambiguous" in r for r in reg.verdict["reasons"])
+
+
+def test_a_refused_pose_with_a_deviating_model_says_a_closer_model_may_register() -> None:
+    from hgcli.registration.quality import judge
+
+    cfg = RegisterConfig()
+    # a right-looking fit whose worst link moves the pose 6 mm (over half the 10 mm
+    # mismatch limit, under the limit itself)
+    fits = {"fitness": 0.8, "tight_fitness": 0.5, "coverage": 0.8, "visible_fitness": 0.9,
+            "visible_tight_fitness": 0.6, "rms_m": 0.006, "bias_m": 0.001,
+            "bias_deg": 0.1, "link_spread_m": 0.01, "worst_link_visible_fitness": 0.8,
+            "link_jackknife_m": 0.006, "link_jackknife_deg": 0.3, "ambiguity": 0.0}
+    accepted = judge(fits, cfg)
+    assert accepted["ok"] and not accepted["model_mismatch"]
+    assert any("deviates" in w and "--robot URDF -p DIR" in w for w in accepted["warnings"])
+    # the same model, but the data still pull the pose a degree round: refused, and the
+    # refusal names the model as a way out
+    refused = judge(fits | {"bias_deg": 1.0}, cfg)
+    assert not refused["ok"] and not refused["model_mismatch"]
+    assert "rotation bias" in refused["reasons"][0]
+    assert any("deviates" in r and "kuka_kr5_support" in r for r in refused["reasons"][1:])
