@@ -404,9 +404,13 @@ def markdown(res: dict[str, Any]) -> str:
     cal = res["calibration"]
     final = "defaults_now" if res.get("rejudged") else "calibrated"
     lines += ["", "### The verdict, calibrated on sdf, reported on tsdf", "",
-              "Gates chosen on the sdf rows of every model (registrations of the matching "
-              "and the perturbed models, and probes at known offsets): " +
-              ", ".join(f"`{k} = {v:g}`" for k, v in cal["gates"].items()) + ". "
+              "The settled bias's gates are not fitted, they sit halfway between a right "
+              "and a wrong pose: " + ", ".join(f"`{k} = {v:g}`" for k, v in cal["gates"].items()
+                                                if k in BIAS_GATES) + ". "
+              "The other gates were chosen on the sdf rows of every model (registrations of "
+              "the matching and the perturbed models, and probes at known offsets): " +
+              ", ".join(f"`{k} = {v:g}`" for k, v in cal["gates"].items()
+                        if k not in BIAS_GATES) + ". "
               "A pose is *right* within 5 mm and 0.5°, *wrong* at 10 mm or 1° and more; "
               "'model line' counts the wrong poses refused with \"the robot model does not "
               "fit\".", "",
