@@ -73,6 +73,23 @@ def test_bias_check_flags_a_10_mm_offset_that_rms_and_fitness_miss(kr5, cell) ->
     assert any("bias" in r for r in bad.verdict["reasons"])
 
 
+@pytest.mark.parametrize("density", ["small", "big"])
+def test_the_settled_bias_sees_a_turn_of_a_degree_that_one_step_does_not(kr5, cell,
+                                                                        density) -> None:
+    # a 1.2 deg turn about the base moves the far links by 2-3 cm, past the step's 2 cm
+    # gate: one step sees a fraction of it; steps matched again after each see it whole
+    cfg = RegisterConfig(density=density)
+    prep = prepare(cell.mesh, kr5, cell.joints, cell.base2world, cfg, Timer())
+    truth = assess(prep.scene, prep.model, cell.base2world, kr5.link_names, cfg,
+                   spacing=prep.spacing)
+    turned = assess(prep.scene, prep.model, yaw_about(cell.base2world, 1.2), kr5.link_names,
+                    cfg, spacing=prep.spacing)
+    assert truth.metrics["bias_deg"] < 0.3 and truth.metrics["bias_m"] < 0.003
+    assert 0.9 < turned.metrics["bias_deg"] < 1.5
+    assert turned.metrics["bias_step_deg"] < turned.metrics["bias_deg"] - 0.2
+    assert truth.verdict["ok"] and not turned.verdict["ok"]
+
+
 @pytest.mark.parametrize("method", ["global", "seeded"])
 def test_a_rotationally_symmetric_robot_cannot_be_decided(tmp_path, method) -> None:
     from hgcli.robot import load_robot
@@ -102,3 +119,24 @@ def test_a_rotationally_symmetric_robot_cannot_be_decided(tmp_path, method) -> N
     assert not reg.success
     assert reg.metrics["ambiguity"] >= 0.95
     assert any("ambiguous" in r for r in reg.verdict["reasons"])
+
+
+def test_a_refused_pose_with_a_deviating_model_says_a_closer_model_may_register() -> None:
+    from hgcli.registration.quality import judge
+
+    cfg = RegisterConfig()
+    # a right-looking fit whose worst link moves the pose 6 mm (over half the 10 mm
+    # mismatch limit, under the limit itself)
+    fits = {"fitness": 0.8, "tight_fitness": 0.5, "coverage": 0.8, "visible_fitness": 0.9,
+            "visible_tight_fitness": 0.6, "rms_m": 0.006, "bias_m": 0.001,
+            "bias_deg": 0.1, "link_spread_m": 0.01, "worst_link_visible_fitness": 0.8,
+            "link_jackknife_m": 0.006, "link_jackknife_deg": 0.3, "ambiguity": 0.0}
+    accepted = judge(fits, cfg)
+    assert accepted["ok"] and not accepted["model_mismatch"]
+    assert any("deviates" in w and "--robot URDF -p DIR" in w for w in accepted["warnings"])
+    # the same model, but the data still pull the pose a degree round: refused, and the
+    # refusal names the model as a way out
+    refused = judge(fits | {"bias_deg": 1.0}, cfg)
+    assert not refused["ok"] and not refused["model_mismatch"]
+    assert "rotation bias" in refused["reasons"][0]
+    assert any("deviates" in r and "kuka_kr5_support" in r for r in refused["reasons"][1:])
