@@ -50,7 +50,8 @@ speed limit, so the robot slows before it has to brake. Events:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -117,8 +118,28 @@ def link_spheres(robot: RobotModel, spacing: float = 0.03, seed: int = 0) -> Lin
     thinned to one centre per ``spacing`` voxel, and every sphere of a link gets the radius
     that reaches the farthest dense sample from its nearest centre, plus the dense samples'
     spacing: the spheres contain the surface, and a gap measured from them is a lower
-    bound of the true gap.
+    bound of the true gap. Kept in the robot cache beside a robot loaded through it.
     """
+    from hgcli.robot.cache import derived
+
+    names = robot.link_names
+
+    def sound(a: dict[str, NDArray[Any]]) -> bool:
+        c, r, s, k = (a.get(n) for n in ("centers", "radii", "segment", "link"))
+        return (c is not None and r is not None and s is not None and k is not None
+                and c.dtype == np.float64 and c.ndim == 2 and c.shape[1] == 3
+                and len(c) > 0 and r.dtype == np.float64 and s.dtype == np.int64
+                and k.dtype == np.int64 and r.shape == s.shape == k.shape == (len(c),)
+                and bool(np.all(np.isfinite(c)) and np.all(r > 0) and np.all(np.isfinite(r))
+                         and s.min() >= 0 and s.max() <= robot.dof and k.min() >= 0
+                         and k.max() < len(names)))
+
+    a = derived(robot, "link_spheres", {"spacing": spacing, "seed": seed}, [Path(__file__)],
+                lambda: _link_spheres(robot, spacing, seed), sound)
+    return LinkSpheres(a["centers"], a["radii"], a["segment"], a["link"], names)
+
+
+def _link_spheres(robot: RobotModel, spacing: float, seed: int) -> dict[str, NDArray[Any]]:
     from scipy.spatial import cKDTree
 
     from hgcli.robot.meshes import link_meshes
@@ -143,8 +164,8 @@ def link_spheres(robot: RobotModel, spacing: float = 0.03, seed: int = 0) -> Lin
         radii.append(np.full(len(cent), float(reach.max()) + pad))
         segs.append(np.full(len(cent), robot.link_segment[name], np.int64))
         links.append(np.full(len(cent), names.index(name), np.int64))
-    return LinkSpheres(np.concatenate(centers), np.concatenate(radii), np.concatenate(segs),
-                       np.concatenate(links), names)
+    return {"centers": np.concatenate(centers), "radii": np.concatenate(radii),
+            "segment": np.concatenate(segs), "link": np.concatenate(links)}
 
 
 class CollisionChecker:

@@ -193,12 +193,12 @@ def reach_radius(robot: RobotModel) -> float:
     """A bound (m) on how far from the base origin any point of any link can get: the
     chain's offsets end to end (prismatic strokes included) plus the farthest collision
     geometry from its segment."""
-    from hgcli.robot.meshes import link_meshes
+    from hgcli.robot.geometry import robot_geometry
 
     chain = float(np.sum(np.linalg.norm(robot.segment_origins[:, :3, 3], axis=1))
                   + np.sum(prismatic_strokes(robot)))
     extent = 0.0
-    for name, mesh in link_meshes(robot, "collision").items():
+    for name, mesh in robot_geometry(robot).collision.items():
         off = robot.link_offset[name]
         pts = np.asarray(mesh.vertices) @ off[:3, :3].T + off[:3, 3]
         extent = max(extent, float(np.linalg.norm(pts, axis=1).max()))
@@ -211,7 +211,7 @@ def environment_points(mesh: SpatialMesh, robot: RobotModel, base2world: F64,
     those the robot could come within the slow-down band of (the rest cannot matter)."""
     from scipy.spatial import cKDTree
 
-    from hgcli.robot.meshes import sample_surface
+    from hgcli.robot.geometry import sample_surface
 
     to_base = invert(np.asarray(base2world, np.float64))
     reach = reach_radius(robot) + cfg.margin_m + cfg.slowdown_m + 0.05

@@ -89,7 +89,7 @@ def _hull_planes(vertices: F64, faces: NDArray[np.int64], normals: F64) -> tuple
 
 def build_zones(robot: RobotModel, margin: float) -> ZoneSet:
     """Zones for every link that has geometry and moves (segment > 0)."""
-    from hgcli.robot.meshes import link_mesh
+    from hgcli.robot.geometry import robot_geometry
 
     names: list[str] = []
     segments: list[int] = []
@@ -101,12 +101,10 @@ def build_zones(robot: RobotModel, margin: float) -> ZoneSet:
         seg = robot.link_segment[name]
         if seg == 0:
             continue
-        mesh = link_mesh(robot, name, "collision")
-        if mesh is None:
+        hull = robot_geometry(robot).hulls.get(name)
+        if hull is None or hull.normals is None:
             continue
-        hull = mesh.convex_hull
-        n_l, d_l = _hull_planes(np.asarray(hull.vertices, float), np.asarray(hull.faces),
-                                np.asarray(hull.face_normals, float))
+        n_l, d_l = _hull_planes(hull.vertices, hull.faces, hull.normals)
         off = robot.link_offset[name]
         # n·p_link <= d with p_link = R^T (p_seg - t)  ⇔  (R n)·p_seg <= d + (R n)·t
         n_s = n_l @ off[:3, :3].T

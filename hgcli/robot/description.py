@@ -215,20 +215,62 @@ def load_robot(
                         cartesian_speed_limit)
 
 
+def _mesh_files(root: Any, urdf_dir: Path, roots: Sequence[Path]) -> list[tuple[str, Path]]:
+    """Every mesh the links' visual and collision elements name: (URI, resolved path)."""
+    out = []
+    for where in ("link/visual/geometry/mesh", "link/collision/geometry/mesh"):
+        for element in root.iterfind(where):
+            uri = element.get("filename") or ""
+            out.append((uri, resolve_mesh_uri(uri, urdf_dir, roots)))
+    return out
+
+
+def _cache_key(path: Path, root: Any, roots: Sequence[Path], tip_link: str | None,
+               limits_file: Path | None) -> str | None:
+    """The robot cache's key of this description, or None when it is not cached (a
+    missing file is reported by the full load, in its order)."""
+    from hgcli.robot import cache
+
+    if not cache.enabled():
+        return None
+    try:
+        return cache.description_key(path, _mesh_files(root, path.parent, roots), tip_link,
+                                     limits_file)
+    except (RobotError, OSError):
+        return None
+
+
 @lru_cache(maxsize=16)
 def _load_cached(path: Path, package_paths: tuple[Path, ...], _env: str, tip_link: str | None,
                  limits_file: Path | None, cartesian_speed_limit: float) -> RobotModel:
-    import yourdfpy
+    from hgcli.robot import cache
 
     tree = _parse_xml(path)
     root = tree.getroot()
     if root.tag != "robot":
         raise RobotError(f"{path}: not a URDF (root element is <{root.tag}>, expected <robot>)")
+    roots = _package_roots(package_paths)
+    key = _cache_key(path, root, roots, tip_link, limits_file)
+    if key is not None:
+        compiled = cache.load(key, path, cartesian_speed_limit)
+        if compiled is not None:
+            return compiled
+    model = _from_urdf(path, root, roots, tip_link, limits_file, cartesian_speed_limit, key)
+    if key is not None:
+        cache.store(model)
+    return model
+
+
+def _from_urdf(path: Path, root: Any, roots: Sequence[Path], tip_link: str | None,
+               limits_file: Path | None, cartesian_speed_limit: float,
+               key: str | None) -> RobotModel:
+    """The robot of a parsed URDF document, read with yourdfpy."""
+    import yourdfpy
+
     try:
         robot = yourdfpy.URDF._parse_robot(xml_element=root)
     except Exception as err:  # yourdfpy raises bare exceptions on malformed elements
         raise RobotError(f"{path}: invalid URDF: {err}") from None
-    roots = _package_roots(package_paths)
     links = {link.name: link for link in robot.links}
     if not links:
         raise RobotError(f"{path}: the URDF has no links")
@@ -330,4 +372,5 @@ def _load_cached(path: Path, package_paths: tuple[Path, ...], _env: str, tip_lin
         visuals=visuals,
         collisions=collisions,
         cartesian_speed_limit=cartesian_speed_limit,
+        cache_key=key,
     )

@@ -67,7 +67,10 @@ class RobotModel:
 
     ``segment_origins[i]`` (n, 4, 4) maps joint i's frame (before its motion) into segment i's
     parent segment frame. ``link_segment[link]`` is the segment a link rides on and
-    ``link_offset[link]`` its link2segment transform.
+    ``link_offset[link]`` its link2segment transform. ``cache_key``: the content key of
+    the description in the robot cache (:mod:`hgcli.robot.cache`), None when it was not
+    loaded through it; ``memo`` holds what is derived from the robot once per process
+    (its link geometry as arrays: :mod:`hgcli.robot.geometry`).
     """
 
     name: str
@@ -81,6 +84,9 @@ class RobotModel:
     visuals: dict[str, tuple[Geometry, ...]]
     collisions: dict[str, tuple[Geometry, ...]]
     cartesian_speed_limit: float = HAND_GUIDING_SPEED_M_S
+    cache_key: str | None = field(default=None, compare=False)
+    memo: dict[str, object] = field(default_factory=dict, init=False, repr=False,
+                                    compare=False)
     _axes: F64 = field(init=False, repr=False)
     _prismatic: NDArray[np.bool_] = field(init=False, repr=False)
 
