@@ -49,6 +49,7 @@ speed limit, so the robot slows before it has to brake. Events:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
@@ -168,6 +169,98 @@ def _link_spheres(robot: RobotModel, spacing: float, seed: int) -> dict[str, NDA
             "segment": np.concatenate(segs), "link": np.concatenate(links)}
 
 
+def sphere_hierarchy(raw: LinkSpheres) -> dict[str, NDArray[Any]]:
+    """The two levels of bounding spheres over a link's spheres: clusters (k-means, ~40
+    spheres) per link, sub-clusters (~8) per cluster. ``order`` (S,) lists the spheres so
+    that each sub-cluster (``sub_start`` (U + 1) its ranges) and each cluster
+    (``big_start`` (C + 1), ranges of sub-clusters) is one range; ``sub_c``/``big_c``
+    centres (U, 3)/(C, 3), ``sub_r``/``big_r`` radii, ``sub_seg``/``big_seg`` segments,
+    ``big_link`` each cluster's link index."""
+    from scipy.cluster.vq import kmeans2
+
+    def groups(points: F64, size: int, most: int) -> NDArray[np.int64]:
+        k = int(np.clip(len(points) // size, 1, most))
+        if k == 1:
+            return np.zeros(len(points), np.int64)
+        return np.asarray(kmeans2(points, k, seed=0, minit="++")[1], np.int64)
+
+    def bound(idx: NDArray[np.int64]) -> tuple[F64, float]:
+        c = raw.centers[idx].mean(axis=0)
+        return c, float(np.max(np.linalg.norm(raw.centers[idx] - c, axis=1)
+                               + raw.radii[idx]))
+
+    order: list[int] = []
+    sub_c, sub_r, sub_seg, sub_start = [], [], [], [0]
+    big_c, big_r, big_seg, big_link, big_start = [], [], [], [], [0]
+    for li in np.unique(raw.link):
+        idx = np.flatnonzero(raw.link == li)
+        label = groups(raw.centers[idx], 40, 16)
+        for lab in np.unique(label):
+            members = idx[label == lab]
+            c, r = bound(members)
+            big_c.append(c)
+            big_r.append(r)
+            big_seg.append(int(raw.segment[members[0]]))
+            big_link.append(int(li))
+            sub_label = groups(raw.centers[members], 8, 8)
+            for sl in np.unique(sub_label):
+                sub = members[sub_label == sl]
+                c, r = bound(sub)
+                sub_c.append(c)
+                sub_r.append(r)
+                sub_seg.append(int(raw.segment[sub[0]]))
+                order.extend(sub.tolist())
+                sub_start.append(len(order))
+            big_start.append(len(sub_c))
+    return {"order": np.array(order, np.int64), "sub_c": np.array(sub_c),
+            "sub_r": np.array(sub_r), "sub_seg": np.array(sub_seg, np.int64),
+            "sub_start": np.array(sub_start, np.int64), "big_c": np.array(big_c),
+            "big_r": np.array(big_r), "big_seg": np.array(big_seg, np.int64),
+            "big_link": np.array(big_link, np.int64),
+            "big_start": np.array(big_start, np.int64)}
+
+
+def _hierarchy_sound(raw: LinkSpheres) -> Callable[[dict[str, NDArray[Any]]], bool]:
+    """A check of a cached :func:`sphere_hierarchy` of ``raw``: every array there, with its
+    type and shape, the order a permutation, the ranges nested and increasing, every
+    bounding sphere containing its members (the kernels' pruning relies on that)."""
+    count = len(raw.radii)
+
+    def sound(a: dict[str, NDArray[Any]]) -> bool:
+        ints = ("order", "sub_seg", "sub_start", "big_seg", "big_link", "big_start")
+        floats = ("sub_c", "sub_r", "big_c", "big_r")
+        if any(a.get(k) is None or a[k].dtype != np.int64 or a[k].ndim != 1 for k in ints) \
+                or any(a.get(k) is None or a[k].dtype != np.float64 for k in floats):
+            return False
+        order, sub_start, big_start = a["order"], a["sub_start"], a["big_start"]
+        u, c = len(a["sub_r"]), len(a["big_r"])
+        shapes_ok = (a["sub_c"].shape == (u, 3) and a["big_c"].shape == (c, 3)
+                     and a["sub_seg"].shape == (u,) and sub_start.shape == (u + 1,)
+                     and a["big_seg"].shape == a["big_link"].shape == (c,)
+                     and big_start.shape == (c + 1,) and u > 0 and c > 0)
+        if not shapes_ok or not np.array_equal(np.sort(order), np.arange(count)):
+            return False
+        if not (sub_start[0] == 0 and sub_start[-1] == count and big_start[0] == 0
+                and big_start[-1] == u and np.all(np.diff(sub_start) > 0)
+                and np.all(np.diff(big_start) > 0)):
+            return False
+        centers, radii = raw.centers[order], raw.radii[order]
+        sub_of = np.repeat(np.arange(u), np.diff(sub_start))
+        big_of = np.repeat(np.arange(c), np.diff(big_start))
+        tol = 1e-9
+        in_sub = (np.linalg.norm(centers - a["sub_c"][sub_of], axis=1) + radii
+                  <= a["sub_r"][sub_of] + tol)
+        in_big = (np.linalg.norm(centers - a["big_c"][big_of[sub_of]], axis=1) + radii
+                  <= a["big_r"][big_of[sub_of]] + tol)
+        same = (np.all(raw.segment[order] == a["sub_seg"][sub_of])
+                and np.all(a["sub_seg"] == a["big_seg"][big_of])
+                and np.all(raw.link[order] == a["big_link"][big_of[sub_of]]))
+        return bool(np.all(np.isfinite(a["sub_c"])) and np.all(np.isfinite(a["big_c"]))
+                    and np.all(in_sub) and np.all(in_big) and same)
+
+    return sound
+
+
 class CollisionChecker:
     """Clearance of a configuration to the environment and between links.
 
@@ -197,7 +290,7 @@ class CollisionChecker:
         pts = np.zeros((0, 3)) if env_points is None else np.asarray(env_points, np.float64)
         self.env = DistanceField(pts, self.cfg.field_spacing_m, pad=self.threshold + 0.1,
                                  cover=env_cover)
-        self._build_hierarchy(raw)
+        self._build_hierarchy(raw, cached=spheres is None)
         sp = self.spheres
         self.lever = self._lever_arms()
         refs = [np.zeros(robot.dof)]
@@ -220,57 +313,26 @@ class CollisionChecker:
         self.checked_pairs = [(sp.names[a], sp.names[b]) for a, b in self.pairs]
         self.clearance(np.zeros(robot.dof))  # compile the kernels now, not in a frame
 
-    def _build_hierarchy(self, raw: LinkSpheres) -> None:
+    def _build_hierarchy(self, raw: LinkSpheres, cached: bool) -> None:
         """Clusters (k-means, ~40 spheres) per link, sub-clusters (~8) per cluster; the
-        spheres reordered so that each sub-cluster, and each cluster, is one range."""
-        from scipy.cluster.vq import kmeans2
+        spheres reordered so that each sub-cluster, and each cluster, is one range. The
+        robot's own spheres' hierarchy is kept in the robot cache (``cached``)."""
+        if cached:
+            from hgcli.robot.cache import derived
 
-        def groups(points: F64, size: int, most: int) -> NDArray[np.int64]:
-            k = int(np.clip(len(points) // size, 1, most))
-            if k == 1:
-                return np.zeros(len(points), np.int64)
-            return np.asarray(kmeans2(points, k, seed=0, minit="++")[1], np.int64)
-
-        def bound(idx: NDArray[np.int64]) -> tuple[F64, float]:
-            c = raw.centers[idx].mean(axis=0)
-            return c, float(np.max(np.linalg.norm(raw.centers[idx] - c, axis=1)
-                                   + raw.radii[idx]))
-
-        order: list[int] = []
-        sub_c, sub_r, sub_seg, sub_start = [], [], [], [0]
-        big_c, big_r, big_seg, big_link, big_start = [], [], [], [], [0]
-        for li in np.unique(raw.link):
-            idx = np.flatnonzero(raw.link == li)
-            label = groups(raw.centers[idx], 40, 16)
-            for lab in np.unique(label):
-                members = idx[label == lab]
-                c, r = bound(members)
-                big_c.append(c)
-                big_r.append(r)
-                big_seg.append(int(raw.segment[members[0]]))
-                big_link.append(int(li))
-                sub_label = groups(raw.centers[members], 8, 8)
-                for sl in np.unique(sub_label):
-                    sub = members[sub_label == sl]
-                    c, r = bound(sub)
-                    sub_c.append(c)
-                    sub_r.append(r)
-                    sub_seg.append(int(raw.segment[sub[0]]))
-                    order.extend(sub.tolist())
-                    sub_start.append(len(order))
-                big_start.append(len(sub_c))
-        o = np.array(order, np.int64)
+            a = derived(self.robot, "sphere_hierarchy",
+                        {"spacing": self.cfg.sphere_spacing_m, "seed": 0}, [Path(__file__)],
+                        lambda: sphere_hierarchy(raw), _hierarchy_sound(raw))
+        else:
+            a = sphere_hierarchy(raw)
+        o = a["order"]
         self.spheres = LinkSpheres(np.ascontiguousarray(raw.centers[o]), raw.radii[o].copy(),
                                    raw.segment[o].copy(), raw.link[o].copy(), raw.names)
-        self._sub_c = np.array(sub_c)
-        self._sub_r = np.array(sub_r)
-        self._sub_seg = np.array(sub_seg, np.int64)
-        self._sub_start = np.array(sub_start, np.int64)
-        self._big_c = np.array(big_c)
-        self._big_r = np.array(big_r)
-        self._big_seg = np.array(big_seg, np.int64)
-        self._big_link = np.array(big_link, np.int64)
-        self._big_start = np.array(big_start, np.int64)
+        self._sub_c, self._sub_r = a["sub_c"], a["sub_r"]
+        self._sub_seg, self._sub_start = a["sub_seg"], a["sub_start"]
+        self._big_c, self._big_r = a["big_c"], a["big_r"]
+        self._big_seg, self._big_link = a["big_seg"], a["big_link"]
+        self._big_start = a["big_start"]
         # The base stands on the table and the first link turns in place above it: what
         # the scan saw around them at the seed pose is their own surroundings.
         self._env_big = np.flatnonzero(self._big_seg >= self.cfg.env_from_segment)

@@ -442,3 +442,90 @@ def bound_field(sq: NDArray[np.float32], spacing: float, slack: float, unit: flo
                 u = math.floor(b / unit) if b > 0.0 else 0.0
                 out[i, j, k] = 255 if u >= 255.0 else np.uint8(u)
     return out
+
+
+@jit
+def nearest_within(points: F64, queries: F64, radius: float, out: F64) -> None:
+    """The distance from each query (q, 3) to its nearest point (p, 3) when that is below
+    ``radius``, else ``inf``, into ``out`` (q,) (what a k-d tree's bounded nearest query
+    gives). The points are binned in a grid of cells at least ``radius`` wide (at most
+    128 a side), so each query looks in its own cell and the 26 around it."""
+    for i in range(queries.shape[0]):
+        out[i] = np.inf
+    n = points.shape[0]
+    if n == 0:
+        return
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for a in range(3):
+        lo[a], hi[a] = points[0, a], points[0, a]
+    for p in range(n):
+        for a in range(3):
+            lo[a] = min(lo[a], points[p, a])
+            hi[a] = max(hi[a], points[p, a])
+    cell = max(radius, max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]) / 128.0, 1e-12)
+    dims = np.empty(3, np.int64)
+    for a in range(3):
+        dims[a] = int((hi[a] - lo[a]) / cell) + 1
+    start = np.zeros(dims[0] * dims[1] * dims[2] + 1, np.int64)
+    cid = np.empty(n, np.int64)
+    for p in range(n):
+        c = 0
+        for a in range(3):
+            c = c * dims[a] + min(int((points[p, a] - lo[a]) / cell), dims[a] - 1)
+        cid[p] = c
+        start[c + 1] += 1
+    for c in range(start.shape[0] - 1):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    binned = np.empty((n, 3))
+    for p in range(n):
+        k = fill[cid[p]]
+        fill[cid[p]] += 1
+        for a in range(3):
+            binned[k, a] = points[p, a]
+    r2 = radius * radius
+    for i in range(queries.shape[0]):
+        x, y, z = queries[i, 0], queries[i, 1], queries[i, 2]
+        cx = math.floor((x - lo[0]) / cell)
+        cy = math.floor((y - lo[1]) / cell)
+        cz = math.floor((z - lo[2]) / cell)
+        best = r2
+        for gx in range(max(cx - 1, 0), min(cx + 2, dims[0])):
+            for gy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                for gz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+                    c = (gx * dims[1] + gy) * dims[2] + gz
+                    for k in range(start[c], start[c + 1]):
+                        d = ((binned[k, 0] - x) ** 2 + (binned[k, 1] - y) ** 2
+                             + (binned[k, 2] - z) ** 2)
+                        best = min(best, d)
+        if best < r2:
+            out[i] = math.sqrt(best)
+
+
+@jit
+def _root(parent: I64, i: int) -> int:
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]   # path halving
+        i = parent[i]
+    return i
+
+
+@jit
+def components(n: int, a: I64, b: I64) -> tuple[int, I64]:
+    """Connected components of the graph on nodes 0..n-1 with edges ``a[e]``–``b[e]``:
+    their count and each node's component (numbered by first node), by union-find."""
+    parent = np.arange(n)
+    for e in range(a.shape[0]):
+        ra, rb = _root(parent, a[e]), _root(parent, b[e])
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    label = np.full(n, -1, np.int64)
+    count = 0
+    for i in range(n):
+        r = _root(parent, i)
+        if label[r] < 0:
+            label[r] = count
+            count += 1
+        label[i] = label[r]
+    return count, label

@@ -105,6 +105,17 @@ def sample_mesh(vertices: F64, faces: NDArray[np.int64], spacing: float) -> F64:
     return np.concatenate(out)
 
 
+def nearest(points: F64, queries: F64, radius: float) -> F64:
+    """The distance (q,) from each query (q, 3) to the nearest of ``points`` (p, 3) when
+    below ``radius``, else ``inf``."""
+    from hgcli.guidance.collision_kernels import nearest_within
+
+    out = np.empty(len(queries))
+    nearest_within(np.ascontiguousarray(points, np.float64),
+                   np.ascontiguousarray(queries, np.float64), float(radius), out)
+    return out
+
+
 def floating_fragments(vertices: F64, faces: NDArray[np.int64], max_area_m2: float, *,
                        weld_m: float = 0.001, clear_m: float = 0.03,
                        ignore: NDArray[np.bool_] | None = None) -> NDArray[np.bool_]:
@@ -122,9 +133,7 @@ def floating_fragments(vertices: F64, faces: NDArray[np.int64], max_area_m2: flo
     ``ignore`` (V,): vertices whose triangles do not count as larger pieces here (the
     robot and what it carries: a speck beside the arm's cables is not part of the cell).
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
+    from hgcli.guidance.collision_kernels import components
 
     f = np.asarray(faces, np.int64)
     if len(f) == 0 or max_area_m2 <= 0:
@@ -136,11 +145,8 @@ def floating_fragments(vertices: F64, faces: NDArray[np.int64], max_area_m2: flo
     _, welded = np.unique((cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2],
                           return_inverse=True)
     fw = welded.reshape(-1)[f]
-    n = int(fw.max()) + 1
-    edges = coo_matrix((np.ones(2 * len(fw), np.int8),
-                        (np.concatenate([fw[:, 0], fw[:, 1]]),
-                         np.concatenate([fw[:, 1], fw[:, 2]]))), shape=(n, n))
-    count, label = connected_components(edges, directed=False)
+    count, label = components(int(fw.max()) + 1, np.concatenate([fw[:, 0], fw[:, 1]]),
+                              np.concatenate([fw[:, 1], fw[:, 2]]))
     tri = verts[f]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     piece = label[fw[:, 0]]
@@ -166,14 +172,15 @@ def floating_fragments(vertices: F64, faces: NDArray[np.int64], max_area_m2: flo
     rest = f[large]
     longest = float(np.max(np.linalg.norm(tri[large] - np.roll(tri[large], 1, axis=1),
                                           axis=2)))
-    reach = cKDTree(probes.reshape(-1, 3)).query(
-        verts, k=1, distance_upper_bound=clear_m + longest)[0]
+    reach = nearest(probes.reshape(-1, 3), verts, clear_m + longest)
     rest = rest[np.any(np.isfinite(reach)[rest], axis=1)]
     if len(rest) == 0:
         return small
-    tree = cKDTree(sample_mesh(verts, rest, clear_m))
-    near = tree.query(probes.reshape(-1, 3), k=1)[0].reshape(len(tri_s), 7).min(axis=1)
     half = 0.5 * np.max(np.linalg.norm(tri_s - np.roll(tri_s, 1, axis=1), axis=2), axis=1)
+    # beyond this a probe's gap decides nothing: its piece keeps clear of the rest
+    enough = 2.0 * clear_m + cover + float(half.max())
+    near = nearest(sample_mesh(verts, rest, clear_m), probes.reshape(-1, 3),
+                   enough).reshape(len(tri_s), 7).min(axis=1)
     gap = np.full(count, np.inf)
     np.minimum.at(gap, piece[small], near - cover - half)
     # a small piece that comes within clear_m of a larger one is part of the cell
@@ -209,8 +216,6 @@ def environment_points(mesh: SpatialMesh, robot: RobotModel, base2world: F64,
                        q_seed: F64, cfg: CollisionConfig) -> F64:
     """The scanned cell without the robot: points (P, 3) in the robot's base frame, only
     those the robot could come within the slow-down band of (the rest cannot matter)."""
-    from scipy.spatial import cKDTree
-
     from hgcli.robot.geometry import sample_surface
 
     to_base = invert(np.asarray(base2world, np.float64))
@@ -218,7 +223,6 @@ def environment_points(mesh: SpatialMesh, robot: RobotModel, base2world: F64,
     verts = transform_points(to_base, mesh.vertices)
     faces = np.asarray(mesh.faces)
     surf, _, _ = sample_surface(robot, q_seed, 40000, kind="collision", seed=0)
-    robot_tree = cKDTree(surf)
     tip = robot.fk(np.asarray(q_seed, np.float64))[:3, 3]
     # Vertices no face uses are points of the cell too (a mesh can carry a point cloud).
     loose = np.ones(len(verts), bool)
@@ -227,8 +231,7 @@ def environment_points(mesh: SpatialMesh, robot: RobotModel, base2world: F64,
     if len(faces):
         # Fragments are what floats free of the cell once the robot (and what it carries)
         # is out of it: a speck beside the arm's cables touches only the robot's piece.
-        own = np.isfinite(robot_tree.query(verts, k=1,
-                                           distance_upper_bound=cfg.robot_clearance_m)[0])
+        own = np.isfinite(nearest(surf, verts, cfg.robot_clearance_m))
         own |= np.linalg.norm(verts - tip, axis=1) <= cfg.tool_clearance_m
         faces = faces[~floating_fragments(verts, faces, cfg.fragment_area_m2, ignore=own)]
         near = np.linalg.norm(verts, axis=1) <= reach + 0.5  # keep faces that reach in
@@ -236,6 +239,6 @@ def environment_points(mesh: SpatialMesh, robot: RobotModel, base2world: F64,
         if len(faces):
             pts = np.concatenate([pts, sample_mesh(verts, faces, cfg.env_spacing_m)])
     pts = pts[np.linalg.norm(pts, axis=1) <= reach]
-    gap, _ = robot_tree.query(pts, k=1, distance_upper_bound=cfg.robot_clearance_m)
+    gap = nearest(surf, pts, cfg.robot_clearance_m)
     keep = ~np.isfinite(gap) & (np.linalg.norm(pts - tip, axis=1) > cfg.tool_clearance_m)
     return np.asarray(pts[keep], np.float64)

@@ -83,6 +83,48 @@ def test_the_compiled_distance_transform_equals_scipys(shape: tuple[int, int, in
     assert np.array_equal(got, (want * want).round().astype(np.float32))
 
 
+@pytest.mark.parametrize("points, radius", [(0, 0.1), (1, 0.05), (500, 0.01), (4000, 0.12),
+                                            (3000, 3.0)])
+def test_the_compiled_bounded_nearest_query_equals_a_k_d_trees(points: int,
+                                                               radius: float) -> None:
+    """scipy's cKDTree with ``distance_upper_bound`` is the reference: clustered points and
+    queries inside, on the edge of and far outside their box."""
+    from hgcli.guidance.collision_scene import nearest
+
+    rng = np.random.default_rng(points)
+    pts = rng.normal(size=(points, 3)) * [1.0, 0.3, 0.05] + rng.integers(0, 3, (points, 1))
+    queries = np.concatenate([rng.uniform(-2, 4, (3000, 3)), pts[:200] + 0.004,
+                              rng.uniform(-50, 50, (50, 3))])
+    got = nearest(pts, queries, radius)
+    if points == 0:
+        assert np.all(np.isinf(got))
+        return
+    want = cKDTree(pts).query(queries, k=1, distance_upper_bound=radius)[0]
+    assert np.array_equal(np.isfinite(got), np.isfinite(want))
+    np.testing.assert_allclose(got[np.isfinite(got)], want[np.isfinite(want)], rtol=1e-12)
+    assert 0 < np.isfinite(got).sum() < len(queries)
+
+
+def test_the_compiled_components_equal_scipys() -> None:
+    """scipy.sparse.csgraph's connected components are the reference (labels compared as
+    partitions: numbering may differ)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from hgcli.guidance.collision_kernels import components
+
+    rng = np.random.default_rng(3)
+    n = 5000
+    a, b = rng.integers(0, n, 3000), rng.integers(0, n, 3000)
+    count, label = components(n, a, b)
+    want_count, want = connected_components(
+        coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n)), directed=False)
+    assert count == want_count
+    pairs = np.unique(np.c_[label, want], axis=0)
+    assert len(pairs) == count == len(np.unique(label))   # one to one
+    assert np.all(label[a] == label[b])
+
+
 def test_distance_field_is_a_tight_lower_bound_for_a_plane_and_a_sphere() -> None:
     h = 0.02
     slack = 2.0 * np.sqrt(3.0) * h  # the documented worst case
@@ -541,3 +583,24 @@ def test_guide_pushing_the_tool_into_a_table_keeps_every_command_outside_the_mar
     assert true.min() >= m - TOL
     # the tool went down until the check held it (not stopped far above the table)
     assert KR5.fk(traj.position[-1])[2, 3] < KR5.fk(HOME)[2, 3] - 0.05
+
+
+def test_a_cached_sphere_hierarchy_is_used_only_when_it_holds_together(spheres) -> None:  # type: ignore[no-untyped-def]
+    """The check a cached hierarchy must pass: the computed one passes; one whose bounding
+    spheres no longer contain their members, whose order repeats a sphere or whose
+    ranges overrun is refused (and would be computed afresh)."""
+    from hgcli.guidance.collision import _hierarchy_sound, sphere_hierarchy
+
+    good = sphere_hierarchy(spheres)
+    sound = _hierarchy_sound(spheres)
+    assert sound(good)
+    shrunk = {**good, "sub_r": good["sub_r"] * 0.9}
+    repeated = {**good, "order": np.r_[good["order"][:-1], good["order"][0]]}
+    overrun = {**good, "sub_start": np.r_[good["sub_start"][:-1], len(spheres.radii) + 5]}
+    wrong_type = {**good, "big_link": good["big_link"].astype(np.float64)}
+    missing = {k: v for k, v in good.items() if k != "big_c"}
+    for bad in (shrunk, repeated, overrun, wrong_type, missing):
+        assert not sound(bad)
+    checker = CollisionChecker(KR5, CollisionConfig())
+    np.testing.assert_array_equal(checker._sub_c, good["sub_c"])
+    np.testing.assert_array_equal(checker.spheres.centers, spheres.centers[good["order"]])
