@@ -393,10 +393,36 @@ def _edt_line(f: NDArray[np.float32], n: int, out: NDArray[np.float32], v: I64,
 
 
 @jit
-def squared_edt(occupied: NDArray[np.bool_]) -> NDArray[np.float32]:
+def _sites_line(occupied: NDArray[np.bool_], i: int, j: int, n: int,
+                out: NDArray[np.float32], limit: float) -> None:
+    """The first pass of :func:`squared_edt` on one row ``occupied[i, j]`` (n,): the
+    squared distance to the nearest occupied node along it, by a sweep each way."""
+    last = -1
+    for k in range(n):
+        if occupied[i, j, k]:
+            last = k
+        out[k] = EDT_FAR if last < 0 else np.float32((k - last) * (k - last))
+    last = -1
+    for k in range(n - 1, -1, -1):
+        if occupied[i, j, k]:
+            last = k
+        if last >= 0:
+            out[k] = min(out[k], np.float32((last - k) * (last - k)))
+        if out[k] > limit:
+            out[k] = EDT_FAR
+
+
+@jit
+def squared_edt(occupied: NDArray[np.bool_], limit: float) -> NDArray[np.float32]:
     """Squared Euclidean distance (in grid steps²) from every node of a 3-D grid to its
     nearest occupied node (``EDT_FAR`` with none occupied): one 1-D transform along each
-    axis in turn, exact (the squared distances are integers)."""
+    axis in turn, exact (the squared distances are integers).
+
+    Values above ``limit`` may come out as ``EDT_FAR`` instead: one that large cannot
+    lower any value at or below ``limit`` in the next pass (a parabola never dips below
+    its own height), so leaving it out keeps every value at or below ``limit`` exact, and
+    lines left with no value at all are skipped. Pass ``EDT_FAR`` for an exact transform
+    everywhere."""
     n0, n1, n2 = occupied.shape
     d = np.empty((n0, n1, n2), np.float32)
     m = max(n0, n1, n2)
@@ -406,22 +432,28 @@ def squared_edt(occupied: NDArray[np.bool_]) -> NDArray[np.float32]:
     z = np.empty(m + 1, np.float64)
     for i in range(n0):
         for j in range(n1):
-            for k in range(n2):
-                f[k] = 0.0 if occupied[i, j, k] else EDT_FAR
-            _edt_line(f, n2, out, v, z)
+            _sites_line(occupied, i, j, n2, out, limit)
             for k in range(n2):
                 d[i, j, k] = out[k]
     for i in range(n0):
         for k in range(n2):
+            seen = False
             for j in range(n1):
                 f[j] = d[i, j, k]
+                seen = seen or f[j] < EDT_FAR
+            if not seen:
+                continue
             _edt_line(f, n1, out, v, z)
             for j in range(n1):
-                d[i, j, k] = out[j]
+                d[i, j, k] = out[j] if out[j] <= limit else EDT_FAR
     for j in range(n1):
         for k in range(n2):
+            seen = False
             for i in range(n0):
                 f[i] = d[i, j, k]
+                seen = seen or f[i] < EDT_FAR
+            if not seen:
+                continue
             _edt_line(f, n0, out, v, z)
             for i in range(n0):
                 d[i, j, k] = out[i]

@@ -67,8 +67,10 @@ class DistanceField:
         # misses), rounded down to FIELD_UNIT, capped at 255 units (0.51 m): still a bound.
         # The transform is a compiled separable one (exact, as scipy.ndimage's, and about
         # seven times faster on a cell's grid).
-        self.field = bound_field(squared_edt(occupied), spacing,
-                                 0.5 * np.sqrt(3.0) * spacing + cover, FIELD_UNIT)
+        # Squared distances beyond the cap's all give 255: the transform may leave them out.
+        slack = 0.5 * np.sqrt(3.0) * spacing + cover
+        limit = ((255.0 * FIELD_UNIT + slack) / spacing) ** 2 + 1.0
+        self.field = bound_field(squared_edt(occupied, limit), spacing, slack, FIELD_UNIT)
 
     def distance(self, x: F64) -> F64:
         """The lower bound (k,) of the distance from each point (k, 3) to the point set."""

@@ -75,7 +75,7 @@ def test_the_compiled_distance_transform_equals_scipys(shape: tuple[int, int, in
     from hgcli.guidance.collision_kernels import EDT_FAR, squared_edt
 
     occupied = np.random.default_rng(7).random(shape) < share
-    got = squared_edt(occupied)
+    got = squared_edt(occupied, float(EDT_FAR))
     if not occupied.any():
         assert np.all(got == EDT_FAR)
         return
