@@ -1052,14 +1052,16 @@ def warmup(
 
     Run by 'sh dev.sh setup'; after a wheel install, run it once so that the first
     'guide' does not pay the compile time. The cache is beside the package when that is
-    writable, else in the user's cache folder (or NUMBA_CACHE_DIR).
+    writable, else in the user's cache folder (or NUMBA_CACHE_DIR). The built-in robots
+    are compiled into the robot cache too (XDG_CACHE_HOME/hgcli/robots).
     """
 
     def body() -> None:
         from hgcli.console import print_json, stdout_console
-        from hgcli.guidance.warmup import GROUPS
+        from hgcli.guidance.warmup import GROUPS, fill_robot_cache
 
         report = _compile(GROUPS, force)
+        fill_robot_cache()
         if json_out:
             print_json(report.to_dict())
             return

@@ -210,6 +210,19 @@ def warm(groups: Iterable[Group] = GROUPS, *, progress: ProgressFn | None = None
     return WarmReport(tuple(todo), seconds, cache)
 
 
+def fill_robot_cache() -> list[str]:
+    """Compile each built-in robot into the robot cache (:mod:`hgcli.robot.cache`), with
+    the link spheres and their hierarchy at the default collision settings, so that a
+    first guide needs neither yourdfpy nor trimesh. Returns the robots' names."""
+    from hgcli.guidance.collision import CollisionChecker
+    from hgcli.guidance.config import CollisionConfig
+    from hgcli.robot import BUILTIN_ROBOTS, load_robot
+
+    for name in BUILTIN_ROBOTS:
+        CollisionChecker(load_robot(name), CollisionConfig())
+    return list(BUILTIN_ROBOTS)
+
+
 def _record(group: Group, seconds: float) -> None:
     """Add ``group`` to the marker (started afresh when hgcli, numba or a source changed)."""
     from hgcli.atomic import write_bytes

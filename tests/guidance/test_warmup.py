@@ -110,3 +110,34 @@ def test_a_read_only_install_caches_in_the_user_cache_folder(tmp_path: Path) -> 
     assert Path(cache_dir).is_relative_to(home / ".cache" / "hgcli" / "numba")
     assert list(Path(cache_dir).glob("filters.smoothing_alpha-*.nbi"))
     assert not list(ro.rglob("*.nbi"))
+
+
+def test_warmup_fills_the_robot_cache_so_a_collision_set_up_needs_no_mesh_library(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """After the warm-up's robot step, a process that loads the robot and builds its
+    collision checker imports neither yourdfpy, trimesh nor scipy's spatial or cluster
+    modules, and writes nothing new into the cache."""
+    from hgcli.robot.description import _load_cached
+
+    xdg = tmp_path / "xdg"
+    monkeypatch.setenv("XDG_CACHE_HOME", str(xdg))
+    monkeypatch.delenv("HGCLI_ROBOT_CACHE", raising=False)
+    _load_cached.cache_clear()
+    try:
+        assert warmup.fill_robot_cache() == ["kr5_arc"]
+    finally:
+        _load_cached.cache_clear()
+    files = sorted(p.name for p in (xdg / "hgcli" / "robots").iterdir())
+    assert len(files) == 3   # the robot, its link spheres, their hierarchy
+    code = ("import sys\nfrom hgcli.guidance.collision import CollisionChecker\n"
+            "from hgcli.guidance.config import CollisionConfig\n"
+            "from hgcli.robot import load_robot\n"
+            "c = CollisionChecker(load_robot('kr5_arc'), CollisionConfig())\n"
+            "print(len(c.spheres.radii), *(m in sys.modules for m in "
+            "('yourdfpy', 'trimesh', 'scipy.spatial', 'scipy.cluster')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={**os.environ, "XDG_CACHE_HOME": str(xdg)}, check=True,
+                         timeout=300)
+    count, *imported = out.stdout.split()
+    assert int(count) > 1000 and imported == ["False"] * 4
+    assert sorted(p.name for p in (xdg / "hgcli" / "robots").iterdir()) == files
