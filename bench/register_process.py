@@ -4,10 +4,12 @@ checkout of main ("before", ``--before``) side by side in one run.
 
 In-process: one Python process loads the session and the robot, registers once (not
 timed: first-call costs), then times ``register_scan`` ``--runs`` times. As a process:
-``hgcli register SESSION --json`` from the shell, ``--runs`` times each (after one
-untimed run, which records the files' stamps). The overhead of a process is its wall
-time over the in-process median; where it goes is read from the command's own
-``timing_s`` and from ``python -X importtime``.
+``hgcli register SESSION --json`` from the shell, ``--runs`` times each, alternated
+(after one untimed run each, which records the files' stamps and fills the robot cache).
+Both sides keep their compiled bytecode in one scratch folder (``PYTHONPYCACHEPREFIX``:
+nothing is written into the "before" checkout) and the user cache in another. The
+overhead of a process is its time over the in-process median; where it goes is read
+from the command's own ``timing_s`` and from ``python -X importtime`` on the command.
 
     .venv/bin/python bench/register_process.py [--runs 5] [--session DIR]
 
@@ -52,11 +54,19 @@ print(json.dumps({"wall": walls, "cpu": cpus}))
 """
 
 
+def bench_env(tmp: Path) -> dict[str, str]:
+    """The same conditions for both sides: compiled bytecode kept outside the checkouts
+    (nothing is written into the "before" one), the user cache in a scratch folder."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env.update(PYTHONPYCACHEPREFIX=str(tmp / "pycache"), XDG_CACHE_HOME=str(tmp / "xdg"))
+    return env
+
+
 def process_run(exe: str, session: Path, env: dict[str, str]) -> dict[str, object]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run([exe, "register", str(session), "--json"], capture_output=True,
-                          text=True, env={**os.environ, **env}, check=False)
+                          text=True, env=env, check=False)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
@@ -66,19 +76,21 @@ def process_run(exe: str, session: Path, env: dict[str, str]) -> dict[str, objec
             + (after.ru_stime - before.ru_stime), "timing_s": timing}
 
 
-def imports_s(exe_python: str) -> dict[str, float]:
-    """Cumulative import seconds of the heavy libraries a register process loads."""
-    code = ("import hgcli.cli, hgcli.registration.pipeline, hgcli.robot.description, "
-            "open3d, trimesh, yourdfpy, small_gicp, scipy.spatial")
-    proc = subprocess.run([exe_python, "-X", "importtime", "-c", code], capture_output=True,
-                          text=True, check=True, env={**os.environ,
-                                                      "PYTHONDONTWRITEBYTECODE": "1"})
+HEAVY = ("hgcli.cli", "open3d", "trimesh", "yourdfpy", "small_gicp", "scipy.spatial",
+         "numpy", "numba", "lxml.etree", "hgcli.registration.pipeline")
+
+
+def imports_s(exe_python: str, session: Path, env: dict[str, str]) -> dict[str, float]:
+    """Cumulative import seconds of the heavy libraries that ``hgcli register`` itself
+    loads (``python -X importtime`` on the command; a library it does not load is
+    absent)."""
+    proc = subprocess.run([exe_python, "-X", "importtime", "-m", "hgcli", "register",
+                           str(session), "--json"], capture_output=True, text=True,
+                          check=True, env={**os.environ, **env})
     out: dict[str, float] = {}
     for line in proc.stderr.splitlines():
         parts = [p.strip() for p in line.split("|")]
-        if len(parts) == 3 and parts[2] in ("hgcli.cli", "open3d", "trimesh", "yourdfpy",
-                                             "small_gicp", "scipy.spatial", "numpy",
-                                             "hgcli.registration.pipeline"):
+        if len(parts) == 3 and parts[2] in HEAVY and parts[2] not in out:
             out[parts[2]] = int(parts[1]) / 1e6
     return out
 
@@ -104,14 +116,15 @@ def main() -> None:
         else:
             subprocess.run([HGCLI, "simulate", str(session), "--density", "big"], check=True,
                            stdout=subprocess.DEVNULL)
+        env = bench_env(tmp)
         inproc = subprocess.run([sys.executable, "-c", IN_PROCESS, str(session),
-                                 str(args.runs)], capture_output=True, text=True, check=True)
+                                 str(args.runs)], capture_output=True, text=True, check=True,
+                                env=env)
         ip = json.loads(inproc.stdout)
         base_wall, base_cpu = med(ip["wall"]), med(ip["cpu"])
-        cases = {"after": (HGCLI, {}), "before": (str(args.before),
-                                                  {"PYTHONDONTWRITEBYTECODE": "1"})}
+        cases = {"after": (HGCLI, env), "before": (str(args.before), env)}
         for exe, env in cases.values():
-            process_run(exe, session, env)  # untimed: stamps recorded, caches warm
+            process_run(exe, session, env)  # untimed: stamps, bytecode and robot cache
         runs: dict[str, list[dict[str, object]]] = {k: [] for k in cases}
         for _ in range(args.runs):  # alternate, so both see the same load
             for name, (exe, env) in cases.items():
@@ -128,8 +141,9 @@ def main() -> None:
                              "walls_s": [round(w, 3) for w in walls]}
         results["in_process"] = {"register_scan_wall_median_s": base_wall,
                                  "register_scan_cpu_median_s": base_cpu}
-        results["imports_s"] = {"after": imports_s(sys.executable),
-                                "before": imports_s(str(args.before.parent / "python"))}
+        results["imports_s"] = {
+            "after": imports_s(sys.executable, session, env),
+            "before": imports_s(str(args.before.parent / "python"), session, env)}
     results["load_average_at_end"] = os.getloadavg()
     print(f"in-process register_scan: {base_wall:.2f} s wall ({base_cpu:.2f} CPU s)")
     for name in cases:

@@ -95,16 +95,25 @@ def _transform(points: F64, a2b: F64) -> F64:
     return out
 
 
+def posed_meshes(robot: RobotModel, q: ArrayLike, base2world: ArrayLike | None = None,
+                 kind: MeshKind = "collision") -> dict[str, TriangleMesh]:
+    """Link meshes placed at configuration ``q`` (n,), in world (or base) coordinates:
+    :func:`hgcli.robot.meshes.posed_meshes` as arrays (``vertices``, ``faces``,
+    ``triangles``), without trimesh."""
+    poses = robot.link_poses(robot.check_joints(q))
+    b2w = np.eye(4) if base2world is None else np.asarray(base2world, np.float64)
+    return {name: TriangleMesh(_transform(mesh.vertices, b2w @ poses[name]), mesh.faces)
+            for name, mesh in robot_geometry(robot).meshes(kind).items()}
+
+
 def posed_triangles(robot: RobotModel, q: ArrayLike, base2world: ArrayLike | None = None,
                     kind: MeshKind = "collision") -> tuple[F64, I32]:
     """Every link's triangles (T, 3, 3) at configuration ``q`` (n,), in world (or base)
     coordinates, and each triangle's link index into ``robot.link_names`` (T,)."""
-    poses = robot.link_poses(robot.check_joints(q))
-    b2w = np.eye(4) if base2world is None else np.asarray(base2world, np.float64)
     names = list(robot.link_names)
     tris, owner = [], []
-    for name, mesh in robot_geometry(robot).meshes(kind).items():
-        tris.append(_transform(mesh.vertices, b2w @ poses[name])[mesh.faces])
+    for name, mesh in posed_meshes(robot, q, base2world, kind).items():
+        tris.append(mesh.triangles)
         owner.append(np.full(len(mesh.faces), names.index(name), np.int32))
     if not tris:
         return np.zeros((0, 3, 3)), np.zeros(0, np.int32)
