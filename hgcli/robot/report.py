@@ -35,14 +35,15 @@ def geometry_note(robot: RobotModel) -> str | None:
 
 def describe(robot: RobotModel) -> dict[str, Any]:
     """Joints, limits, speeds, links and mesh sizes (JSON keys: docs/robots.md)."""
-    from hgcli.robot.meshes import link_mesh
+    from hgcli.robot.geometry import robot_geometry
 
+    geometry = robot_geometry(robot)
     links = []
     for name in robot.link_names:
         entry: dict[str, Any] = {"name": name, "segment": robot.link_segment[name]}
         for kind in ("visual", "collision"):
             geoms = (robot.visuals if kind == "visual" else robot.collisions).get(name, ())
-            mesh = link_mesh(robot, name, kind) if geoms else None
+            mesh = geometry.meshes(kind).get(name) if geoms else None
             entry[f"{kind}_triangles"] = 0 if mesh is None else len(mesh.faces)
             entry[f"{kind}_files"] = [str(g.path) for g in geoms if g.path is not None]
         links.append(entry)
