@@ -146,6 +146,8 @@ def main() -> None:
                     help="one 'after' run per case, no compile-time study")
     ap.add_argument("--before", type=Path, default=Path("/work/main/.venv/bin/hgcli"),
                     help="the hgcli of a checkout before this change (its own venv)")
+    ap.add_argument("--before-commit", help="what --before runs, when it is not a git "
+                    "checkout (default: its checkout's last commit)")
     ap.add_argument("--cases", default="demo,guide-cold,guide,compile",
                     help="comma-separated: demo, guide-cold, guide, compile")
     args = ap.parse_args()
@@ -158,7 +160,8 @@ def main() -> None:
     results: dict[str, object] = json.loads(out.read_text()) if out.is_file() else {}
     results.update({"cores": os.cpu_count(), "load_average_at_start": os.getloadavg(),
                     "runs": runs, "cases": sorted(cases),
-                    "before": {"hgcli": str(args.before), "commit": base.stdout.strip()}})
+                    "before": {"hgcli": str(args.before),
+                               "commit": args.before_commit or base.stdout.strip()}})
     with tempfile.TemporaryDirectory(prefix="hgcli-bench-first-") as t:
         tmp = Path(t)
         BASE_ENV.update(PYTHONPYCACHEPREFIX=str(tmp / "pycache"),

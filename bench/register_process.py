@@ -84,7 +84,8 @@ def imports_s(exe_python: str, session: Path, env: dict[str, str]) -> dict[str, 
     """Cumulative import seconds of the heavy libraries that ``hgcli register`` itself
     loads (``python -X importtime`` on the command; a library it does not load is
     absent)."""
-    proc = subprocess.run([exe_python, "-X", "importtime", "-m", "hgcli", "register",
+    # -P: the checkout the benchmark runs from must not shadow the other side's hgcli
+    proc = subprocess.run([exe_python, "-P", "-X", "importtime", "-m", "hgcli", "register",
                            str(session), "--json"], capture_output=True, text=True,
                           check=True, env={**os.environ, **env})
     out: dict[str, float] = {}
@@ -105,9 +106,11 @@ def main() -> None:
     ap.add_argument("--session", type=Path, help="a big-mesh session (default: simulate "
                     "one)")
     ap.add_argument("--before", type=Path, default=Path("/work/main/.venv/bin/hgcli"))
+    ap.add_argument("--before-commit", default="", help="what --before runs")
     args = ap.parse_args()
     results: dict[str, object] = {"load_average_at_start": os.getloadavg(),
-                                  "runs": args.runs, "before": str(args.before)}
+                                  "runs": args.runs, "before": str(args.before),
+                                  "before_commit": args.before_commit}
     with tempfile.TemporaryDirectory(prefix="hgcli-bench-reg-") as t:
         tmp = Path(t)
         session = tmp / "big"
