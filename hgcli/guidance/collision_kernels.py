@@ -477,11 +477,14 @@ def bound_field(sq: NDArray[np.float32], spacing: float, slack: float, unit: flo
 
 
 @jit
-def nearest_within(points: F64, queries: F64, radius: float, out: F64) -> None:
+def nearest_within(points: F64, queries: F64, radius: float, out: F64,
+                   any_point: bool) -> None:
     """The distance from each query (q, 3) to its nearest point (p, 3) when that is below
     ``radius``, else ``inf``, into ``out`` (q,) (what a k-d tree's bounded nearest query
-    gives). The points are binned in a grid of cells at least ``radius`` wide (at most
-    128 a side), so each query looks in its own cell and the 26 around it."""
+    gives); with ``any_point`` the distance to the first point found below ``radius``
+    instead (enough to tell which queries have one). The points are binned in a grid of
+    cells at least ``radius`` wide (at most 128 a side), so each query looks in its own
+    cell and the 26 around it."""
     for i in range(queries.shape[0]):
         out[i] = np.inf
     n = points.shape[0]
@@ -531,6 +534,14 @@ def nearest_within(points: F64, queries: F64, radius: float, out: F64) -> None:
                         d = ((binned[k, 0] - x) ** 2 + (binned[k, 1] - y) ** 2
                              + (binned[k, 2] - z) ** 2)
                         best = min(best, d)
+                        if any_point and best < r2:
+                            break
+                    if any_point and best < r2:
+                        break
+                if any_point and best < r2:
+                    break
+            if any_point and best < r2:
+                break
         if best < r2:
             out[i] = math.sqrt(best)
 

@@ -114,8 +114,19 @@ def nearest(points: F64, queries: F64, radius: float) -> F64:
 
     out = np.empty(len(queries))
     nearest_within(np.ascontiguousarray(points, np.float64),
-                   np.ascontiguousarray(queries, np.float64), float(radius), out)
+                   np.ascontiguousarray(queries, np.float64), float(radius), out, False)
     return out
+
+
+def near_any(points: F64, queries: F64, radius: float) -> NDArray[np.bool_]:
+    """Whether each query (q, 3) has one of ``points`` (p, 3) closer than ``radius``."""
+    from hgcli.guidance.collision_kernels import nearest_within
+
+    out = np.empty(len(queries))
+    nearest_within(np.ascontiguousarray(points, np.float64),
+                   np.ascontiguousarray(queries, np.float64), float(radius), out, True)
+    found: NDArray[np.bool_] = np.isfinite(out)
+    return found
 
 
 def floating_fragments(vertices: F64, faces: NDArray[np.int64], max_area_m2: float, *,
@@ -174,8 +185,8 @@ def floating_fragments(vertices: F64, faces: NDArray[np.int64], max_area_m2: flo
     rest = f[large]
     longest = float(np.max(np.linalg.norm(tri[large] - np.roll(tri[large], 1, axis=1),
                                           axis=2)))
-    reach = nearest(probes.reshape(-1, 3), verts, clear_m + longest)
-    rest = rest[np.any(np.isfinite(reach)[rest], axis=1)]
+    reach = near_any(probes.reshape(-1, 3), verts, clear_m + longest)
+    rest = rest[np.any(reach[rest], axis=1)]
     if len(rest) == 0:
         return small
     half = 0.5 * np.max(np.linalg.norm(tri_s - np.roll(tri_s, 1, axis=1), axis=2), axis=1)
@@ -233,7 +244,7 @@ def environment_points(mesh: SpatialMesh, robot: RobotModel, base2world: F64,
     if len(faces):
         # Fragments are what floats free of the cell once the robot (and what it carries)
         # is out of it: a speck beside the arm's cables touches only the robot's piece.
-        own = np.isfinite(nearest(surf, verts, cfg.robot_clearance_m))
+        own = near_any(surf, verts, cfg.robot_clearance_m)
         own |= np.linalg.norm(verts - tip, axis=1) <= cfg.tool_clearance_m
         faces = faces[~floating_fragments(verts, faces, cfg.fragment_area_m2, ignore=own)]
         near = np.linalg.norm(verts, axis=1) <= reach + 0.5  # keep faces that reach in
@@ -241,6 +252,6 @@ def environment_points(mesh: SpatialMesh, robot: RobotModel, base2world: F64,
         if len(faces):
             pts = np.concatenate([pts, sample_mesh(verts, faces, cfg.env_spacing_m)])
     pts = pts[np.linalg.norm(pts, axis=1) <= reach]
-    gap = nearest(surf, pts, cfg.robot_clearance_m)
-    keep = ~np.isfinite(gap) & (np.linalg.norm(pts - tip, axis=1) > cfg.tool_clearance_m)
+    keep = ~near_any(surf, pts, cfg.robot_clearance_m) \
+        & (np.linalg.norm(pts - tip, axis=1) > cfg.tool_clearance_m)
     return np.asarray(pts[keep], np.float64)

@@ -89,18 +89,20 @@ def test_the_compiled_bounded_nearest_query_equals_a_k_d_trees(points: int,
                                                                radius: float) -> None:
     """scipy's cKDTree with ``distance_upper_bound`` is the reference: clustered points and
     queries inside, on the edge of and far outside their box."""
-    from hgcli.guidance.collision_scene import nearest
+    from hgcli.guidance.collision_scene import near_any, nearest
 
     rng = np.random.default_rng(points)
     pts = rng.normal(size=(points, 3)) * [1.0, 0.3, 0.05] + rng.integers(0, 3, (points, 1))
     queries = np.concatenate([rng.uniform(-2, 4, (3000, 3)), pts[:200] + 0.004,
                               rng.uniform(-50, 50, (50, 3))])
     got = nearest(pts, queries, radius)
+    found = near_any(pts, queries, radius)
     if points == 0:
-        assert np.all(np.isinf(got))
+        assert np.all(np.isinf(got)) and not np.any(found)
         return
     want = cKDTree(pts).query(queries, k=1, distance_upper_bound=radius)[0]
     assert np.array_equal(np.isfinite(got), np.isfinite(want))
+    assert np.array_equal(found, np.isfinite(want))
     np.testing.assert_allclose(got[np.isfinite(got)], want[np.isfinite(want)], rtol=1e-12)
     assert 0 < np.isfinite(got).sum() < len(queries)
 
