@@ -173,7 +173,7 @@ def main() -> None:
         guide = ["guide", str(drag), "--mode", "ee", "--collision", "--json"]
         if "guide" in cases:
             g = guide_side_by_side(tmp, drag, old, runs)
-            results["guide_ee_collision_set_up"] = g
+            results["guide_ee_collision_set_up" + ("_quick" if args.quick else "")] = g
             b, a = g["before"], g["after"]
             print(f"guide --mode ee --collision, both set up: before "
                   f"{b['median_wall_s']:.2f} s wall ({b['median_cpu_s']:.2f} CPU s), "  # type: ignore[index]
