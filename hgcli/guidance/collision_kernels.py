@@ -393,10 +393,36 @@ def _edt_line(f: NDArray[np.float32], n: int, out: NDArray[np.float32], v: I64,
 
 
 @jit
-def squared_edt(occupied: NDArray[np.bool_]) -> NDArray[np.float32]:
+def _sites_line(occupied: NDArray[np.bool_], i: int, j: int, n: int,
+                out: NDArray[np.float32], limit: float) -> None:
+    """The first pass of :func:`squared_edt` on one row ``occupied[i, j]`` (n,): the
+    squared distance to the nearest occupied node along it, by a sweep each way."""
+    last = -1
+    for k in range(n):
+        if occupied[i, j, k]:
+            last = k
+        out[k] = EDT_FAR if last < 0 else np.float32((k - last) * (k - last))
+    last = -1
+    for k in range(n - 1, -1, -1):
+        if occupied[i, j, k]:
+            last = k
+        if last >= 0:
+            out[k] = min(out[k], np.float32((last - k) * (last - k)))
+        if out[k] > limit:
+            out[k] = EDT_FAR
+
+
+@jit
+def squared_edt(occupied: NDArray[np.bool_], limit: float) -> NDArray[np.float32]:
     """Squared Euclidean distance (in grid steps²) from every node of a 3-D grid to its
     nearest occupied node (``EDT_FAR`` with none occupied): one 1-D transform along each
-    axis in turn, exact (the squared distances are integers)."""
+    axis in turn, exact (the squared distances are integers).
+
+    Values above ``limit`` may come out as ``EDT_FAR`` instead: one that large cannot
+    lower any value at or below ``limit`` in the next pass (a parabola never dips below
+    its own height), so leaving it out keeps every value at or below ``limit`` exact, and
+    lines left with no value at all are skipped. Pass ``EDT_FAR`` for an exact transform
+    everywhere."""
     n0, n1, n2 = occupied.shape
     d = np.empty((n0, n1, n2), np.float32)
     m = max(n0, n1, n2)
@@ -406,22 +432,28 @@ def squared_edt(occupied: NDArray[np.bool_]) -> NDArray[np.float32]:
     z = np.empty(m + 1, np.float64)
     for i in range(n0):
         for j in range(n1):
-            for k in range(n2):
-                f[k] = 0.0 if occupied[i, j, k] else EDT_FAR
-            _edt_line(f, n2, out, v, z)
+            _sites_line(occupied, i, j, n2, out, limit)
             for k in range(n2):
                 d[i, j, k] = out[k]
     for i in range(n0):
         for k in range(n2):
+            seen = False
             for j in range(n1):
                 f[j] = d[i, j, k]
+                seen = seen or f[j] < EDT_FAR
+            if not seen:
+                continue
             _edt_line(f, n1, out, v, z)
             for j in range(n1):
-                d[i, j, k] = out[j]
+                d[i, j, k] = out[j] if out[j] <= limit else EDT_FAR
     for j in range(n1):
         for k in range(n2):
+            seen = False
             for i in range(n0):
                 f[i] = d[i, j, k]
+                seen = seen or f[i] < EDT_FAR
+            if not seen:
+                continue
             _edt_line(f, n0, out, v, z)
             for i in range(n0):
                 d[i, j, k] = out[i]
@@ -442,3 +474,101 @@ def bound_field(sq: NDArray[np.float32], spacing: float, slack: float, unit: flo
                 u = math.floor(b / unit) if b > 0.0 else 0.0
                 out[i, j, k] = 255 if u >= 255.0 else np.uint8(u)
     return out
+
+
+@jit
+def nearest_within(points: F64, queries: F64, radius: float, out: F64,
+                   any_point: bool) -> None:
+    """The distance from each query (q, 3) to its nearest point (p, 3) when that is below
+    ``radius``, else ``inf``, into ``out`` (q,) (what a k-d tree's bounded nearest query
+    gives); with ``any_point`` the distance to the first point found below ``radius``
+    instead (enough to tell which queries have one). The points are binned in a grid of
+    cells at least ``radius`` wide (at most 128 a side), so each query looks in its own
+    cell and the 26 around it."""
+    for i in range(queries.shape[0]):
+        out[i] = np.inf
+    n = points.shape[0]
+    if n == 0:
+        return
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for a in range(3):
+        lo[a], hi[a] = points[0, a], points[0, a]
+    for p in range(n):
+        for a in range(3):
+            lo[a] = min(lo[a], points[p, a])
+            hi[a] = max(hi[a], points[p, a])
+    cell = max(radius, max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]) / 128.0, 1e-12)
+    dims = np.empty(3, np.int64)
+    for a in range(3):
+        dims[a] = int((hi[a] - lo[a]) / cell) + 1
+    start = np.zeros(dims[0] * dims[1] * dims[2] + 1, np.int64)
+    cid = np.empty(n, np.int64)
+    for p in range(n):
+        c = 0
+        for a in range(3):
+            c = c * dims[a] + min(int((points[p, a] - lo[a]) / cell), dims[a] - 1)
+        cid[p] = c
+        start[c + 1] += 1
+    for c in range(start.shape[0] - 1):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    binned = np.empty((n, 3))
+    for p in range(n):
+        k = fill[cid[p]]
+        fill[cid[p]] += 1
+        for a in range(3):
+            binned[k, a] = points[p, a]
+    r2 = radius * radius
+    for i in range(queries.shape[0]):
+        x, y, z = queries[i, 0], queries[i, 1], queries[i, 2]
+        cx = math.floor((x - lo[0]) / cell)
+        cy = math.floor((y - lo[1]) / cell)
+        cz = math.floor((z - lo[2]) / cell)
+        best = r2
+        for gx in range(max(cx - 1, 0), min(cx + 2, dims[0])):
+            for gy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                for gz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+                    c = (gx * dims[1] + gy) * dims[2] + gz
+                    for k in range(start[c], start[c + 1]):
+                        d = ((binned[k, 0] - x) ** 2 + (binned[k, 1] - y) ** 2
+                             + (binned[k, 2] - z) ** 2)
+                        best = min(best, d)
+                        if any_point and best < r2:
+                            break
+                    if any_point and best < r2:
+                        break
+                if any_point and best < r2:
+                    break
+            if any_point and best < r2:
+                break
+        if best < r2:
+            out[i] = math.sqrt(best)
+
+
+@jit
+def _root(parent: I64, i: int) -> int:
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]   # path halving
+        i = parent[i]
+    return i
+
+
+@jit
+def components(n: int, a: I64, b: I64) -> tuple[int, I64]:
+    """Connected components of the graph on nodes 0..n-1 with edges ``a[e]``–``b[e]``:
+    their count and each node's component (numbered by first node), by union-find."""
+    parent = np.arange(n)
+    for e in range(a.shape[0]):
+        ra, rb = _root(parent, a[e]), _root(parent, b[e])
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    label = np.full(n, -1, np.int64)
+    count = 0
+    for i in range(n):
+        r = _root(parent, i)
+        if label[r] < 0:
+            label[r] = count
+            count += 1
+        label[i] = label[r]
+    return count, label
