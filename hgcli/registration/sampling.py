@@ -164,7 +164,7 @@ def model_cloud(
     surface lies inside another link's solid with ``drop_hidden`` (both only remove points,
     so fewer than ``count`` may come back). Results are cached per robot, joints and options.
     """
-    from hgcli.robot.meshes import posed_meshes
+    from hgcli.robot.geometry import posed_meshes
 
     q = robot.check_joints(joints, what="joints at seed")
     key = (str(robot.urdf_path), robot.name, tuple(np.round(q, 9)), count, kind,
