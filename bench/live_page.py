@@ -34,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from hgcli.live.web.protocol import N_WEBXR, FrameDecoder, encode_frame
 from hgcli.live.web.run import LiveResult
+from hgcli.live.web.server import StageTrace
 from hgcli.session.store import load_session
 from tests.guidance.beyond_sessions import HOME, tool_push, track, write
 from tests.live.captures import KR5, WORLD2XR, capture
@@ -83,29 +84,131 @@ def _server_cost(result: LiveResult) -> dict[str, float]:
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--name", default="live_page")
-    ap.add_argument("--draw", action="store_true",
-                    help="let the page draw each XR frame (software WebGL here)")
-    args = ap.parse_args()
-    tmp = Path(tempfile.mkdtemp(prefix="hgcli-bench-live-"))
+STAGES = (
+    ("page: XR frame callback -> sent", "raf", "sent_page"),
+    ("loopback: sent -> server received", "sent_page", "received"),
+    ("server: decode, map, queue", "received", "queued"),
+    ("queue -> frame worker starts", "queued", "worker_began"),
+    ("frame worker: solve, check, hand off", "worker_began", "worker_done"),
+    ("-> the command loop's cycle takes it", "worker_done", "taken"),
+    ("command loop: rest of its cycle", "taken", "told"),
+    ("-> event loop sends the command", "told", "sent_server"),
+    ("loopback + page: sent -> page received", "sent_server", "recv_page"),
+)
+
+
+class StageProbe:
+    """Stamps, on the server's clock, when the frame worker starts and ends each frame
+    and when a cycle of the command loop takes a new target: wrappers around the two
+    methods (a few hundred ns each), installed for the run."""
+
+    def __init__(self) -> None:
+        self.worker: list[tuple[int, int, int]] = []
+        self.taken: list[tuple[int, int]] = []
+
+    def install(self) -> None:
+        from hgcli.guidance import realtime_loop as rl
+
+        process, take = rl.FrameWorker.process, rl.CommandLoop._take_frames
+        worker, taken = self.worker, self.taken
+
+        def timed_process(self: rl.FrameWorker, frame: object) -> None:
+            began = time.perf_counter_ns()
+            process(self, frame)  # type: ignore[arg-type]
+            worker.append((frame.line, began, time.perf_counter_ns()))  # type: ignore[attr-defined]
+
+        def timed_take(self: rl.CommandLoop) -> None:
+            seen = self.state.seen_seq
+            take(self)
+            if self.state.seen_seq != seen:
+                taken.append((self.records.frame_lines[self.state.seen_seq][0],
+                              time.perf_counter_ns()))
+
+        rl.FrameWorker.process = timed_process  # type: ignore[method-assign]
+        rl.CommandLoop._take_frames = timed_take  # type: ignore[method-assign]
+
+
+def _stages(page_stages: list[list[float]], trace: StageTrace,
+            probe: StageProbe) -> dict[str, object]:
+    """Per frame that got its own command: the time in each stage, on the server's clock
+    (the page's clock mapped onto it by the offset the two loopback directions' fastest
+    messages agree on), medians and p99 per stage."""
+    stamp: dict[int, dict[str, float]] = {}
+    for seq, raf, sent, recv in page_stages:
+        if raf is not None:
+            stamp[int(seq)] = {"raf": raf * 1e6, "sent_page": sent * 1e6, "recv_page": recv * 1e6}
+    for seq, received, queued in trace.received:
+        if seq in stamp:
+            stamp[seq] |= {"received": received, "queued": queued}
+    for line, began, done in probe.worker:
+        if line in stamp:
+            stamp[line] |= {"worker_began": began, "worker_done": done}
+    for line, at in probe.taken:
+        if line in stamp:
+            stamp[line].setdefault("taken", at)
+    for key, log in (("told", trace.told), ("sent_server", trace.sent)):
+        for line, at in log:
+            if line in stamp:
+                stamp[line].setdefault(key, at)
+    keys = {k for _, a, b in STAGES for k in (a, b)}
+    full = [s for s in stamp.values() if keys <= s.keys()]
+    if not full:
+        return {"frames": 0}
+    up = min(s["received"] - s["sent_page"] for s in full)     # offset + fastest way up
+    down = min(s["recv_page"] - s["sent_server"] for s in full)  # fastest way down - offset
+    offset = (up - down) / 2
+    for s in full:
+        for k in ("raf", "sent_page", "recv_page"):
+            s[k] += offset
+    out: dict[str, object] = {"frames": len(full), "clock_offset_uncertainty_ms":
+                              (up + down) / 2 / 1e6}
+    rows = {}
+    for name, a, b in (*STAGES, ("total: XR frame -> page received", "raf", "recv_page")):
+        ms = np.array([s[b] - s[a] for s in full]) / 1e6
+        rows[name] = {"p50_ms": round(float(np.percentile(ms, 50)), 3),
+                      "p99_ms": round(float(np.percentile(ms, 99)), 3)}
+    out["stages"] = rows
+    return out
+
+
+def _print_stages(st: dict[str, object]) -> None:
+    rows = st.get("stages")
+    if not isinstance(rows, dict):
+        return
+    for name, v in rows.items():
+        print(f"{name:42s} p50 {v['p50_ms']:7.3f} ms  p99 {v['p99_ms']:7.3f} ms",
+              file=sys.stderr)
+
+
+#: the page's previous ways, for ``--compare`` (the same run, alternating before / after)
+BEFORE: dict[str, object] = {"showEachCommand": True}
+
+
+def one_run(args: argparse.Namespace, tmp: Path, settings: dict[str, object],
+            probe: StageProbe) -> dict[str, object]:
+    """One served page, one browser, ``args.seconds`` of capture; what it measured."""
+    tmp.mkdir(parents=True)
+    probe.worker.clear()
+    probe.taken.clear()
     start, t, right = _session(tmp / "start", args.seconds)
     cap = capture(t, right)
     run = LiveRun(tmp / "out", start)
+    assert run.server is not None
+    trace = run.server.trace = StageTrace()
     began = time.perf_counter()
     page = drive_page(run.url, cap, tmp, timeout_s=args.seconds * 20 + 300,
                       viewport={"width": 480, "height": 320},
                       extraFlags=["--disable-frame-rate-limit", "--disable-gpu-vsync"],
-                      timeoutMs=int(args.seconds * 20_000 + 120_000), nodraw=not args.draw)
+                      timeoutMs=int(args.seconds * 20_000 + 120_000), nodraw=not args.draw,
+                      pageSettings=settings)
     wall = time.perf_counter() - began
     result = run.finish()
     st = page["status"]
     lat = np.array(st["latenciesMs"], float)
     stream = result.report["stream"]
-    out = {
+    return {
         "capture_frames": len(cap["frames"]), "capture_rate_hz": RATE_HZ,
+        "page_settings": settings,
         "frames_sent": st["framesSent"], "frames_received": stream["frames"],
         "frames_lost": st["framesSent"] - stream["frames"], "dropped": stream["dropped"],
         "stream": {k: v for k, v in stream.items() if k != "warnings"},
@@ -113,13 +216,45 @@ def main() -> None:
         "frame_to_command_ms": {
             "count": len(lat), "p50": float(np.percentile(lat, 50)),
             "p99": float(np.percentile(lat, 99)), "max": float(lat.max())},
+        "frame_to_command_stages": _stages(st["stages"], trace, probe),
         "server_frame_cost": _server_cost(result),
         "guidance_frame_latency_us": result.report["frame_latency"],
         "late_cycles": result.report["late_cycles"], "wall_s": wall,
         "page_draws": args.draw, "load_average": list(os.getloadavg()),
-        "targets": {"frame_to_command_p50_ms": 5, "frame_to_command_p99_ms": 15,
-                    "server_p99_us": 100, "lost": 0, "rate_hz": 90},
     }
+
+
+TARGETS = {"frame_to_command_p50_ms": 5, "frame_to_command_p99_ms": 15,
+           "server_p99_us": 100, "lost": 0, "rate_hz": 90}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--name", default="live_page")
+    ap.add_argument("--draw", action="store_true",
+                    help="let the page draw each XR frame (software WebGL here)")
+    ap.add_argument("--compare", type=int, default=0, metavar="PAIRS",
+                    help="PAIRS runs of the page's previous ways (BEFORE) and of today's, "
+                         "alternating, side by side")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="hgcli-bench-live-"))
+    probe = StageProbe()
+    probe.install()
+    out: dict[str, object]
+    if args.compare:
+        runs: dict[str, list[dict[str, object]]] = {"before": [], "after": []}
+        for k in range(2 * args.compare):
+            which = "before" if k % 2 == 0 else "after"
+            one = one_run(args, tmp / str(k), BEFORE if which == "before" else {}, probe)
+            print(f"--- {which}: frame -> command {one['frame_to_command_ms']}, "
+                  f"load {one['load_average']}", file=sys.stderr)
+            _print_stages(one["frame_to_command_stages"])  # type: ignore[arg-type]
+            runs[which].append(one)
+        out = {"compare": runs, "targets": TARGETS}
+    else:
+        out = one_run(args, tmp / "run", {}, probe) | {"targets": TARGETS}
+        _print_stages(out["frame_to_command_stages"])  # type: ignore[arg-type]
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.name}.json").write_text(json.dumps(out, indent=1) + "\n")
     print(json.dumps(out, indent=1))

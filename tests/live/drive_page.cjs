@@ -33,6 +33,7 @@ const FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic',
     await page.goto(`${config.url}?emulate&hold${config.nodraw ? '&nodraw' : ''}`);
     await page.waitForFunction(() => window.hgcli && window.hgcliEmulation);
     await page.evaluate(() => window.hgcli.ready);
+    if (config.pageSettings) await page.evaluate((s) => Object.assign(window.hgcli, s), config.pageSettings);
     await page.waitForFunction(() => window.hgcli.status.role === 'driver');
     if (config.room) await page.evaluate((room) => window.hgcliEmulation.loadRoom(room), config.room);
     await page.click('#enter');

@@ -50,6 +50,18 @@ class LiveRecording:
     seeds: list[NDArray[np.float64]] = field(default_factory=list)
 
 
+@dataclass
+class StageTrace:
+    """Where a frame's time goes in the server (the benchmark sets ``PageServer.trace``),
+    ``perf_counter_ns`` stamps: per decoded frame (seq, received, queued for the frame
+    worker), per command handed to the page (frame line, when the command loop handed it
+    over), and (frame line, when the event loop sends it)."""
+
+    received: list[tuple[int, int, int]] = field(default_factory=list)
+    told: list[tuple[int, int]] = field(default_factory=list)
+    sent: list[tuple[int, int]] = field(default_factory=list)
+
+
 @dataclass(frozen=True)
 class PageAssets:
     """What the page loads besides its scripts: the hologram (glTF binary) and
@@ -97,6 +109,7 @@ class PageServer:
         self._driver: Any = None
         self._sockets: set[Any] = set()
         self._last_sent = (-2, 0)          # frame line, perf ns
+        self.trace: StageTrace | None = None
         self._ssl = ssl_context
         self._loop = asyncio.new_event_loop()
         self._ready = threading.Event()
@@ -145,6 +158,8 @@ class PageServer:
         if line == last_line and now - last_ns < COMMAND_EVERY_S * 1e9:
             return
         self._last_sent = (line, now)
+        if self.trace is not None:
+            self.trace.told.append((line, now))
         self._loop.call_soon_threadsafe(self._send_command, line, link, position.copy(),
                                         gain, stop)
 
@@ -228,6 +243,9 @@ class PageServer:
                     frame = self.decoder.decode(msg.data, arrival)
                     if frame is not None:
                         self.frames.put(frame)
+                        if self.trace is not None:
+                            self.trace.received.append((frame.seq, arrival,
+                                                        time.perf_counter_ns()))
                         self.recording.frames.append(frame)
                 elif msg.type == WSMsgType.TEXT:
                     await self._text(ws, msg.data)
@@ -274,6 +292,8 @@ class PageServer:
         text = json.dumps({"type": "command", "seq": line, "q": position.tolist(),
                            "gain": gain, "link": zones[link] if 0 <= link < len(zones)
                            else None, "stop": stop, "limits": limits})
+        if self.trace is not None:
+            self.trace.sent.append((line, time.perf_counter_ns()))
         for ws in list(self._sockets):
             if not ws.closed:
                 self._loop.create_task(ws.send_str(text))

@@ -28,11 +28,16 @@ const MESH_EVERY_MS = 2000;   // detected meshes are sent at most this often
 const status = {
   framesSent: 0, commands: 0, lastCommand: null, latenciesMs: [], role: 'connecting',
   meshesSent: 0, registration: null, errors: [], qMin: null, qMax: null,
+  // per command that answers a frame: [seq, XR frame callback time, sent, received]
+  // (performance.now() ms), for the benchmark's stage breakdown
+  stages: [],
 };
 window.hgcli = {
   status,
   // A hook run first in each XR frame (IWER replays); returning false skips the frame.
   beforeFrame: null,
+  // Redraw the state on every command (the benchmark's comparison with the old page).
+  showEachCommand: false,
   // With ?hold the page streams nothing until a test releases it (hgcli.hold = false).
   hold: new URLSearchParams(location.search).has('hold'),
   // With ?nodraw the page draws nothing in XR frames (the benchmark: software WebGL
@@ -46,6 +51,24 @@ const statusEl = document.getElementById('state');
 const infoEl = document.getElementById('info');
 const enterBtn = document.getElementById('enter');
 const registerBtn = document.getElementById('register');
+
+// The state text and panel cost the page's main thread a layout and a canvas redraw, so
+// commands (one per XR frame) refresh them at most every SHOW_EVERY_MS, and at once when
+// what matters to the user changes (the engaged link, limits, a stop): a command that
+// waits behind a redraw reaches the page later.
+const SHOW_EVERY_MS = 100;
+let shownAt = -Infinity;
+let shownKey = '';
+
+function showCommand(c) {
+  const key = `${c.link}|${c.stop}|${c.limits.join(',')}`;
+  const now = performance.now();
+  if (window.hgcli.showEachCommand || key !== shownKey || now - shownAt >= SHOW_EVERY_MS) {
+    shownKey = key;
+    shownAt = now;
+    show();
+  }
+}
 
 function show() {
   const c = status.lastCommand;
@@ -195,6 +218,7 @@ function highlight(link) {
 // ---- the link to hgcli ----------------------------------------------------------------
 let ws = null;
 const sentAt = new Map();           // frame seq -> performance.now() when sent
+const frameAt = new Map();          // frame seq -> the XR frame callback's time
 
 function connect() {
   const scheme = location.protocol === 'https:' ? 'wss' : 'ws';
@@ -219,7 +243,9 @@ function onMessage(msg) {
     const t = sentAt.get(msg.seq);
     if (t !== undefined) {
       status.latenciesMs.push(now - t);
+      status.stages.push([msg.seq, frameAt.get(msg.seq), t, now]);
       sentAt.delete(msg.seq);
+      frameAt.delete(msg.seq);
     }
     status.commands += 1;
     status.lastCommand = msg;
@@ -227,6 +253,8 @@ function onMessage(msg) {
     status.qMax = status.qMax ? status.qMax.map((v, i) => Math.max(v, msg.q[i])) : msg.q.slice();
     setJoints(msg.q);
     highlight(msg.link);
+    showCommand(msg);
+    return;
   } else if (msg.type === 'registration') {
     status.registration = msg;
     if (msg.base2xr) placeRoot(msg.base2xr);
@@ -378,7 +406,11 @@ function onXRFrame(time, frame) {
     view.setFloat64(8, frame.predictedDisplayTime ?? time, true);
     ws.send(new Uint8Array(buffer, 0, HEADER_BYTES + 4 * offset));
     sentAt.set(seq, performance.now());
-    if (sentAt.size > 1000) sentAt.delete(sentAt.keys().next().value);
+    frameAt.set(seq, time);
+    if (sentAt.size > 1000) {
+      sentAt.delete(sentAt.keys().next().value);
+      frameAt.delete(frameAt.keys().next().value);
+    }
     status.framesSent += 1;
     showDots((offset - 7) / 8);
     panel.lookAt(viewer.transform.position.x, viewer.transform.position.y,
