@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from hgcli.arrays import F32
 from hgcli.frames import axes_to_rep103
+from hgcli.live.web.frame_kernel import NOT_FINITE, OK, check_and_map
 from hgcli.session.formats.joints import WEBXR_JOINTS, WEBXR_TO_OPENXR, derive_palm
 from hgcli.session.model import ALL_VALID, N_HAND_JOINTS
 
@@ -48,6 +49,7 @@ MAX_FRAME_BYTES = HEADER.size + HEAD_FLOATS * 4 + 2 * HAND_BYTES
 MAX_TEXT_BYTES = 8 << 20        # a mesh message (Quest rooms are a few 10k triangles)
 MAX_ABS_M = 100.0               # a joint 100 m from the origin is not a hand
 MAX_WARNINGS = 20
+UNIT_TOL = 2e-2                 # |q|² within this of 1
 
 
 def _to_world() -> F32:
@@ -181,21 +183,22 @@ class FrameDecoder:
         if len(self._order) != N_WEBXR:
             self.stats.bad_joint_order += 1
             return None
-        values = np.frombuffer(data, np.float32, offset=HEADER.size)
         if not (math.isfinite(t_ms) and abs(t_ms) < 9.2e12):
             self.stats.not_finite += 1
             self.stats.warn(f"message {n}: the frame time is not finite; dropped")
             return None
-        if not (np.abs(values) <= MAX_ABS_M).all():  # (NaN compares false, so fails too)
+        values = np.frombuffer(data, np.float32, offset=HEADER.size)
+        present = _PRESENT[mask]
+        raw = np.empty((2, N_HAND_JOINTS, JOINT_FLOATS), np.float32)
+        head = np.empty(HEAD_FLOATS)
+        verdict = check_and_map(values, present, self._order, _TO_WORLD_T, MAX_ABS_M,
+                                UNIT_TOL, raw, head)
+        if verdict == NOT_FINITE:
             self.stats.not_finite += 1
             self.stats.warn(f"message {n}: a pose value is not finite or beyond "
                             f"{MAX_ABS_M:g} m; dropped")
             return None
-        joint_vals = values[HEAD_FLOATS:].reshape(hands, N_WEBXR, JOINT_FLOATS)
-        q = joint_vals[..., 3:7]
-        norms = np.einsum("...i,...i->...", q, q)
-        head_norm = float(values[3:7] @ values[3:7])
-        if abs(head_norm - 1.0) > 2e-2 or not (np.abs(norms - 1.0) <= 2e-2).all():
+        if verdict != OK:
             return self._drop_malformed(n, "a quaternion is not of unit length")
         t_ns = round(t_ms * 1e6)
         if self._last_t is not None and t_ns <= self._last_t:
@@ -213,25 +216,7 @@ class FrameDecoder:
             return None
         self._last_t = t_ns
         self.stats.frames += 1
-        return self._map(t_ns, arrival_ns, seq, mask, values[:HEAD_FLOATS], joint_vals)
-
-    def _map(self, t_ns: int, arrival_ns: int, seq: int, mask: int, head: F32,
-             joint_vals: F32) -> LiveFrame:
-        raw = np.full((2, N_HAND_JOINTS, JOINT_FLOATS), np.nan, np.float32)
-        present = [h for h in (0, 1) if mask >> h & 1]
-        for k, h in enumerate(present):
-            raw[h, self._order] = joint_vals[k]
-        world = raw @ _TO_WORLD_T
-        position = np.ascontiguousarray(world[..., :3])
-        orientation = np.ascontiguousarray(world[..., 3:7])
-        radius = np.ascontiguousarray(world[..., 7])
-        radius[np.isnan(radius)] = 0.0
-        flags = np.zeros((2, N_HAND_JOINTS), np.uint8)
-        flags[present, 1:] = ALL_VALID
-        derive_palm(position, orientation, radius, flags)
-        head_world = (head @ _TO_WORLD_T[:7, :7]).astype(np.float64)
-        return LiveFrame(t_ns, arrival_ns, seq, position, orientation, radius, flags,
-                         head_world)
+        return _frame(t_ns, arrival_ns, seq, present, raw, head)
 
     def _drop_malformed(self, n: int, why: str) -> LiveFrame | None:
         """Count a malformed frame; None, for ``decode`` to return."""
@@ -239,6 +224,24 @@ class FrameDecoder:
         self.stats.warn(f"message {n}: {why}; dropped")
         return None
 
+
+
+_PRESENT = [np.array([h for h in (0, 1) if mask >> h & 1], np.intp) for mask in range(4)]
+
+
+def _frame(t_ns: int, arrival_ns: int, seq: int, present: NDArray[np.intp], raw: F32,
+           head: NDArray[np.float64]) -> LiveFrame:
+    """The frame from its mapped rows: positions, orientations, radii, the OpenXR flags
+    of the hands present, the palm derived as the importer derives it."""
+    position = np.ascontiguousarray(raw[..., :3])
+    orientation = np.ascontiguousarray(raw[..., 3:7])
+    radius = np.ascontiguousarray(raw[..., 7])
+    flags = np.zeros((2, N_HAND_JOINTS), np.uint8)
+    if len(present) < 2:
+        radius[np.isnan(radius)] = 0.0
+    flags[present, 1:] = ALL_VALID
+    derive_palm(position, orientation, radius, flags)
+    return LiveFrame(t_ns, arrival_ns, seq, position, orientation, radius, flags, head)
 
 
 class _Bucket:

@@ -55,11 +55,13 @@ class StageTrace:
     """Where a frame's time goes in the server (the benchmark sets ``PageServer.trace``),
     ``perf_counter_ns`` stamps: per decoded frame (seq, received, queued for the frame
     worker), per command handed to the page (frame line, when the command loop handed it
-    over), and (frame line, when the event loop sends it)."""
+    over), (frame line, when the event loop sends it) and (frame line, when the socket
+    took it)."""
 
     received: list[tuple[int, int, int]] = field(default_factory=list)
     told: list[tuple[int, int]] = field(default_factory=list)
     sent: list[tuple[int, int]] = field(default_factory=list)
+    written: list[tuple[int, int]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -96,6 +98,9 @@ class PageServer:
                  on_register: Callable[[NDArray[np.float64]], dict[str, Any]] | None = None
                  ) -> None:
         check_static()
+        from hgcli.live.web.frame_kernel import warm
+
+        warm()      # the frame kernel compiled (or loaded) before a frame can arrive
         self.assets = assets
         self.frames: queue.Queue[LiveFrame | None] = queue.Queue()
         self.decoder = FrameDecoder(max_rate_hz=max_rate_hz)
@@ -296,4 +301,9 @@ class PageServer:
             self.trace.sent.append((line, time.perf_counter_ns()))
         for ws in list(self._sockets):
             if not ws.closed:
-                self._loop.create_task(ws.send_str(text))
+                self._loop.create_task(self._send_text(ws, text, line))
+
+    async def _send_text(self, ws: Any, text: str, line: int) -> None:
+        await ws.send_str(text)
+        if self.trace is not None and ws is self._driver:
+            self.trace.written.append((line, time.perf_counter_ns()))

@@ -1,0 +1,74 @@
+"""The per-frame work of :class:`hgcli.live.web.protocol.FrameDecoder` in one compiled call.
+
+A frame's checks (every value finite and within ``max_abs``, every quaternion of unit
+length within ``tol``) and its mapping (the page's joint order to the OpenXR slots, the
+WebXR-to-world axis map of each joint row) as separate numpy calls cost a few µs of
+interpreter per call, tens of them per frame; on two cores shared with the guidance and the
+browser that was most of the server's 100 µs budget. One loop over the frame's 207–407
+floats does it all. Compiled once (``njit(cache=True)``); :func:`warm` pays that before the
+page is served.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hgcli.arrays import F32
+from hgcli.guidance._jit import jit
+
+OK = 0
+NOT_FINITE = 1
+NOT_UNIT = 2
+
+
+@jit
+def check_and_map(values: F32, present: np.ndarray, order: np.ndarray, to_world_t: F32,
+                  max_abs: float, tol: float, raw: F32, head: np.ndarray) -> int:
+    """Check ``values`` (7 viewer floats, then per present hand 25 × 8 joint floats) and,
+    when good, write the mapped joints into ``raw`` (2, 26, 8), NaN where no hand, and
+    the viewer pose into ``head`` (7,) float64. Returns OK, NOT_FINITE or NOT_UNIT (the
+    first problem found, in that priority, like the numpy checks it replaces)."""
+    n = values.shape[0]
+    for i in range(n):
+        if not abs(values[i]) <= max_abs:       # NaN compares false
+            return NOT_FINITE
+    hn = 0.0
+    for i in range(3, 7):
+        hn += float(values[i]) * float(values[i])
+    if abs(hn - 1.0) > tol:
+        return NOT_UNIT
+    hands = (n - 7) // 200
+    for k in range(hands):
+        for j in range(25):
+            o = 7 + 200 * k + 8 * j
+            qn = 0.0
+            for i in range(3, 7):
+                qn += float(values[o + i]) * float(values[o + i])
+            if not abs(qn - 1.0) <= tol:
+                return NOT_UNIT
+    raw[:] = np.nan
+    for k in range(hands):
+        h = present[k]
+        for j in range(25):
+            o = 7 + 200 * k + 8 * j
+            slot = order[j]
+            for c in range(8):
+                acc = np.float32(0.0)
+                for i in range(8):
+                    acc += values[o + i] * to_world_t[i, c]
+                raw[h, slot, c] = acc
+    for c in range(7):
+        acc = np.float32(0.0)
+        for i in range(7):
+            acc += values[i] * to_world_t[i, c]
+        head[c] = acc
+    return OK
+
+
+def warm() -> None:
+    """Compile (or load from the cache) before the first frame needs it."""
+    values = np.zeros(207, np.float32)
+    values[6] = 1.0
+    check_and_map(values, np.zeros(0, np.intp), np.arange(1, 26, dtype=np.intp),
+                  np.eye(8, dtype=np.float32), 100.0, 2e-2, np.zeros((2, 26, 8), np.float32),
+                  np.zeros(7))
