@@ -93,7 +93,8 @@ STAGES = (
     ("-> the command loop's cycle takes it", "worker_done", "taken"),
     ("command loop: rest of its cycle", "taken", "told"),
     ("-> event loop sends the command", "told", "sent_server"),
-    ("loopback + page: sent -> page received", "sent_server", "recv_page"),
+    ("event loop: JSON out, socket write", "sent_server", "written"),
+    ("loopback + page: written -> page received", "written", "recv_page"),
 )
 
 
@@ -131,12 +132,15 @@ class StageProbe:
 def _stages(page_stages: list[list[float]], trace: StageTrace,
             probe: StageProbe) -> dict[str, object]:
     """Per frame that got its own command: the time in each stage, on the server's clock
-    (the page's clock mapped onto it by the offset the two loopback directions' fastest
-    messages agree on), medians and p99 per stage."""
+    (the page's clock mapped onto it between the bounds the two directions' fastest
+    messages give), medians and p99 per stage."""
     stamp: dict[int, dict[str, float]] = {}
-    for seq, raf, sent, recv in page_stages:
+    after_frame = []
+    for seq, raf, sent, recv, *frame_end in page_stages:
         if raf is not None:
             stamp[int(seq)] = {"raf": raf * 1e6, "sent_page": sent * 1e6, "recv_page": recv * 1e6}
+        if frame_end:
+            after_frame.append(recv - frame_end[0])
     for seq, received, queued in trace.received:
         if seq in stamp:
             stamp[seq] |= {"received": received, "queued": queued}
@@ -146,7 +150,8 @@ def _stages(page_stages: list[list[float]], trace: StageTrace,
     for line, at in probe.taken:
         if line in stamp:
             stamp[line].setdefault("taken", at)
-    for key, log in (("told", trace.told), ("sent_server", trace.sent)):
+    for key, log in (("told", trace.told), ("sent_server", trace.sent),
+                     ("written", trace.written)):
         for line, at in log:
             if line in stamp:
                 stamp[line].setdefault(key, at)
@@ -154,24 +159,46 @@ def _stages(page_stages: list[list[float]], trace: StageTrace,
     full = [s for s in stamp.values() if keys <= s.keys()]
     if not full:
         return {"frames": 0}
-    up = min(s["received"] - s["sent_page"] for s in full)     # offset + fastest way up
-    down = min(s["recv_page"] - s["sent_server"] for s in full)  # fastest way down - offset
+    # The page's clock onto the server's (both steady, but their origins differ): a frame
+    # reaches the server after its XR frame callback began and a command reaches the page
+    # after its socket write, so the offset lies between the two directions' fastest
+    # times; their 1st percentiles (one mismatched stamp must not set it) bound it, the
+    # midpoint is taken. That splits the browser + loopback time between the two
+    # directions only to within ``split_within_ms``; their sum is exact (page clock).
+    up = float(np.percentile([s["received"] - s["raf"] for s in full], 1))
+    down = float(np.percentile([s["recv_page"] - s["written"] for s in full], 1))
     offset = (up - down) / 2
+    exact = np.array([(s["recv_page"] - s["raf"]) - (s["written"] - s["received"])
+                      for s in full]) / 1e6
     for s in full:
         for k in ("raf", "sent_page", "recv_page"):
             s[k] += offset
-    out: dict[str, object] = {"frames": len(full), "clock_offset_uncertainty_ms":
-                              (up + down) / 2 / 1e6}
+    out: dict[str, object] = {
+        "frames": len(full), "split_within_ms": abs(up + down) / 2 / 1e6,
+        "browser_and_loopback_both_ways_ms": {
+            "p50_ms": round(float(np.percentile(exact, 50)), 3),
+            "p99_ms": round(float(np.percentile(exact, 99)), 3)}}
     rows = {}
     for name, a, b in (*STAGES, ("total: XR frame -> page received", "raf", "recv_page")):
         ms = np.array([s[b] - s[a] for s in full]) / 1e6
         rows[name] = {"p50_ms": round(float(np.percentile(ms, 50)), 3),
                       "p99_ms": round(float(np.percentile(ms, 99)), 3)}
     out["stages"] = rows
+    if after_frame:
+        # how long after the page's last XR frame callback ended a command was taken in:
+        # near 0 for most when commands wait for the frames on the page's main thread
+        ms = np.array(after_frame)
+        out["page_receive_after_frame_end_ms"] = {
+            "p10": float(np.percentile(ms, 10)), "p50": float(np.percentile(ms, 50)),
+            "p90": float(np.percentile(ms, 90))}
     return out
 
 
 def _print_stages(st: dict[str, object]) -> None:
+    print(f"page took a command in, after its last XR frame ended: "
+          f"{st.get('page_receive_after_frame_end_ms')}; browser + loopback both ways "
+          f"{st.get('browser_and_loopback_both_ways_ms')}; the split within "
+          f"{st.get('split_within_ms')} ms", file=sys.stderr)
     rows = st.get("stages")
     if not isinstance(rows, dict):
         return

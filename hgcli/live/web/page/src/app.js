@@ -28,8 +28,8 @@ const MESH_EVERY_MS = 2000;   // detected meshes are sent at most this often
 const status = {
   framesSent: 0, commands: 0, lastCommand: null, latenciesMs: [], role: 'connecting',
   meshesSent: 0, registration: null, errors: [], qMin: null, qMax: null,
-  // per command that answers a frame: [seq, XR frame callback time, sent, received]
-  // (performance.now() ms), for the benchmark's stage breakdown
+  // per command that answers a frame: [seq, its XR frame callback began, sent, received,
+  // the last XR frame callback ended] (performance.now() ms), the benchmark's stages
   stages: [],
 };
 window.hgcli = {
@@ -218,7 +218,8 @@ function highlight(link) {
 // ---- the link to hgcli ----------------------------------------------------------------
 let ws = null;
 const sentAt = new Map();           // frame seq -> performance.now() when sent
-const frameAt = new Map();          // frame seq -> the XR frame callback's time
+const frameAt = new Map();          // frame seq -> when its XR frame callback began
+let frameEndAt = 0;                 // when the last XR frame callback returned
 
 function connect() {
   const scheme = location.protocol === 'https:' ? 'wss' : 'ws';
@@ -243,7 +244,7 @@ function onMessage(msg) {
     const t = sentAt.get(msg.seq);
     if (t !== undefined) {
       status.latenciesMs.push(now - t);
-      status.stages.push([msg.seq, frameAt.get(msg.seq), t, now]);
+      status.stages.push([msg.seq, frameAt.get(msg.seq), t, now, frameEndAt]);
       sentAt.delete(msg.seq);
       frameAt.delete(msg.seq);
     }
@@ -377,6 +378,7 @@ function sendMeshes(frame, time) {
 }
 
 function onXRFrame(time, frame) {
+  const began = performance.now();   // (IWER's \`time\` is not on this clock)
   const hook = window.hgcli.beforeFrame;
   if (!frame || window.hgcli.hold || (hook && hook(time, frame) === false)) {
     renderer.render(scene, camera);
@@ -406,7 +408,7 @@ function onXRFrame(time, frame) {
     view.setFloat64(8, frame.predictedDisplayTime ?? time, true);
     ws.send(new Uint8Array(buffer, 0, HEADER_BYTES + 4 * offset));
     sentAt.set(seq, performance.now());
-    frameAt.set(seq, time);
+    frameAt.set(seq, began);
     if (sentAt.size > 1000) {
       sentAt.delete(sentAt.keys().next().value);
       frameAt.delete(frameAt.keys().next().value);
@@ -419,6 +421,7 @@ function onXRFrame(time, frame) {
     sendMeshes(frame, time);
   }
   if (window.hgcli.draw) renderer.render(scene, camera);
+  frameEndAt = performance.now();
 }
 
 async function enterXR() {
