@@ -84,6 +84,70 @@ def _server_cost(result: LiveResult) -> dict[str, float]:
     return out
 
 
+def _decoder_before_after(rev: str, n: int = 6000, block: int = 200) -> dict[str, object]:
+    """The server's per-frame cost (decode, map, queue), the decoder of git revision
+    ``rev`` and today's, alternating blocks of the same frames in one process (no
+    browser): CPU and wall µs, p50 / p99 each, and the same frames out of both."""
+    import importlib.util
+    import subprocess
+
+    from hgcli.live.web import protocol
+
+    source = subprocess.run(["git", "show", f"{rev}:hgcli/live/web/protocol.py"],
+                            capture_output=True, text=True, check=True,
+                            cwd=Path(__file__).resolve().parent.parent).stdout
+    path = Path(tempfile.mkdtemp(prefix="hgcli-bench-decoder-")) / "protocol_before.py"
+    path.write_text(source)
+    spec = importlib.util.spec_from_file_location("protocol_before", path)
+    assert spec is not None and spec.loader is not None
+    before = importlib.util.module_from_spec(spec)
+    sys.modules["protocol_before"] = before
+    spec.loader.exec_module(before)
+    from hgcli.live.web.frame_kernel import warm
+
+    warm()
+    rng = np.random.default_rng(0)
+    xr = np.zeros((N_WEBXR, 8))
+    xr[:, 6] = 1.0
+    xr[:, 7] = 0.01
+    msgs = []
+    for k in range(n):
+        joints = xr.copy()
+        joints[:, :3] = rng.normal(0, 0.05, (N_WEBXR, 3)) + np.array([0.2, 1.2, -0.3])
+        msgs.append(encode_frame(k, k * 1000 / RATE_HZ, [0, 1.6, 0, 0, 0, 0, 1],
+                                 {1: joints}))
+    decoders = {"before": before.FrameDecoder(max_rate_hz=0.0),
+                "after": protocol.FrameDecoder(max_rate_hz=0.0)}
+    times: dict[str, dict[str, list[int]]] = {k: {"cpu": [], "wall": []} for k in decoders}
+    same = True
+    q: queue.Queue[object] = queue.Queue()
+    for b in range(n // block):
+        order = ("before", "after") if b % 2 == 0 else ("after", "before")
+        out = {}
+        for name in order:
+            dec = decoders[name]
+            frames = []
+            for m in msgs[b * block:(b + 1) * block]:
+                w0, c0 = time.perf_counter_ns(), time.thread_time_ns()
+                frame = dec.decode(m, w0)
+                q.put(frame)
+                times[name]["cpu"].append(time.thread_time_ns() - c0)
+                times[name]["wall"].append(time.perf_counter_ns() - w0)
+                frames.append(frame)
+            out[name] = frames
+        same = same and all(
+            np.allclose(getattr(x, f), getattr(y, f), atol=1e-6, equal_nan=True)
+            for x, y in zip(out["before"], out["after"], strict=True)
+            for f in ("position", "orientation", "radius", "flags", "head"))
+    res: dict[str, object] = {"revision_before": rev, "frames": n, "same_frames": same,
+                              "load_average": list(os.getloadavg())}
+    for name, t in times.items():
+        res[name] = {f"{k}_{p}_us": round(float(np.percentile(np.array(v) / 1e3,
+                                                              int(p[1:]))), 1)
+                     for k, v in t.items() for p in ("p50", "p99")}
+    return res
+
+
 STAGES = (
     ("page: XR frame callback -> sent", "raf", "sent_page"),
     ("loopback: sent -> server received", "sent_page", "received"),
@@ -264,7 +328,16 @@ def main() -> None:
     ap.add_argument("--compare", type=int, default=0, metavar="PAIRS",
                     help="PAIRS runs of the page's previous ways (BEFORE) and of today's, "
                          "alternating, side by side")
+    ap.add_argument("--cost-before", metavar="REV",
+                    help="only the server's per-frame cost: the decoder of git revision "
+                         "REV against today's, alternating, in one process")
     args = ap.parse_args()
+    if args.cost_before:
+        res = _decoder_before_after(args.cost_before)
+        RESULTS.mkdir(exist_ok=True)
+        (RESULTS / f"{args.name}.json").write_text(json.dumps(res, indent=1) + "\n")
+        print(json.dumps(res, indent=1))
+        return
     tmp = Path(tempfile.mkdtemp(prefix="hgcli-bench-live-"))
     probe = StageProbe()
     probe.install()

@@ -23,11 +23,17 @@ NOT_UNIT = 2
 
 @jit
 def check_and_map(values: F32, present: np.ndarray, order: np.ndarray, to_world_t: F32,
-                  max_abs: float, tol: float, raw: F32, head: np.ndarray) -> int:
+                  max_abs: float, tol: float, palm_from: np.ndarray, valid: int,
+                  position: F32, orientation: F32, radius: F32, flags: np.ndarray,
+                  head: np.ndarray) -> int:
     """Check ``values`` (7 viewer floats, then per present hand 25 × 8 joint floats) and,
-    when good, write the mapped joints into ``raw`` (2, 26, 8), NaN where no hand, and
-    the viewer pose into ``head`` (7,) float64. Returns OK, NOT_FINITE or NOT_UNIT (the
-    first problem found, in that priority, like the numpy checks it replaces)."""
+    when good, fill the frame: ``position`` (2, 26, 3), ``orientation`` (2, 26, 4),
+    ``radius`` (2, 26) in world (NaN, NaN, 0 where no hand), ``flags`` (2, 26) (``valid``
+    for a present hand's joints), the palm (slot 0) from the slots ``palm_from`` (middle
+    metacarpal, middle proximal) as :func:`hgcli.session.formats.joints.derive_palm`
+    derives it, and the viewer pose ``head`` (7,) float64. Returns OK, NOT_FINITE or
+    NOT_UNIT (the first problem found, in that priority, like the numpy checks it
+    replaces); on a problem the outputs are not filled."""
     n = values.shape[0]
     for i in range(n):
         if not abs(values[i]) <= max_abs:       # NaN compares false
@@ -46,17 +52,31 @@ def check_and_map(values: F32, present: np.ndarray, order: np.ndarray, to_world_
                 qn += float(values[o + i]) * float(values[o + i])
             if not abs(qn - 1.0) <= tol:
                 return NOT_UNIT
-    raw[:] = np.nan
+    position[:] = np.nan
+    orientation[:] = np.nan
+    radius[:] = 0.0
+    flags[:] = 0
+    row = np.empty(8, np.float32)
     for k in range(hands):
         h = present[k]
         for j in range(25):
             o = 7 + 200 * k + 8 * j
-            slot = order[j]
             for c in range(8):
                 acc = np.float32(0.0)
                 for i in range(8):
                     acc += values[o + i] * to_world_t[i, c]
-                raw[h, slot, c] = acc
+                row[c] = acc
+            slot = order[j]
+            position[h, slot, :] = row[:3]
+            orientation[h, slot, :] = row[3:7]
+            radius[h, slot] = row[7]
+            flags[h, slot] = valid
+        a, b = palm_from[0], palm_from[1]
+        for c in range(3):
+            position[h, 0, c] = np.float32(0.5) * (position[h, a, c] + position[h, b, c])
+        orientation[h, 0, :] = orientation[h, a, :]
+        radius[h, 0] = radius[h, a]
+        flags[h, 0] = flags[h, a] & flags[h, b]
     for c in range(7):
         acc = np.float32(0.0)
         for i in range(7):
@@ -70,5 +90,6 @@ def warm() -> None:
     values = np.zeros(207, np.float32)
     values[6] = 1.0
     check_and_map(values, np.zeros(0, np.intp), np.arange(1, 26, dtype=np.intp),
-                  np.eye(8, dtype=np.float32), 100.0, 2e-2, np.zeros((2, 26, 8), np.float32),
-                  np.zeros(7))
+                  np.eye(8, dtype=np.float32), 100.0, 2e-2, np.array([1, 2], np.intp), 15,
+                  np.empty((2, 26, 3), np.float32), np.empty((2, 26, 4), np.float32),
+                  np.empty((2, 26), np.float32), np.empty((2, 26), np.uint8), np.empty(7))

@@ -36,7 +36,12 @@ from numpy.typing import NDArray
 from hgcli.arrays import F32
 from hgcli.frames import axes_to_rep103
 from hgcli.live.web.frame_kernel import NOT_FINITE, OK, check_and_map
-from hgcli.session.formats.joints import WEBXR_JOINTS, WEBXR_TO_OPENXR, derive_palm
+from hgcli.session.formats.joints import (
+    MIDDLE_METACARPAL,
+    MIDDLE_PROXIMAL,
+    WEBXR_JOINTS,
+    WEBXR_TO_OPENXR,
+)
 from hgcli.session.model import ALL_VALID, N_HAND_JOINTS
 
 KIND_FRAME = 1
@@ -189,10 +194,14 @@ class FrameDecoder:
             return None
         values = np.frombuffer(data, np.float32, offset=HEADER.size)
         present = _PRESENT[mask]
-        raw = np.empty((2, N_HAND_JOINTS, JOINT_FLOATS), np.float32)
+        position = np.empty((2, N_HAND_JOINTS, 3), np.float32)
+        orientation = np.empty((2, N_HAND_JOINTS, 4), np.float32)
+        radius = np.empty((2, N_HAND_JOINTS), np.float32)
+        flags = np.empty((2, N_HAND_JOINTS), np.uint8)
         head = np.empty(HEAD_FLOATS)
         verdict = check_and_map(values, present, self._order, _TO_WORLD_T, MAX_ABS_M,
-                                UNIT_TOL, raw, head)
+                                UNIT_TOL, _PALM_FROM, ALL_VALID, position, orientation,
+                                radius, flags, head)
         if verdict == NOT_FINITE:
             self.stats.not_finite += 1
             self.stats.warn(f"message {n}: a pose value is not finite or beyond "
@@ -216,7 +225,7 @@ class FrameDecoder:
             return None
         self._last_t = t_ns
         self.stats.frames += 1
-        return _frame(t_ns, arrival_ns, seq, present, raw, head)
+        return LiveFrame(t_ns, arrival_ns, seq, position, orientation, radius, flags, head)
 
     def _drop_malformed(self, n: int, why: str) -> LiveFrame | None:
         """Count a malformed frame; None, for ``decode`` to return."""
@@ -227,21 +236,7 @@ class FrameDecoder:
 
 
 _PRESENT = [np.array([h for h in (0, 1) if mask >> h & 1], np.intp) for mask in range(4)]
-
-
-def _frame(t_ns: int, arrival_ns: int, seq: int, present: NDArray[np.intp], raw: F32,
-           head: NDArray[np.float64]) -> LiveFrame:
-    """The frame from its mapped rows: positions, orientations, radii, the OpenXR flags
-    of the hands present, the palm derived as the importer derives it."""
-    position = np.ascontiguousarray(raw[..., :3])
-    orientation = np.ascontiguousarray(raw[..., 3:7])
-    radius = np.ascontiguousarray(raw[..., 7])
-    flags = np.zeros((2, N_HAND_JOINTS), np.uint8)
-    if len(present) < 2:
-        radius[np.isnan(radius)] = 0.0
-    flags[present, 1:] = ALL_VALID
-    derive_palm(position, orientation, radius, flags)
-    return LiveFrame(t_ns, arrival_ns, seq, position, orientation, radius, flags, head)
+_PALM_FROM = np.array([MIDDLE_METACARPAL, MIDDLE_PROXIMAL], np.intp)
 
 
 class _Bucket:
