@@ -41,7 +41,7 @@ MARKER = "hgcli-warm.json"
 ESTIMATE_S: dict[Group, float] = {"joint": 20.0, "ee": 35.0, "collision": 15.0,
                                   "realtime": 10.0}
 # Steps (guide runs) per group, each one unit of the progress bar.
-STEPS: dict[Group, int] = {"joint": 1, "ee": 1, "collision": 2, "realtime": 3}
+STEPS: dict[Group, int] = {"joint": 1, "ee": 1, "collision": 2, "realtime": 2}
 ProgressFn = Callable[[str, int, int], None]  # (step, steps done, steps in all)
 
 
@@ -168,16 +168,8 @@ def _steps(session: Path, b2w: Any) -> dict[Group, list[tuple[str, Callable[[], 
         "collision": [("collision check, joint", offline("joint", True)),
                       ("collision check, end effector", offline("ee", True))],
         "realtime": [("real time, joint", live("joint", False)),
-                     ("real time, end effector + collision", live("ee", True)),
-                     ("headset frames", _warm_headset_frames)],
+                     ("real time, end effector + collision", live("ee", True))],
     }
-
-
-def _warm_headset_frames() -> None:
-    """The live page's frame check (``hgcli live`` would compile it before serving)."""
-    from hgcli.live.web.frame_kernel import warm
-
-    warm()
 
 
 def warm(groups: Iterable[Group] = GROUPS, *, progress: ProgressFn | None = None,
