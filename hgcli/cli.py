@@ -1059,9 +1059,11 @@ def warmup(
     def body() -> None:
         from hgcli.console import print_json, stdout_console
         from hgcli.guidance.warmup import GROUPS, fill_robot_cache
+        from hgcli.live.web.frame_kernel import warm as warm_headset_frames
 
         report = _compile(GROUPS, force)
         fill_robot_cache()
+        warm_headset_frames()     # else the first `hgcli live` compiles it before serving
         if json_out:
             print_json(report.to_dict())
             return
