@@ -8,8 +8,8 @@ may follow it, in this order, each a per-joint interval for the step ``q - q_las
 3. position: inside the joint limits intersected with the declared correction window
    (the AXISCORR limits of the robot's RSI context, relative to the pose at connection);
 4. Cartesian speed: the fastest check point of every link (the corners of each link's hull
-   box, :func:`hgcli.guidance.speed.max_point_speeds`, the same check as the offline safety
-   report) moving at ``step / dt`` stays under the limit; the step is scaled down until it
+   box, :func:`hgcli.guidance.speed.fastest_point_speed`, the same check as the offline
+   safety report) moving at ``step / dt`` stays under the limit; the step is scaled down until it
    does, and held (zero) if three tries do not get there.
 
 The position interval always holds zero (the last command was inside), so the result is
@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hgcli.errors import LiveError
 from hgcli.guidance._jit import jit
-from hgcli.guidance.speed import fastest_point_speed, max_point_speeds
+from hgcli.guidance.speed import fastest_point_speed
 from hgcli.guidance.zones import ZoneSet
 from hgcli.robot.model import F64, RobotModel
 
@@ -196,8 +196,6 @@ class BoundaryMonitor:
         self._prismatic = np.ascontiguousarray(robot.is_prismatic)
         self._points = np.ascontiguousarray(zones.check_points)
         self._point_seg = np.ascontiguousarray(zones.check_segment)
-        self._row_q = np.zeros((1, robot.dof))
-        self._row_v = np.zeros((1, robot.dof))
         self.q = np.zeros(robot.dof)
         self.step = np.zeros(robot.dof)
         self.prev_step = np.zeros(robot.dof)    # the step before ``step``
@@ -220,17 +218,9 @@ class BoundaryMonitor:
         self.prev_step = np.zeros(len(q))
         self._undo = None
         # loads the compiled checks before the clock runs
-        self.speed(self.q, self.step)
         _bounded_step(self.q, self.step, self.q, self._astep, self._vstep, lim.lower,
                       lim.upper, self._inv_dt, self._cap, self._origins, self._axes,
                       self._prismatic, self._points, self._point_seg, np.empty_like(self.q))
-
-    def speed(self, q: F64, step: F64) -> float:
-        """The fastest link point's speed (m/s) at ``q`` moving ``step`` (n,) per cycle."""
-        self._row_q[0] = q
-        np.multiply(step, self._inv_dt, out=self._row_v[0])
-        return float(max_point_speeds(self._row_q, self._row_v, self._origins, self._axes,
-                                      self._prismatic, self._points, self._point_seg)[0])
 
     def enforce(self, q_cmd: ArrayLike) -> tuple[F64, Violation | None]:
         """The command to send for ``q_cmd`` (n,), and the first bound it broke (or None).
