@@ -79,25 +79,28 @@ class RobPacket:
         self.ipoc = ipoc
 
 
-def _axes(body: bytes, tag: str) -> tuple[float, ...] | None:
+def _numbers(raw: Sequence[bytes], tag: str) -> tuple[float, ...]:
+    """The values of one tag's six axes, each a finite number, else :class:`ProtocolError`."""
     try:
-        ordered = _ORDERED[tag].search(body)
-        if ordered is not None:
-            out = tuple(map(float, ordered.groups()))
-        else:
-            found = _TAGS[tag].search(body)
-            if found is None:
-                return None
-            values = dict(_ATTR.findall(found.group(1)))
-            if len(values) != AXES:
-                raise ProtocolError("bad_value",
-                                    f"<{tag}> has {len(values)} of the axes A1..A6")
-            out = tuple(float(values[b"A%d" % (i + 1)]) for i in range(AXES))
+        out = tuple(map(float, raw))
     except ValueError:
         raise ProtocolError("bad_value", f"<{tag}> holds a value that is not a number") from None
     if not math.isfinite(sum(out)):
         raise ProtocolError("bad_value", f"<{tag}> holds a value that is not finite")
     return out
+
+
+def _axes(body: bytes, tag: str) -> tuple[float, ...] | None:
+    ordered = _ORDERED[tag].search(body)
+    if ordered is not None:
+        return _numbers(ordered.groups(), tag)
+    found = _TAGS[tag].search(body)
+    if found is None:
+        return None
+    values = dict(_ATTR.findall(found.group(1)))
+    if len(values) != AXES:
+        raise ProtocolError("bad_value", f"<{tag}> has {len(values)} of the axes A1..A6")
+    return _numbers([values[b"A%d" % (i + 1)] for i in range(AXES)], tag)
 
 
 def parse_rob(data: bytes) -> RobPacket:
@@ -114,16 +117,10 @@ def parse_rob(data: bytes) -> RobPacket:
     body = whole.group(1)
     fast = _CANONICAL.search(body)
     if fast is not None:
-        try:
-            values = tuple(map(float, fast.groups()[:2 * AXES]))
-        except ValueError:
-            raise ProtocolError("bad_value", "<AIPos> or <ASPos> holds a value that is not a "
-                                             "number") from None
-        if not math.isfinite(sum(values)):
-            raise ProtocolError("bad_value", "<AIPos> or <ASPos> holds a value that is not "
-                                             "finite")
-        return RobPacket(values[:AXES], values[AXES:], int(fast.group(13)),
-                         int(fast.group(14)))
+        groups = fast.groups()
+        return RobPacket(_numbers(groups[:AXES], "AIPos"),
+                         _numbers(groups[AXES:2 * AXES], "ASPos"),
+                         int(fast.group(13)), int(fast.group(14)))
     ipoc = _IPOC.search(body)
     if ipoc is None:
         if size < EMPTY_PACKET_BYTES:
