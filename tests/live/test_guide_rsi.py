@@ -172,12 +172,11 @@ def test_a_killed_guidance_process_still_ends_in_a_braked_stop(
 BOUNDS = {"position", "velocity", "acceleration", "cartesian_speed"}
 
 
-def _held_up_run(tmp_path: Path, kr5: RobotModel, sim: Callable[..., SimProcess],
-                 stall_s: float) -> tuple[dict[str, Any], dict[str, Any], int]:
+def _held_up_run(tmp_path: Path, sim: Callable[..., SimProcess],
+                 stall_s: float) -> tuple[dict[str, Any], dict[str, Any]]:
     """The shipped session guided on rsi-sim's clock, the guidance's command loop held up
     for ``stall_s`` once while the hands push the robot (as when a virtual machine's host
-    takes its core away); the link's report, the simulated robot's record, and the cycle
-    the hold-up began (the guidance's count)."""
+    takes its core away); the link's report and the simulated robot's record."""
     session = tmp_path / "s"
     shutil.copytree(SHIPPED, session)
     gt = load_ground_truth(session)
@@ -187,21 +186,20 @@ def _held_up_run(tmp_path: Path, kr5: RobotModel, sim: Callable[..., SimProcess]
     robot = sim(port, "--start", ",".join(f"{v:.6f}" for v in start), "--connect-timeout",
                 "300", "--timeout", "100000", "--duration", "14")
     link = DriveOptions(endpoint=EndpointOptions(host="127.0.0.1", port=port), priority=10)
-    state: dict[str, Any] = {"calls": 0, "last": None, "at": -1}
+    state: dict[str, Any] = {"last": None, "held": False}
 
     def hook(line: int, engaged: int, p: Any, gain: float, stop: str) -> None:
-        state["calls"] += 1
         last, state["last"] = state["last"], np.array(p)
-        if (state["at"] < 0 and last is not None
+        if (not state["held"] and last is not None
                 and float(np.abs(p - last).max()) > 2e-5):     # moving at > 5 mrad/s
-            state["at"] = state["calls"]
+            state["held"] = True
             time.sleep(stall_s)
 
     live = run_realtime(session, GuideConfig(), RealtimeOptions(duration_s=12.0, priority=10),
                         base2world=gt.robot_base2world, on_command=hook,
                         make_clock=lambda model, zones: RsiClock(model, zones, link))
-    assert state["at"] > 0, "the hands never moved the robot"
-    return live.report["rsi"], robot.result(), int(state["at"])
+    assert state["held"], "the hands never moved the robot"
+    return live.report["rsi"], robot.result()
 
 
 def _in_force(out: dict[str, Any], start: Any) -> Any:
@@ -215,7 +213,7 @@ def test_a_held_up_guidance_is_carried_over_along_its_plan(
     guidance does not stop the robot: the robot goes on along the plan it was sent, the
     guidance takes over again a little ahead of it, and the motion stays continuous,
     within the step and acceleration limits at every cycle."""
-    rsi, out, _ = _held_up_run(tmp_path, kr5, sim, 0.03)
+    rsi, out = _held_up_run(tmp_path, sim, 0.03)
     assert rsi["fault"] is None and rsi["at_rest"], rsi
     assert rsi["held_up"]["times"] >= 1 and rsi["held_up"]["cycles"] >= 5, rsi["held_up"]
     assert rsi["guidance_took_over"] >= 1
@@ -234,7 +232,7 @@ def test_a_guidance_held_up_past_its_plan_ends_in_a_braked_stop(
         tmp_path: Path, kr5: RobotModel, sim: Callable[..., SimProcess]) -> None:
     """Held up for 0.3 s, longer than the plan ahead lasts (50 ms): the robot follows the
     plan to its end, then brakes to rest, within the limits; the link says why."""
-    rsi, out, _ = _held_up_run(tmp_path, kr5, sim, 0.3)
+    rsi, out = _held_up_run(tmp_path, sim, 0.3)
     assert rsi["held_up"]["times"] == 1, rsi["held_up"]
     assert any(e["kind"] == "brake" and "no command was ready while moving" in e["message"]
                for e in rsi["events"]), rsi["events"]
