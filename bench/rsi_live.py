@@ -12,8 +12,9 @@ and the parse + reply time of the protocol alone; from the simulator's side, how
 own packets went out and the round trip (a late answer after a packet sent over 1 ms late
 is the simulator's delay, counted apart); the times the guidance was held up and the robot
 went on along the plan ahead; and the CPU time the virtual machine's host took meanwhile
-(steal, from /proc/stat). ``--load N`` runs N busy processes alongside (a competing CPU
-load).
+(steal, from /proc/stat), sampled every 20 ms by bench/steal_sampler.py in a process of its
+own, so that each late answer can be set against the steal around it. ``--load N`` runs N
+busy processes alongside (a competing CPU load).
 
     .venv/bin/python bench/rsi_live.py [--minutes 10] [--load 0] [--priority 10]
         [--name rsi_live]
@@ -24,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -111,6 +113,35 @@ def steal_s() -> float | None:
         return None
 
 
+def late_against_steal(sim: dict[str, Any], steal: dict[str, Any],
+                       before_ms: float = 40.0, after_ms: float = 30.0) -> dict[str, Any]:
+    """How many of the robot's late answers had host steal near them, against how many of
+    all cycles did: steal counted from ``before_ms`` before a cycle's start to ``after_ms``
+    after it (the answer is due 4 ms in; the sampler, woken every 20 ms, may itself be held
+    up, and /proc/stat counts in 10 ms ticks). If late answers come with steal far more
+    often than cycles do, the host's stealing is what makes them late. The same for the
+    answers in time whose round trip took over 1 ms."""
+    answered = np.flatnonzero(sim["answered"])
+    if len(answered) == 0 or "start_ns" not in sim or len(steal["t_ns"]) < 2:
+        return {}
+    span = slice(int(answered[0]), int(answered[-1]) + 1)
+    starts = int(sim["start_ns"]) + sim["t_ns"][span]
+    late = sim["sent"][span] & ~sim["answered"][span]
+    t = steal["t_ns"]
+    total = steal["steal_ticks"].sum(axis=1)
+    first = np.clip(np.searchsorted(t, starts - before_ms * 1e6, "right") - 1, 0, len(t) - 1)
+    last = np.clip(np.searchsorted(t, starts + after_ms * 1e6, "left"), 0, len(t) - 1)
+    near = (total[last] - total[first]) > 0
+    slow = sim["round_trip_ns"][span] > 1_000_000
+    return {"window_ms": [-before_ms, after_ms],
+            "late": int(np.count_nonzero(late)),
+            "late_with_steal_near": int(np.count_nonzero(late & near)),
+            "late_without_steal_near": int(np.count_nonzero(late & ~near)),
+            "round_trips_over_1ms": int(np.count_nonzero(slow)),
+            "round_trips_over_1ms_with_steal_near": int(np.count_nonzero(slow & near)),
+            "cycles": len(starts), "cycles_with_steal_near": int(np.count_nonzero(near))}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=10.0)
@@ -120,6 +151,9 @@ def main() -> None:
     args = ap.parse_args()
     proto = protocol_us()
     stolen0 = steal_s()
+    steal_out = Path(tempfile.mkdtemp()) / "steal.npz"
+    sampler = subprocess.Popen([sys.executable, str(Path(__file__).with_name("steal_sampler.py")),
+                                str(steal_out)])
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
             for _ in range(args.load)]
     try:
@@ -150,7 +184,12 @@ def main() -> None:
         for p in busy:
             p.kill()
             p.wait()
+        sampler.terminate()
+        sampler.wait(timeout=10)
     stolen1 = steal_s()
+    with np.load(steal_out) as npz:
+        steal = {k: npz[k] for k in npz.files}
+    shutil.rmtree(steal_out.parent, ignore_errors=True)
     rep = res.report
     rsi = rep["rsi"]
     late = robot_late(simulated)
@@ -163,6 +202,7 @@ def main() -> None:
            "answer_time": rsi["answer_time"], "cycles": rsi["cycles"],
            "robot_late_answers": late, "slow_answers_over_cycle": rsi["slow_answers"],
            "robot_side": robot_side(simulated),
+           "late_against_steal": late_against_steal(simulated, steal),
            "rsi_fault": rsi["fault"], "rsi_end": rsi["reason"],
            "guidance_wall_s": rep["wall_s"],
            "guidance_caught_up": rsi.get("guidance_caught_up"),
@@ -184,6 +224,14 @@ def main() -> None:
         print(f"robot side: packets out p99 {side['send_offset']['p99_us']:.0f} us after the "
               f"cycle's start, round trip p99 {side['round_trip']['p99_us']:.0f} us; "
               f"{side['late_after_a_late_send']} late answers followed a late packet")
+    against = out["late_against_steal"]
+    if against:
+        share = against["cycles_with_steal_near"] / max(against["cycles"], 1)
+        print(f"host steal near {against['late_with_steal_near']} of {against['late']} late "
+              f"answers, and near {100 * share:.1f} % of all cycles "
+              f"({against['late_without_steal_near']} late answers with none near); near "
+              f"{against['round_trips_over_1ms_with_steal_near']} of "
+              f"{against['round_trips_over_1ms']} round trips over 1 ms")
     print(f"guidance held up {out['held_up']['times']} times ({out['held_up']['cycles']} cycles "
           f"on the plan ahead), took over {out['guidance_took_over']} times; longest away "
           f"{out['guidance_longest_away_ms']:.1f} ms")

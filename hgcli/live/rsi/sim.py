@@ -100,8 +100,9 @@ class SimResult:
     in time), ``ak_deg`` (6,) the AK in force, ``axes_rad`` (6,) the axes reported in packet
     k (full precision; the packet rounds them), ``send_ns`` (when the packet went out, from
     the cycle's start) and ``round_trip_ns`` (from then to the kernel's arrival stamp of the
-    first answer with its IPOC; -1: none came within the cycle), and
-    why it ended."""
+    first answer with its IPOC; -1: none came within the cycle), why it ended, and
+    ``start_ns``, the start on ``time.perf_counter_ns``'s clock (CLOCK_MONOTONIC, the same in
+    every process), so other recordings of the run can be lined up with the cycles."""
 
     reason: str
     t_ns: np.ndarray
@@ -114,6 +115,7 @@ class SimResult:
     events: list[str] = field(default_factory=list)
     send_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     round_trip_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    start_ns: int = 0
 
     def summary(self) -> dict[str, object]:
         return {"reason": self.reason, "cycles": len(self.t_ns), "late": self.late,
@@ -130,7 +132,8 @@ class SimResult:
                             answered=self.answered, ak_deg=self.ak_deg,
                             axes_rad=self.axes_rad, late=np.int64(self.late),
                             send_ns=self.send_ns, round_trip_ns=self.round_trip_ns,
-                            reason=np.str_(self.reason), events=np.array(self.events, str))
+                            start_ns=np.int64(self.start_ns), reason=np.str_(self.reason),
+                            events=np.array(self.events, str))
         write_bytes(path, buf.getvalue())
 
 
@@ -308,4 +311,4 @@ def run_sim(opts: SimOptions, *, stop: object = None) -> SimResult:
                      answered=arr[:, 3] > 0,
                      ak_deg=np.array(ak_rows).reshape(n, AXES),
                      axes_rad=np.array(axes_rows).reshape(n, AXES), late=late, events=events,
-                     send_ns=arr[:, 4], round_trip_ns=arr[:, 5])
+                     send_ns=arr[:, 4], round_trip_ns=arr[:, 5], start_ns=t0)
