@@ -11,6 +11,13 @@ const device = new XRDevice(metaQuest3, { stereoEnabled: false });
 device.installRuntime({ forceInstall: true });
 device.installSEM(SyntheticEnvironmentModule);
 device.primaryInputMode = 'hand';
+// With ?nodraw (the benchmark) the synthetic environment is not drawn either: IWER would
+// render the room with its own antialiased WebGL renderer every XR frame, which on
+// software GL costs the page's main thread several ms waiting for the GPU process. A
+// headset shows the room through its passthrough; mesh detection does not need the
+// drawing. (?drawroom draws it anyway: the benchmark's comparison.)
+const shown = new URLSearchParams(location.search);
+if (shown.has('nodraw') && !shown.has('drawroom')) device.sem.render = () => {};
 
 let player = null;
 let remaining = 0;
