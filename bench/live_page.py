@@ -27,6 +27,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -149,8 +150,8 @@ def _decoder_before_after(rev: str, n: int = 6000, block: int = 200) -> dict[str
 
 
 STAGES = (
-    ("page: XR frame callback -> sent", "raf", "sent_page"),
-    ("loopback: sent -> server received", "sent_page", "received"),
+    ("page: XR frame callback -> handed to the link", "raf", "sent_page"),
+    ("page -> server received", "sent_page", "received"),
     ("server: decode, map, queue", "received", "queued"),
     ("queue -> frame worker starts", "queued", "worker_began"),
     ("frame worker: solve, check, hand off", "worker_began", "worker_done"),
@@ -158,8 +159,13 @@ STAGES = (
     ("command loop: rest of its cycle", "taken", "told"),
     ("-> event loop sends the command", "told", "sent_server"),
     ("event loop: JSON out, socket write", "sent_server", "written"),
-    ("loopback + page: written -> page received", "written", "recv_page"),
+    ("socket write -> the page's link took it in", "written", "recv_page"),
 )
+#: after the command is in: until the hologram is posed from it (the next XR frame, from the
+#: worker's shared memory; at once on the main thread's link); over the commands posed
+POSED = ("the page's link took it in -> hologram posed", "recv_page", "posed")
+#: the worker's link: the page hands a frame over, the worker sends it
+LINK_SENT = ("page: handed to the worker -> the worker sent it", "sent_page", "link_sent")
 
 
 class StageProbe:
@@ -193,18 +199,28 @@ class StageProbe:
         rl.CommandLoop._take_frames = timed_take  # type: ignore[method-assign]
 
 
-def _stages(page_stages: list[list[float]], trace: StageTrace,
+def _percentiles(ms: np.ndarray) -> dict[str, float]:
+    return {"p50_ms": round(float(np.percentile(ms, 50)), 3),
+            "p99_ms": round(float(np.percentile(ms, 99)), 3)}
+
+
+def _stages(page_stages: list[dict[str, Any]], trace: StageTrace,
             probe: StageProbe) -> dict[str, object]:
     """Per frame that got its own command: the time in each stage, on the server's clock
     (the page's clock mapped onto it between the bounds the two directions' fastest
     messages give), medians and p99 per stage."""
     stamp: dict[int, dict[str, float]] = {}
     after_frame = []
-    for seq, raf, sent, recv, *frame_end in page_stages:
-        if raf is not None:
-            stamp[int(seq)] = {"raf": raf * 1e6, "sent_page": sent * 1e6, "recv_page": recv * 1e6}
-        if frame_end:
-            after_frame.append(recv - frame_end[0])
+    for rec in page_stages:
+        if rec["frame"] is None:
+            continue
+        s = {"raf": rec["frame"], "sent_page": rec["sent"], "recv_page": rec["received"]}
+        for key, name in (("link_sent", "linkSent"), ("posed", "posed")):
+            if rec.get(name) is not None:
+                s[key] = rec[name]
+        stamp[int(rec["seq"])] = {k: float(v) * 1e6 for k, v in s.items()}
+        if rec.get("frameEnd"):
+            after_frame.append(float(rec["received"]) - float(rec["frameEnd"]))
     for seq, received, queued in trace.received:
         if seq in stamp:
             stamp[seq] |= {"received": received, "queued": queued}
@@ -235,22 +251,25 @@ def _stages(page_stages: list[list[float]], trace: StageTrace,
     exact = np.array([(s["recv_page"] - s["raf"]) - (s["written"] - s["received"])
                       for s in full]) / 1e6
     for s in full:
-        for k in ("raf", "sent_page", "recv_page"):
-            s[k] += offset
+        for k in ("raf", "sent_page", "recv_page", "link_sent", "posed"):
+            if k in s:
+                s[k] += offset
     out: dict[str, object] = {
         "frames": len(full), "split_within_ms": abs(up + down) / 2 / 1e6,
-        "browser_and_loopback_both_ways_ms": {
-            "p50_ms": round(float(np.percentile(exact, 50)), 3),
-            "p99_ms": round(float(np.percentile(exact, 99)), 3)}}
+        "browser_and_loopback_both_ways_ms": _percentiles(exact)}
     rows = {}
-    for name, a, b in (*STAGES, ("total: XR frame -> page received", "raf", "recv_page")):
-        ms = np.array([s[b] - s[a] for s in full]) / 1e6
-        rows[name] = {"p50_ms": round(float(np.percentile(ms, 50)), 3),
-                      "p99_ms": round(float(np.percentile(ms, 99)), 3)}
+    for name, a, b in (*STAGES, ("total: XR frame -> the page's link took it in", "raf",
+                                 "recv_page")):
+        rows[name] = _percentiles(np.array([s[b] - s[a] for s in full]) / 1e6)
+    for name, a, b in (LINK_SENT, POSED, ("total: XR frame -> hologram posed", "raf",
+                                          "posed")):
+        have = [s for s in full if b in s]
+        if have:
+            rows[name] = _percentiles(np.array([s[b] - s[a] for s in have]) / 1e6)
+            rows[name]["count"] = len(have)
     out["stages"] = rows
     if after_frame:
-        # how long after the page's last XR frame callback ended a command was taken in:
-        # near 0 for most when commands wait for the frames on the page's main thread
+        # how long after the page's last XR frame callback ended a command was taken in
         ms = np.array(after_frame)
         out["page_receive_after_frame_end_ms"] = {
             "p10": float(np.percentile(ms, 10)), "p50": float(np.percentile(ms, 50)),
@@ -267,15 +286,16 @@ def _print_stages(st: dict[str, object]) -> None:
     if not isinstance(rows, dict):
         return
     for name, v in rows.items():
-        print(f"{name:42s} p50 {v['p50_ms']:7.3f} ms  p99 {v['p99_ms']:7.3f} ms",
+        print(f"{name:50s} p50 {v['p50_ms']:7.3f} ms  p99 {v['p99_ms']:7.3f} ms",
               file=sys.stderr)
 
 
-#: the page's previous ways, for ``--compare`` (the same run, alternating before / after)
-BEFORE: dict[str, object] = {"showEachCommand": True}
+#: the page's previous ways, for ``--compare`` (the same run, alternating before / after):
+#: the WebSocket on the page's main thread, and the emulated room drawn every XR frame
+BEFORE = "mainlink&drawroom"
 
 
-def one_run(args: argparse.Namespace, tmp: Path, settings: dict[str, object],
+def one_run(args: argparse.Namespace, tmp: Path, query: str,
             probe: StageProbe) -> dict[str, object]:
     """One served page, one browser, ``args.seconds`` of capture; what it measured."""
     tmp.mkdir(parents=True)
@@ -291,7 +311,7 @@ def one_run(args: argparse.Namespace, tmp: Path, settings: dict[str, object],
                       viewport={"width": 480, "height": 320},
                       extraFlags=["--disable-frame-rate-limit", "--disable-gpu-vsync"],
                       timeoutMs=int(args.seconds * 20_000 + 120_000), nodraw=not args.draw,
-                      pageSettings=settings)
+                      query=query)
     wall = time.perf_counter() - began
     result = run.finish()
     st = page["status"]
@@ -299,7 +319,8 @@ def one_run(args: argparse.Namespace, tmp: Path, settings: dict[str, object],
     stream = result.report["stream"]
     return {
         "capture_frames": len(cap["frames"]), "capture_rate_hz": RATE_HZ,
-        "page_settings": settings,
+        "page_query": query, "page_link": st.get("link"),
+        "cross_origin_isolated": st.get("isolated"),
         "frames_sent": st["framesSent"], "frames_received": stream["frames"],
         "frames_lost": st["framesSent"] - stream["frames"], "dropped": stream["dropped"],
         "stream": {k: v for k, v in stream.items() if k != "warnings"},
@@ -325,6 +346,8 @@ def main() -> None:
     ap.add_argument("--name", default="live_page")
     ap.add_argument("--draw", action="store_true",
                     help="let the page draw each XR frame (software WebGL here)")
+    ap.add_argument("--query", default="",
+                    help="more of the page's URL switches (mainlink, drawroom)")
     ap.add_argument("--compare", type=int, default=0, metavar="PAIRS",
                     help="PAIRS runs of the page's previous ways (BEFORE) and of today's, "
                          "alternating, side by side")
@@ -346,14 +369,14 @@ def main() -> None:
         runs: dict[str, list[dict[str, object]]] = {"before": [], "after": []}
         for k in range(2 * args.compare):
             which = "before" if k % 2 == 0 else "after"
-            one = one_run(args, tmp / str(k), BEFORE if which == "before" else {}, probe)
+            one = one_run(args, tmp / str(k), BEFORE if which == "before" else "", probe)
             print(f"--- {which}: frame -> command {one['frame_to_command_ms']}, "
                   f"load {one['load_average']}", file=sys.stderr)
             _print_stages(one["frame_to_command_stages"])  # type: ignore[arg-type]
             runs[which].append(one)
         out = {"compare": runs, "targets": TARGETS}
     else:
-        out = one_run(args, tmp / "run", {}, probe) | {"targets": TARGETS}
+        out = one_run(args, tmp / "run", args.query, probe) | {"targets": TARGETS}
         _print_stages(out["frame_to_command_stages"])  # type: ignore[arg-type]
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.name}.json").write_text(json.dumps(out, indent=1) + "\n")

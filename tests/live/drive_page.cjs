@@ -1,5 +1,6 @@
 // Drive the headset page in Debian's headless chromium with IWER in place of a headset:
-//   node drive_page.cjs CONFIG.json  (CONFIG: url, capture, room?, screenshot?, settleMs)
+//   node drive_page.cjs CONFIG.json  (CONFIG: url, capture, room?, screenshot?, settleMs,
+//   query?)
 // It loads URL?emulate&hold, loads the room (if any) for mesh detection, enters XR,
 // replays the capture one recorded frame per XR frame, waits for the session to end and
 // the last commands to arrive, and prints what the page saw as one JSON line.
@@ -30,7 +31,9 @@ const FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic',
     process.on('exit', () => { if (process.exitCode) console.error(logs.join('\n')); });
     page.on('console', (m) => logs.push(`${m.type()}: ${m.text()}`));
     page.on('pageerror', (e) => logs.push(`pageerror: ${e.message}`));
-    await page.goto(`${config.url}?emulate&hold${config.nodraw ? '&nodraw' : ''}`);
+    // config.query: more of the page's URL switches (the benchmark's ?mainlink, ?drawroom)
+    await page.goto(`${config.url}?emulate&hold${config.nodraw ? '&nodraw' : ''}`
+      + `${config.query ? `&${config.query}` : ''}`);
     await page.waitForFunction(() => window.hgcli && window.hgcliEmulation);
     await page.evaluate(() => window.hgcli.ready);
     if (config.pageSettings) await page.evaluate((s) => Object.assign(window.hgcli, s), config.pageSettings);

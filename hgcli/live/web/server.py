@@ -36,7 +36,12 @@ from hgcli.live.web.protocol import MAX_FRAME_BYTES, MAX_TEXT_BYTES, FrameDecode
 
 STATIC = Path(__file__).parent / "static"
 COMMAND_EVERY_S = 0.05        # without new frames (braking, idle) the page still sees motion
-PAGE_FILES = {"/": "index.html", "/app.js": "app.js", "/emulate.js": "emulate.js"}
+PAGE_FILES = {"/": "index.html", "/app.js": "app.js", "/emulate.js": "emulate.js",
+              "/link.js": "link.js"}
+# Cross-origin isolation: the page's link worker shares the newest command with the XR
+# frame loop through a SharedArrayBuffer, which browsers give only to isolated pages.
+ISOLATED = {"Cross-Origin-Opener-Policy": "same-origin",
+            "Cross-Origin-Embedder-Policy": "require-corp"}
 TYPES = {".html": "text/html", ".js": "text/javascript"}
 
 
@@ -214,7 +219,7 @@ class PageServer:
         name = PAGE_FILES[request.path]
         return web.Response(body=(STATIC / name).read_bytes(),
                             content_type=TYPES[Path(name).suffix],
-                            headers={"Cache-Control": "no-store"})
+                            headers={"Cache-Control": "no-store", **ISOLATED})
 
     async def _glb(self, request: Any) -> Any:
         from aiohttp import web

@@ -28,8 +28,10 @@ const MESH_EVERY_MS = 2000;   // detected meshes are sent at most this often
 const status = {
   framesSent: 0, commands: 0, lastCommand: null, latenciesMs: [], role: 'connecting',
   meshesSent: 0, registration: null, errors: [], qMin: null, qMax: null,
-  // per command that answers a frame: [seq, its XR frame callback began, sent, received,
-  // the last XR frame callback ended] (performance.now() ms), the benchmark's stages
+  // per command that answers a frame (performance.now() ms), the benchmark's stages:
+  // {seq, frame: its XR frame callback began, sent: handed to the link, linkSent: the
+  // worker sent it, received: the link took the command in, frameEnd: the last XR frame
+  // callback ended then, posed: the hologram took it (null if a newer one came first)}
   stages: [],
 };
 window.hgcli = {
@@ -216,46 +218,138 @@ function highlight(link) {
 }
 
 // ---- the link to hgcli ----------------------------------------------------------------
-let ws = null;
-const sentAt = new Map();           // frame seq -> performance.now() when sent
+// The WebSocket lives in a Web Worker (link.js): this thread is busy for most of each XR
+// frame, and a command read here would wait for the frame to end. The worker writes the
+// newest command's joints into shared memory (when the page is cross-origin isolated,
+// which hgcli's headers make it), and each XR frame poses the hologram from the newest one
+// before anything else; the rest of a command (state, limits, the counters) comes as a
+// message. With ?mainlink the WebSocket is on this thread instead (the benchmark compares
+// the two).
+const params = new URLSearchParams(location.search);
+const linkInWorker = !params.has('mainlink');
+let link = null;                    // {send(data), open} once connected
+const sentAt = new Map();           // frame seq -> performance.now() when handed to the link
 const frameAt = new Map();          // frame seq -> when its XR frame callback began
+const posedAt = new Map();          // frame seq -> when the hologram took its command
+const records = new Map();          // frame seq -> its entry in status.stages
 let frameEndAt = 0;                 // when the last XR frame callback returned
+let applied = 0;                    // the count of the command the hologram shows
+let shared = null;                  // the worker's newest command: {control, values}
+
+function wsUrl() {
+  const scheme = location.protocol === 'https:' ? 'wss' : 'ws';
+  return `${scheme}://${location.host}/ws`;
+}
+
+function onOpen() {
+  link.open = true;
+  link.send(JSON.stringify({ type: 'hello', page: 'hgcli-live/1', joints: JOINTS }));
+}
+
+function onClose() {
+  link.open = false;
+  status.role = 'disconnected';
+  show();
+}
 
 function connect() {
-  const scheme = location.protocol === 'https:' ? 'wss' : 'ws';
-  ws = new WebSocket(`${scheme}://${location.host}/ws`);
-  ws.binaryType = 'arraybuffer';
-  ws.onopen = () => {
-    ws.send(JSON.stringify({ type: 'hello', page: 'hgcli-live/1', joints: JOINTS }));
+  status.link = linkInWorker ? 'worker' : 'main thread';
+  status.isolated = self.crossOriginIsolated;
+  if (!linkInWorker) {
+    const ws = new WebSocket(wsUrl());
+    ws.binaryType = 'arraybuffer';
+    link = { open: false, send: (data) => ws.send(data) };
+    ws.onopen = onOpen;
+    ws.onmessage = (event) => {
+      const at = performance.now();
+      const msg = JSON.parse(event.data);
+      if (msg.type === 'command') {
+        onCommand(msg, status.commands + 1, at, null);
+      } else {
+        onMessage(msg);
+      }
+    };
+    ws.onclose = () => { onClose(); setTimeout(connect, 500); };
+    return;
+  }
+  const worker = new Worker('link.js');
+  link = { open: false,
+    send: (data) => worker.postMessage(data, data instanceof ArrayBuffer ? [data] : []) };
+  let buffer = null;
+  if (self.crossOriginIsolated && info) {
+    buffer = new SharedArrayBuffer(8 + 8 * (2 + info.joints.length));
+    shared = { control: new Int32Array(buffer, 0, 2), values: new Float64Array(buffer, 8) };
+  }
+  worker.onmessage = (event) => {
+    const data = event.data;
+    if (data.type === 'command') onCommand(data.msg, data.k, data.at, data.sentAt);
+    else if (data.type === 'text') onMessage(JSON.parse(data.data));
+    else if (data.type === 'open') onOpen();
+    else if (data.type === 'close') onClose();
   };
-  ws.onmessage = (event) => onMessage(JSON.parse(event.data));
-  ws.onclose = () => {
-    status.role = 'disconnected';
-    show();
-    setTimeout(connect, 500);   // a dropped link comes back by itself
-  };
+  worker.postMessage({ type: 'open', url: wsUrl(), timeOrigin: performance.timeOrigin,
+    shared: buffer });
+}
+
+// The newest command the worker took in, if the hologram does not show it yet: posed now.
+function takeNewest() {
+  if (!shared) return;
+  const { control, values } = shared;
+  const version = Atomics.load(control, 0);
+  const k = Atomics.load(control, 1);
+  if (version % 2 === 1 || k <= applied) return;
+  const seqOf = values[0];
+  const q = Array.from(values.subarray(2, 2 + jointNodes.length));
+  if (Atomics.load(control, 0) !== version) return;   // written meanwhile: next frame
+  applied = k;
+  setJoints(q);
+  notePosed(seqOf, performance.now());
+}
+
+function notePosed(seqOf, at) {
+  const record = records.get(seqOf);
+  if (record) {
+    record.posed = at;
+    records.delete(seqOf);
+  } else {
+    posedAt.set(seqOf, at);
+    if (posedAt.size > 1000) posedAt.delete(posedAt.keys().next().value);
+  }
+}
+
+// A command: `k` counts the commands in arrival order, `at` when the link took it in and
+// `linkSentAt` when the link sent its frame (page clock; null on this thread's link).
+function onCommand(msg, k, at, linkSentAt) {
+  const t = sentAt.get(msg.seq);
+  if (t !== undefined) {
+    status.latenciesMs.push(at - t);
+    const record = { seq: msg.seq, frame: frameAt.get(msg.seq), sent: t, linkSent: linkSentAt,
+      received: at, frameEnd: frameEndAt, posed: posedAt.get(msg.seq) ?? null };
+    status.stages.push(record);
+    posedAt.delete(msg.seq);
+    if (record.posed === null) {
+      records.set(msg.seq, record);
+      if (records.size > 1000) records.delete(records.keys().next().value);
+    }
+    sentAt.delete(msg.seq);
+    frameAt.delete(msg.seq);
+  }
+  status.commands += 1;
+  status.lastCommand = msg;
+  status.qMin = status.qMin ? status.qMin.map((v, i) => Math.min(v, msg.q[i])) : msg.q.slice();
+  status.qMax = status.qMax ? status.qMax.map((v, i) => Math.max(v, msg.q[i])) : msg.q.slice();
+  if (k > applied) {              // not already posed from shared memory
+    applied = k;
+    setJoints(msg.q);
+    notePosed(msg.seq, performance.now());
+  }
+  highlight(msg.link);
+  showCommand(msg);
 }
 
 function onMessage(msg) {
   if (msg.type === 'welcome') {
     status.role = msg.role;
-  } else if (msg.type === 'command') {
-    const now = performance.now();
-    const t = sentAt.get(msg.seq);
-    if (t !== undefined) {
-      status.latenciesMs.push(now - t);
-      status.stages.push([msg.seq, frameAt.get(msg.seq), t, now, frameEndAt]);
-      sentAt.delete(msg.seq);
-      frameAt.delete(msg.seq);
-    }
-    status.commands += 1;
-    status.lastCommand = msg;
-    status.qMin = status.qMin ? status.qMin.map((v, i) => Math.min(v, msg.q[i])) : msg.q.slice();
-    status.qMax = status.qMax ? status.qMax.map((v, i) => Math.max(v, msg.q[i])) : msg.q.slice();
-    setJoints(msg.q);
-    highlight(msg.link);
-    showCommand(msg);
-    return;
   } else if (msg.type === 'registration') {
     status.registration = msg;
     if (msg.base2xr) placeRoot(msg.base2xr);
@@ -266,7 +360,7 @@ function onMessage(msg) {
 }
 
 function sendJson(obj) {
-  if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify(obj));
+  if (link && link.open) link.send(JSON.stringify(obj));
 }
 
 function rootMatrixRowMajor() {
@@ -379,6 +473,7 @@ function sendMeshes(frame, time) {
 
 function onXRFrame(time, frame) {
   const began = performance.now();   // (IWER's \`time\` is not on this clock)
+  takeNewest();
   const hook = window.hgcli.beforeFrame;
   if (!frame || window.hgcli.hold || (hook && hook(time, frame) === false)) {
     renderer.render(scene, camera);
@@ -390,7 +485,7 @@ function onXRFrame(time, frame) {
   for (const source of frame.session.inputSources) {
     if (source.hand) hands[source.handedness] = source.hand;
   }
-  if (viewer && ws && ws.readyState === WebSocket.OPEN && status.role === 'driver') {
+  if (viewer && link && link.open && status.role === 'driver') {
     writePose(0, viewer.transform);
     let mask = 0;
     let offset = 7;
@@ -406,8 +501,9 @@ function onXRFrame(time, frame) {
     view.setUint16(2, JOINTS.length, true);
     view.setUint32(4, seq, true);
     view.setFloat64(8, frame.predictedDisplayTime ?? time, true);
-    ws.send(new Uint8Array(buffer, 0, HEADER_BYTES + 4 * offset));
     sentAt.set(seq, performance.now());
+    // a copy, which the worker's link takes over: this buffer is written again next frame
+    link.send(buffer.slice(0, HEADER_BYTES + 4 * offset));
     frameAt.set(seq, began);
     if (sentAt.size > 1000) {
       sentAt.delete(sentAt.keys().next().value);
