@@ -3,18 +3,23 @@ server's per-frame cost, in Debian's headless chromium with IWER in place of a h
 
 A drag session (the right palm on the tool, pushing it) is turned into an IWER capture
 at 90 Hz; `hgcli live` (the library call) serves the page; the page replays the capture
-one recorded frame per XR frame and streams each frame to the server; the page notes,
-per frame, the time from sending it to the command that used it arriving back.
-Reported:
+at its own 90 Hz (the browser's XR frames, unthrottled, come faster: those between two
+recorded frames stream nothing; ``--unpaced``: one recorded frame per XR frame, as fast
+as the browser goes) and streams each frame to the server; the page notes, per frame, the
+time from handing it to its link to the command that used it arriving back. Reported:
 
-- **frame → command** (page clock, ms): p50, p99, max, over the frames that got one;
-- **frames lost**: sent by the page minus decoded by the server, and the XR frame rate
-  the browser reached (software WebGL, no vsync cap: ``--disable-frame-rate-limit``);
+- **frame → command** (page clock, ms): p50, p99, max, over the frames that got one, and
+  the stages on one clock (``frame_to_command_stages``), to the hologram posed from it;
+- **frames lost**: sent by the page minus decoded by the server; the rate they were
+  streamed at, the gaps between their arrivals at the server, and the XR frame rate the
+  browser reached (software WebGL, no vsync cap: ``--disable-frame-rate-limit``);
 - **server per-frame cost** (µs): decode + map + hand-off of every frame the page sent,
   re-timed after the run on the recorded frames with the server's own decoder.
 
     .venv/bin/python bench/live_page.py --seconds 10      (short mode for trying)
     .venv/bin/python bench/live_page.py --seconds 600     (the 10-minute run)
+    .venv/bin/python bench/live_page.py --seconds 20 --compare 2   (the page's previous
+        link and drawing, BEFORE, against today's, alternating)
 """
 
 from __future__ import annotations
@@ -311,9 +316,11 @@ def one_run(args: argparse.Namespace, tmp: Path, query: str,
                       viewport={"width": 480, "height": 320},
                       extraFlags=["--disable-frame-rate-limit", "--disable-gpu-vsync"],
                       timeoutMs=int(args.seconds * 20_000 + 120_000), nodraw=not args.draw,
-                      query=query)
+                      query=query, paced=not args.unpaced)
     wall = time.perf_counter() - began
     result = run.finish()
+    arrived = np.array([r[1] for r in trace.received], float) / 1e6
+    gaps = np.diff(arrived)
     st = page["status"]
     lat = np.array(st["latenciesMs"], float)
     stream = result.report["stream"]
@@ -324,7 +331,14 @@ def one_run(args: argparse.Namespace, tmp: Path, query: str,
         "frames_sent": st["framesSent"], "frames_received": stream["frames"],
         "frames_lost": st["framesSent"] - stream["frames"], "dropped": stream["dropped"],
         "stream": {k: v for k, v in stream.items() if k != "warnings"},
-        "xr_frame_rate_hz": st["framesSent"] / (page["replayMs"] / 1e3),
+        "stream_rate_hz": st["framesSent"] / (page["replayMs"] / 1e3),
+        "xr_frame_rate_hz": st["xrFrames"] / (page["replayMs"] / 1e3),
+        "paced": not args.unpaced,
+        "server_arrivals": {
+            "rate_hz": (len(arrived) - 1) / ((arrived[-1] - arrived[0]) / 1e3),
+            "gap_p50_ms": float(np.percentile(gaps, 50)),
+            "gap_p99_ms": float(np.percentile(gaps, 99)), "gap_max_ms": float(gaps.max()),
+            "gaps_over_2_frames": int(np.count_nonzero(gaps > 2e3 / RATE_HZ))},
         "frame_to_command_ms": {
             "count": len(lat), "p50": float(np.percentile(lat, 50)),
             "p99": float(np.percentile(lat, 99)), "max": float(lat.max())},
@@ -346,6 +360,10 @@ def main() -> None:
     ap.add_argument("--name", default="live_page")
     ap.add_argument("--draw", action="store_true",
                     help="let the page draw each XR frame (software WebGL here)")
+    ap.add_argument("--unpaced", action="store_true",
+                    help="stream one recorded frame per XR frame, as fast as the browser "
+                         "runs (default: at the capture's 90 Hz, XR frames between "
+                         "skipped)")
     ap.add_argument("--query", default="",
                     help="more of the page's URL switches (mainlink, drawroom)")
     ap.add_argument("--compare", type=int, default=0, metavar="PAIRS",

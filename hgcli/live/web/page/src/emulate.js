@@ -21,12 +21,21 @@ if (shown.has('nodraw') && !shown.has('drawroom')) device.sem.render = () => {};
 
 let player = null;
 let remaining = 0;
+let times = null;       // the capture's frame times (ms), when paced
+let next = 0;           // the next recorded frame
+let origin = null;      // performance.now() at which the first recorded frame was due
+let lastFrameAt = null; // the last XR frame's performance.now()
+let xrPeriod = 0;       // the XR frames' period, a running mean (ms)
 
 window.hgcliEmulation = {
   device,
   // Replay `capture` ({schema, frames}): each XR frame shows the next recorded frame
-  // exactly (no interpolation); the XR session ends after the last one.
-  replay(capture, refSpace) {
+  // exactly (no interpolation); the XR session ends after the last one. `paced`: at the
+  // capture's own rate (a headset's display rate) rather than one per XR frame, for a
+  // browser whose frames come faster: an XR frame well before the next recorded frame is
+  // due streams nothing. Behind by more than two recorded frames (a stall), it does not catch
+  // up in a burst: the schedule restarts from now.
+  replay(capture, refSpace, { paced = false } = {}) {
     // stepFrames(1) moves to the next frame before applying it, so a copy of the first
     // frame goes in front; the device also advances a player by wall-clock time each
     // frame, which a tiny rate makes a no-op, so stepFrames alone decides the frame.
@@ -38,6 +47,11 @@ window.hgcliEmulation = {
     // start (stepFrames alone would switch them only after that frame began).
     player.play();
     remaining = capture.frames.length;
+    times = paced ? capture.frames.map((f) => f[0]) : null;
+    next = 0;
+    origin = null;
+    lastFrameAt = null;
+    xrPeriod = 0;
   },
   beforeFrame(time, frame) {
     if (!player || !frame) return true;
@@ -46,8 +60,23 @@ window.hgcliEmulation = {
       frame.session.end();
       return false;
     }
+    if (times) {
+      // The XR frame nearest the recorded frame's due time streams it: the one before it
+      // when that is closer (half an XR frame early at most).
+      const now = performance.now();
+      if (lastFrameAt !== null) xrPeriod += 0.1 * (now - lastFrameAt - xrPeriod);
+      lastFrameAt = now;
+      if (origin === null) origin = now;
+      let due = origin + times[next] - times[0];
+      if (now - due > 2 * (times[next] - times[Math.max(next - 1, 0)])) {
+        origin += now - due;
+        due = now;
+      }
+      if (now + xrPeriod / 2 < due) return false;
+    }
     player.stepFrames(1);
     remaining -= 1;
+    next += 1;
     return true;
   },
   get replaying() { return player !== null; },
