@@ -26,8 +26,8 @@ const MESH_EVERY_MS = 2000;   // detected meshes are sent at most this often
 
 // What the page saw and did; tests and the benchmark read it (window.hgcli).
 const status = {
-  framesSent: 0, xrFrames: 0, commands: 0, lastCommand: null, latenciesMs: [], role: 'connecting',
-  meshesSent: 0, registration: null, errors: [], qMin: null, qMax: null,
+  framesSent: 0, xrFrames: 0, commands: 0, lastCommand: null, latenciesMs: [],
+  role: 'connecting', meshesSent: 0, registration: null, errors: [], qMin: null, qMax: null,
   // per command that answers a frame (performance.now() ms), the benchmark's stages:
   // {seq, frame: its XR frame callback began, sent: handed to the link, linkSent: the
   // worker sent it, received: the link took the command in, frameEnd: the last XR frame
@@ -477,7 +477,7 @@ function onXRFrame(time, frame) {
   if (frame) status.xrFrames += 1;
   const hook = window.hgcli.beforeFrame;
   if (!frame || window.hgcli.hold || (hook && hook(time, frame) === false)) {
-    renderer.render(scene, camera);
+    if (window.hgcli.draw) renderer.render(scene, camera);
     return;
   }
   refSpace = renderer.xr.getReferenceSpace();
