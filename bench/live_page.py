@@ -316,13 +316,15 @@ def one_run(args: argparse.Namespace, tmp: Path, query: str,
                       viewport={"width": 480, "height": 320},
                       extraFlags=["--disable-frame-rate-limit", "--disable-gpu-vsync"],
                       timeoutMs=int(args.seconds * 20_000 + 120_000), nodraw=not args.draw,
-                      query=query, paced=not args.unpaced)
+                      query=query, paced=not args.unpaced,
+                      displayHz=0 if args.unpaced else args.display_hz)
     wall = time.perf_counter() - began
     result = run.finish()
     arrived = np.array([r[1] for r in trace.received], float) / 1e6
     gaps = np.diff(arrived)
     st = page["status"]
     lat = np.array(st["latenciesMs"], float)
+    span_ms = st["streamedMs"][1] - st["streamedMs"][0]
     stream = result.report["stream"]
     return {
         "capture_frames": len(cap["frames"]), "capture_rate_hz": RATE_HZ,
@@ -331,9 +333,9 @@ def one_run(args: argparse.Namespace, tmp: Path, query: str,
         "frames_sent": st["framesSent"], "frames_received": stream["frames"],
         "frames_lost": st["framesSent"] - stream["frames"], "dropped": stream["dropped"],
         "stream": {k: v for k, v in stream.items() if k != "warnings"},
-        "stream_rate_hz": st["framesSent"] / (page["replayMs"] / 1e3),
-        "xr_frame_rate_hz": st["xrFrames"] / (page["replayMs"] / 1e3),
-        "paced": not args.unpaced,
+        "stream_rate_hz": (st["framesSent"] - 1) / (span_ms / 1e3),
+        "xr_frame_rate_hz": st["xrFrames"] / (span_ms / 1e3),
+        "paced": not args.unpaced, "display_hz": 0 if args.unpaced else args.display_hz,
         "server_arrivals": {
             "rate_hz": (len(arrived) - 1) / ((arrived[-1] - arrived[0]) / 1e3),
             "gap_p50_ms": float(np.percentile(gaps, 50)),
@@ -364,6 +366,9 @@ def main() -> None:
                     help="stream one recorded frame per XR frame, as fast as the browser "
                          "runs (default: at the capture's 90 Hz, XR frames between "
                          "skipped)")
+    ap.add_argument("--display-hz", type=float, default=RATE_HZ,
+                    help="XR frames held to this rate, as a headset's display would "
+                         "(0: as fast as the browser goes)")
     ap.add_argument("--query", default="",
                     help="more of the page's URL switches (mainlink, drawroom)")
     ap.add_argument("--compare", type=int, default=0, metavar="PAIRS",

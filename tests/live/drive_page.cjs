@@ -1,6 +1,7 @@
 // Drive the headset page in Debian's headless chromium with IWER in place of a headset:
 //   node drive_page.cjs CONFIG.json  (CONFIG: url, capture, room?, screenshot?, settleMs,
-//   query?, paced?: replay at the capture's rate rather than one frame per XR frame)
+//   query?, paced?: replay at the capture's rate rather than one frame per XR frame,
+//   displayHz?: XR frames held to this rate, as a headset's display would)
 // It loads URL?emulate&hold, loads the room (if any) for mesh detection, enters XR,
 // replays the capture one recorded frame per XR frame, waits for the session to end and
 // the last commands to arrive, and prints what the page saw as one JSON line.
@@ -48,11 +49,12 @@ const FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic',
       throw new Error(`XR did not start: ${errors.join('; ')}\n${logs.join('\n')}`);
     }
     const t0 = Date.now();
-    await page.evaluate(([capture, paced]) => {
+    await page.evaluate(([capture, paced, displayHz]) => {
+      if (displayHz) window.hgcliEmulation.pace(displayHz);
       window.hgcliEmulation.replay(capture, window.hgcli.referenceSpace(), { paced });
       window.hgcli.beforeFrame = (t, f) => window.hgcliEmulation.beforeFrame(t, f);
       window.hgcli.hold = false;
-    }, [config.capture, !!config.paced]);
+    }, [config.capture, !!config.paced, config.displayHz || 0]);
     if (config.screenshotAfterFrames) {
       // Held (frames not streamed, the replay paused) while the picture is taken.
       await page.waitForFunction((n) => {

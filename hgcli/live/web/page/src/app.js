@@ -26,7 +26,8 @@ const MESH_EVERY_MS = 2000;   // detected meshes are sent at most this often
 
 // What the page saw and did; tests and the benchmark read it (window.hgcli).
 const status = {
-  framesSent: 0, xrFrames: 0, commands: 0, lastCommand: null, latenciesMs: [],
+  // XR frames since the page was released (hgcli.hold), the first and last frame streamed
+  framesSent: 0, xrFrames: 0, streamedMs: [null, null], commands: 0, lastCommand: null, latenciesMs: [],
   role: 'connecting', meshesSent: 0, registration: null, errors: [], qMin: null, qMax: null,
   // per command that answers a frame (performance.now() ms), the benchmark's stages:
   // {seq, frame: its XR frame callback began, sent: handed to the link, linkSent: the
@@ -474,7 +475,7 @@ function sendMeshes(frame, time) {
 function onXRFrame(time, frame) {
   const began = performance.now();   // (IWER's \`time\` is not on this clock)
   takeNewest();
-  if (frame) status.xrFrames += 1;
+  if (frame && !window.hgcli.hold) status.xrFrames += 1;
   const hook = window.hgcli.beforeFrame;
   if (!frame || window.hgcli.hold || (hook && hook(time, frame) === false)) {
     if (window.hgcli.draw) renderer.render(scene, camera);
@@ -503,6 +504,7 @@ function onXRFrame(time, frame) {
     view.setUint32(4, seq, true);
     view.setFloat64(8, frame.predictedDisplayTime ?? time, true);
     sentAt.set(seq, performance.now());
+    status.streamedMs[status.framesSent === 0 ? 0 : 1] = sentAt.get(seq);
     // a copy, which the worker's link takes over: this buffer is written again next frame
     link.send(buffer.slice(0, HEADER_BYTES + 4 * offset));
     frameAt.set(seq, began);

@@ -19,6 +19,43 @@ device.primaryInputMode = 'hand';
 const shown = new URLSearchParams(location.search);
 if (shown.has('nodraw') && !shown.has('drawroom')) device.sem.render = () => {};
 
+// A headset's display paces its XR frames (90 Hz on a Quest 3); headless chromium has no
+// display, and unthrottled (--disable-frame-rate-limit) its frames spin as fast as the CPU
+// allows, taking the CPU from everything else. `pace(hz)` holds each animation frame
+// (IWER's XR frames are the window's) to the next tick of an hz grid, as a display's vsync
+// would; 0 lets them run free.
+const nativeFrame = globalThis.requestAnimationFrame.bind(globalThis);
+const nativeCancel = globalThis.cancelAnimationFrame.bind(globalThis);
+const EARLY_MS = 1.5;
+let tickMs = 0;
+let ticks = 0;              // the grid's origin (performance.now() ms)
+let handles = 0;
+const held = new Map();     // handle -> {timer, frame}
+
+globalThis.requestAnimationFrame = (callback) => {
+  if (!tickMs) return nativeFrame(callback);
+  const handle = -(++handles);
+  const now = performance.now();
+  // The frame is asked for at the start of the one before, which runs up to EARLY_MS (and
+  // the timer's whole-ms rounding) ahead of its tick, or late: the next tick is the one
+  // after the tick nearest to now; a frame more than half a period late misses one.
+  const tick = ticks + Math.ceil((now + tickMs / 2 - ticks) / tickMs) * tickMs;
+  const entry = { timer: 0, frame: 0 };
+  // the timer wakes a little early; the native frame then comes at once (unthrottled)
+  entry.timer = setTimeout(() => {
+    entry.frame = nativeFrame((t) => { held.delete(handle); callback(t); });
+  }, Math.max(0, tick - now - EARLY_MS));
+  held.set(handle, entry);
+  return handle;
+};
+globalThis.cancelAnimationFrame = (handle) => {
+  const entry = held.get(handle);
+  if (!entry) { nativeCancel(handle); return; }
+  clearTimeout(entry.timer);
+  if (entry.frame) nativeCancel(entry.frame);
+  held.delete(handle);
+};
+
 let player = null;
 let remaining = 0;
 let times = null;       // the capture's frame times (ms), when paced
@@ -29,6 +66,10 @@ let xrPeriod = 0;       // the XR frames' period, a running mean (ms)
 
 window.hgcliEmulation = {
   device,
+  pace(hz) {
+    tickMs = hz > 0 ? 1000 / hz : 0;
+    ticks = performance.now();
+  },
   // Replay `capture` ({schema, frames}): each XR frame shows the next recorded frame
   // exactly (no interpolation); the XR session ends after the last one. `paced`: at the
   // capture's own rate (a headset's display rate) rather than one per XR frame, for a
