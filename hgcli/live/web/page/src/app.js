@@ -26,9 +26,11 @@ const MESH_EVERY_MS = 2000;   // detected meshes are sent at most this often
 
 // What the page saw and did; tests and the benchmark read it (window.hgcli).
 const status = {
-  // XR frames since the page was released (hgcli.hold), the first and last frame streamed
-  framesSent: 0, xrFrames: 0, streamedMs: [null, null], commands: 0, lastCommand: null, latenciesMs: [],
-  role: 'connecting', meshesSent: 0, registration: null, errors: [], qMin: null, qMax: null,
+  framesSent: 0, commands: 0, lastCommand: null, latenciesMs: [], role: 'connecting',
+  meshesSent: 0, registration: null, errors: [], qMin: null, qMax: null,
+  // XR frames since the page was released (hgcli.hold); when the first and the last frame
+  // were streamed (performance.now() ms)
+  xrFrames: 0, streamedMs: [null, null],
   // per command that answers a frame (performance.now() ms), the benchmark's stages:
   // {seq, frame: its XR frame callback began, sent: handed to the link, linkSent: the
   // worker sent it, received: the link took the command in, frameEnd: the last XR frame
@@ -229,7 +231,7 @@ function highlight(link) {
 const params = new URLSearchParams(location.search);
 const linkInWorker = !params.has('mainlink');
 let link = null;                    // {send(data), open} once connected
-const sentAt = new Map();           // frame seq -> performance.now() when handed to the link
+const sentAt = new Map();           // frame seq -> when it was handed to the link
 const frameAt = new Map();          // frame seq -> when its XR frame callback began
 const posedAt = new Map();          // frame seq -> when the hologram took its command
 const records = new Map();          // frame seq -> its entry in status.stages
@@ -324,8 +326,9 @@ function onCommand(msg, k, at, linkSentAt) {
   const t = sentAt.get(msg.seq);
   if (t !== undefined) {
     status.latenciesMs.push(at - t);
-    const record = { seq: msg.seq, frame: frameAt.get(msg.seq), sent: t, linkSent: linkSentAt,
-      received: at, frameEnd: frameEndAt, posed: posedAt.get(msg.seq) ?? null };
+    const record = { seq: msg.seq, frame: frameAt.get(msg.seq), sent: t,
+      linkSent: linkSentAt, received: at, frameEnd: frameEndAt,
+      posed: posedAt.get(msg.seq) ?? null };
     status.stages.push(record);
     posedAt.delete(msg.seq);
     if (record.posed === null) {

@@ -74,8 +74,8 @@ window.hgcliEmulation = {
   // exactly (no interpolation); the XR session ends after the last one. `paced`: at the
   // capture's own rate (a headset's display rate) rather than one per XR frame, for a
   // browser whose frames come faster: an XR frame well before the next recorded frame is
-  // due streams nothing. Behind by more than two recorded frames (a stall), it does not catch
-  // up in a burst: the schedule restarts from now.
+  // due streams nothing. Behind by more than two recorded frames (a stall), it does not
+  // catch up in a burst: the schedule restarts from now.
   replay(capture, refSpace, { paced = false } = {}) {
     // stepFrames(1) moves to the next frame before applying it, so a copy of the first
     // frame goes in front; the device also advances a player by wall-clock time each
