@@ -1,5 +1,7 @@
 // Drive the headset page in Debian's headless chromium with IWER in place of a headset:
-//   node drive_page.cjs CONFIG.json  (CONFIG: url, capture, room?, screenshot?, settleMs)
+//   node drive_page.cjs CONFIG.json  (CONFIG: url, capture, room?, screenshot?, settleMs,
+//   query?, paced?: replay at the capture's rate rather than one frame per XR frame,
+//   displayHz?: XR frames held to this rate, as a headset's display would)
 // It loads URL?emulate&hold, loads the room (if any) for mesh detection, enters XR,
 // replays the capture one recorded frame per XR frame, waits for the session to end and
 // the last commands to arrive, and prints what the page saw as one JSON line.
@@ -30,7 +32,9 @@ const FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic',
     process.on('exit', () => { if (process.exitCode) console.error(logs.join('\n')); });
     page.on('console', (m) => logs.push(`${m.type()}: ${m.text()}`));
     page.on('pageerror', (e) => logs.push(`pageerror: ${e.message}`));
-    await page.goto(`${config.url}?emulate&hold${config.nodraw ? '&nodraw' : ''}`);
+    // config.query: more of the page's URL switches (the benchmark's ?mainlink, ?drawroom)
+    await page.goto(`${config.url}?emulate&hold${config.nodraw ? '&nodraw' : ''}`
+      + `${config.query ? `&${config.query}` : ''}`);
     await page.waitForFunction(() => window.hgcli && window.hgcliEmulation);
     await page.evaluate(() => window.hgcli.ready);
     if (config.pageSettings) await page.evaluate((s) => Object.assign(window.hgcli, s), config.pageSettings);
@@ -45,11 +49,12 @@ const FLAGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic',
       throw new Error(`XR did not start: ${errors.join('; ')}\n${logs.join('\n')}`);
     }
     const t0 = Date.now();
-    await page.evaluate((capture) => {
-      window.hgcliEmulation.replay(capture, window.hgcli.referenceSpace());
+    await page.evaluate(([capture, paced, displayHz]) => {
+      if (displayHz) window.hgcliEmulation.pace(displayHz);
+      window.hgcliEmulation.replay(capture, window.hgcli.referenceSpace(), { paced });
       window.hgcli.beforeFrame = (t, f) => window.hgcliEmulation.beforeFrame(t, f);
       window.hgcli.hold = false;
-    }, config.capture);
+    }, [config.capture, !!config.paced, config.displayHz || 0]);
     if (config.screenshotAfterFrames) {
       // Held (frames not streamed, the replay paused) while the picture is taken.
       await page.waitForFunction((n) => {
