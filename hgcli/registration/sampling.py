@@ -11,7 +11,7 @@ would pull the fit towards their absence.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -127,20 +127,18 @@ def crop_mesh(mesh: SpatialMesh, center: ArrayLike, radius: float) -> SpatialMes
 def _hidden_mask(meshes: list[tuple[int, object]], points: F64, normals: F64,
                  owner: I32) -> NDArray[np.bool_]:
     """True where a point's outward probe lies inside another link's solid (or its own)."""
-    import open3d as o3d
+    from hgcli.registration.occupancy import inside_mesh
 
-    core: Any = o3d.core
-    probe = (points + _HIDDEN_PROBE_M * normals).astype(np.float32)
+    # float32 as the probes open3d's ray casting was given (the mask is unchanged by it)
+    probe = (points + _HIDDEN_PROBE_M * normals).astype(np.float32).astype(np.float64)
     hidden = np.zeros(len(points), dtype=bool)
     for index, mesh in meshes:
-        scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(core.Tensor(np.asarray(mesh.vertices, np.float32)),  # type: ignore[attr-defined]
-                            core.Tensor(np.asarray(mesh.faces, np.uint32)))  # type: ignore[attr-defined]
-        others = owner != index
-        if not np.any(others):
+        others = np.flatnonzero(owner != index)
+        if len(others) == 0:
             continue
-        occ = scene.compute_occupancy(core.Tensor(probe[others])).numpy()
-        hidden[np.flatnonzero(others)[occ > 0.5]] = True
+        vertices = np.asarray(mesh.vertices, np.float32).astype(np.float64)  # type: ignore[attr-defined]
+        inside = inside_mesh(vertices, np.asarray(mesh.faces), probe[others])  # type: ignore[attr-defined]
+        hidden[others[inside]] = True
     return hidden
 
 

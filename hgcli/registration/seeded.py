@@ -7,7 +7,9 @@ correspondence gate and a robust kernel; the best few starts (by fitness) go on 
 finer levels, and the best at the finest level wins.
 
 Backends: open3d (point-to-point, point-to-plane, GICP; robust kernels Tukey, Huber,
-Cauchy) and small_gicp (point-to-point, point-to-plane, GICP; no robust kernels).
+Cauchy) and small_gicp (point-to-point, point-to-plane, GICP; no robust kernels). open3d's
+point-to-plane ICP runs as its numpy reproduction (``plane_icp``, the same poses to 1e-15,
+tested against open3d), so a seeded registration does not load open3d for it.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import numpy as np
 from hgcli.frames import F64, invert, rotation_angle_deg, transform_points
 from hgcli.registration.cleaning import estimate_normals, voxel_downsample
 from hgcli.registration.config import Backend, IcpMethod, Kernel, RegisterConfig
+from hgcli.registration.plane_icp import point_to_plane_icp
 from hgcli.registration.quality import surface_fitness
 from hgcli.registration.sampling import Cloud
 
@@ -140,6 +143,13 @@ def icp(level: Level, init: F64, *, method: IcpMethod, backend: Backend, kernel:
                                   max_correspondence_distance=max_correspondence,
                                   num_threads=1, max_iterations=iterations)
         return np.asarray(result.T_target_source, dtype=np.float64)
+    if method == "point_to_plane" and level.scene.normals is not None:
+        # open3d's algorithm, reproduced: the process need not load open3d (0.6 s) for it
+        return point_to_plane_icp(level.scene_tree(), level.scene.points, level.scene.normals,
+                                  level.model.points, init,
+                                  max_correspondence=max_correspondence, kernel=kernel,
+                                  kernel_k=kernel_scale * max_correspondence,
+                                  iterations=iterations)
     import open3d as o3d
 
     reg = o3d.pipelines.registration
