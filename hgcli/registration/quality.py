@@ -190,10 +190,10 @@ def assess(scene: Cloud, model: Cloud, base2world: F64, link_names: tuple[str, .
     up to 2 spacings away (and at least ``fitness_threshold_m``), then judged by its
     distance to the scene's tangent plane there.
     """
-    from scipy.spatial import cKDTree
+    from hgcli.registration.neighbours import NearestTree
 
     assert scene.normals is not None and model.normals is not None
-    tree = tree if tree is not None else cKDTree(scene.points)
+    tree = tree if tree is not None else NearestTree(scene.points)
     pts = transform_points(base2world, model.points)
     dist, idx = tree.query(pts, k=1, workers=2)
     n = scene.normals[idx]
@@ -211,7 +211,7 @@ def assess(scene: Cloud, model: Cloud, base2world: F64, link_names: tuple[str, .
     visible_tight = float((near & covered & (plane <= cfg.tight_threshold_m)).sum() / n_cov)
     # the paper's metric: scene points near the registered robot to the robot's surface
     model_normals = model.normals @ base2world[:3, :3].T
-    s_dist, s_idx = cKDTree(pts).query(scene.points, k=1, distance_upper_bound=PAPER_GATE_M,
+    s_dist, s_idx = NearestTree(pts).query(scene.points, k=1, distance_upper_bound=PAPER_GATE_M,
                                        workers=2)
     close = np.isfinite(s_dist)
     if np.any(close):

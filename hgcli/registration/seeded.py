@@ -23,6 +23,7 @@ import numpy as np
 from hgcli.frames import F64, invert, rotation_angle_deg, transform_points
 from hgcli.registration.cleaning import estimate_normals, voxel_downsample
 from hgcli.registration.config import Backend, IcpMethod, Kernel, RegisterConfig
+from hgcli.registration.neighbours import NearestTree
 from hgcli.registration.plane_icp import point_to_plane_icp
 from hgcli.registration.quality import surface_fitness
 from hgcli.registration.sampling import Cloud
@@ -83,12 +84,11 @@ class Level:
             self._cache[key] = pc
         return self._cache[key]
 
-    def scene_tree(self) -> Any:
-        from scipy.spatial import cKDTree
-
+    def scene_tree(self) -> NearestTree:
         if "tree" not in self._cache:
-            self._cache["tree"] = cKDTree(self.scene.points)
-        return self._cache["tree"]
+            self._cache["tree"] = NearestTree(self.scene.points)
+        tree: NearestTree = self._cache["tree"]
+        return tree
 
 
 def build_levels(scene: Cloud, model: Cloud, voxels: Sequence[float], cfg: RegisterConfig,
