@@ -1,17 +1,22 @@
 """Benchmark ``hgcli register`` as a process against the registration itself in-process,
-on the big example (``hgcli simulate --density big``), this branch ("after") and a
-checkout of main ("before", ``--before``) side by side in one run.
+on the big example (``hgcli simulate --density big``), this branch ("after") and main
+("before") side by side in one run.
 
-In-process: one Python process loads the session and the robot, registers once (not
-timed: first-call costs), then times ``register_scan`` ``--runs`` times. As a process:
-``hgcli register SESSION --json`` from the shell, ``--runs`` times each, alternated
-(after one untimed run each, which records the files' stamps and fills the robot cache).
+"before" is a clean copy of ``--base`` (default main, ``git archive``, nothing checked
+out) run with this venv's libraries, or ``--before``: another tree or an ``hgcli``
+executable. A tree runs as ``python -P -m hgcli`` with it first on ``PYTHONPATH``; this
+branch runs the same way from its own tree, so both sides start alike.
+
+In-process: one Python process per side loads the session and the robot, registers once
+(not timed: first-call costs), then times ``register_scan`` ``--runs`` times. As a
+process: ``hgcli register SESSION --json``, ``--runs`` times each, alternated (after one
+untimed run each, which records the files' stamps and fills the robot cache).
 Both sides keep their compiled bytecode in one scratch folder (``PYTHONPYCACHEPREFIX``:
 nothing is written into the "before" checkout) and the user cache in another. The
 overhead of a process is its time over the in-process median; where it goes is read
 from the command's own ``timing_s`` and from ``python -X importtime`` on the command.
 
-    .venv/bin/python bench/register_process.py [--runs 5] [--session DIR]
+    .venv/bin/python bench/register_process.py [--runs 5] [--session DIR] [--base main]
 
 Writes bench/results/register_process.json. The machine is shared: medians, and ratios
 measured in the same run.
@@ -27,6 +32,7 @@ import shutil
 import statistics
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -62,30 +68,49 @@ def bench_env(tmp: Path) -> dict[str, str]:
     return env
 
 
-def process_run(exe: str, session: Path, env: dict[str, str]) -> dict[str, object]:
+def export_tree(rev: str, folder: Path) -> Path:
+    """A clean copy of ``rev``'s files (nothing checked out, no other worktree touched)."""
+    archive = folder / "base.tar"
+    subprocess.run(["git", "-C", str(ROOT), "archive", "-o", str(archive), rev], check=True)
+    tree = folder / "base"
+    with tarfile.open(archive) as tar:
+        tar.extractall(tree, filter="data")
+    return tree
+
+
+def command(side: Path, env: dict[str, str]) -> tuple[list[str], dict[str, str]]:
+    """How to run one side's hgcli: a tree as ``python -P -m hgcli``, else the executable."""
+    if side.is_dir():
+        return [sys.executable, "-P", "-m", "hgcli"], {**env, "PYTHONPATH": str(side)}
+    return [str(side)], env
+
+
+def process_run(cmd: list[str], session: Path, env: dict[str, str]) -> dict[str, object]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run([exe, "register", str(session), "--json"], capture_output=True,
+    proc = subprocess.run([*cmd, "register", str(session), "--json"], capture_output=True,
                           text=True, env=env, check=False)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
-        raise SystemExit(f"{exe} register failed:\n{proc.stderr}")
+        raise SystemExit(f"{' '.join(cmd)} register failed:\n{proc.stderr}")
     timing = json.loads(proc.stdout)["timing_s"]
     return {"wall_s": wall, "cpu_s": (after.ru_utime - before.ru_utime)
             + (after.ru_stime - before.ru_stime), "timing_s": timing}
 
 
 HEAVY = ("hgcli.cli", "open3d", "trimesh", "yourdfpy", "small_gicp", "scipy.spatial",
-         "numpy", "numba", "lxml.etree", "hgcli.registration.pipeline")
+         "scipy", "numpy", "numba", "lxml.etree", "hgcli.registration.pipeline", "typer",
+         "pydantic", "typer._adapters")
 
 
-def imports_s(exe_python: str, session: Path, env: dict[str, str]) -> dict[str, float]:
+def imports_s(cmd: list[str], session: Path, env: dict[str, str]) -> dict[str, float]:
     """Cumulative import seconds of the heavy libraries that ``hgcli register`` itself
     loads (``python -X importtime`` on the command; a library it does not load is
     absent)."""
+    python = cmd[0] if len(cmd) > 1 else str(Path(cmd[0]).parent / "python")
     # -P: the checkout the benchmark runs from must not shadow the other side's hgcli
-    proc = subprocess.run([exe_python, "-P", "-X", "importtime", "-m", "hgcli", "register",
+    proc = subprocess.run([python, "-P", "-X", "importtime", "-m", "hgcli", "register",
                            str(session), "--json"], capture_output=True, text=True,
                           check=True, env={**os.environ, **env})
     out: dict[str, float] = {}
@@ -100,19 +125,38 @@ def med(values: list[float]) -> float:
     return round(statistics.median(values), 3)
 
 
+def in_process(side: Path, session: Path, runs: int, env: dict[str, str]) -> dict[str, float]:
+    """Median wall and CPU seconds of ``register_scan`` in one process of a side's code."""
+    extra = {"PYTHONPATH": str(side)} if side.is_dir() else {}
+    python = sys.executable if side.is_dir() else str(side.parent / "python")
+    proc = subprocess.run([python, "-P", "-c", IN_PROCESS, str(session), str(runs)],
+                          capture_output=True, text=True, check=True, env={**env, **extra})
+    ip = json.loads(proc.stdout)
+    return {"register_scan_wall_median_s": med(ip["wall"]),
+            "register_scan_cpu_median_s": med(ip["cpu"])}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--session", type=Path, help="a big-mesh session (default: simulate "
                     "one)")
-    ap.add_argument("--before", type=Path, default=Path("/work/main/.venv/bin/hgcli"))
-    ap.add_argument("--before-commit", default="", help="what --before runs")
+    ap.add_argument("--base", default="main", help="the revision to compare against")
+    ap.add_argument("--before", type=Path, help="instead of --base: a tree or an hgcli "
+                    "executable")
     args = ap.parse_args()
-    results: dict[str, object] = {"load_average_at_start": os.getloadavg(),
-                                  "runs": args.runs, "before": str(args.before),
-                                  "before_commit": args.before_commit}
     with tempfile.TemporaryDirectory(prefix="hgcli-bench-reg-") as t:
         tmp = Path(t)
+        before = args.before or export_tree(args.base, tmp)
+        base_rev = "" if args.before else subprocess.run(
+            ["git", "-C", str(ROOT), "rev-parse", "--short", args.base], capture_output=True,
+            text=True, check=True).stdout.strip()
+        results: dict[str, object] = {
+            "load_average_at_start": os.getloadavg(), "runs": args.runs,
+            "before": str(args.before or f"{args.base} at {base_rev} (git archive)"),
+            "after_commit": subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short",
+                                            "HEAD"], capture_output=True, text=True,
+                                           check=True).stdout.strip()}
         session = tmp / "big"
         if args.session:
             shutil.copytree(args.session, session)
@@ -120,38 +164,38 @@ def main() -> None:
             subprocess.run([HGCLI, "simulate", str(session), "--density", "big"], check=True,
                            stdout=subprocess.DEVNULL)
         env = bench_env(tmp)
-        inproc = subprocess.run([sys.executable, "-c", IN_PROCESS, str(session),
-                                 str(args.runs)], capture_output=True, text=True, check=True,
-                                env=env)
-        ip = json.loads(inproc.stdout)
-        base_wall, base_cpu = med(ip["wall"]), med(ip["cpu"])
-        cases = {"after": (HGCLI, env), "before": (str(args.before), env)}
-        for exe, env in cases.values():
-            process_run(exe, session, env)  # untimed: stamps, bytecode and robot cache
+        sides = {"after": ROOT, "before": before}
+        cases = {name: command(side, env) for name, side in sides.items()}
+        inproc = {name: in_process(side, session, args.runs, env)
+                  for name, side in sides.items()}
+        for cmd, cenv in cases.values():
+            process_run(cmd, session, cenv)  # untimed: stamps, bytecode and robot cache
         runs: dict[str, list[dict[str, object]]] = {k: [] for k in cases}
         for _ in range(args.runs):  # alternate, so both see the same load
-            for name, (exe, env) in cases.items():
-                runs[name].append(process_run(exe, session, env))
+            for name, (cmd, cenv) in cases.items():
+                runs[name].append(process_run(cmd, session, cenv))
         for name in cases:
             walls = [float(r["wall_s"]) for r in runs[name]]  # type: ignore[arg-type]
             cpus = [float(r["cpu_s"]) for r in runs[name]]  # type: ignore[arg-type]
             loads = [float(r["timing_s"]["load"]) for r in runs[name]]  # type: ignore[index]
-            results[name] = {"process_wall_median_s": med(walls),
-                             "process_cpu_median_s": med(cpus),
-                             "session_and_robot_load_median_s": med(loads),
-                             "ratio_wall_to_in_process": round(med(walls) / base_wall, 2),
-                             "ratio_cpu_to_in_process": round(med(cpus) / base_cpu, 2),
-                             "walls_s": [round(w, 3) for w in walls]}
-        results["in_process"] = {"register_scan_wall_median_s": base_wall,
-                                 "register_scan_cpu_median_s": base_cpu}
-        results["imports_s"] = {
-            "after": imports_s(sys.executable, session, env),
-            "before": imports_s(str(args.before.parent / "python"), session, env)}
+            own = inproc[name]
+            results[name] = {
+                "process_wall_median_s": med(walls), "process_cpu_median_s": med(cpus),
+                "session_and_robot_load_median_s": med(loads), "in_process": own,
+                "ratio_wall_to_in_process": round(
+                    med(walls) / own["register_scan_wall_median_s"], 2),
+                "ratio_cpu_to_in_process": round(
+                    med(cpus) / own["register_scan_cpu_median_s"], 2),
+                "walls_s": [round(w, 3) for w in walls], "cpus_s": [round(c, 3) for c in cpus]}
+        results["imports_s"] = {name: imports_s(cmd, session, cenv)
+                                for name, (cmd, cenv) in cases.items()}
     results["load_average_at_end"] = os.getloadavg()
-    print(f"in-process register_scan: {base_wall:.2f} s wall ({base_cpu:.2f} CPU s)")
     for name in cases:
         r = results[name]
-        print(f"hgcli register as a process, {name}: {r['process_wall_median_s']:.2f} s wall "  # type: ignore[index]
+        ip = inproc[name]
+        print(f"{name}: in-process register_scan {ip['register_scan_wall_median_s']:.2f} s "
+              f"wall ({ip['register_scan_cpu_median_s']:.2f} CPU s); as a process "
+              f"{r['process_wall_median_s']:.2f} s wall "  # type: ignore[index]
               f"({r['ratio_wall_to_in_process']}x), {r['process_cpu_median_s']:.2f} CPU s "  # type: ignore[index]
               f"({r['ratio_cpu_to_in_process']}x); session + robot load "  # type: ignore[index]
               f"{r['session_and_robot_load_median_s']:.2f} s")  # type: ignore[index]

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from hgcli.frames import matrix_to_quat_xyzw
+from hgcli.frames import quat_from_matrix
 from hgcli.session.artifacts import Registration
 
 
@@ -16,7 +16,7 @@ def registration_dict(reg: Registration, *, path: Path | None = None) -> dict[st
     out = reg.to_dict()
     pose = reg.robot_base2world
     out["position_m"] = [float(v) for v in pose[:3, 3]]
-    out["quaternion_xyzw"] = [float(v) for v in matrix_to_quat_xyzw(pose[:3, :3])]
+    out["quaternion_xyzw"] = [float(v) for v in quat_from_matrix(pose[:3, :3])]
     out["yaw_deg"] = float(np.degrees(np.arctan2(pose[1, 0], pose[0, 0])))
     if path is not None:
         out["path"] = str(path)
