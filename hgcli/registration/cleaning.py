@@ -6,31 +6,12 @@ and with which parameters, is the ``[register]`` config's business (pipeline.py)
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hgcli.errors import RegistrationError
 from hgcli.frames import F64
 from hgcli.registration.sampling import Cloud
-
-
-def to_o3d(cloud: Cloud) -> Any:
-    """An open3d PointCloud with the cloud's points (and normals)."""
-    import open3d as o3d
-
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud.points))
-    if cloud.normals is not None:
-        pc.normals = o3d.utility.Vector3dVector(cloud.normals)
-    return pc
-
-
-def from_o3d(pc: Any) -> Cloud:
-    """A Cloud from an open3d PointCloud (normals kept when present)."""
-    points = np.asarray(pc.points, dtype=np.float64)
-    normals = np.asarray(pc.normals, dtype=np.float64) if pc.has_normals() else None
-    return Cloud(points, normals)
 
 
 def crop_sphere(cloud: Cloud, center: ArrayLike, radius: float) -> Cloud:
