@@ -38,11 +38,30 @@ def crossings(vertices: F64, faces: NDArray[np.integer], points: F64) -> NDArray
     tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]  # (F, 3, 3)
     flat = tri @ _ACROSS.T  # (F, 3, 2): the triangles seen along the ray
     depth = tri @ _RAY  # (F, 3)
+    # per triangle, each edge's test as an affine function a x + b y + c of the projected
+    # point, and the crossing's depth along the ray likewise (barycentric weights are the
+    # edge tests over their sum): one gathered row per candidate pair
+    u, v = flat, np.roll(flat, -1, axis=1)  # edges 0-1, 1-2, 2-0
+    ea = -(v[..., 1] - u[..., 1])
+    eb = v[..., 0] - u[..., 0]
+    ec = (v[..., 1] - u[..., 1]) * u[..., 0] - (v[..., 0] - u[..., 0]) * u[..., 1]
+    # edge i-(i+1) weighs the vertex opposite it, (i + 2) mod 3
+    opposite = np.roll(depth, -2, axis=1)
+    area = ec.sum(axis=1)  # the edge tests' sum is constant over the plane: twice the area
+    good = area != 0
+    coef = np.concatenate([ea, eb, ec, np.stack([
+        (ea * opposite).sum(axis=1), (eb * opposite).sum(axis=1),
+        (ec * opposite).sum(axis=1)], axis=1) / np.where(good, area, 1.0)[:, None]], axis=1)
+    keep = np.flatnonzero(good)
+    if len(keep) == 0:
+        return out
+    coef, flat = coef[keep], flat[keep]
     p2 = points @ _ACROSS.T
     pd = points @ _RAY
     lo, hi = flat.min(axis=1), flat.max(axis=1)
-    # cells about twice a typical triangle's projected size
-    size = max(float(np.median(np.max(hi - lo, axis=1))) * 2.0, 1e-6)
+    # cells about a typical triangle's projected size (measured best: half or twice as big
+    # cost more in pairs to test or in cell entries)
+    size = max(float(np.median(np.max(hi - lo, axis=1))), 1e-6)
     origin = np.minimum(lo.min(axis=0), p2.min(axis=0))
     c_lo = np.floor((lo - origin) / size).astype(np.int64)
     c_hi = np.floor((hi - origin) / size).astype(np.int64)
@@ -51,7 +70,7 @@ def crossings(vertices: F64, faces: NDArray[np.integer], points: F64) -> NDArray
     nx = c_hi[:, 0] - c_lo[:, 0] + 1
     ny = c_hi[:, 1] - c_lo[:, 1] + 1
     per = nx * ny
-    tri_of = np.repeat(np.arange(len(tri)), per)
+    tri_of = np.repeat(np.arange(len(flat)), per)
     k = np.arange(int(per.sum())) - np.repeat(np.cumsum(per) - per, per)
     cx = c_lo[tri_of, 0] + k // ny[tri_of]
     cy = c_lo[tri_of, 1] + k % ny[tri_of]
@@ -63,25 +82,16 @@ def crossings(vertices: F64, faces: NDArray[np.integer], points: F64) -> NDArray
     start = np.searchsorted(cell_key, p_key, side="left")
     stop = np.searchsorted(cell_key, p_key, side="right")
     n_pairs = stop - start
-    if n_pairs.sum() == 0:
+    total = int(n_pairs.sum())
+    if total == 0:
         return out
     point_of = np.repeat(np.arange(len(points)), n_pairs)
-    j = np.arange(int(n_pairs.sum())) - np.repeat(np.cumsum(n_pairs) - n_pairs, n_pairs)
-    t = tri_of[np.repeat(start, n_pairs) + j]
-    a, b, c = flat[t, 0], flat[t, 1], flat[t, 2]
-    q = p2[point_of]
-
-    def edge(u: F64, v: F64) -> F64:
-        out: F64 = (v[:, 0] - u[:, 0]) * (q[:, 1] - u[:, 1]) \
-            - (v[:, 1] - u[:, 1]) * (q[:, 0] - u[:, 0])
-        return out
-
-    w0, w1, w2 = edge(b, c), edge(c, a), edge(a, b)
-    inside = ((w0 >= 0) & (w1 >= 0) & (w2 >= 0)) | ((w0 <= 0) & (w1 <= 0) & (w2 <= 0))
-    area = w0 + w1 + w2
-    inside &= area != 0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        hit_depth = (w0 * depth[t, 0] + w1 * depth[t, 1] + w2 * depth[t, 2]) / area
+    j = np.arange(total) - np.repeat(np.cumsum(n_pairs) - n_pairs, n_pairs)
+    c = coef[tri_of[np.repeat(start, n_pairs) + j]]  # (pairs, 12)
+    qx, qy = p2[point_of, 0], p2[point_of, 1]
+    w = c[:, 0:3] * qx[:, None] + c[:, 3:6] * qy[:, None] + c[:, 6:9]
+    inside = np.all(w >= 0, axis=1) | np.all(w <= 0, axis=1)
+    hit_depth = c[:, 9] * qx + c[:, 10] * qy + c[:, 11]
     hit = inside & (hit_depth > pd[point_of])
     return np.bincount(point_of[hit], minlength=len(points)).astype(np.int64)
 

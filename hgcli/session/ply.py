@@ -46,12 +46,14 @@ def read_hgcli_ply(path: Path) -> tuple[NDArray[np.float64], NDArray[np.int64]] 
         return None
     if header != _HEADER.format(nv=nv, nf=nf):
         return None
-    data = path.read_bytes()[len(header):]
-    need = nv * 12 + nf * 13
-    if len(data) != need:
-        raise ValueError(f"body is {len(data)} bytes, the header promises {need}")
-    verts = np.frombuffer(data, dtype="<f4", count=nv * 3).reshape(nv, 3).astype(np.float64)
-    f = np.frombuffer(data, dtype=[("n", "u1"), ("idx", "<i4", (3,))], offset=nv * 12, count=nf)
+    data = path.read_bytes()  # the body is read in place, not sliced off (a copy)
+    body, need = len(data) - len(header), nv * 12 + nf * 13
+    if body != need:
+        raise ValueError(f"body is {body} bytes, the header promises {need}")
+    verts = np.frombuffer(data, dtype="<f4", count=nv * 3,
+                          offset=len(header)).reshape(nv, 3).astype(np.float64)
+    f = np.frombuffer(data, dtype=[("n", "u1"), ("idx", "<i4", (3,))],
+                      offset=len(header) + nv * 12, count=nf)
     if nf and not np.all(f["n"] == 3):
         raise ValueError("a face is not a triangle")
     return verts, f["idx"].astype(np.int64)
