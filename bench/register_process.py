@@ -153,7 +153,7 @@ def main() -> None:
             text=True, check=True).stdout.strip()
         results: dict[str, object] = {
             "load_average_at_start": os.getloadavg(), "runs": args.runs,
-            "before": str(args.before or f"{args.base} at {base_rev} (git archive)"),
+            "before_source": str(args.before or f"{args.base} at {base_rev} (git archive)"),
             "after_commit": subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short",
                                             "HEAD"], capture_output=True, text=True,
                                            check=True).stdout.strip()}
