@@ -23,6 +23,8 @@ from numpy.typing import NDArray
 
 from hgcli.frames import F64
 
+# a crossing this close behind the point still counts (the inputs are float32 positions)
+_ON_FACE_M = 1e-7
 # the ray's direction and two unit vectors across it
 _RAY = np.array([1.0, 1.0, 1.0]) / np.sqrt(3.0)
 _ACROSS = np.array([[1.0, -1.0, 0.0], [1.0, 1.0, -2.0]]) / np.array([[np.sqrt(2.0)],
@@ -92,7 +94,10 @@ def crossings(vertices: F64, faces: NDArray[np.integer], points: F64) -> NDArray
     w = c[:, 0:3] * qx[:, None] + c[:, 3:6] * qy[:, None] + c[:, 6:9]
     inside = np.all(w >= 0, axis=1) | np.all(w <= 0, axis=1)
     hit_depth = c[:, 9] * qx + c[:, 10] * qy + c[:, 11]
-    hit = inside & (hit_depth > pd[point_of])
+    # at or ahead of the point, as embree counts from tnear = 0: a point lying on a face
+    # (probes of one link land on another's where two links share a flange plane) counts
+    # that face; _ON_FACE_M absorbs the rounding of the two depths (float32 inputs)
+    hit = inside & (hit_depth >= pd[point_of] - _ON_FACE_M)
     return np.bincount(point_of[hit], minlength=len(points)).astype(np.int64)
 
 

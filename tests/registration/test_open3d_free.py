@@ -7,6 +7,8 @@ checked here against the open3d call it replaced, on the same inputs.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import open3d as o3d
 import pytest
@@ -86,22 +88,39 @@ def test_inside_a_link_agrees_with_open3ds_occupancy(kr5: RobotModel, rng) -> No
     assert inside_any > 1000  # the test saw many inside points, not only outside ones
 
 
-def test_model_cloud_keeps_the_points_open3d_would(kr5: RobotModel) -> None:
-    cloud = model_cloud(kr5, JOINTS, 6000, drop_down_facing=False, drop_hidden=False,
-                        seed=5)
-    visible = model_cloud(kr5, JOINTS, 6000, drop_down_facing=False, seed=5)
+# the shipped sessions' seed joints as well: there some probes of one link land on another
+# link's face (where two links share a flange plane)
+SHIPPED = Path(__file__).resolve().parents[2] / "sessions"
+
+
+@pytest.mark.parametrize("joints", ["test", "kr5_push_a1", "kr5_tool_drag"])
+def test_model_cloud_keeps_the_points_open3d_would(kr5: RobotModel, joints: str) -> None:
+    from hgcli.session.store import load_manifest
+
+    q = JOINTS if joints == "test" else np.asarray(
+        load_manifest(SHIPPED / joints).joints_at_seed, float)
+    cloud = model_cloud(kr5, q, 6000, drop_down_facing=False, drop_hidden=False, seed=0)
+    visible = model_cloud(kr5, q, 6000, drop_down_facing=False, seed=0)
+    kept = {tuple(p) for p in visible.points}
+    ours = np.array([tuple(p) not in kept for p in cloud.points])
     probe = (cloud.points + 0.003 * cloud.normals).astype(np.float32)
     hidden = np.zeros(len(cloud), dtype=bool)
+    on_face = np.zeros(len(cloud), dtype=bool)
     names = list(kr5.link_names)
-    for name, mesh in posed_meshes(kr5, JOINTS, None, "visual").items():
+    for name, mesh in posed_meshes(kr5, q, None, "visual").items():
         scene = o3d.t.geometry.RaycastingScene()
         scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
                             o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))
         others = np.flatnonzero(cloud.link != names.index(name))
         occ = scene.compute_occupancy(o3d.core.Tensor(probe[others])).numpy() > 0.5
         hidden[others[occ]] = True
+        near = scene.compute_distance(o3d.core.Tensor(probe[others])).numpy() < 1e-6
+        on_face[others[near]] = True
     assert 0 < hidden.sum() < len(cloud)
-    np.testing.assert_array_equal(visible.points, cloud.points[~hidden])
+    # a probe on another link's face counts as inside it (the solid is closed); open3d's
+    # single float32 ray decides those by rounding. Everywhere else the answers agree.
+    differ = ours != hidden
+    assert np.all(on_face[differ]) and differ.sum() <= 0.005 * len(cloud)
 
 
 def _o3d_plane_icp(scene: Cloud, model: Cloud, init: F64, gate: float) -> F64:
