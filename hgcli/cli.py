@@ -5,8 +5,8 @@ stderr and exit code 1; usage errors exit 2; tracebacks only with --debug. Heavy
 are imported inside the commands, so ``hgcli --help`` stays fast.
 """
 
-from __future__ import annotations
-
+# No "from __future__ import annotations": typer would then evaluate every annotation
+# string at each start, about 0.1 s of every command.
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -45,6 +45,8 @@ PackagePathOpt = Annotated[
 TipOpt = Annotated[str | None, typer.Option("--tip", help="Tip link of the chain "
                                                            "(default: tool0, else the end "
                                                            "of the longest chain).")]
+SessionArg = Annotated[Path, typer.Argument(metavar="SESSION", help="Session folder.",
+                                            show_default=False)]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print a JSON report for scripts.")]
 ConfigOpt = Annotated[Path | None, typer.Option("--config", "-c", metavar="FILE",
                                                  help="TOML config file with stage sections.")]
@@ -914,10 +916,6 @@ def replay(
             console.print(line, highlight=False)
 
     guarded(body, lock=session, wait=wait)
-
-
-SessionArg = Annotated[Path, typer.Argument(metavar="SESSION", help="Session folder.",
-                                            show_default=False)]
 
 
 @app.command()
