@@ -50,6 +50,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from hgcli.frames import rotation_angle_deg  # noqa: E402
 from hgcli.registration import RegisterConfig, register_scan  # noqa: E402
 from hgcli.registration.pipeline import prepare  # noqa: E402
 from hgcli.registration.prepared import Timer  # noqa: E402
@@ -152,21 +153,39 @@ def run(scan: Any, robot: Any, seed: np.ndarray | None, density: str, **opts: An
     return _row(reg, scan.robot_base2world)
 
 
+def fit_pose(scan: Any, robot: Any, density: str) -> np.ndarray:
+    """Where a registration with ``robot`` settles on ``scan`` from the true pose (the
+    floor's fit): with a model that deviates from the scanned robot, its optimum, off the
+    truth by what the deviation costs."""
+    cfg = RegisterConfig(density=density, method="seeded", **FLOOR)  # type: ignore[arg-type]
+    reg = register_scan(scan.mesh, robot, scan.joints, scan.robot_base2world, cfg)
+    return np.asarray(reg.robot_base2world, dtype=np.float64)
+
+
 def probes(scan: Any, robot: Any, density: str, rng: np.random.Generator,
-           count: int) -> list[dict[str, Any]]:
-    """The verdict's metrics at the true pose moved by known small errors."""
+           count: int, centre: np.ndarray | None = None) -> list[dict[str, Any]]:
+    """The verdict's metrics at known small moves from ``centre`` (the true pose if None),
+    each scored against the true pose.
+
+    Centred on the truth, they ask the verdict about poses around the truth. With a model
+    that deviates, no registration returns those: its fit moves off the truth to the
+    model's own optimum (``fit_pose``). Centred there, they stand for the poses a
+    registration with that model does return (stopped short, in a near minimum)."""
     cfg = RegisterConfig(density=density)  # type: ignore[arg-type]
-    prep = prepare(scan.mesh, robot, scan.joints, scan.robot_base2world, cfg, Timer())
+    truth = scan.robot_base2world
+    base = truth if centre is None else centre
+    prep = prepare(scan.mesh, robot, scan.joints, base, cfg, Timer())
     out = []
     for k in range(count):
         t = [0.0, 0.002, 0.004, 0.007, 0.010, 0.014, 0.02, 0.03][k % 8]
         deg = float(rng.choice([0.0, 0.2, 0.4, 0.7, 1.0, 1.5, 3.0]))
-        pose = yaw_about(scan.robot_base2world, deg * rng.choice([-1, 1]))
+        pose = yaw_about(base, deg * rng.choice([-1, 1]))
         d = rng.normal(size=3)
         pose[:3, 3] += t * d / np.linalg.norm(d)
         q = assess(prep.scene, prep.model, pose, robot.link_names, cfg, spacing=prep.spacing)
-        out.append({"t_err_m": float(np.linalg.norm(pose[:3, 3] - scan.robot_base2world[:3, 3])),
-                    "r_err_deg": deg, "density": density,
+        out.append({"t_err_m": float(np.linalg.norm(pose[:3, 3] - truth[:3, 3])),
+                    "r_err_deg": rotation_angle_deg(pose, truth), "density": density,
+                    "centre": "truth" if centre is None else "fit",
                     "metrics": {k: q.metrics.get(k) for k in METRIC_KEYS},
                     "verdict_ok": bool(q.verdict["ok"])})
     return out
@@ -253,11 +272,16 @@ def calibrate(rows: list[dict[str, Any]], start: RegisterConfig,
     return {k: float(getattr(cfg, k)) for k in (*BIAS_GATES, *GRID)}
 
 
-def verdict_rows(res: dict[str, Any], scan_model: str,
-                 model: str | None = None) -> list[dict[str, Any]]:
+def verdict_rows(res: dict[str, Any], scan_model: str, model: str | None = None,
+                 probe_centre: str = "fit") -> list[dict[str, Any]]:
     """The rows a verdict judges on one scan model: registrations with a verdict (hgcli,
     global) and probes of the matching model, and the deviation sweep's registrations and
-    probes; ``model`` ("offset 0", "hull 0" …) keeps one model's."""
+    probes; ``model`` ("offset 0", "hull 0" …) keeps one model's.
+
+    ``probe_centre`` picks a perturbed model's probes: "fit", those around the model's own
+    optimum (the poses its registrations return; the matching model's optimum is the
+    truth), or "truth", those around the true pose (poses no registration with that model
+    returns, a stress test)."""
     out: list[dict[str, Any]] = []
     if model in (None, "offset 0"):
         out += [r | {"model_p90_m": 0.0} for k, v in res["rows"].items()
@@ -267,8 +291,11 @@ def verdict_rows(res: dict[str, Any], scan_model: str,
     for d in res["deviation"]:
         if d["scan"] != scan_model or (model is not None and _model_name(d) != model):
             continue
-        out += [r | {"model_p90_m": d["p90_m"]} for r in d["rows"] + d["probe_rows"]
-                if not r.get("error")]
+        matching = _model_name(d) == "offset 0"
+        out += [r | {"model_p90_m": d["p90_m"]} for r in d["rows"] if not r.get("error")]
+        out += [r | {"model_p90_m": d["p90_m"]} for r in d["probe_rows"]
+                if r.get("centre", "truth") == probe_centre
+                or (matching and probe_centre == "fit" and r.get("centre", "truth") == "truth")]
     return out
 
 
@@ -289,6 +316,14 @@ def judge_all(res: dict[str, Any], cfg: RegisterConfig, label: str) -> None:
             [r for r in rows if r["model_p90_m"] <= NEAR_P90_M], cfg)
         tables[f"{scan_model}, models p90 > 20 mm"] = confusion(
             [r for r in rows if r["model_p90_m"] > NEAR_P90_M], cfg)
+        tables[f"{scan_model}, models p90 <= 20 mm, registrations only"] = confusion(
+            [r for r in rows if r["model_p90_m"] <= NEAR_P90_M and "centre" not in r
+             and "error" in r], cfg)
+        # the stress test: perturbed models' probes around the truth, which the data of
+        # a deviating model pull to its own optimum
+        tables[f"{scan_model}, models p90 <= 20 mm, with probes around the truth"] = confusion(
+            [r for r in verdict_rows(res, scan_model, probe_centre="truth")
+             if r["model_p90_m"] <= NEAR_P90_M], cfg)
     per_model = {m: confusion(verdict_rows(res, "tsdf", m), cfg) | {"p90_m": p90[m]}
                  for m in models}
     # the held-out wrong poses the verdict lets through, each with what it measured
@@ -517,7 +552,25 @@ def main() -> None:
     ap.add_argument("--rejudge", action="store_true",
                     help="with --from-json: judge the stored metrics again with today's "
                          "[register] defaults (no registration runs again)")
+    ap.add_argument("--real-description", type=Path, metavar="DIR",
+                    help="instead: scan the real arm's description (the kuka_kr5_support "
+                         "package folder, supplied by you) and register it with itself and "
+                         "with the built-in kr5_arc (bench/register_real_cad.py)")
+    ap.add_argument("--real-urdf", type=Path, metavar="FILE",
+                    help="with --real-description: its URDF (default: the one *.urdf in DIR)")
+    ap.add_argument("--real-cells", type=int, default=2,
+                    help="with --real-description: cells per scan model and density")
+    ap.add_argument("--real-seeds", type=int, default=3,
+                    help="with --real-description: seeded trials per scan and model")
     args = ap.parse_args()
+    if args.real_description:
+        from register_real_cad import run_real
+
+        run_real(args.real_description, args.real_urdf, cells=args.real_cells,
+                 seeds=args.real_seeds, rng_seed=args.rng,
+                 out=args.out.with_name("register_real_cad.json"),
+                 docs=None if args.no_docs else args.docs)
+        return
     if args.from_json:
         res = json.loads(args.from_json.read_text())
         if args.rejudge:
@@ -581,6 +634,8 @@ def main() -> None:
                         seed, _, _ = draw_seed(scan.robot_base2world, rng)
                         drows.append(run(scan, pm.robot, seed, density) | {"density": density})
                     dprobes += probes(scan, pm.robot, density, rng, args.deviation_probes)
+                    dprobes += probes(scan, pm.robot, density, rng, args.deviation_probes,
+                                      centre=fit_pose(scan, pm.robot, density))
                 deviation.append({
                     "kind": kind, "amount": amount, "scan": scan_model, "density": density,
                     **pm.deviation, "probe_rows": dprobes,

@@ -338,8 +338,13 @@ def model_deviates(metrics: dict[str, float], cfg: RegisterConfig) -> str | None
     jk_r = metrics.get("link_jackknife_deg", 0.0)
     if jk_t <= 0.5 * max_jk_t and jk_r <= 0.5 * max_jk_r:
         return None
-    return (f"the robot model deviates from the scanned robot (without one of its links the "
-            f"pose moves {1000 * jk_t:.1f} mm, {jk_r:.2f} deg)")
+    spread = metrics.get("link_spread_m", float("nan"))
+    # how far the links sit off the scan's surface is what the user can check against
+    # their model; how far the pose moves without one of them is what it costs the pose
+    by = f" by about {1000 * spread:.0f} mm" if np.isfinite(spread) else ""
+    return (f"the robot model deviates from the scanned robot{by} (its links' own fits "
+            f"disagree; without one of them the pose moves {1000 * jk_t:.1f} mm, "
+            f"{jk_r:.2f} deg)")
 
 
 def _unit(x: float) -> float:

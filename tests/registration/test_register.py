@@ -125,15 +125,17 @@ def test_a_refused_pose_with_a_deviating_model_says_a_closer_model_may_register(
     from hgcli.registration.quality import judge
 
     cfg = RegisterConfig()
-    # a right-looking fit whose worst link moves the pose 6 mm (over half the 10 mm
-    # mismatch limit, under the limit itself)
+    # a right-looking fit whose worst link moves the pose by 0.6 of the mismatch limit
+    # (over half of it, under the limit itself), its links 10 mm apart
     fits = {"fitness": 0.8, "tight_fitness": 0.5, "coverage": 0.8, "visible_fitness": 0.9,
             "visible_tight_fitness": 0.6, "rms_m": 0.006, "bias_m": 0.001,
             "bias_deg": 0.1, "link_spread_m": 0.01, "worst_link_visible_fitness": 0.8,
-            "link_jackknife_m": 0.006, "link_jackknife_deg": 0.3, "ambiguity": 0.0}
+            "link_jackknife_m": 0.6 * cfg.mismatch_jackknife_m, "link_jackknife_deg": 0.3,
+            "ambiguity": 0.0}
     accepted = judge(fits, cfg)
     assert accepted["ok"] and not accepted["model_mismatch"]
-    assert any("deviates" in w and "--robot URDF -p DIR" in w for w in accepted["warnings"])
+    assert any("deviates from the scanned robot by about 10 mm" in w
+               and "--robot URDF -p DIR" in w for w in accepted["warnings"])
     # the same model, but the data still pull the pose a degree round: refused, and the
     # refusal names the model as a way out
     refused = judge(fits | {"bias_deg": 1.0}, cfg)
