@@ -94,7 +94,7 @@ class RegisterConfig:
     tight_threshold_m: float = 0.006
     coverage_radius_m: float = 0.03  # a model point is "seen" with a scene point this near
     min_coverage: float = 0.45
-    min_visible_fitness: float = 0.75
+    min_visible_fitness: float = 0.85
     min_visible_tight_fitness: float = 0.3
     # the settled bias estimates how far the pose is from where the data put it: its gates
     # are not fitted but set halfway between a right pose (5 mm, 0.5 deg) and a wrong one
@@ -110,13 +110,15 @@ class RegisterConfig:
     # a sparse (small) scan's links scatter more with the right model: its own limits
     mismatch_spread_m: float = 0.05
     mismatch_spread_small_m: float = 0.08
+    # the calibration's 0.65 (and 15 mm below) let a 4 cm offset model's pose 33 mm off
+    # through on an sdf scan of 60,000 samples, between the calibrated densities
     mismatch_link_fitness: float = 0.7
     mismatch_link_fitness_small: float = 0.4
     # leaving one link out moves the pose this far: the model's links pull it apart
     mismatch_jackknife_m: float = 0.01
     mismatch_jackknife_small_m: float = 0.008
     mismatch_jackknife_deg: float = 1.0
-    mismatch_jackknife_small_deg: float = 1.0
+    mismatch_jackknife_small_deg: float = 0.6
     max_link_spread_m: float = 0.008  # per-link offsets this far apart halve the confidence
     max_rms_m: float | None = None
     min_fitness: float | None = None
