@@ -242,8 +242,8 @@ def markdown(res: dict[str, Any]) -> str:
 
 def write_docs(md: str, path: Path) -> None:
     text = path.read_text()
-    new = re.sub(r"(<!-- register-real:start -->\n).*?(\n<!-- register-real:end -->)",
-                 lambda m: m.group(1) + md + m.group(2), text, flags=re.S)
+    new = re.sub(r"(<!-- register-real:start -->\n).*?(<!-- register-real:end -->)",
+                 lambda m: m.group(1) + md + "\n" + m.group(2), text, flags=re.S)
     path.write_text(new)
 
 

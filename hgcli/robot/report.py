@@ -12,14 +12,16 @@ from hgcli.robot.model import RobotModel
 
 LIMIT_TOL = 1e-9   # rad (m): the tolerance of RobotModel.within_limits
 
-#: How far a built-in robot's geometry is from the real arm's (figures measured outside the
-#: project against ROS-Industrial's kuka_kr5_support meshes, at the same joints).
+#: How far a built-in robot's geometry is from the real arm's, measured against
+#: ROS-Industrial's kuka_kr5_support CAD (supplied at run time, never shipped) by
+#: bench/register_table1.py --real-description (robots/kr5_arc/README.md).
 GEOMETRY_NOTES: dict[str, str] = {
     "kr5_arc": "geometry is approximate: hgcli's own meshes sized to the published extents, "
-               "not KUKA CAD; their surfaces lie a median 15 mm, p90 55-60 mm and p99 "
-               "115-170 mm from the real arm's at the same joints, so a real KR 5 arc does "
-               "not register with them (20-40 mm, 4-6 deg off). For a real arm use its real "
-               "description, ROS-Industrial's kuka_kr5_support: --robot URDF -p DIR",
+               "not KUKA CAD; their surfaces lie a median 15 mm, p90 57-58 mm and p99 162 mm "
+               "from the real arm's CAD at the same joints (collision meshes: 13, 50-51, "
+               "125 mm), so a real KR 5 arc does not register with them (2.8-6.7 deg off, "
+               "refused). For a real arm use its real description, ROS-Industrial's "
+               "kuka_kr5_support: --robot URDF -p DIR",
 }
 
 

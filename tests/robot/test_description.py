@@ -174,4 +174,6 @@ def test_robot_show_says_the_built_in_geometry_is_approximate() -> None:
     from hgcli.robot.report import describe
 
     note = describe(load_robot("kr5_arc"))["geometry_note"]
-    assert "approximate" in note and "p90 55-60 mm" in note and "kuka_kr5_support" in note
+    # the figures of robots/kr5_arc/README.md, measured against the real CAD
+    assert "approximate" in note and "p90 57-58 mm" in note and "p99 162 mm" in note
+    assert "kuka_kr5_support" in note and "--robot URDF -p DIR" in note
