@@ -12,7 +12,11 @@ side in one run:
   (one level, 5 cm gate, no robust kernel);
 - ``global``: hgcli's global registration without a seed (once per scan);
 - probes: the verdict at the true pose moved by 2–30 mm and 0.2–3 deg (the poses a
-  verdict must tell apart, which registrations alone rarely produce).
+  verdict must tell apart, which registrations alone rarely produce); for a perturbed
+  model also moved from where a registration with it settles (``fit_pose``), which is
+  what the verdict is judged on (the truth-centred ones are reported as a stress test).
+
+``--real-description DIR`` runs the real-CAD bench instead (bench/register_real_cad.py).
 
 The deviation curve registers perturbed models (``hgcli.sim.perturb``: per-link offsets,
 hulls, decimation, a missing motor end, an extra box, scale) into scans of the built-in
