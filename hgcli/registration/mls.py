@@ -29,6 +29,7 @@ from hgcli.registration.sampling import Cloud
 
 _BITS = 21
 _OFFSET = 1 << (_BITS - 1)
+_CLOSE_EIGENVALUES = 1e-6
 
 
 def _keys(cells: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -45,34 +46,72 @@ def _neighbourhood_moments(points: F64, cell: float) -> tuple[NDArray[np.intp], 
     keys = _keys(ijk)
     uniq, inverse = np.unique(keys, return_inverse=True)
     n_cells = len(uniq)
-    count = np.bincount(inverse, minlength=n_cells).astype(np.float64)
-    sums = np.stack([np.bincount(inverse, points[:, i], n_cells) for i in range(3)], axis=1)
     pairs = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
-    prods = np.stack([np.bincount(inverse, points[:, a] * points[:, b], n_cells)
-                      for a, b in pairs], axis=1)
-    # the integer cell of each unique key, to find its neighbours' keys
-    first = np.zeros(n_cells, dtype=np.intp)
-    first[inverse] = np.arange(len(points))
-    cell_ijk = ijk[first]
-    n_count = np.zeros(n_cells)
-    n_sums = np.zeros((n_cells, 3))
-    n_prods = np.zeros((n_cells, 6))
+    # count, sums (3) and products (6) per cell, one row each: one gather per neighbour hit
+    own = np.empty((n_cells, 10))
+    own[:, 0] = np.bincount(inverse, minlength=n_cells)
+    for i in range(3):
+        own[:, 1 + i] = np.bincount(inverse, points[:, i], n_cells)
+    for k, (a, b) in enumerate(pairs):
+        own[:, 4 + k] = np.bincount(inverse, points[:, a] * points[:, b], n_cells)
+    total = np.zeros((n_cells, 10))
+    padded = np.append(uniq, np.iinfo(np.int64).max)  # padded[pos] is safe past the end
     for dx in (-1, 0, 1):
         for dy in (-1, 0, 1):
-            for dz in (-1, 0, 1):
-                nk = _keys(cell_ijk + np.array([dx, dy, dz]))
-                pos = np.minimum(np.searchsorted(uniq, nk), n_cells - 1)
-                hit = uniq[pos] == nk
-                src = pos[hit]
-                n_count[hit] += count[src]
-                n_sums[hit] += sums[src]
-                n_prods[hit] += prods[src]
-    mean = n_sums / n_count[:, None]
+            # a neighbour's key is the cell's plus its offsets in their bit fields (no carry:
+            # every coordinate is within +-2^20); z is the lowest field, so the cells
+            # (x, y, z - 1 .. z + 1) sit side by side in the sorted keys and one search per
+            # (dx, dy) column finds all three
+            nk = uniq + ((dx << (2 * _BITS)) + (dy << _BITS))
+            pos = np.searchsorted(uniq, nk)
+            for dz, near in ((-1, pos - 1), (0, pos), (1, pos + (padded[pos] == nk))):
+                at = np.clip(near, 0, n_cells)
+                hit = np.flatnonzero(padded[at] == nk + dz)
+                total[hit] += own[at[hit]]
+    n_count = total[:, 0]
+    mean = total[:, 1:4] / n_count[:, None]
     cov = np.empty((n_cells, 3, 3))
     for k, (a, b) in enumerate(pairs):
-        cov[:, a, b] = n_prods[:, k] / n_count - mean[:, a] * mean[:, b]
+        cov[:, a, b] = total[:, 4 + k] / n_count - mean[:, a] * mean[:, b]
         cov[:, b, a] = cov[:, a, b]
     return inverse, n_count, mean, cov
+
+
+def plane_normals(cov: F64) -> F64:
+    """The unit eigenvector of each symmetric 3 x 3 matrix's smallest eigenvalue, (C, 3, 3)
+    -> (C, 3): the local plane's normal of a neighbourhood's covariance.
+
+    In closed form, as PCL's ``eigen33`` does it: the smallest root of the characteristic
+    polynomial by the trigonometric formula, then the longest cross product of two rows of
+    A - lambda I. Batched LAPACK (``numpy.linalg.eigh``) costs about as much as the rest of
+    the resampling on a big scan. Where the two smallest eigenvalues are too close for the
+    cross product to be exact (a neighbourhood along a line, or a single point), the
+    matrix goes to LAPACK instead.
+    """
+    scale = np.abs(cov).max(axis=(1, 2))
+    scale[scale == 0.0] = 1.0
+    a = cov / scale[:, None, None]  # entries within +-1: the products below keep precision
+    m = np.trace(a, axis1=1, axis2=2) / 3.0
+    k = a - m[:, None, None] * np.eye(3)
+    p = np.einsum("cij,cij->c", k, k) / 6.0
+    q = np.linalg.det(k) / 2.0
+    root_p = np.sqrt(p)
+    cos3 = np.clip(q / np.where(p > 0.0, root_p**3, 1.0), -1.0, 1.0)
+    smallest = m + 2.0 * root_p * np.cos(np.arccos(cos3) / 3.0 + 2.0 * np.pi / 3.0)
+    b = a - smallest[:, None, None] * np.eye(3)
+    crosses = np.stack([np.cross(b[:, 0], b[:, 1]), np.cross(b[:, 0], b[:, 2]),
+                        np.cross(b[:, 1], b[:, 2])], axis=1)  # (C, 3, 3)
+    length = np.linalg.norm(crosses, axis=2)
+    best = np.argmax(length, axis=1)
+    rows = np.arange(len(cov))
+    longest = length[rows, best]
+    out: F64 = crosses[rows, best] / np.where(longest > 0.0, longest, 1.0)[:, None]
+    # |the longest cross product| is about the product of the two gaps between the smallest
+    # eigenvalue and the others (of the scaled matrix): too small, and LAPACK decides
+    close = np.flatnonzero(longest < _CLOSE_EIGENVALUES)
+    if len(close):
+        out[close] = np.linalg.eigh(cov[close])[1][:, :, 0]
+    return out
 
 
 def mls_resample(cloud: Cloud, radius: float, *, order: MlsOrder = "plane",
@@ -87,9 +126,12 @@ def mls_resample(cloud: Cloud, radius: float, *, order: MlsOrder = "plane",
     origin = cloud.points.mean(axis=0)
     pts = cloud.points - origin  # centred: the moment sums keep their precision
     inverse, count, mean, cov = _neighbourhood_moments(pts, 2.0 * radius / 3.0)
-    _, vecs = np.linalg.eigh(cov)
-    normal = vecs[:, :, 0]
-    e1, e2 = vecs[:, :, 2], vecs[:, :, 1]
+    if order == "plane":
+        normal = plane_normals(cov)
+    else:
+        _, vecs = np.linalg.eigh(cov)
+        normal = vecs[:, :, 0]
+        e1, e2 = vecs[:, :, 2], vecs[:, :, 1]
     good = count >= min_neighbors
     out = pts.copy()
     n_p = normal[inverse]
