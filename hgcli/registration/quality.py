@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from hgcli.frames import F64, invert, rotation_angle_deg, transform_points
+from hgcli.frames import F64, invert, matrix_from_rotvec, rotation_angle_deg, transform_points
 from hgcli.registration.config import DENSITY_SAMPLES, RegisterConfig
 from hgcli.registration.sampling import Cloud
 
@@ -81,17 +81,6 @@ def robust_step(points: F64, normals_at_match: F64, residual: F64, scale: float,
     return step, err
 
 
-def _rotvec_matrix(rv: F64) -> F64:
-    """The rotation matrix of a rotation vector (Rodrigues)."""
-    theta = float(np.linalg.norm(rv))
-    if theta < 1e-12:
-        return np.eye(3)
-    k = rv / theta
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    out: F64 = np.eye(3) + np.sin(theta) * kx + (1.0 - np.cos(theta)) * (kx @ kx)
-    return out
-
-
 def settle(scene: Cloud, tree: Any, model_points: F64, base2world: F64, scale: float,
            gate: float, max_iterations: int = SETTLE_ITERATIONS) -> tuple[float, float, F64]:
     """Where the data would move the robot: robust point-to-plane steps from the pose,
@@ -118,7 +107,7 @@ def settle(scene: Cloud, tree: Any, model_points: F64, base2world: F64, scale: f
             break
         step, _ = robust_step(pts[near][ok], n[ok], res[ok], scale)
         delta = np.eye(4)
-        delta[:3, :3] = _rotvec_matrix(step[:3])
+        delta[:3, :3] = matrix_from_rotvec(step[:3])
         delta[:3, 3] = step[3:]
         pose = delta @ pose
         if np.linalg.norm(step[3:]) < 1e-4 and np.degrees(np.linalg.norm(step[:3])) < 0.01:
