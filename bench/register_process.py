@@ -32,12 +32,14 @@ import shutil
 import statistics
 import subprocess
 import sys
-import tarfile
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from register_speed import ROOT, export_tree
+
 HGCLI = str(Path(sys.executable).parent / "hgcli")
 
 IN_PROCESS = """
@@ -66,16 +68,6 @@ def bench_env(tmp: Path) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     env.update(PYTHONPYCACHEPREFIX=str(tmp / "pycache"), XDG_CACHE_HOME=str(tmp / "xdg"))
     return env
-
-
-def export_tree(rev: str, folder: Path) -> Path:
-    """A clean copy of ``rev``'s files (nothing checked out, no other worktree touched)."""
-    archive = folder / "base.tar"
-    subprocess.run(["git", "-C", str(ROOT), "archive", "-o", str(archive), rev], check=True)
-    tree = folder / "base"
-    with tarfile.open(archive) as tar:
-        tar.extractall(tree, filter="data")
-    return tree
 
 
 def command(side: Path, env: dict[str, str]) -> tuple[list[str], dict[str, str]]:
