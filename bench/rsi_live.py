@@ -103,14 +103,21 @@ def robot_side(sim: dict[str, Any]) -> dict[str, Any]:
             "late_after_a_late_send": int(np.count_nonzero(late & (send > 1000.0)))}
 
 
-def steal_s() -> float | None:
-    """CPU time the virtual machine's host took from this machine so far (all cores), from
-    /proc/stat (None where there is none)."""
+def load_steal(path: Path) -> dict[str, Any] | None:
+    """The steal sampler's samples, or None where it could not sample (no /proc/stat)."""
     try:
-        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
-        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):
+        with np.load(path) as npz:
+            return {k: npz[k] for k in npz.files}
+    except OSError:
         return None
+
+
+def stolen_s(steal: dict[str, Any] | None) -> float | None:
+    """CPU time the virtual machine's host took from this machine's cores over the run."""
+    if steal is None or len(steal["t_ns"]) < 2:
+        return None
+    total = steal["steal_ticks"].sum(axis=1)
+    return float(total[-1] - total[0]) / os.sysconf("SC_CLK_TCK")
 
 
 def late_against_steal(sim: dict[str, Any], steal: dict[str, Any],
@@ -150,7 +157,6 @@ def main() -> None:
     ap.add_argument("--name", default="rsi_live")
     args = ap.parse_args()
     proto = protocol_us()
-    stolen0 = steal_s()
     steal_out = Path(tempfile.mkdtemp()) / "steal.npz"
     sampler = subprocess.Popen([sys.executable, str(Path(__file__).with_name("steal_sampler.py")),
                                 str(steal_out)])
@@ -186,9 +192,7 @@ def main() -> None:
             p.wait()
         sampler.terminate()
         sampler.wait(timeout=10)
-    stolen1 = steal_s()
-    with np.load(steal_out) as npz:
-        steal = {k: npz[k] for k in npz.files}
+    steal = load_steal(steal_out)
     shutil.rmtree(steal_out.parent, ignore_errors=True)
     rep = res.report
     rsi = rep["rsi"]
@@ -196,13 +200,12 @@ def main() -> None:
     out = {"minutes": args.minutes, "competing_processes": args.load,
            "sim_end": str(simulated["reason"]),
            "priority": args.priority, "load_average_1min": os.getloadavg()[0],
-           "host_stole_s": (stolen1 - stolen0 if stolen0 is not None and stolen1 is not None
-                            else None),
+           "host_stole_s": stolen_s(steal),
            "wall_s_including_setup": wall, "protocol_parse_and_reply": proto,
            "answer_time": rsi["answer_time"], "cycles": rsi["cycles"],
            "robot_late_answers": late, "slow_answers_over_cycle": rsi["slow_answers"],
            "robot_side": robot_side(simulated),
-           "late_against_steal": late_against_steal(simulated, steal),
+           "late_against_steal": late_against_steal(simulated, steal) if steal else {},
            "rsi_fault": rsi["fault"], "rsi_end": rsi["reason"],
            "guidance_wall_s": rep["wall_s"],
            "guidance_caught_up": rsi.get("guidance_caught_up"),
