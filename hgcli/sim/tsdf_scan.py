@@ -216,6 +216,27 @@ def _labels(cell: RaycastCell, centroids: F64) -> NDArray[np.uint8]:
     return out
 
 
+def _canonical(mesh: Any) -> Any:
+    """The same surface with its vertices and triangles in one order, whatever the fusion's.
+
+    The volume's blocks are allocated by parallel hash-map insertion, so their order, and
+    with it the order of the extracted vertices and triangles, changes from run to run
+    (the vertex set does not), and a vertex on a block's face can come out twice.
+    Decimation breaks ties by order: with the vertices welded and both lists sorted, the
+    same seed gives the same bytes.
+    """
+    import open3d as o3d
+
+    verts, inverse = np.unique(np.asarray(mesh.vertices), axis=0, return_inverse=True)
+    tri = inverse.reshape(-1)[np.asarray(mesh.triangles)]
+    # each triangle starts at its smallest vertex (a rotation keeps its orientation)
+    tri = np.take_along_axis(tri, (np.argmin(tri, axis=1)[:, None] + np.arange(3)) % 3, axis=1)
+    tri = np.unique(tri, axis=0)
+    utility: Any = o3d.utility
+    return o3d.geometry.TriangleMesh(utility.Vector3dVector(verts),
+                                     utility.Vector3iVector(tri.astype(np.int32)))
+
+
 def tsdf_scan_cell(cfg: SimulateConfig, cell: Cell, rng: np.random.Generator, *,
                    camera: DepthCamera | None = None, noise: TofNoise | None = None) -> tuple[
                        SpatialMesh, NDArray[np.uint8], F64, dict[str, Any]]:
@@ -255,7 +276,7 @@ def tsdf_scan_cell(cfg: SimulateConfig, cell: Cell, rng: np.random.Generator, *,
     t1 = time.perf_counter()
     # a voxel counts once a frame has seen it (the default 3 frames drops the sides
     # that only a few frames of the walk saw)
-    mesh = grid.extract_triangle_mesh(weight_threshold=1.0).to_legacy()
+    mesh = _canonical(grid.extract_triangle_mesh(weight_threshold=1.0).to_legacy())
     mesh.remove_degenerate_triangles()
     mesh.remove_unreferenced_vertices()
     if len(mesh.triangles) == 0:

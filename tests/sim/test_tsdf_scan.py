@@ -90,3 +90,14 @@ def test_make_scan_selects_the_tsdf_model_and_decimates(kr5: RobotModel, density
     assert scan.stats["scan_model"] == "tsdf"
     # the paper's small density: about 1,000 triangles per m² of surface
     assert 600 < scan.stats["triangles_per_m2"] < 1300
+
+
+def test_the_same_seed_gives_the_same_tsdf_scan(kr5: RobotModel) -> None:
+    """The volume's parallel fusion orders its blocks differently from run to run; the
+    scan must not: same seed, same bytes (decimation breaks ties by order)."""
+    cfg = SimulateConfig(scan_model="tsdf", density="small", tsdf_voxel_m=0.02, walls=False,
+                         scan_viewpoints=3, clutter=0, seed_rng=3)
+    scans = [make_scan(cfg, robot=kr5) for _ in range(3)]
+    for other in scans[1:]:
+        assert np.array_equal(other.mesh.vertices, scans[0].mesh.vertices)
+        assert np.array_equal(other.mesh.faces, scans[0].mesh.faces)
