@@ -10,7 +10,10 @@ branch runs the same way from its own tree, so both sides start alike.
 In-process: one Python process per side loads the session and the robot, registers once
 (not timed: first-call costs), then times ``register_scan`` ``--runs`` times. As a
 process: ``hgcli register SESSION --json``, ``--runs`` times each, alternated (after one
-untimed run each, which records the files' stamps and fills the robot cache).
+untimed run each, which records the files' stamps and fills the robot cache). Between
+them, this branch's library does the same registration and saves the same outputs in a
+fresh ``python -c`` process with no command line: what a process costs even with a CLI
+that cost nothing.
 Both sides keep their compiled bytecode in one scratch folder (``PYTHONPYCACHEPREFIX``:
 nothing is written into the "before" checkout) and the user cache in another. The
 overhead of a process is its time over the in-process median; where it goes is read
@@ -61,6 +64,16 @@ for _ in range(int(sys.argv[2])):
 print(json.dumps({"wall": walls, "cpu": cpus}))
 """
 
+# The library's own work in a fresh process, no command line: what a process costs beyond
+# the registration even with a CLI that cost nothing (interpreter, numpy, the session and
+# robot, the model cloud, first calls, the saved outputs).
+LIBRARY_PROCESS = """
+import sys
+from hgcli.registration import RegisterConfig, register_session
+from hgcli.session.artifacts import save_registration
+save_registration(sys.argv[1], register_session(sys.argv[1], RegisterConfig()))
+"""
+
 
 def bench_env(tmp: Path) -> dict[str, str]:
     """The same conditions for both sides: compiled bytecode kept outside the checkouts
@@ -77,18 +90,29 @@ def command(side: Path, env: dict[str, str]) -> tuple[list[str], dict[str, str]]
     return [str(side)], env
 
 
-def process_run(cmd: list[str], session: Path, env: dict[str, str]) -> dict[str, object]:
+def timed(argv: list[str], env: dict[str, str]) -> tuple[float, float, str]:
+    """Wall and CPU seconds of a child process, and its standard output."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run([*cmd, "register", str(session), "--json"], capture_output=True,
-                          text=True, env=env, check=False)
+    proc = subprocess.run(argv, capture_output=True, text=True, env=env, check=False)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd)} register failed:\n{proc.stderr}")
-    timing = json.loads(proc.stdout)["timing_s"]
-    return {"wall_s": wall, "cpu_s": (after.ru_utime - before.ru_utime)
-            + (after.ru_stime - before.ru_stime), "timing_s": timing}
+        raise SystemExit(f"{' '.join(argv)} failed:\n{proc.stderr}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, proc.stdout
+
+
+def process_run(cmd: list[str], session: Path, env: dict[str, str]) -> dict[str, object]:
+    wall, cpu, out = timed([*cmd, "register", str(session), "--json"], env)
+    return {"wall_s": wall, "cpu_s": cpu, "timing_s": json.loads(out)["timing_s"]}
+
+
+def library_run(cmd: list[str], session: Path, env: dict[str, str]) -> dict[str, float]:
+    """The same registration and saved outputs from the library in a fresh process."""
+    python = cmd[0] if len(cmd) > 1 else str(Path(cmd[0]).parent / "python")
+    wall, cpu, _ = timed([python, "-P", "-c", LIBRARY_PROCESS, str(session)], env)
+    return {"wall_s": wall, "cpu_s": cpu}
 
 
 HEAVY = ("hgcli.cli", "open3d", "trimesh", "yourdfpy", "small_gicp", "scipy.spatial",
@@ -163,9 +187,11 @@ def main() -> None:
         for cmd, cenv in cases.values():
             process_run(cmd, session, cenv)  # untimed: stamps, bytecode and robot cache
         runs: dict[str, list[dict[str, object]]] = {k: [] for k in cases}
+        library: list[dict[str, float]] = []
         for _ in range(args.runs):  # alternate, so both see the same load
             for name, (cmd, cenv) in cases.items():
                 runs[name].append(process_run(cmd, session, cenv))
+            library.append(library_run(cases["after"][0], session, cases["after"][1]))
         for name in cases:
             walls = [float(r["wall_s"]) for r in runs[name]]  # type: ignore[arg-type]
             cpus = [float(r["cpu_s"]) for r in runs[name]]  # type: ignore[arg-type]
@@ -179,6 +205,13 @@ def main() -> None:
                 "ratio_cpu_to_in_process": round(
                     med(cpus) / own["register_scan_cpu_median_s"], 2),
                 "walls_s": [round(w, 3) for w in walls], "cpus_s": [round(c, 3) for c in cpus]}
+        lib_wall = med([r["wall_s"] for r in library])
+        lib_cpu = med([r["cpu_s"] for r in library])
+        own = inproc["after"]
+        results["after_library_process"] = {
+            "wall_median_s": lib_wall, "cpu_median_s": lib_cpu,
+            "ratio_wall_to_in_process": round(lib_wall / own["register_scan_wall_median_s"], 2),
+            "ratio_cpu_to_in_process": round(lib_cpu / own["register_scan_cpu_median_s"], 2)}
         results["imports_s"] = {name: imports_s(cmd, session, cenv)
                                 for name, (cmd, cenv) in cases.items()}
     results["load_average_at_end"] = os.getloadavg()
@@ -191,6 +224,10 @@ def main() -> None:
               f"({r['ratio_wall_to_in_process']}x), {r['process_cpu_median_s']:.2f} CPU s "  # type: ignore[index]
               f"({r['ratio_cpu_to_in_process']}x); session + robot load "  # type: ignore[index]
               f"{r['session_and_robot_load_median_s']:.2f} s")  # type: ignore[index]
+    lp = results["after_library_process"]
+    print(f"after, the library in a fresh process (no command line): {lp['wall_median_s']:.2f} s "  # type: ignore[index]
+          f"wall ({lp['ratio_wall_to_in_process']}x), {lp['cpu_median_s']:.2f} CPU s "  # type: ignore[index]
+          f"({lp['ratio_cpu_to_in_process']}x)")  # type: ignore[index]
     print("imports (s, cumulative):", results["imports_s"])
     out = ROOT / "bench" / "results" / "register_process.json"
     out.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
