@@ -131,7 +131,9 @@ def draw_seed(truth: np.ndarray, rng: np.random.Generator, max_dist: float = 0.3
 METRIC_KEYS = ("fitness", "tight_fitness", "coverage", "visible_fitness",
                "visible_tight_fitness", "bias_m", "bias_deg", "bias_step_m", "bias_step_deg",
                "ambiguity", "link_spread_m", "worst_link_visible_fitness", "link_jackknife_m",
-               "link_jackknife_deg", "rms_m")
+               "link_jackknife_deg", "rms_m", "link_jackknife_se_m", "link_jackknife_se_deg",
+               "inflation_m", "inflation_shift_m", "inflation_shift_deg", "signed_residual_m",
+               "link_offset_rms_m", "link_offset_noise_m", "scene_spacing_m")
 
 
 def _row(reg: Any, truth: np.ndarray) -> dict[str, Any]:

@@ -136,8 +136,8 @@ def _leave_one_link_out(pts: F64, n: F64, residual: F64, ok: Any, link: Any, lin
     g_all = wj.T @ residual[ok]
     reg = np.eye(6) * 1e-9 * max(np.trace(h_all), 1e-12)
     step = -np.linalg.solve(h_all + reg, g_all)
-    moved_t = [0.0]
-    moved_r = [0.0]
+    moves_t: list[F64] = []
+    moves_r: list[F64] = []
     for li in range(links):
         mine = lk == li
         if mine.sum() < 40 or (~mine).sum() < 200:
@@ -145,9 +145,49 @@ def _leave_one_link_out(pts: F64, n: F64, residual: F64, ok: Any, link: Any, lin
         h = h_all - wj[mine].T @ jac[mine]
         g = g_all - wj[mine].T @ residual[ok][mine]
         d = -np.linalg.solve(h + reg, g) - step
-        moved_t.append(float(np.linalg.norm(np.cross(d[:3], base) + d[3:])))
-        moved_r.append(float(np.degrees(np.linalg.norm(d[:3]))))
-    return {"link_jackknife_m": max(moved_t), "link_jackknife_deg": max(moved_r)}
+        moves_t.append(np.cross(d[:3], base) + d[3:])
+        moves_r.append(d[:3])
+    out = {"link_jackknife_m": 0.0, "link_jackknife_deg": 0.0,
+           "link_jackknife_se_m": 0.0, "link_jackknife_se_deg": 0.0}
+    if moves_t:
+        mt, mr = np.array(moves_t), np.array(moves_r)
+        out["link_jackknife_m"] = float(np.max(np.linalg.norm(mt, axis=1)))
+        out["link_jackknife_deg"] = float(np.degrees(np.max(np.linalg.norm(mr, axis=1))))
+    if len(moves_t) >= 2:
+        # the jackknife's standard error over the links: how far the pose would scatter
+        # if the model's links were drawn again with errors like these
+        k = len(moves_t)
+        out["link_jackknife_se_m"] = float(np.sqrt((k - 1) / k * np.sum(
+            (mt - mt.mean(axis=0)) ** 2)))
+        out["link_jackknife_se_deg"] = float(np.degrees(np.sqrt((k - 1) / k * np.sum(
+            (mr - mr.mean(axis=0)) ** 2))))
+    return out
+
+
+def _inflation(pts: F64, n: F64, model_normals: F64, residual: F64, scale: float,
+               base: F64) -> dict[str, float]:
+    """How far the pose moves if the model's surface may also sit off along its own
+    normals by one common amount (a model too fat or too thin, or stretched about its
+    links' frames): the robust step solved with and without that seventh unknown.
+
+    A part seen from one side only cannot tell such an offset from a move of the robot,
+    so the model's deviation moves the fit's optimum off the truth without making its
+    links disagree; the pose's share of it shows here. Returns the offset (m, + outward)
+    and the base's move (m) and turn (deg) between the two solutions.
+    """
+    w = np.clip(1.0 - (residual / scale) ** 2, 0.0, None) ** 2
+    jac = np.concatenate([_skew_rows(pts, n), np.einsum("ij,ij->i", model_normals, n)[:, None]],
+                         axis=1)
+    wj = jac * w[:, None]
+    h = wj.T @ jac
+    g = wj.T @ residual
+    h += np.eye(7) * 1e-9 * max(np.trace(h), 1e-12)
+    free = -np.linalg.solve(h, g)
+    fixed = -np.linalg.solve(h[:6, :6], g[:6])
+    d = free[:6] - fixed
+    return {"inflation_m": float(free[6]),
+            "inflation_shift_m": float(np.linalg.norm(np.cross(d[:3], base) + d[3:])),
+            "inflation_shift_deg": float(np.degrees(np.linalg.norm(d[:3])))}
 
 
 def surface_fitness(scene: Cloud, tree: Any, pts: F64, lateral_gate: float,
@@ -231,6 +271,8 @@ def assess(scene: Cloud, model: Cloud, base2world: F64, link_names: tuple[str, .
                                    max(cfg.fitness_threshold_m, 2.0 * spacing))
         metrics["signed_residual_m"] = float(np.median(residual[ok]))
         link_steps = []
+        link_weights: list[float] = []
+        link_noise: list[float] = []
         link_fits = []
         assert model.link is not None
         # per link a wider gate than the pose's: a link whose mesh sits 2–5 cm off the
@@ -243,16 +285,25 @@ def assess(scene: Cloud, model: Cloud, base2world: F64, link_names: tuple[str, .
             sel = mine & (plane <= wide)
             if sel.sum() < 40:
                 continue
-            t, _ = robust_step(pts[sel], n[sel], residual[sel], wide, translation_only=True)
+            t, t_err = robust_step(pts[sel], n[sel], residual[sel], wide,
+                                   translation_only=True)
             offsets[name] = [float(v) for v in t]
             link_steps.append(t)
+            link_weights.append(float(sel.sum()))
+            link_noise.append(float(np.linalg.norm(t_err)))
         if len(link_steps) >= 2:
             arr = np.array(link_steps)
             spread = float(np.max(np.linalg.norm(arr - np.median(arr, axis=0), axis=1)))
+            wts = np.array(link_weights) / np.sum(link_weights)
+            about = np.linalg.norm(arr - wts @ arr, axis=1)
+            metrics["link_offset_rms_m"] = float(np.sqrt(wts @ about**2))
+            metrics["link_offset_noise_m"] = float(np.sqrt(wts @ np.array(link_noise) ** 2))
         if link_fits:
             metrics["worst_link_visible_fitness"] = float(min(link_fits))
         metrics.update(_leave_one_link_out(pts, n, residual, ok, model.link, len(link_names),
                                            base2world[:3, 3], cfg.fitness_threshold_m))
+        metrics.update(_inflation(pts[ok], n[ok], model_normals[ok], residual[ok],
+                                  cfg.fitness_threshold_m, base2world[:3, 3]))
     metrics.update({"bias_m": bias_t, "bias_deg": bias_r, "bias_stderr_m": bias_err,
                     "link_spread_m": spread, "ambiguity": float(ambiguity)})
     return Quality(metrics, judge(metrics, cfg), offsets)
@@ -341,6 +392,25 @@ def _unit(x: float) -> float:
     return min(max(x, 0.0), 1.0)
 
 
+def model_uncertainty(metrics: dict[str, float]) -> tuple[float, float]:
+    """How far (m, deg) the model's own optimum may lie from the truth: the pose
+    uncertainty the model's deviation causes.
+
+    Two parts, independent, added in quadrature: the jackknife's standard error over the
+    links (links whose surfaces sit off the robot's each pull the pose their own way; the
+    optimum is only their balance), and the move the pose makes when the model's surface
+    may sit off along its normals by one common amount (a model too fat, too thin or
+    stretched, which the links' disagreement cannot show). A matching model scores well
+    under a millimetre; metrics stored without them count as zero.
+    """
+    def part(key: str) -> float:
+        v = metrics.get(key, 0.0)
+        return float(v) if v is not None and np.isfinite(v) else 0.0
+
+    return (float(np.hypot(part("link_jackknife_se_m"), part("inflation_shift_m"))),
+            float(np.hypot(part("link_jackknife_se_deg"), part("inflation_shift_deg"))))
+
+
 def pose_gates(cfg: RegisterConfig) -> tuple[float, float, float, float]:
     """The pose gates at the scan's density: min visible fitness, min visible tight
     fitness, max bias (m), max rotation bias (deg); a sparse scan has its own
@@ -382,12 +452,23 @@ def judge(metrics: dict[str, float], cfg: RegisterConfig) -> dict[str, Any]:
     elif vis_tight < min_tight:
         reasons.append(f"tight fitness over the part the scan shows {vis_tight:.2f} < "
                        f"{min_tight:.2f}: the pose is off by about a centimetre")
+    # the data put the pose at the model's own optimum, which a deviating model holds off
+    # the truth: the pose can be as far off as the bias and that uncertainty together
+    unc_t, unc_r = model_uncertainty(metrics)
+    bias_r = metrics["bias_deg"]
     if np.isfinite(bias) and bias > max_bias:
         reasons.append(f"bias {1000 * bias:.1f} mm > {1000 * max_bias:.1f} mm: the data "
                        "pull the pose elsewhere")
-    if np.isfinite(metrics["bias_deg"]) and metrics["bias_deg"] > max_bias_deg:
-        reasons.append(f"rotation bias {metrics['bias_deg']:.2f} deg > "
-                       f"{max_bias_deg:.2f} deg")
+    elif np.isfinite(bias) and bias + unc_t > max_bias:
+        reasons.append(f"bias {1000 * bias:.1f} mm + the model's uncertainty "
+                       f"{1000 * unc_t:.1f} mm > {1000 * max_bias:.1f} mm: even where the "
+                       "data put it the pose may be a centimetre off")
+    if np.isfinite(bias_r) and bias_r > max_bias_deg:
+        reasons.append(f"rotation bias {bias_r:.2f} deg > {max_bias_deg:.2f} deg")
+    elif np.isfinite(bias_r) and bias_r + unc_r > max_bias_deg:
+        reasons.append(f"rotation bias {bias_r:.2f} deg + the model's uncertainty "
+                       f"{unc_r:.2f} deg > {max_bias_deg:.2f} deg: even where the data put "
+                       "it the pose may be a degree off")
     amb = metrics.get("ambiguity", 0.0)
     if amb >= cfg.ambiguity_ratio:
         reasons.append(f"ambiguous: another pose scores {100 * amb:.0f} % of the best")
@@ -397,7 +478,7 @@ def judge(metrics: dict[str, float], cfg: RegisterConfig) -> dict[str, Any]:
     # confidence: each factor is 1 when clearly fine and falls towards 0 at its limit
     f_fit = _unit((vis - min_vis + 0.2) / 0.3)
     # 1 up to half the bias limit, 0.5 at the limit, 0 at 1.5 x the limit
-    f_bias = _unit(1.5 - bias / max_bias) if np.isfinite(bias) else 0.0
+    f_bias = _unit(1.5 - (bias + unc_t) / max_bias) if np.isfinite(bias) else 0.0
     f_amb = _unit((1.0 - amb) / (1.0 - 0.8))
     f_tight = _unit(vis_tight / 0.5)
     # links that each want to move differently: the model's shape is not the robot's (or
