@@ -96,9 +96,10 @@ class RegisterConfig:
     min_coverage: float = 0.45
     min_visible_fitness: float = 0.85
     min_visible_tight_fitness: float = 0.3
-    # the settled bias estimates how far the pose is from where the data put it: its gates
-    # are not fitted but set halfway between a right pose (5 mm, 0.5 deg) and a wrong one
-    # (10 mm, 1 deg)
+    # the settled bias estimates how far the pose is from where the data put it, and the
+    # model's uncertainty how far that may be from the truth: their sum is gated, and the
+    # gates are not fitted but set halfway between a right pose (5 mm, 0.5 deg) and a
+    # wrong one (10 mm, 1 deg)
     max_bias_m: float = 0.0075
     max_bias_deg: float = 0.75
     # a sparse (small, at most 32,000 samples) scan's fitness scatters more

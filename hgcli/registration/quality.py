@@ -23,6 +23,9 @@
   translation-only step (``link_offsets``) shows whether links agree. A converged, right
   pose has a step near zero; a pose held off by a wrong local minimum, a mismatching model
   or a fused neighbour has a step or a spread of link offsets that RMS and fitness miss.
+- the model's uncertainty: a model that deviates from the robot holds the data's optimum
+  off the truth; how far it may lie (``model_uncertainty``) is added to the bias before
+  the bias gates, since the pose can be as far off as both together.
 - ambiguity: the best other hypothesis (the robot turned about its vertical axis, or
   flipped) and how close its score comes (``ambiguity`` = its score / the best score).
 """
@@ -306,6 +309,8 @@ def assess(scene: Cloud, model: Cloud, base2world: F64, link_names: tuple[str, .
                                   cfg.fitness_threshold_m, base2world[:3, 3]))
     metrics.update({"bias_m": bias_t, "bias_deg": bias_r, "bias_stderr_m": bias_err,
                     "link_spread_m": spread, "ambiguity": float(ambiguity)})
+    unc_t, unc_r = model_uncertainty(metrics)
+    metrics.update({"model_uncertainty_m": unc_t, "model_uncertainty_deg": unc_r})
     return Quality(metrics, judge(metrics, cfg), offsets)
 
 
@@ -499,12 +504,14 @@ def judge(metrics: dict[str, float], cfg: RegisterConfig) -> dict[str, Any]:
         if reasons:  # refused for another reason (say a bias): the model may be why
             reasons.append(f"{deviates}: a closer model may register; {MODEL_ADVICE}")
         else:
-            warnings.append(f"{deviates}: the pose is as good as the model; for a closer "
-                            f"one {MODEL_ADVICE}")
+            warnings.append(f"{deviates}: the pose is as good as the model, which may "
+                            f"hold it about {1000 * unc_t:.1f} mm, {unc_r:.2f} deg off; "
+                            f"for a closer one {MODEL_ADVICE}")
     elif np.isfinite(spread) and spread > 0.5 * cfg.max_link_spread_m:
         warnings.append(f"links disagree by {1000 * spread:.1f} mm: the model may not "
                         "match the robot (tool, cables, approximate meshes) or the "
-                        "joints at seed time")
+                        f"joints at seed time, and may hold the pose about "
+                        f"{1000 * unc_t:.1f} mm, {unc_r:.2f} deg off")
     confidence = round(f_fit * f_bias * f_amb * f_spread * (0.5 + 0.5 * f_tight), 3)
     return {"ok": not reasons, "confidence": confidence, "reasons": reasons,
             "warnings": warnings, "model_mismatch": mismatch is not None}
