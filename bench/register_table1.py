@@ -25,7 +25,8 @@ model's p90 surface deviation (0–50 mm), and how often the verdict says the mo
 problem. The verdict's gates (the fitness gates per density and the model-mismatch
 limits) are calibrated on the sdf rows of every model (coordinate descent: no pose >= 10
 mm or 1 deg off accepted, then the most right poses of models with p90 <= 20 mm); the
-settled bias's gates are set halfway between a right and a wrong pose (BIAS_GATES); then the
+settled bias's gates are set halfway between a right and a wrong pose (BIAS_GATES) and gate
+the bias plus the model's uncertainty (``quality.model_uncertainty``); then the
 confusion tables are reported on the tsdf rows, per model. ``--from-json FILE --rejudge``
 calibrates again on the stored metrics and judges them with today's defaults, without
 registering again.
@@ -446,8 +447,9 @@ def markdown(res: dict[str, Any]) -> str:
     final = "defaults_now" if res.get("rejudged") else "calibrated"
     lines += ["", "### The verdict, calibrated on sdf, reported on tsdf", "",
               "The settled bias's gates are not fitted, they sit halfway between a right "
-              "and a wrong pose: " + ", ".join(f"`{k} = {v:g}`" for k, v in cal["gates"].items()
-                                                if k in BIAS_GATES) + ". "
+              "and a wrong pose, and gate the bias plus the model's uncertainty (how far "
+              "the model's own optimum may lie from the truth): " + ", ".join(
+                  f"`{k} = {v:g}`" for k, v in cal["gates"].items() if k in BIAS_GATES) + ". "
               "The other gates were chosen on the sdf rows of every model (registrations of "
               "the matching and the perturbed models, and probes at known offsets): " +
               ", ".join(f"`{k} = {v:g}`" for k, v in cal["gates"].items()
