@@ -8,7 +8,9 @@ executable. A tree runs as ``python -P -m hgcli`` with it first on ``PYTHONPATH`
 branch runs the same way from its own tree, so both sides start alike.
 
 In-process: one Python process per side loads the session and the robot, registers once
-(not timed: first-call costs), then times ``register_scan`` ``--runs`` times. As a
+(not timed: first-call costs), then times ``register_scan`` ``--runs`` times, each time
+twice: with the model cloud the first call cached (a repeat of the same session), and
+with that cache cleared (what registering another session costs). As a
 process: ``hgcli register SESSION --json``, ``--runs`` times each, alternated (after one
 untimed run each, which records the files' stamps and fills the robot cache). Between
 them, this branch's library does the same registration and saves the same outputs in a
@@ -56,12 +58,21 @@ s = load_session(sys.argv[1]); m = s.manifest
 robot = load_robot(m.robot); cfg = RegisterConfig()
 args = (s.mesh, robot, np.asarray(m.joints_at_seed, float), m.seed_base2world, cfg)
 register_scan(*args)
-walls, cpus = [], []
+try:
+    from hgcli.registration.sampling import _MODEL_CACHE
+except ImportError:  # a tree from before the model cloud was cached
+    _MODEL_CACHE = {}
+walls, cpus, fresh_walls, fresh_cpus = [], [], [], []
 for _ in range(int(sys.argv[2])):
     t, c = time.perf_counter(), time.process_time()
     register_scan(*args)
     walls.append(time.perf_counter() - t); cpus.append(time.process_time() - c)
-print(json.dumps({"wall": walls, "cpu": cpus}))
+    _MODEL_CACHE.clear()  # as for another session: the model cloud sampled again
+    t, c = time.perf_counter(), time.process_time()
+    register_scan(*args)
+    fresh_walls.append(time.perf_counter() - t); fresh_cpus.append(time.process_time() - c)
+print(json.dumps({"wall": walls, "cpu": cpus, "fresh_wall": fresh_walls,
+                  "fresh_cpu": fresh_cpus}))
 """
 
 # The library's own work in a fresh process, no command line: what a process costs beyond
@@ -149,7 +160,9 @@ def in_process(side: Path, session: Path, runs: int, env: dict[str, str]) -> dic
                           capture_output=True, text=True, check=True, env={**env, **extra})
     ip = json.loads(proc.stdout)
     return {"register_scan_wall_median_s": med(ip["wall"]),
-            "register_scan_cpu_median_s": med(ip["cpu"])}
+            "register_scan_cpu_median_s": med(ip["cpu"]),
+            "register_scan_model_resampled_wall_median_s": med(ip["fresh_wall"]),
+            "register_scan_model_resampled_cpu_median_s": med(ip["fresh_cpu"])}
 
 
 def main() -> None:
@@ -228,6 +241,10 @@ def main() -> None:
     print(f"after, the library in a fresh process (no command line): {lp['wall_median_s']:.2f} s "  # type: ignore[index]
           f"wall ({lp['ratio_wall_to_in_process']}x), {lp['cpu_median_s']:.2f} CPU s "  # type: ignore[index]
           f"({lp['ratio_cpu_to_in_process']}x)")  # type: ignore[index]
+    own = inproc["after"]
+    print(f"after, in-process with the model cloud sampled again each time: "
+          f"{own['register_scan_model_resampled_wall_median_s']:.2f} s wall, "
+          f"{own['register_scan_model_resampled_cpu_median_s']:.2f} CPU s")
     print("imports (s, cumulative):", results["imports_s"])
     out = ROOT / "bench" / "results" / "register_process.json"
     out.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
