@@ -71,3 +71,27 @@ def test_a_corrupted_byte_is_dropped_or_still_a_sane_frame(at: int, value: int) 
     assert np.abs(frame.position[tracked]).max() <= 100.0 * 1.0001
     q = frame.orientation[tracked]
     assert np.allclose(np.linalg.norm(q, axis=-1), 1.0, atol=2e-2)
+
+
+def test_the_warm_up_compiles_the_kernel_the_frames_use() -> None:
+    # numba compiles one kernel per argument type; a warm-up on other types would leave
+    # the first real frame to compile (seconds, with the server's event loop held). In a
+    # fresh interpreter: after the warm-up, frames with one, two and no hands add none.
+    import subprocess
+    import sys
+
+    script = """
+import numpy as np
+from hgcli.live.web.frame_kernel import check_and_map
+from hgcli.live.web.protocol import FrameDecoder, encode_frame, warm
+warm()
+n = len(check_and_map.signatures)
+hand = np.zeros((25, 8), np.float32); hand[:, 6] = 1.0
+dec = FrameDecoder(max_rate_hz=0.0)
+for k, hands in enumerate(({1: hand}, {0: hand, 1: hand}, {})):
+    assert dec.decode(encode_frame(k, 10.0 * k, [0, 1.6, 0, 0, 0, 0, 1], hands), 0)
+print(n, len(check_and_map.signatures))
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out[0] == out[1] == "1", out

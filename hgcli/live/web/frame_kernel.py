@@ -5,8 +5,8 @@ length within ``tol``) and its mapping (the page's joint order to the OpenXR slo
 WebXR-to-world axis map of each joint row) as separate numpy calls cost a few µs of
 interpreter per call, tens of them per frame; on two cores shared with the guidance and the
 browser that was most of the server's 100 µs budget. One loop over the frame's 207–407
-floats does it all. Compiled once (``njit(cache=True)``); :func:`warm` pays that before the
-page is served.
+floats does it all. Compiled once (``njit(cache=True)``);
+:func:`hgcli.live.web.protocol.warm` pays that before the page is served.
 """
 
 from __future__ import annotations
@@ -84,12 +84,3 @@ def check_and_map(values: F32, present: np.ndarray, order: np.ndarray, to_world_
         head[c] = acc
     return OK
 
-
-def warm() -> None:
-    """Compile (or load from the cache) before the first frame needs it."""
-    values = np.zeros(207, np.float32)
-    values[6] = 1.0
-    check_and_map(values, np.zeros(0, np.intp), np.arange(1, 26, dtype=np.intp),
-                  np.eye(8, dtype=np.float32), 100.0, 2e-2, np.array([1, 2], np.intp), 15,
-                  np.empty((2, 26, 3), np.float32), np.empty((2, 26, 4), np.float32),
-                  np.empty((2, 26), np.float32), np.empty((2, 26), np.uint8), np.empty(7))

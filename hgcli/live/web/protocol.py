@@ -277,3 +277,15 @@ def encode_frame(seq: int, t_ms: float, head: Any, hands: dict[int, Any],
              np.asarray(head, np.float32).tobytes()]
     parts += [np.asarray(hands[h], np.float32).tobytes() for h in sorted(hands)]
     return b"".join(parts)
+
+
+def warm() -> None:
+    """Compile (or load from the cache) the frame kernel before the first frame needs it,
+    by decoding one frame as the server does: numba compiles a kernel per argument type,
+    and a frame's values are a read-only view of the message, the axis map a transposed
+    (Fortran-ordered) array, so a kernel warmed on arrays of its own would compile again on
+    the first real frame (seconds, with the event loop held)."""
+    hand = np.zeros((N_WEBXR, JOINT_FLOATS), np.float32)
+    hand[:, 6] = 1.0
+    FrameDecoder(max_rate_hz=0.0).decode(encode_frame(0, 0.0, [0, 0, 0, 0, 0, 0, 1],
+                                                      {1: hand}), 0)

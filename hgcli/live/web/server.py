@@ -103,7 +103,7 @@ class PageServer:
                  on_register: Callable[[NDArray[np.float64]], dict[str, Any]] | None = None
                  ) -> None:
         check_static()
-        from hgcli.live.web.frame_kernel import warm
+        from hgcli.live.web.protocol import warm
 
         warm()      # the frame kernel compiled (or loaded) before a frame can arrive
         self.assets = assets
