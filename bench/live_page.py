@@ -1,12 +1,13 @@
 """The headset page over loopback: XR frame to command latency, frames lost, and the
 server's per-frame cost, in Debian's headless chromium with IWER in place of a headset.
 
-A drag session (the right palm on the tool, pushing it) is turned into an IWER capture
-at 90 Hz; `hgcli live` (the library call) serves the page; the page replays the capture
-at its own 90 Hz (the browser's XR frames, unthrottled, come faster: those between two
-recorded frames stream nothing; ``--unpaced``: one recorded frame per XR frame, as fast
-as the browser goes) and streams each frame to the server; the page notes, per frame, the
-time from handing it to its link to the command that used it arriving back. Reported:
+A drag session (the right palm on the tool, moving it up and down for the whole run) is
+turned into an IWER capture at 90 Hz; `hgcli live` (the library call) serves the page;
+the page replays the capture at its own 90 Hz (the browser's XR frames, unthrottled, come
+faster: those between two recorded frames stream nothing; ``--unpaced``: one recorded
+frame per XR frame, as fast as the browser goes) and streams each frame to the server;
+the page notes, per frame, the time from handing it to its link to the command that used
+it arriving back. Reported:
 
 - **frame → command** (page clock, ms): p50, p99, max, over the frames that got one, and
   the stages on one clock (``frame_to_command_stages``), to the hologram posed from it;
@@ -42,7 +43,7 @@ from hgcli.live.web.protocol import N_WEBXR, FrameDecoder, encode_frame
 from hgcli.live.web.run import LiveResult
 from hgcli.live.web.server import StageTrace
 from hgcli.session.store import load_session
-from tests.guidance.beyond_sessions import HOME, tool_push, track, write
+from tests.guidance.beyond_sessions import HOME, track, write
 from tests.live.captures import KR5, WORLD2XR, capture
 from tests.live.harness import LiveRun, drive_page
 
@@ -50,13 +51,28 @@ RESULTS = Path(__file__).resolve().parent / "results"
 RATE_HZ = 90
 
 
-def _session(out: Path, seconds: float) -> tuple[Path, np.ndarray, np.ndarray]:
-    t, right = tool_push(KR5, seconds, [0.0, 0.03, 0.0], still_s=0.3)
-    # tool_push samples at the tests' rate; resample the same path at 90 Hz.
+#: The bench's drag: the right palm rests on the tool, then moves it up and back down,
+#: DRAG_M high every DRAG_PERIOD_S (at most 3 cm/s), for the whole run, so the hand holds
+#: the tool throughout and every frame gets a command of its own (a drag one way leaves
+#: the robot's reach within a minute, and the hand lets go).
+DRAG_M = 0.1
+DRAG_PERIOD_S = 10.0
+STILL_S = 0.3
+
+
+def drag_path(seconds: float) -> tuple[np.ndarray, np.ndarray]:
+    """Frame times (ns, at 90 Hz) and the palm path (N, 3) world: at rest on the tool for
+    ``STILL_S``, then up and down along z, smooth (cosine) at both ends."""
     n = int(seconds * RATE_HZ)
-    t90 = np.arange(n, dtype=np.int64) * (10**9 // RATE_HZ)
-    path = np.stack([np.interp(t90, t - t[0], right[:, k]) for k in range(3)], axis=1)
-    return write(out, KR5, track(t90, path), HOME), t90, path
+    t = np.arange(n, dtype=np.int64) * (10**9 // RATE_HZ)
+    s = np.clip(t * 1e-9 - STILL_S, 0.0, None)
+    up = DRAG_M * (1.0 - np.cos(2.0 * np.pi * s / DRAG_PERIOD_S)) / 2.0
+    return t, KR5.fk(HOME)[:3, 3] + up[:, None] * np.array([0.0, 0.0, 1.0])
+
+
+def _session(out: Path, seconds: float) -> tuple[Path, np.ndarray, np.ndarray]:
+    t, path = drag_path(seconds)
+    return write(out, KR5, track(t, path), HOME), t, path
 
 
 def _server_cost(result: LiveResult) -> dict[str, float]:
@@ -109,9 +125,7 @@ def _decoder_before_after(rev: str, n: int = 6000, block: int = 200) -> dict[str
     before = importlib.util.module_from_spec(spec)
     sys.modules["protocol_before"] = before
     spec.loader.exec_module(before)
-    from hgcli.live.web.frame_kernel import warm
-
-    warm()
+    protocol.warm()
     rng = np.random.default_rng(0)
     xr = np.zeros((N_WEBXR, 8))
     xr[:, 6] = 1.0
@@ -342,7 +356,8 @@ def one_run(args: argparse.Namespace, tmp: Path, query: str,
             "gap_p99_ms": float(np.percentile(gaps, 99)), "gap_max_ms": float(gaps.max()),
             "gaps_over_2_frames": int(np.count_nonzero(gaps > 2e3 / RATE_HZ))},
         "frame_to_command_ms": {
-            "count": len(lat), "p50": float(np.percentile(lat, 50)),
+            "count": len(lat), "share_of_frames_sent": len(lat) / max(st["framesSent"], 1),
+            "p50": float(np.percentile(lat, 50)),
             "p99": float(np.percentile(lat, 99)), "max": float(lat.max())},
         "frame_to_command_stages": _stages(st["stages"], trace, probe),
         "server_frame_cost": _server_cost(result),
