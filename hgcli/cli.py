@@ -1057,7 +1057,7 @@ def warmup(
     def body() -> None:
         from hgcli.console import print_json, stdout_console
         from hgcli.guidance.warmup import GROUPS, fill_robot_cache
-        from hgcli.live.web.frame_kernel import warm as warm_headset_frames
+        from hgcli.live.web.protocol import warm as warm_headset_frames
 
         report = _compile(GROUPS, force)
         fill_robot_cache()
