@@ -181,13 +181,16 @@ class RealtimeRun:
     (:func:`run_realtime` calls them in that order).
 
     ``clock`` replaces the timer clock (a robot driver's cycles); ``source`` replaces the
-    source ``opts.source`` names (another live input)."""
+    source ``opts.source`` names (another live input); ``inputs``: the session already
+    loaded and checked by :func:`~hgcli.guidance.setup.load_inputs` (with ``mmap=False``),
+    in place of loading ``session_dir`` again."""
 
     def __init__(self, session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOptions, *,
                  base2world: ArrayLike | None = None, robot: RobotModel | None = None,
                  stdin: TextIO | None = None, source: FrameSource | None = None,
                  make_clock: ClockFactory | None = None,
-                 on_command: CommandHook | None = None) -> None:
+                 on_command: CommandHook | None = None,
+                 inputs: GuideInputs | None = None) -> None:
         from hgcli.guidance.lead import LeadBound
         from hgcli.guidance.realtime_clock import TimerClock
         from hgcli.guidance.realtime_loop import Records, Shared
@@ -203,9 +206,9 @@ class RealtimeRun:
         # In memory, not memory-mapped: numba types read-only (mapped) arrays apart from
         # writable ones, so mapped frames would compile a second kernel in the first engaged
         # frame (seconds on a cold cache), after the warm-up below and inside the clock.
-        self.inputs: GuideInputs = load_inputs(session_dir, cfg, base2world=base2world,
-                                               robot=robot, need_hands=self.replay,
-                                               mmap=False)
+        self.inputs: GuideInputs = inputs or load_inputs(
+            session_dir, cfg, base2world=base2world, robot=robot, need_hands=self.replay,
+            mmap=False)
         inp = self.inputs
         self.source: FrameSource = source or make_source(
             opts.source, inp.session.hands, speed=opts.speed,
@@ -438,7 +441,8 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
                  on_status: Callable[[str], None] | None = None,
                  on_ready: Callable[[str], None] | None = None,
                  make_clock: ClockFactory | None = None, feed: FrameFeed | None = None,
-                 on_command: CommandHook | None = None) -> RealtimeResult:
+                 on_command: CommandHook | None = None,
+                 inputs: GuideInputs | None = None) -> RealtimeResult:
     """Guide the session's robot live; the caller saves ``result.trajectory``.
 
     ``on_ready`` is called with a line naming the input once everything is loaded and
@@ -446,13 +450,14 @@ def run_realtime(session_dir: Path | str, cfg: GuideConfig, opts: RealtimeOption
     queued by the socket); ``on_status`` with a summary line at the end. ``make_clock``
     (robot, zones) gives a controller's clock (``--rsi``) in place of the timer; ``feed``
     a live input that decodes its own frames in place of ``opts.source``; ``on_command``
-    sees each command as it goes out."""
+    sees each command as it goes out; ``inputs`` the session as the caller already loaded
+    it (:class:`RealtimeRun`)."""
     from hgcli.guidance.realtime_sources import FeedSource
 
     source = FeedSource(feed, opts.source) if feed is not None else None
     run = RealtimeRun(session_dir, cfg, opts, base2world=base2world, robot=robot,
                       stdin=stdin, source=source, make_clock=make_clock,
-                      on_command=on_command)
+                      on_command=on_command, inputs=inputs)
     run.warm()
     run.connect()
     run.start_workers(on_ready)

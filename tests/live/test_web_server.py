@@ -156,3 +156,24 @@ def test_a_dropped_link_stops_the_robot_and_a_reconnect_resumes(start, tmp_path)
     moved_after = np.abs(traj.frame_target[-1] - traj.frame_target[half]).max()
     assert moved_after > 0.01
     assert result.report["stream"]["connections"] == 2
+
+
+def test_the_starting_session_is_loaded_once(start, tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    # `hgcli live` checks the session before it serves the page and guides from what it
+    # checked: the guidance does not read it a second time.
+    from hgcli.session import store
+
+    session, t, right = start
+    loaded: list[Path] = []
+    real = store.load_session
+
+    def counting(path: Path | str, *args: Any, **kwargs: Any) -> Any:
+        loaded.append(Path(path))
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(store, "load_session", counting)
+    run = LiveRun(tmp_path / "out", session, replace(GuideConfig(), watchdog_s=2.0))
+    asyncio.run(_send(run.url, _frames(t[:5], right[:5])))
+    result = run.finish()
+    assert result.report["frames"] == 5
+    assert [p.resolve() for p in loaded] == [session.resolve()]

@@ -1,9 +1,10 @@
 """``hgcli live OUT``: the headset page drives the real-time guidance, recorded as a session.
 
-The steps: load the starting session (robot, joint state, spatial mesh, registration: the
-same gate as ``hgcli guide``, a failed registration is refused), build the hologram, serve
-the page, run :func:`hgcli.guidance.realtime.run_realtime` with the page as its frame feed
-(and the page's WebSocket as the command display), then write OUT as a normal session:
+The steps: load the starting session once (robot, joint state, spatial mesh, registration:
+the same setup and gates as ``hgcli guide``, a failed registration is refused), build the
+hologram, serve the page, run :func:`hgcli.guidance.realtime.run_realtime` on what was
+loaded, with the page as its frame feed (and the page's WebSocket as the command
+display), then write OUT as a normal session:
 the hands and head the page sent (exactly the frames the guidance saw), the spatial mesh
 (the one WebXR mesh detection sent, else the starting session's), the last seed the user
 placed, the registration it ran under and the trajectory commanded.
@@ -86,13 +87,10 @@ def run_live(out: Path | str, start: Path | str, cfg: GuideConfig, opts: Realtim
     ``on_ready`` gets the page's URL once it is served and the guidance is warm;
     ``on_server`` the server itself (tests end it, read its counters)."""
     from hgcli.guidance.realtime import run_realtime
-    from hgcli.guidance.setup import check_joints, robot_place
-    from hgcli.guidance.zones import build_zones
+    from hgcli.guidance.setup import load_inputs
     from hgcli.live.web.hologram import robot_glb, robot_info
     from hgcli.live.web.server import PageAssets, PageServer
-    from hgcli.robot import load_robot
     from hgcli.session.artifacts import REGISTRATION
-    from hgcli.session.store import load_session
 
     out_dir = Path(out)
     src = Path(start)
@@ -102,12 +100,12 @@ def run_live(out: Path | str, start: Path | str, cfg: GuideConfig, opts: Realtim
     if out_dir.exists() and any(out_dir.iterdir()):
         raise GuidanceError(f"{out_dir}: exists and is not empty",
                             hint="pass a new folder for the live session")
-    # the drivers' own gate and joint checks, before the page is served
-    b2w, _ = robot_place(src, base2world)
-    session = load_session(src, mmap=False)
-    model = robot or load_robot(session.manifest.robot)
-    q0, _ = check_joints(src, session, model)
-    zones = build_zones(model, cfg.zone_margin_m)
+    # the drivers' one setup and gates, before the page is served; the guidance takes it
+    # as loaded (in memory, as the real-time loop needs)
+    inputs = load_inputs(src, cfg, base2world=base2world, robot=robot, need_hands=False,
+                         mmap=False)
+    session, model, q0, b2w = inputs.session, inputs.model, inputs.q0, inputs.base2world
+    zones = inputs.solver.zones
     info = robot_info(model, zones, b2w)
     info["q"] = q0.tolist()
 
@@ -122,7 +120,7 @@ def run_live(out: Path | str, start: Path | str, cfg: GuideConfig, opts: Realtim
         on_server(server)
     try:
         live_opts = replace(opts, source=f"page {server.url}")
-        result = run_realtime(src, cfg, live_opts, base2world=b2w, robot=model,
+        result = run_realtime(src, cfg, live_opts, inputs=inputs,
                               on_ready=(lambda _line: on_ready(server.url))
                               if on_ready is not None else None,
                               feed=server, on_command=server.on_command)
