@@ -183,8 +183,9 @@ STAGES = (
 #: after the command is in: until the hologram is posed from it (the next XR frame, from the
 #: worker's shared memory; at once on the main thread's link); over the commands posed
 POSED = ("the page's link took it in -> hologram posed", "recv_page", "posed")
-#: the worker's link: the page hands a frame over, the worker sends it
-LINK_SENT = ("page: handed to the worker -> the worker sent it", "sent_page", "link_sent")
+#: the page hands a frame to its link, the link's ws.send returns (on the page's thread,
+#: or in the worker after a hop with ?workerup)
+LINK_SENT = ("page: handed to the link -> its ws.send returned", "sent_page", "link_sent")
 
 
 class StageProbe:
@@ -309,13 +310,15 @@ def _print_stages(st: dict[str, object]) -> None:
               file=sys.stderr)
 
 
-#: the page's previous ways, for ``--compare`` (the same run, alternating before / after):
-#: the WebSocket on the page's main thread, and the emulated room drawn every XR frame
-BEFORE = "mainlink&drawroom"
+#: the page's previous way, for ``--compare`` (the same run, alternating before / after):
+#: the frames sent through the worker's socket too (``--before``: other switches, e.g.
+#: ``mainlink&drawroom``, one socket on the page's main thread and the emulated room drawn
+#: every XR frame)
+BEFORE = "workerup"
 
 
 def one_run(args: argparse.Namespace, tmp: Path, query: str,
-            probe: StageProbe) -> dict[str, object]:
+            probe: StageProbe, deflate: bool = False) -> dict[str, object]:
     """One served page, one browser, ``args.seconds`` of capture; what it measured."""
     tmp.mkdir(parents=True)
     probe.worker.clear()
@@ -325,6 +328,7 @@ def one_run(args: argparse.Namespace, tmp: Path, query: str,
     run = LiveRun(tmp / "out", start)
     assert run.server is not None
     trace = run.server.trace = StageTrace()
+    run.server.deflate = deflate
     began = time.perf_counter()
     page = drive_page(run.url, cap, tmp, timeout_s=args.seconds * 20 + 300,
                       viewport={"width": 480, "height": 320},
@@ -342,7 +346,7 @@ def one_run(args: argparse.Namespace, tmp: Path, query: str,
     stream = result.report["stream"]
     return {
         "capture_frames": len(cap["frames"]), "capture_rate_hz": RATE_HZ,
-        "page_query": query, "page_link": st.get("link"),
+        "page_query": query, "page_link": st.get("link"), "deflate": deflate,
         "cross_origin_isolated": st.get("isolated"),
         "frames_sent": st["framesSent"], "frames_received": stream["frames"],
         "frames_lost": st["framesSent"] - stream["frames"], "dropped": stream["dropped"],
@@ -389,6 +393,10 @@ def main() -> None:
     ap.add_argument("--compare", type=int, default=0, metavar="PAIRS",
                     help="PAIRS runs of the page's previous ways (BEFORE) and of today's, "
                          "alternating, side by side")
+    ap.add_argument("--before", default=BEFORE,
+                    help=f"the page's URL switches for --compare's BEFORE (default {BEFORE})")
+    ap.add_argument("--before-deflate", action="store_true",
+                    help="--compare's BEFORE with permessage-deflate on, as the server had")
     ap.add_argument("--cost-before", metavar="REV",
                     help="only the server's per-frame cost: the decoder of git revision "
                          "REV against today's, alternating, in one process")
@@ -407,12 +415,15 @@ def main() -> None:
         runs: dict[str, list[dict[str, object]]] = {"before": [], "after": []}
         for k in range(2 * args.compare):
             which = "before" if k % 2 == 0 else "after"
-            one = one_run(args, tmp / str(k), BEFORE if which == "before" else "", probe)
+            before = which == "before"
+            one = one_run(args, tmp / str(k), args.before if before else "", probe,
+                          deflate=before and args.before_deflate)
             print(f"--- {which}: frame -> command {one['frame_to_command_ms']}, "
                   f"load {one['load_average']}", file=sys.stderr)
             _print_stages(one["frame_to_command_stages"])  # type: ignore[arg-type]
             runs[which].append(one)
-        out = {"compare": runs, "targets": TARGETS}
+        out = {"compare": runs, "before_query": args.before,
+               "before_deflate": args.before_deflate, "targets": TARGETS}
     else:
         out = one_run(args, tmp / "run", args.query, probe) | {"targets": TARGETS}
         _print_stages(out["frame_to_command_stages"])  # type: ignore[arg-type]

@@ -100,6 +100,9 @@ def drive_page(url: str, capture: dict[str, Any], tmp: Path, *, room: Any = None
                           text=True, env=env, timeout=timeout_s, check=False)
     assert proc.returncode == 0, proc.stderr[-4000:]
     out: dict[str, Any] = json.loads(proc.stdout)
+    # an exception thrown in the page (a handler that stopped halfway) fails the run
+    thrown = [line for line in out["logs"] if line.startswith("pageerror")]
+    assert not thrown, thrown
     return out
 
 

@@ -72,17 +72,21 @@ def test_commands_are_within_limits_and_the_hologram_shows_them(live_run) -> Non
     assert st["commands"] >= len(traj.frame_t_ns)
 
 
-def test_the_link_runs_in_a_worker_and_poses_the_hologram_through_shared_memory(live_run) -> None:  # type: ignore[no-untyped-def]
-    _, page, _, _, _ = live_run
+def test_commands_come_in_through_a_worker_and_pose_the_hologram_through_shared_memory(live_run) -> None:  # type: ignore[no-untyped-def]
+    _, page, result, _, _ = live_run
     st = page["status"]
     # hgcli's headers make the page cross-origin isolated, so the worker can share the
     # newest command with the XR frame loop (else every command would wait for a task on
-    # the page's busy main thread)
-    assert st["link"] == "worker" and st["isolated"] is True
+    # the page's busy main thread); the frames go out from the XR frame itself
+    assert st["link"] == "frames: main thread, commands: worker" and st["isolated"] is True
+    assert result.report["stream"]["connections"] == 2
+    assert result.report["stream"]["refused_messages"] == 0
     posed = [r for r in st["stages"] if r["posed"] is not None]
     assert len(posed) > 0.5 * len(st["stages"]) > 0
-    # each frame went through the worker, and its command was posed after it came in
+    # each frame was sent, its command came in and was posed after that, and every
+    # command counted (each message reached the page's thread)
     assert all(r["sent"] <= r["linkSent"] < r["received"] <= r["posed"] for r in posed)
+    assert st["commands"] >= len(st["stages"])
 
 
 def test_offline_guide_on_the_recorded_session_gives_the_live_joint_targets(live_run) -> None:  # type: ignore[no-untyped-def]

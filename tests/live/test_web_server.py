@@ -177,3 +177,47 @@ def test_the_starting_session_is_loaded_once(start, tmp_path, monkeypatch) -> No
     result = run.finish()
     assert result.report["frames"] == 5
     assert [p.resolve() for p in loaded] == [session.resolve()]
+
+
+def test_a_page_can_take_its_commands_on_a_second_socket(start, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # The page sends frames on one socket (its hello asks for no commands) and takes the
+    # commands on another, which connects as a viewer: every command reaches the second,
+    # none the first, and the second is never a source.
+    session, t, right = start
+    run = LiveRun(tmp_path / "out", session, replace(GuideConfig(), watchdog_s=2.0))
+    quiet = json.dumps({"type": "hello", "joints": list(WEBXR_JOINTS), "commands": False})
+
+    async def two_sockets() -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+        got: dict[str, list[dict[str, Any]]] = {"frames": [], "commands": []}
+
+        async def read(ws: Any, into: list[dict[str, Any]]) -> None:
+            async for msg in ws:
+                if msg.type == aiohttp.WSMsgType.TEXT:
+                    into.append(json.loads(msg.data))
+
+        async with aiohttp.ClientSession() as cs, cs.ws_connect(run.url + "ws") as up:
+            got["frames"].append(await up.receive_json())
+            await up.send_str(quiet)
+            async with cs.ws_connect(run.url + "ws") as down:
+                readers = [asyncio.create_task(read(up, got["frames"])),
+                           asyncio.create_task(read(down, got["commands"]))]
+                for m in _frames(t, right):
+                    await up.send_bytes(m)
+                    await asyncio.sleep(0.01)
+                await asyncio.sleep(0.3)
+                for r in readers:
+                    r.cancel()
+        return got["frames"], got["commands"]
+
+    up, down = asyncio.run(two_sockets())
+    result = run.finish()
+    assert up[0]["role"] == "driver" and down[0]["role"] == "viewer"
+    assert not [m for m in up if m["type"] == "command"]
+    seqs = {m["seq"] for m in down if m["type"] == "command"}
+    # the frames the hand engaged on got their own commands (but for one now and then that
+    # a newer frame overtook within a cycle of a loaded machine)
+    engaged = {line for line, link in zip(range(len(t)), load_trajectory(
+        result.session).frame_link.max(axis=1), strict=True) if link >= 0}
+    assert len(engaged & seqs) >= 0.8 * len(engaged) > 0
+    st = result.report["stream"]
+    assert st["frames"] == len(t) and st["refused_messages"] == 0

@@ -9,7 +9,9 @@ command loop, only hands over to the event loop).
 
 One page drives: the first to connect. A page that connects while another drives is
 told it is a ``viewer``: it gets the commands, and what it sends is counted and ignored,
-so there is never a second source of commands. When the driver's socket closes the
+so there is never a second source of commands. A page may take its commands on a second
+socket: its frame socket's hello asks for none, and the second one connects as a viewer.
+When the driver's socket closes the
 frames stop, the real-time watchdog stops the robot, and the next page to connect (the
 same page reconnecting) drives again, from its next tracked frame.
 """
@@ -60,8 +62,8 @@ class StageTrace:
     """Where a frame's time goes in the server (the benchmark sets ``PageServer.trace``),
     ``perf_counter_ns`` stamps: per decoded frame (seq, received, queued for the frame
     worker), per command handed to the page (frame line, when the command loop handed it
-    over), (frame line, when the event loop sends it) and (frame line, when the socket
-    took it)."""
+    over), (frame line, when the event loop sends it) and (frame line, when a socket
+    took it: each socket that gets commands)."""
 
     received: list[tuple[int, int, int]] = field(default_factory=list)
     told: list[tuple[int, int]] = field(default_factory=list)
@@ -118,8 +120,14 @@ class PageServer:
         self._on_register = on_register
         self._driver: Any = None
         self._sockets: set[Any] = set()
+        self._no_commands: set[Any] = set()   # sockets whose hello asked for none
         self._last_sent = (-2, 0)          # frame line, perf ns
         self.trace: StageTrace | None = None
+        # permessage-deflate (which browsers offer) off: a frame is 1.6 kB at 90 Hz, a
+        # command 200 bytes, nothing a LAN notices, and deflating and inflating every
+        # message on both ends costs each of them time on its way (True: the benchmark's
+        # before)
+        self.deflate = False
         self._ssl = ssl_context
         self._loop = asyncio.new_event_loop()
         self._ready = threading.Event()
@@ -234,7 +242,8 @@ class PageServer:
     async def _websocket(self, request: Any) -> Any:
         from aiohttp import WSMsgType, web
 
-        ws = web.WebSocketResponse(max_msg_size=MAX_TEXT_BYTES, heartbeat=2.0)
+        ws = web.WebSocketResponse(max_msg_size=MAX_TEXT_BYTES, heartbeat=2.0,
+                                   compress=self.deflate)
         await ws.prepare(request)
         self.connections += 1
         self._sockets.add(ws)
@@ -261,6 +270,7 @@ class PageServer:
                     await self._text(ws, msg.data)
         finally:
             self._sockets.discard(ws)
+            self._no_commands.discard(ws)
             if ws is self._driver:
                 self._driver = None
         return ws
@@ -275,6 +285,8 @@ class PageServer:
         try:
             if kind == "hello":
                 self.decoder.declare(msg.get("joints"))
+                if msg.get("commands") is False:   # the page takes them on another socket
+                    self._no_commands.add(ws)
             elif kind == "mesh" and self._mesh_to_world is not None:
                 self.recording.meshes.append(self._mesh_to_world(msg["meshes"]))
             elif kind == "seed" and self._seed_to_world is not None:
@@ -304,11 +316,11 @@ class PageServer:
                            else None, "stop": stop, "limits": limits})
         if self.trace is not None:
             self.trace.sent.append((line, time.perf_counter_ns()))
-        for ws in list(self._sockets):
+        for ws in list(self._sockets - self._no_commands):
             if not ws.closed:
                 self._loop.create_task(self._send_text(ws, text, line))
 
     async def _send_text(self, ws: Any, text: str, line: int) -> None:
         await ws.send_str(text)
-        if self.trace is not None and ws is self._driver:
+        if self.trace is not None:
             self.trace.written.append((line, time.perf_counter_ns()))

@@ -221,17 +221,25 @@ function highlight(link) {
 }
 
 // ---- the link to hgcli ----------------------------------------------------------------
-// The WebSocket lives in a Web Worker (link.js): this thread is busy for most of each XR
-// frame, and a command read here would wait for the frame to end. The worker writes the
-// newest command's joints into shared memory (when the page is cross-origin isolated,
-// which hgcli's headers make it), and each XR frame poses the hologram from the newest one
-// before anything else; the rest of a command (state, limits, the counters) comes as a
-// message. With ?mainlink the WebSocket is on this thread instead (the benchmark compares
-// the two).
+// Two WebSockets. Frames go out on one owned by this thread, sent in the XR frame that made
+// them (handing them to a worker first cost a wake-up of its thread, half a millisecond
+// and more on a busy machine). Commands come in on one owned by a Web Worker (link.js):
+// this thread is busy for most of each XR frame, and a command read here would wait for
+// the frame to end. The server sends no commands to the frame socket (its hello says so)
+// and takes the worker's socket, which connects once the frame socket drives, as a viewer
+// (it gets the commands and sends nothing). The worker writes the newest command's joints
+// into shared memory (when the page is cross-origin isolated, which hgcli's headers make
+// it), and each XR frame poses the hologram from the newest one before anything else; the
+// rest of a command (state, limits, the counters) comes as a message. With ?workerup the
+// worker's socket carries the frames too (one socket, the page's previous way); with
+// ?mainlink one socket on this thread does everything (the benchmark compares them).
 const params = new URLSearchParams(location.search);
 const linkInWorker = !params.has('mainlink');
+const framesFromHere = linkInWorker && !params.has('workerup');
 let link = null;                    // {send(data), open} once connected
+let worker = null;                  // the worker's link, once started
 const sentAt = new Map();           // frame seq -> when it was handed to the link
+const wsSentAt = new Map();         // frame seq -> when this thread's ws.send returned
 const frameAt = new Map();          // frame seq -> when its XR frame callback began
 const posedAt = new Map();          // frame seq -> when the hologram took its command
 const records = new Map();          // frame seq -> its entry in status.stages
@@ -246,7 +254,8 @@ function wsUrl() {
 
 function onOpen() {
   link.open = true;
-  link.send(JSON.stringify({ type: 'hello', page: 'hgcli-live/1', joints: JOINTS }));
+  link.send(JSON.stringify({ type: 'hello', page: 'hgcli-live/1', joints: JOINTS,
+    commands: !framesFromHere }));
 }
 
 function onClose() {
@@ -256,9 +265,10 @@ function onClose() {
 }
 
 function connect() {
-  status.link = linkInWorker ? 'worker' : 'main thread';
+  status.link = !linkInWorker ? 'main thread'
+    : framesFromHere ? 'frames: main thread, commands: worker' : 'worker';
   status.isolated = self.crossOriginIsolated;
-  if (!linkInWorker) {
+  if (!linkInWorker || framesFromHere) {
     const ws = new WebSocket(wsUrl());
     ws.binaryType = 'arraybuffer';
     link = { open: false, send: (data) => ws.send(data) };
@@ -270,14 +280,26 @@ function connect() {
         onCommand(msg, status.commands + 1, at, null);
       } else {
         onMessage(msg);
+        // the commands' socket connects after this one drives, so it is never the driver
+        if (framesFromHere && msg.type === 'welcome' && msg.role === 'driver' && !worker) {
+          startWorker(false);
+        }
       }
     };
     ws.onclose = () => { onClose(); setTimeout(connect, 500); };
     return;
   }
-  const worker = new Worker('link.js');
-  link = { open: false,
-    send: (data) => worker.postMessage(data, data instanceof ArrayBuffer ? [data] : []) };
+  startWorker(true);
+}
+
+// The worker's link: `frames`, it also carries the frames (and is the page's link);
+// else it only takes the commands in.
+function startWorker(frames) {
+  worker = new Worker('link.js');
+  if (frames) {
+    link = { open: false,
+      send: (data) => worker.postMessage(data, data instanceof ArrayBuffer ? [data] : []) };
+  }
   let buffer = null;
   if (self.crossOriginIsolated && info) {
     buffer = new SharedArrayBuffer(8 + 8 * (2 + info.joints.length));
@@ -285,10 +307,14 @@ function connect() {
   }
   worker.onmessage = (event) => {
     const data = event.data;
-    if (data.type === 'command') onCommand(data.msg, data.k, data.at, data.sentAt);
-    else if (data.type === 'text') onMessage(JSON.parse(data.data));
-    else if (data.type === 'open') onOpen();
-    else if (data.type === 'close') onClose();
+    if (data.type === 'command') {
+      onCommand(data.msg, data.k, data.at, data.sentAt ?? wsSentAt.get(data.msg.seq));
+    } else if (data.type === 'text') {
+      const msg = JSON.parse(data.data);
+      // a commands-only socket is a viewer: its welcome says nothing about this page
+      if (frames || msg.type !== 'welcome') onMessage(msg);
+    } else if (data.type === 'open' && frames) onOpen();
+    else if (data.type === 'close' && frames) onClose();
   };
   worker.postMessage({ type: 'open', url: wsUrl(), timeOrigin: performance.timeOrigin,
     shared: buffer });
@@ -321,7 +347,7 @@ function notePosed(seqOf, at) {
 }
 
 // A command: `k` counts the commands in arrival order, `at` when the link took it in and
-// `linkSentAt` when the link sent its frame (page clock; null on this thread's link).
+// `linkSentAt` when the link sent its frame (page clock; null with ?mainlink).
 function onCommand(msg, k, at, linkSentAt) {
   const t = sentAt.get(msg.seq);
   if (t !== undefined) {
@@ -337,6 +363,7 @@ function onCommand(msg, k, at, linkSentAt) {
     }
     sentAt.delete(msg.seq);
     frameAt.delete(msg.seq);
+    wsSentAt.delete(msg.seq);
   }
   status.commands += 1;
   status.lastCommand = msg;
@@ -508,13 +535,17 @@ function onXRFrame(time, frame) {
     view.setFloat64(8, frame.predictedDisplayTime ?? time, true);
     sentAt.set(seq, performance.now());
     status.streamedMs[status.framesSent === 0 ? 0 : 1] = sentAt.get(seq);
-    // a copy, which the worker's link takes over: this buffer is written again next frame
-    link.send(buffer.slice(0, HEADER_BYTES + 4 * offset));
+    // ws.send copies what it is given; the worker's link takes a copy over (this buffer
+    // is written again next frame)
+    const bytes = HEADER_BYTES + 4 * offset;
+    link.send(framesFromHere ? new Uint8Array(buffer, 0, bytes) : buffer.slice(0, bytes));
+    if (framesFromHere) wsSentAt.set(seq, performance.now());
     frameAt.set(seq, began);
     if (sentAt.size > 1000) {
       sentAt.delete(sentAt.keys().next().value);
       frameAt.delete(frameAt.keys().next().value);
     }
+    if (wsSentAt.size > 1000) wsSentAt.delete(wsSentAt.keys().next().value);
     status.framesSent += 1;
     showDots((offset - 7) / 8);
     panel.lookAt(viewer.transform.position.x, viewer.transform.position.y,
