@@ -72,7 +72,7 @@ def test_commands_are_within_limits_and_the_hologram_shows_them(live_run) -> Non
     assert st["commands"] >= len(traj.frame_t_ns)
 
 
-def test_commands_come_in_through_a_worker_and_pose_the_hologram_through_shared_memory(live_run) -> None:  # type: ignore[no-untyped-def]
+def test_commands_come_through_the_worker_and_pose_from_shared_memory(live_run) -> None:  # type: ignore[no-untyped-def]
     _, page, result, _, _ = live_run
     st = page["status"]
     # hgcli's headers make the page cross-origin isolated, so the worker can share the
