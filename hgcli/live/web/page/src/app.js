@@ -49,6 +49,8 @@ window.hgcli = {
   // would otherwise measure the renderer, not the link); the hologram is still posed.
   draw: !new URLSearchParams(location.search).has('nodraw'),
   hologramAngles: () => hologramAngles(),
+  // The hologram's base pose in local-floor (row-major 4×4), as the seed would send it.
+  basePose: () => rootMatrixRowMajor(),
   referenceSpace: () => renderer.xr.getReferenceSpace(),
 };
 
