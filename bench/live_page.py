@@ -220,8 +220,11 @@ class StageProbe:
 
 
 def _percentiles(ms: np.ndarray) -> dict[str, float]:
+    # the means too: over the same frames, the stages' means add up to the total's (their
+    # medians need not)
     return {"p50_ms": round(float(np.percentile(ms, 50)), 3),
-            "p99_ms": round(float(np.percentile(ms, 99)), 3)}
+            "p99_ms": round(float(np.percentile(ms, 99)), 3),
+            "mean_ms": round(float(ms.mean()), 3)}
 
 
 def _stages(page_stages: list[dict[str, Any]], trace: StageTrace,
@@ -306,8 +309,8 @@ def _print_stages(st: dict[str, object]) -> None:
     if not isinstance(rows, dict):
         return
     for name, v in rows.items():
-        print(f"{name:50s} p50 {v['p50_ms']:7.3f} ms  p99 {v['p99_ms']:7.3f} ms",
-              file=sys.stderr)
+        print(f"{name:50s} p50 {v['p50_ms']:7.3f} ms  p99 {v['p99_ms']:7.3f} ms  "
+              f"mean {v['mean_ms']:7.3f} ms", file=sys.stderr)
 
 
 #: the page's previous way, for ``--compare`` (the same run, alternating before / after):
