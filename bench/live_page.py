@@ -20,7 +20,8 @@ it arriving back. Reported:
     .venv/bin/python bench/live_page.py --seconds 10      (short mode for trying)
     .venv/bin/python bench/live_page.py --seconds 600     (the 10-minute run)
     .venv/bin/python bench/live_page.py --seconds 20 --compare 2   (the page's previous
-        link and drawing, BEFORE, against today's, alternating)
+        link, BEFORE, against today's, alternating; --before SWITCHES for other old
+        ways, --before-deflate for the server's permessage-deflate in BEFORE)
 """
 
 from __future__ import annotations
