@@ -83,9 +83,14 @@ def test_commands_come_through_the_worker_and_pose_from_shared_memory(live_run) 
     assert result.report["stream"]["refused_messages"] == 0
     posed = [r for r in st["stages"] if r["posed"] is not None]
     assert len(posed) > 0.5 * len(st["stages"]) > 0
-    # each frame was sent, its command came in and was posed after that, and every
-    # command counted (each message reached the page's thread)
-    assert all(r["sent"] <= r["linkSent"] < r["received"] <= r["posed"] for r in posed)
+    # each frame was sent (ws.send returned after it was handed over: the same thread),
+    # its command came in after it was sent, and the hologram was posed after that (the
+    # worker's clock moved onto the page's by their time origins: to within 20 µs). Not
+    # "came in after ws.send returned": on a busy machine the page's thread can be held
+    # past the moment its frame left, longer than the round trip takes.
+    bad = [r for r in posed if not (r["sent"] <= r["linkSent"]
+                                    and r["sent"] < r["received"] <= r["posed"] + 0.02)]
+    assert not bad, str(bad[:5])
     assert st["commands"] >= len(st["stages"])
 
 

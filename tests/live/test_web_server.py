@@ -181,7 +181,7 @@ def test_the_starting_session_is_loaded_once(start, tmp_path, monkeypatch) -> No
 
 def test_a_page_can_take_its_commands_on_a_second_socket(start, tmp_path) -> None:  # type: ignore[no-untyped-def]
     # The page sends frames on one socket (its hello asks for no commands) and takes the
-    # commands on another, which connects as a viewer: every command reaches the second,
+    # commands on another, which asks to be a viewer: every command reaches the second,
     # none the first, and the second is never a source.
     session, t, right = start
     run = LiveRun(tmp_path / "out", session, replace(GuideConfig(), watchdog_s=2.0))
@@ -195,18 +195,21 @@ def test_a_page_can_take_its_commands_on_a_second_socket(start, tmp_path) -> Non
                 if msg.type == aiohttp.WSMsgType.TEXT:
                     into.append(json.loads(msg.data))
 
-        async with aiohttp.ClientSession() as cs, cs.ws_connect(run.url + "ws") as up:
+        # the commands' socket first (as after both dropped): asking to view, it never
+        # takes the driver's role from the frame socket
+        async with (aiohttp.ClientSession() as cs,
+                    cs.ws_connect(run.url + "ws?role=viewer") as down,
+                    cs.ws_connect(run.url + "ws") as up):
             got["frames"].append(await up.receive_json())
             await up.send_str(quiet)
-            async with cs.ws_connect(run.url + "ws") as down:
-                readers = [asyncio.create_task(read(up, got["frames"])),
-                           asyncio.create_task(read(down, got["commands"]))]
-                for m in _frames(t, right):
-                    await up.send_bytes(m)
-                    await asyncio.sleep(0.01)
-                await asyncio.sleep(0.3)
-                for r in readers:
-                    r.cancel()
+            readers = [asyncio.create_task(read(up, got["frames"])),
+                       asyncio.create_task(read(down, got["commands"]))]
+            for m in _frames(t, right):
+                await up.send_bytes(m)
+                await asyncio.sleep(0.01)
+            await asyncio.sleep(0.3)
+            for r in readers:
+                r.cancel()
         return got["frames"], got["commands"]
 
     up, down = asyncio.run(two_sockets())

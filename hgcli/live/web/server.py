@@ -10,7 +10,8 @@ command loop, only hands over to the event loop).
 One page drives: the first to connect. A page that connects while another drives is
 told it is a ``viewer``: it gets the commands, and what it sends is counted and ignored,
 so there is never a second source of commands. A page may take its commands on a second
-socket: its frame socket's hello asks for none, and the second one connects as a viewer.
+socket: its frame socket's hello asks for none, and the second one connects as a viewer
+(``/ws?role=viewer``, which never drives).
 When the driver's socket closes the
 frames stop, the real-time watchdog stops the robot, and the next page to connect (the
 same page reconnecting) drives again, from its next tracked frame.
@@ -247,7 +248,10 @@ class PageServer:
         await ws.prepare(request)
         self.connections += 1
         self._sockets.add(ws)
-        role = "driver" if self._driver is None else "viewer"
+        # a socket that asks to be a viewer (the page's commands-only socket) never drives,
+        # so it cannot take the role from the page's frame socket when both reconnect
+        wants_view = request.query.get("role") == "viewer"
+        role = "driver" if self._driver is None and not wants_view else "viewer"
         if role == "driver":
             self._driver = ws
         await ws.send_str(json.dumps({"type": "welcome", "role": role,

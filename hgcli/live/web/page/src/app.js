@@ -228,8 +228,8 @@ function highlight(link) {
 // and more on a busy machine). Commands come in on one owned by a Web Worker (link.js):
 // this thread is busy for most of each XR frame, and a command read here would wait for
 // the frame to end. The server sends no commands to the frame socket (its hello says so)
-// and takes the worker's socket, which connects once the frame socket drives, as a viewer
-// (it gets the commands and sends nothing). The worker writes the newest command's joints
+// and takes the worker's socket (/ws?role=viewer, connected once the frame socket drives)
+// as a viewer: it gets the commands and sends nothing. The worker writes the newest command's joints
 // into shared memory (when the page is cross-origin isolated, which hgcli's headers make
 // it), and each XR frame poses the hologram from the newest one before anything else; the
 // rest of a command (state, limits, the counters) comes as a message. With ?workerup the
@@ -318,8 +318,10 @@ function startWorker(frames) {
     } else if (data.type === 'open' && frames) onOpen();
     else if (data.type === 'close' && frames) onClose();
   };
-  worker.postMessage({ type: 'open', url: wsUrl(), timeOrigin: performance.timeOrigin,
-    shared: buffer });
+  // a commands-only socket asks to be a viewer: were both sockets to drop and reconnect,
+  // it must not win the driver's role from the frame socket
+  worker.postMessage({ type: 'open', url: frames ? wsUrl() : `${wsUrl()}?role=viewer`,
+    timeOrigin: performance.timeOrigin, shared: buffer });
 }
 
 // The newest command the worker took in, if the hologram does not show it yet: posed now.
