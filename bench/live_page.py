@@ -1,12 +1,13 @@
 """The headset page over loopback: XR frame to command latency, frames lost, and the
 server's per-frame cost, in Debian's headless chromium with IWER in place of a headset.
 
-A drag session (the right palm on the tool, pushing it) is turned into an IWER capture
-at 90 Hz; `hgcli live` (the library call) serves the page; the page replays the capture
-at its own 90 Hz (the browser's XR frames, unthrottled, come faster: those between two
-recorded frames stream nothing; ``--unpaced``: one recorded frame per XR frame, as fast
-as the browser goes) and streams each frame to the server; the page notes, per frame, the
-time from handing it to its link to the command that used it arriving back. Reported:
+A drag session (the right palm on the tool, moving it up and down for the whole run) is
+turned into an IWER capture at 90 Hz; `hgcli live` (the library call) serves the page;
+the page replays the capture at its own 90 Hz (the browser's XR frames, unthrottled, come
+faster: those between two recorded frames stream nothing; ``--unpaced``: one recorded
+frame per XR frame, as fast as the browser goes) and streams each frame to the server;
+the page notes, per frame, the time from handing it to its link to the command that used
+it arriving back. Reported:
 
 - **frame → command** (page clock, ms): p50, p99, max, over the frames that got one, and
   the stages on one clock (``frame_to_command_stages``), to the hologram posed from it;
@@ -19,7 +20,8 @@ time from handing it to its link to the command that used it arriving back. Repo
     .venv/bin/python bench/live_page.py --seconds 10      (short mode for trying)
     .venv/bin/python bench/live_page.py --seconds 600     (the 10-minute run)
     .venv/bin/python bench/live_page.py --seconds 20 --compare 2   (the page's previous
-        link and drawing, BEFORE, against today's, alternating)
+        link, BEFORE, against today's, alternating; --before SWITCHES for other old
+        ways, --before-deflate for the server's permessage-deflate in BEFORE)
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from hgcli.live.web.protocol import N_WEBXR, FrameDecoder, encode_frame
 from hgcli.live.web.run import LiveResult
 from hgcli.live.web.server import StageTrace
 from hgcli.session.store import load_session
-from tests.guidance.beyond_sessions import HOME, tool_push, track, write
+from tests.guidance.beyond_sessions import HOME, track, write
 from tests.live.captures import KR5, WORLD2XR, capture
 from tests.live.harness import LiveRun, drive_page
 
@@ -50,13 +52,28 @@ RESULTS = Path(__file__).resolve().parent / "results"
 RATE_HZ = 90
 
 
-def _session(out: Path, seconds: float) -> tuple[Path, np.ndarray, np.ndarray]:
-    t, right = tool_push(KR5, seconds, [0.0, 0.03, 0.0], still_s=0.3)
-    # tool_push samples at the tests' rate; resample the same path at 90 Hz.
+#: The bench's drag: the right palm rests on the tool, then moves it up and back down,
+#: DRAG_M high every DRAG_PERIOD_S (at most 3 cm/s), for the whole run, so the hand holds
+#: the tool throughout and every frame gets a command of its own (a drag one way leaves
+#: the robot's reach within a minute, and the hand lets go).
+DRAG_M = 0.1
+DRAG_PERIOD_S = 10.0
+STILL_S = 0.3
+
+
+def drag_path(seconds: float) -> tuple[np.ndarray, np.ndarray]:
+    """Frame times (ns, at 90 Hz) and the palm path (N, 3) world: at rest on the tool for
+    ``STILL_S``, then up and down along z, smooth (cosine) at both ends."""
     n = int(seconds * RATE_HZ)
-    t90 = np.arange(n, dtype=np.int64) * (10**9 // RATE_HZ)
-    path = np.stack([np.interp(t90, t - t[0], right[:, k]) for k in range(3)], axis=1)
-    return write(out, KR5, track(t90, path), HOME), t90, path
+    t = np.arange(n, dtype=np.int64) * (10**9 // RATE_HZ)
+    s = np.clip(t * 1e-9 - STILL_S, 0.0, None)
+    up = DRAG_M * (1.0 - np.cos(2.0 * np.pi * s / DRAG_PERIOD_S)) / 2.0
+    return t, KR5.fk(HOME)[:3, 3] + up[:, None] * np.array([0.0, 0.0, 1.0])
+
+
+def _session(out: Path, seconds: float) -> tuple[Path, np.ndarray, np.ndarray]:
+    t, path = drag_path(seconds)
+    return write(out, KR5, track(t, path), HOME), t, path
 
 
 def _server_cost(result: LiveResult) -> dict[str, float]:
@@ -109,9 +126,7 @@ def _decoder_before_after(rev: str, n: int = 6000, block: int = 200) -> dict[str
     before = importlib.util.module_from_spec(spec)
     sys.modules["protocol_before"] = before
     spec.loader.exec_module(before)
-    from hgcli.live.web.frame_kernel import warm
-
-    warm()
+    protocol.warm()
     rng = np.random.default_rng(0)
     xr = np.zeros((N_WEBXR, 8))
     xr[:, 6] = 1.0
@@ -169,8 +184,9 @@ STAGES = (
 #: after the command is in: until the hologram is posed from it (the next XR frame, from the
 #: worker's shared memory; at once on the main thread's link); over the commands posed
 POSED = ("the page's link took it in -> hologram posed", "recv_page", "posed")
-#: the worker's link: the page hands a frame over, the worker sends it
-LINK_SENT = ("page: handed to the worker -> the worker sent it", "sent_page", "link_sent")
+#: the page hands a frame to its link, the link's ws.send returns (on the page's thread,
+#: or in the worker after a hop with ?workerup)
+LINK_SENT = ("page: handed to the link -> its ws.send returned", "sent_page", "link_sent")
 
 
 class StageProbe:
@@ -205,8 +221,11 @@ class StageProbe:
 
 
 def _percentiles(ms: np.ndarray) -> dict[str, float]:
+    # the means too: over the same frames, the stages' means add up to the total's (their
+    # medians need not)
     return {"p50_ms": round(float(np.percentile(ms, 50)), 3),
-            "p99_ms": round(float(np.percentile(ms, 99)), 3)}
+            "p99_ms": round(float(np.percentile(ms, 99)), 3),
+            "mean_ms": round(float(ms.mean()), 3)}
 
 
 def _stages(page_stages: list[dict[str, Any]], trace: StageTrace,
@@ -291,17 +310,19 @@ def _print_stages(st: dict[str, object]) -> None:
     if not isinstance(rows, dict):
         return
     for name, v in rows.items():
-        print(f"{name:50s} p50 {v['p50_ms']:7.3f} ms  p99 {v['p99_ms']:7.3f} ms",
-              file=sys.stderr)
+        print(f"{name:50s} p50 {v['p50_ms']:7.3f} ms  p99 {v['p99_ms']:7.3f} ms  "
+              f"mean {v['mean_ms']:7.3f} ms", file=sys.stderr)
 
 
-#: the page's previous ways, for ``--compare`` (the same run, alternating before / after):
-#: the WebSocket on the page's main thread, and the emulated room drawn every XR frame
-BEFORE = "mainlink&drawroom"
+#: the page's previous way, for ``--compare`` (the same run, alternating before / after):
+#: the frames sent through the worker's socket too (``--before``: other switches, e.g.
+#: ``mainlink&drawroom``, one socket on the page's main thread and the emulated room drawn
+#: every XR frame)
+BEFORE = "workerup"
 
 
 def one_run(args: argparse.Namespace, tmp: Path, query: str,
-            probe: StageProbe) -> dict[str, object]:
+            probe: StageProbe, deflate: bool = False) -> dict[str, object]:
     """One served page, one browser, ``args.seconds`` of capture; what it measured."""
     tmp.mkdir(parents=True)
     probe.worker.clear()
@@ -311,6 +332,7 @@ def one_run(args: argparse.Namespace, tmp: Path, query: str,
     run = LiveRun(tmp / "out", start)
     assert run.server is not None
     trace = run.server.trace = StageTrace()
+    run.server.deflate = deflate
     began = time.perf_counter()
     page = drive_page(run.url, cap, tmp, timeout_s=args.seconds * 20 + 300,
                       viewport={"width": 480, "height": 320},
@@ -328,7 +350,7 @@ def one_run(args: argparse.Namespace, tmp: Path, query: str,
     stream = result.report["stream"]
     return {
         "capture_frames": len(cap["frames"]), "capture_rate_hz": RATE_HZ,
-        "page_query": query, "page_link": st.get("link"),
+        "page_query": query, "page_link": st.get("link"), "deflate": deflate,
         "cross_origin_isolated": st.get("isolated"),
         "frames_sent": st["framesSent"], "frames_received": stream["frames"],
         "frames_lost": st["framesSent"] - stream["frames"], "dropped": stream["dropped"],
@@ -342,7 +364,8 @@ def one_run(args: argparse.Namespace, tmp: Path, query: str,
             "gap_p99_ms": float(np.percentile(gaps, 99)), "gap_max_ms": float(gaps.max()),
             "gaps_over_2_frames": int(np.count_nonzero(gaps > 2e3 / RATE_HZ))},
         "frame_to_command_ms": {
-            "count": len(lat), "p50": float(np.percentile(lat, 50)),
+            "count": len(lat), "share_of_frames_sent": len(lat) / max(st["framesSent"], 1),
+            "p50": float(np.percentile(lat, 50)),
             "p99": float(np.percentile(lat, 99)), "max": float(lat.max())},
         "frame_to_command_stages": _stages(st["stages"], trace, probe),
         "server_frame_cost": _server_cost(result),
@@ -374,6 +397,10 @@ def main() -> None:
     ap.add_argument("--compare", type=int, default=0, metavar="PAIRS",
                     help="PAIRS runs of the page's previous ways (BEFORE) and of today's, "
                          "alternating, side by side")
+    ap.add_argument("--before", default=BEFORE,
+                    help=f"the page's URL switches for --compare's BEFORE (default {BEFORE})")
+    ap.add_argument("--before-deflate", action="store_true",
+                    help="--compare's BEFORE with permessage-deflate on, as the server had")
     ap.add_argument("--cost-before", metavar="REV",
                     help="only the server's per-frame cost: the decoder of git revision "
                          "REV against today's, alternating, in one process")
@@ -392,12 +419,15 @@ def main() -> None:
         runs: dict[str, list[dict[str, object]]] = {"before": [], "after": []}
         for k in range(2 * args.compare):
             which = "before" if k % 2 == 0 else "after"
-            one = one_run(args, tmp / str(k), BEFORE if which == "before" else "", probe)
+            before = which == "before"
+            one = one_run(args, tmp / str(k), args.before if before else "", probe,
+                          deflate=before and args.before_deflate)
             print(f"--- {which}: frame -> command {one['frame_to_command_ms']}, "
                   f"load {one['load_average']}", file=sys.stderr)
             _print_stages(one["frame_to_command_stages"])  # type: ignore[arg-type]
             runs[which].append(one)
-        out = {"compare": runs, "targets": TARGETS}
+        out = {"compare": runs, "before_query": args.before,
+               "before_deflate": args.before_deflate, "targets": TARGETS}
     else:
         out = one_run(args, tmp / "run", args.query, probe) | {"targets": TARGETS}
         _print_stages(out["frame_to_command_stages"])  # type: ignore[arg-type]

@@ -156,3 +156,71 @@ def test_a_dropped_link_stops_the_robot_and_a_reconnect_resumes(start, tmp_path)
     moved_after = np.abs(traj.frame_target[-1] - traj.frame_target[half]).max()
     assert moved_after > 0.01
     assert result.report["stream"]["connections"] == 2
+
+
+def test_the_starting_session_is_loaded_once(start, tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    # `hgcli live` checks the session before it serves the page and guides from what it
+    # checked: the guidance does not read it a second time.
+    from hgcli.session import store
+
+    session, t, right = start
+    loaded: list[Path] = []
+    real = store.load_session
+
+    def counting(path: Path | str, *args: Any, **kwargs: Any) -> Any:
+        loaded.append(Path(path))
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(store, "load_session", counting)
+    run = LiveRun(tmp_path / "out", session, replace(GuideConfig(), watchdog_s=2.0))
+    asyncio.run(_send(run.url, _frames(t[:5], right[:5])))
+    result = run.finish()
+    assert result.report["frames"] == 5
+    assert [p.resolve() for p in loaded] == [session.resolve()]
+
+
+def test_a_page_can_take_its_commands_on_a_second_socket(start, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # The page sends frames on one socket (its hello asks for no commands) and takes the
+    # commands on another, which asks to be a viewer: every command reaches the second,
+    # none the first, and the second is never a source.
+    session, t, right = start
+    run = LiveRun(tmp_path / "out", session, replace(GuideConfig(), watchdog_s=2.0))
+    quiet = json.dumps({"type": "hello", "joints": list(WEBXR_JOINTS), "commands": False})
+
+    async def two_sockets() -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+        got: dict[str, list[dict[str, Any]]] = {"frames": [], "commands": []}
+
+        async def read(ws: Any, into: list[dict[str, Any]]) -> None:
+            async for msg in ws:
+                if msg.type == aiohttp.WSMsgType.TEXT:
+                    into.append(json.loads(msg.data))
+
+        # the commands' socket first (as after both dropped): asking to view, it never
+        # takes the driver's role from the frame socket
+        async with (aiohttp.ClientSession() as cs,
+                    cs.ws_connect(run.url + "ws?role=viewer") as down,
+                    cs.ws_connect(run.url + "ws") as up):
+            got["frames"].append(await up.receive_json())
+            await up.send_str(quiet)
+            readers = [asyncio.create_task(read(up, got["frames"])),
+                       asyncio.create_task(read(down, got["commands"]))]
+            for m in _frames(t, right):
+                await up.send_bytes(m)
+                await asyncio.sleep(0.01)
+            await asyncio.sleep(0.3)
+            for r in readers:
+                r.cancel()
+        return got["frames"], got["commands"]
+
+    up, down = asyncio.run(two_sockets())
+    result = run.finish()
+    assert up[0]["role"] == "driver" and down[0]["role"] == "viewer"
+    assert not [m for m in up if m["type"] == "command"]
+    seqs = {m["seq"] for m in down if m["type"] == "command"}
+    # the frames the hand engaged on got their own commands (but for one now and then that
+    # a newer frame overtook within a cycle of a loaded machine)
+    engaged = {line for line, link in zip(range(len(t)), load_trajectory(
+        result.session).frame_link.max(axis=1), strict=True) if link >= 0}
+    assert len(engaged & seqs) >= 0.8 * len(engaged) > 0
+    st = result.report["stream"]
+    assert st["frames"] == len(t) and st["refused_messages"] == 0
