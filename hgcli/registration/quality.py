@@ -39,6 +39,7 @@ import numpy as np
 
 from hgcli.frames import F64, invert, matrix_from_rotvec, rotation_angle_deg, transform_points
 from hgcli.registration.config import DENSITY_SAMPLES, RegisterConfig
+from hgcli.registration.plane_icp import kernel_weights
 from hgcli.registration.sampling import Cloud
 
 #: The paper's ICP gate: scene points this close to the registered robot count in its RMS.
@@ -70,7 +71,7 @@ def robust_step(points: F64, normals_at_match: F64, residual: F64, scale: float,
     the step (6,) (rotation vector, translation; or (3,) translation) and its standard
     error (same shape) from the weighted residual scatter.
     """
-    w = np.clip(1.0 - (residual / scale) ** 2, 0.0, None) ** 2
+    w = kernel_weights("tukey", residual, scale)
     jac = normals_at_match if translation_only else _skew_rows(points, normals_at_match)
     h = (jac * w[:, None]).T @ jac
     g = (jac * w[:, None]).T @ residual
@@ -131,7 +132,7 @@ def _leave_one_link_out(pts: F64, n: F64, residual: F64, ok: Any, link: Any, lin
     step moves. The Tukey weights are those of the step with all links, so each link's
     share of the normal equations is subtracted instead of solved again.
     """
-    w = np.clip(1.0 - (residual[ok] / scale) ** 2, 0.0, None) ** 2
+    w = kernel_weights("tukey", residual[ok], scale)
     jac = _skew_rows(pts[ok], n[ok])
     wj = jac * w[:, None]
     lk = link[ok]
@@ -178,7 +179,7 @@ def _inflation(pts: F64, n: F64, model_normals: F64, residual: F64, scale: float
     links disagree; the pose's share of it shows here. Returns the offset (m, + outward)
     and the base's move (m) and turn (deg) between the two solutions.
     """
-    w = np.clip(1.0 - (residual / scale) ** 2, 0.0, None) ** 2
+    w = kernel_weights("tukey", residual, scale)
     jac = np.concatenate([_skew_rows(pts, n), np.einsum("ij,ij->i", model_normals, n)[:, None]],
                          axis=1)
     wj = jac * w[:, None]
